@@ -4,7 +4,7 @@ from pathlib import Path
 
 from planecal import __version__
 from planecal.dataset import load
-from planecal.calibrate import CalibrationOutcome, calibrate_sequence, options_from_config, primary_sequence
+from planecal.procedure import CalibrationOutcome, calibrate_sequence, options_from_config, primary_sequence
 from planecal.io.atomic import write_json, write_text
 from planecal.io.plus_xml import plus_transform_xml
 from planecal.jobs import job

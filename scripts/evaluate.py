@@ -3,14 +3,14 @@ all-frame calibration and, for simulated datasets, vs ground truth."""
 import json
 from pathlib import Path
 
-from planecal.calibrate import CalibrationOutcome
+from planecal.procedure import CalibrationOutcome
 from planecal.calibration import Calibration
 from planecal.dataset import load, load_ground_truth
 from planecal.errors import DatasetError
 from planecal.jobs import job
-from planecal.study import POINT_COLUMNS, evaluate_trials, sound_speed_correction, validation_points
+from planecal.study.evaluate import POINT_COLUMNS, evaluate_trials, sound_speed_correction, validation_points
 from planecal.tracking import TrackingResult
-from planecal.trials import TRIAL_COLUMNS, read_rows, write_rows
+from planecal.study.trials import TRIAL_COLUMNS, read_rows, write_rows
 
 with job(snakemake, "evaluate") as log:  # noqa: F821
     ds = load(Path(snakemake.input.dataset).parent)  # noqa: F821

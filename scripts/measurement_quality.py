@@ -6,7 +6,7 @@ from pathlib import Path
 from planecal.dataset import load, load_ground_truth
 from planecal.io.atomic import write_text
 from planecal.jobs import job
-from planecal.quality import measurement_quality, quality_markdown
+from planecal.evaluation.quality import measurement_quality, quality_markdown
 from planecal.tracking import TrackingResult
 
 with job(snakemake, "measurement_quality"):  # noqa: F821

@@ -1,8 +1,9 @@
 """Rule report: Table 1 (CSV and Markdown) and Figs. 9, 11, 12."""
 from planecal.io.atomic import atomic_path, write_text
 from planecal.jobs import job
-from planecal.report import figure9, figure11, figure12, table1, table1_csv, table1_markdown
-from planecal.trials import read_rows
+from planecal.study.figures import figure9, figure11, figure12
+from planecal.study.tables import table1, table1_csv, table1_markdown
+from planecal.study.trials import read_rows
 
 with job(snakemake, "report") as log:  # noqa: F821
     trials = read_rows(snakemake.input.trials)  # noqa: F821

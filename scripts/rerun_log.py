@@ -24,8 +24,8 @@ with job(snakemake, f"rerun {snakemake.wildcards.stage}"):  # noqa: F821
         elif stage == "calibration":
             rd.log_calibration(rec, ds, tracking, cal, max_frames)
         else:
-            from planecal.study import sound_speed_correction
-            from planecal.trials import read_rows
+            from planecal.study.evaluate import sound_speed_correction
+            from planecal.study.trials import read_rows
 
             ev = snakemake.params.evaluation  # noqa: F821
             corr = sound_speed_correction(ds, ev.get("speed_of_sound_correction", "scanline"), ev.get("speed_of_sound_axes", "both"))

@@ -4,7 +4,7 @@ from pathlib import Path
 from planecal.dataset import load
 from planecal.io.atomic import write_json
 from planecal.jobs import job
-from planecal.stages import segment_dataset
+from planecal.segmentation.driver import segment_dataset
 
 with job(snakemake, "segment"):  # noqa: F821
     ds = load(Path(snakemake.input.dataset).parent)  # noqa: F821

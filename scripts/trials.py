@@ -1,8 +1,8 @@
 """Rule trials: for one N, the configured number of trials on every sequence."""
-from planecal.calibrate import options_from_config
+from planecal.procedure import options_from_config
 from planecal.jobs import Progress, job
 from planecal.measurements import load_measurements
-from planecal.trials import run_trials, write_rows
+from planecal.study.trials import run_trials, write_rows
 
 with job(snakemake, "trials") as log:  # noqa: F821
     n = int(snakemake.wildcards.n)  # noqa: F821

@@ -4,7 +4,7 @@ from pathlib import Path
 from planecal.dataset import load
 from planecal.io.atomic import write_json
 from planecal.jobs import job
-from planecal.stages import detect_wires_dataset
+from planecal.wires.driver import detect_wires_dataset
 
 with job(snakemake, "wires"):  # noqa: F821
     ds = load(Path(snakemake.input.dataset).parent)  # noqa: F821

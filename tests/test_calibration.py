@@ -5,7 +5,7 @@ import pytest
 
 from planecal import Calibration
 from planecal.geometry import rotvec_to_matrix, transform_planes
-from planecal.problems import random_calibration
+from planecal.bench.problems import random_calibration
 
 
 @pytest.fixture

@@ -245,7 +245,7 @@ def test_measurement_quality_against_ground_truth(run):
     import json
 
     from planecal.dataset import load_ground_truth
-    from planecal.quality import measurement_quality
+    from planecal.evaluation.quality import measurement_quality
     from planecal.tracking import TrackingResult
 
     res = wd / "results" / "sim_tiny"

@@ -12,8 +12,8 @@ import pytest
 from planecal import DatasetError
 from planecal.io.plus import read_sequence, write_sequence
 
-REAL = Path("/work/shared/data/plus/SingleWallCalibrationTest.mha")
-needs_real = pytest.mark.skipif(not REAL.is_file(), reason="real PLUS recording not available")
+REAL = Path(__file__).resolve().parents[1] / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha"
+needs_real = pytest.mark.usefixtures()  # the recording is vendored in data/; a missing copy fails
 
 
 def _header_and_data(path: Path):

@@ -9,7 +9,7 @@ import pytest
 import planecal.robust as robust
 from planecal import CalibrationFailedError, InsufficientMeasurementsError
 from planecal.geometry import rotation_angle_deg
-from planecal.problems import realistic_instance
+from planecal.bench.problems import realistic_instance
 from planecal.refine import refine
 from planecal.robust import ransac, required_iterations
 
@@ -153,7 +153,8 @@ def test_degenerate_motion_raises_a_named_error():
     """Pure translation of the probe over the floor: every image line parallel (Fig. 6a)."""
     from planecal import DegenerateConfigurationError
     from planecal.geometry import invert_rigid, make_transform, transform_planes
-    from planecal.problems import clip_line_to_image, realistic_calibration
+    from planecal.bench.problems import realistic_calibration
+    from planecal.geometry import clip_line_to_image
 
     cal = realistic_calibration()
     floor = np.array([0.0, 0.0, 1.0, 0.0])

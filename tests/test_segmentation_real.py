@@ -20,8 +20,7 @@ import pytest
 from planecal.io.plus import read_sequence
 from planecal.segmentation import detect_segments
 
-REAL = Path("/work/shared/data/plus/SingleWallCalibrationTest.mha")
-pytestmark = pytest.mark.skipif(not REAL.is_file(), reason="real PLUS recording not available")
+REAL = Path(__file__).resolve().parents[1] / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha"
 
 
 def reference_line(img: np.ndarray, rng: np.random.Generator):

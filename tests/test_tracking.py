@@ -465,7 +465,7 @@ def test_simulated_session_planes_in_marker_frame(tiny_tracked, tiny_session):
 
 def test_measurement_report_on_the_simulated_session(tiny_tracked, tiny_session, tmp_path):
     res, _ = tiny_tracked
-    path = Path(__file__).resolve().parents[1] / "scripts" / "measurement_report.py"
+    path = Path(__file__).resolve().parents[1] / "tools" / "measurement_report.py"
     spec = importlib.util.spec_from_file_location("measurement_report", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

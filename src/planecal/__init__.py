@@ -10,8 +10,8 @@ The public API is fixed by DESIGN.md section 4::
     from planecal.io.plus import read_sequence
 """
 
-from .calibration import Calibration
-from .errors import (
+from planecal.calibration import Calibration
+from planecal.errors import (
     CalibrationFailedError,
     DatasetError,
     DegenerateConfigurationError,

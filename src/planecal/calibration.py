@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import normalize_lines
 
 _ORTHO_TOL = 1e-6
 
@@ -99,7 +98,7 @@ class Calibration:
     @classmethod
     def from_params(cls, params) -> "Calibration":
         """From the 8-vector ``(rotvec (3), t (3), ax, ay)`` used by the refiner."""
-        from .geometry import rotvec_to_matrix
+        from planecal.geometry import rotvec_to_matrix
 
         p = np.asarray(params, dtype=float)
         if p.shape != (8,):
@@ -131,7 +130,7 @@ class Calibration:
 
     def params(self) -> np.ndarray:
         """The 8-vector ``(rotvec, t, ax, ay)``."""
-        from .geometry import matrix_to_rotvec
+        from planecal.geometry import matrix_to_rotvec
 
         return np.concatenate([matrix_to_rotvec(self.rotation), self.translation, self.scale])
 
@@ -205,7 +204,7 @@ class Calibration:
         return hash((self.rotation.tobytes(), self.translation.tobytes(), self.scale.tobytes()))
 
     def __repr__(self) -> str:
-        from .geometry import matrix_to_rotvec
+        from planecal.geometry import matrix_to_rotvec
 
         deg = np.degrees(matrix_to_rotvec(self.rotation))
         return (

@@ -131,3 +131,27 @@ def invert_rigid(T: np.ndarray) -> np.ndarray:
     out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, t)
     out[..., 3, 3] = 1.0
     return out
+
+
+def clip_line_to_image(line: np.ndarray, size=(640, 480), margin: float = 0.0) -> np.ndarray | None:
+    """The part (2, 2) of an image line ``(a, b, c)`` in an image of ``size = (width, height)`` px inside ``[margin, w-1-margin] x [margin, h-1-margin]``, or None."""
+    a, b, c = line
+    w, h = size
+    lo, hu, hv = margin, w - 1 - margin, h - 1 - margin
+    pts = []
+    if abs(b) > 1e-12:
+        for u in (lo, hu):
+            v = -(a * u + c) / b
+            if lo <= v <= hv:
+                pts.append((u, v))
+    if abs(a) > 1e-12:
+        for v in (lo, hv):
+            u = -(b * v + c) / a
+            if lo <= u <= hu:
+                pts.append((u, v))
+    if len(pts) < 2:
+        return None
+    pts = np.array(pts)
+    dmat = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    i, j = np.unravel_index(np.argmax(dmat), dmat.shape)
+    return np.array([pts[i], pts[j]])

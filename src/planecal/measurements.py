@@ -175,7 +175,7 @@ def build_measurements(tracking, segments: dict, kinds: dict) -> dict[str, Seque
 
 
 def save_measurements(path, meas: dict[str, SequenceMeasurements]) -> None:
-    from .io.atomic import write_json
+    from planecal.io.atomic import write_json
 
     write_json(path, {"format_version": 1, "sequences": {k: v.to_dict() for k, v in meas.items()}})
 

@@ -23,9 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .calibration import Calibration
-from .errors import DegenerateConfigurationError, InsufficientMeasurementsError
-from .geometry import cross, left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
+from planecal.calibration import Calibration
+from planecal.errors import DegenerateConfigurationError, InsufficientMeasurementsError
+from planecal.geometry import cross, left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
 
 
 @dataclass(frozen=True)

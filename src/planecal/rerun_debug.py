@@ -159,7 +159,7 @@ def log_segmentation(rec, ds, segments: dict, wires: dict, tracking, calibration
     plane line(s) re-projected by the all-frame calibration; validation blobs and matches."""
     import rerun as rr
 
-    from .calibrate import CalibrationOutcome
+    from planecal.procedure import CalibrationOutcome
 
     for name, frames in segments["sequences"].items():
         res = calibration_all["sequences"].get(name)
@@ -182,7 +182,7 @@ def log_segmentation(rec, ds, segments: dict, wires: dict, tracking, calibration
             pts = [np.asarray(c["points"]) for c in cands]
             rec.log(f"ultrasound/{name}/candidates/points", rr.Points2D(np.concatenate(pts) if pts else np.zeros((0, 2)), radii=0.6, colors=[(200, 200, 255)]))
             if oc is not None and fid in tracked and tracked[fid].planes_marker is not None:
-                from .problems import clip_line_to_image
+                from planecal.geometry import clip_line_to_image
 
                 lines = oc.calibration.plane_to_image_line(np.asarray(tracked[fid].planes_marker))
                 strips = [s for s in (clip_line_to_image(l, tuple(ds.ultrasound.image_size)) for l in lines if np.all(np.isfinite(l))) if s is not None]
@@ -207,7 +207,7 @@ def log_calibration(rec, ds, tracking, calibration_all: dict, max_frames: int | 
     import cv2
     import rerun as rr
 
-    from .calibrate import CalibrationOutcome
+    from planecal.procedure import CalibrationOutcome
 
     w, h = ds.ultrasound.image_size
     corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
@@ -245,14 +245,14 @@ def log_evaluation(rec, ds, tracking, wires: dict, calibration_all: dict, trials
     """Reconstructed wire points vs wire crossings (3D), and trial errors over N."""
     import rerun as rr
 
-    from .calibrate import CalibrationOutcome
-    from .evaluation import wire_errors
-    from .study import sound_speed_correction, validation_points
+    from planecal.procedure import CalibrationOutcome
+    from planecal.evaluation import pra
+    from planecal.study.evaluate import validation_points
 
     pts = validation_points(ds, tracking, wires)
     if len(pts):
         cal = CalibrationOutcome.from_dict(calibration_all["sequences"][calibration_all["primary"]]).calibration
-        we = wire_errors(cal, pts.station_from_marker, pts.uv, pts.wire_point, pts.wire_direction, correction)
+        we = pra(cal, pts.station_from_marker, pts.uv, pts.wire_point, pts.wire_direction, correction)
         rec.log("world/validation/reconstructed", rr.Points3D(we.reconstructed, radii=0.8, colors=[(255, 120, 0)]), static=True)
         rec.log("world/validation/wire_crossings", rr.Points3D(we.intersection, radii=0.8, colors=[INLIER]), static=True)
         rec.log("world/validation/error", rr.LineStrips3D(np.stack([we.reconstructed, we.intersection], 1), colors=[(255, 255, 255)]), static=True)

@@ -36,9 +36,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .calibration import Calibration
-from .errors import CalibrationFailedError, DegenerateConfigurationError, InsufficientMeasurementsError
-from .solvers import solve_minimal_batch
+from planecal.calibration import Calibration
+from planecal.errors import CalibrationFailedError, DegenerateConfigurationError, InsufficientMeasurementsError
+from planecal.solvers import solve_minimal_batch
 
 SAMPLE_SIZE = 4
 LO_THRESHOLD_SCHEDULE = (3.0, 2.0, 1.5, 1.0, 1.0)
@@ -348,7 +348,7 @@ def ransac(
         """Iterated least squares with a threshold shrinking from 3 T to T (Chum, Matas &
         Kittler's LO-RANSAC): the wider first passes let a model pulled off by a noisy
         minimal sample recover the inliers it lost. Kept only if the MSAC cost at T falls."""
-        from .refine import refine
+        from planecal.refine import refine
 
         best = (cal, inl, cost)
         cur = cal

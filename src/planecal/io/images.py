@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DatasetError
+from planecal.errors import DatasetError
 
 
 def read_image(path, *, expected_size: tuple[int, int] | None = None, what: str = "image") -> np.ndarray:

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DatasetError
+from planecal.errors import DatasetError
 
 __all__ = ["PlusSequence", "read_sequence", "write_sequence"]
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..calibration import Calibration
+from planecal.calibration import Calibration
 
 
 def plus_transform_xml(cal: Calibration, *, error_px: float | None = None, date: str | None = None) -> str:

@@ -7,10 +7,10 @@ See :mod:`planecal.segmentation.detect` for the pipeline and
 :class:`planecal.segmentation.params.SegmentationParams` for the options.
 """
 
-from .detect import Candidate, detect_segments, detect_segments_debug
-from .mask import estimate_fan_mask
-from .params import SegmentationParams
-from .pearl import PearlResult, pearl
+from planecal.segmentation.detect import Candidate, detect_segments, detect_segments_debug
+from planecal.segmentation.mask import estimate_fan_mask
+from planecal.segmentation.params import SegmentationParams
+from planecal.segmentation.pearl import PearlResult, pearl
 
 __all__ = [
     "Candidate",

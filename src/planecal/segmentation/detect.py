@@ -19,14 +19,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..geometry import normalize_lines, point_line_distance
-from .enhance import normalise, ridge_points, smooth_for_subpixel
-from .fitting import fit_line_robust
-from .hough import hough_lines
-from .mask import as_mask, estimate_fan_mask
-from .params import SegmentationParams, working_factor
-from .pearl import pearl
-from .subpixel import echo_points
+from planecal.geometry import normalize_lines, point_line_distance
+from planecal.segmentation.enhance import normalise, ridge_points, smooth_for_subpixel
+from planecal.segmentation.fitting import fit_line_robust
+from planecal.segmentation.hough import hough_lines
+from planecal.segmentation.mask import as_mask, estimate_fan_mask
+from planecal.segmentation.params import SegmentationParams, working_factor
+from planecal.segmentation.pearl import pearl
+from planecal.segmentation.subpixel import echo_points
 
 __all__ = ["Candidate", "detect_segments", "detect_segments_debug"]
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .fitting import fit_line_tls
+from planecal.segmentation.fitting import fit_line_tls
 
 
 @dataclass(frozen=True, eq=False)

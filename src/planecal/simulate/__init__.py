@@ -11,7 +11,7 @@ mapping. See docs/simulation.md.
 ...                  config={"session": {"n_single_plane": 4}})   # doctest: +SKIP
 """
 
-from .config import default_config, load_config
-from .session import Session, main_simulate, simulate_session
+from planecal.simulate.config import default_config, load_config
+from planecal.simulate.session import Session, main_simulate, simulate_session
 
 __all__ = ["Session", "default_config", "load_config", "main_simulate", "simulate_session"]

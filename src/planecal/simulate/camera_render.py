@@ -12,7 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..dataset import Board
+from planecal.dataset import Board
 
 __all__ = ["CameraRenderer"]
 

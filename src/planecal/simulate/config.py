@@ -8,7 +8,7 @@ from pathlib import Path
 
 import yaml
 
-from ..errors import DatasetError
+from planecal.errors import DatasetError
 
 __all__ = ["load_config", "default_config", "merge_config"]
 

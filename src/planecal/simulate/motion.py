@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..geometry import make_transform, rotvec_to_matrix
-from .scene import Setup, rot
+from planecal.geometry import make_transform, rotvec_to_matrix
+from planecal.simulate.scene import Setup, rot
 
 __all__ = ["ProbePose", "calibration_poses", "validation_poses", "board_visible", "distractor_schedule"]
 

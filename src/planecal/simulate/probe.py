@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..calibration import Calibration
+from planecal.calibration import Calibration
 
 __all__ = ["ProbeModel", "fit_calibration"]
 

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..dataset import Board
-from ..geometry import invert_rigid, make_transform, rotvec_to_matrix, transform_planes
+from planecal.dataset import Board
+from planecal.geometry import invert_rigid, make_transform, rotvec_to_matrix, transform_planes
 
 __all__ = ["Surface", "Scene", "Setup", "build_setup", "look_at", "rot"]
 

@@ -8,16 +8,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
-from ..geometry import invert_rigid, make_transform, rotvec_to_matrix, transform_planes
-from .camera_render import CameraRenderer
-from .config import load_config
-from .motion import board_visible, calibration_poses, validation_poses
-from .probe import ProbeModel, fit_calibration
-from .scene import Setup, build_setup
-from .truth import plane_truth, wire_truth
-from .ultrasound import UltrasoundSimulator
-from .writer import atomic_dir, clean, dump_yaml, write_png
+from planecal import __version__
+from planecal.geometry import invert_rigid, make_transform, rotvec_to_matrix, transform_planes
+from planecal.simulate.camera_render import CameraRenderer
+from planecal.simulate.config import load_config
+from planecal.simulate.motion import board_visible, calibration_poses, validation_poses
+from planecal.simulate.probe import ProbeModel, fit_calibration
+from planecal.simulate.scene import Setup, build_setup
+from planecal.simulate.truth import plane_truth, wire_truth
+from planecal.simulate.ultrasound import UltrasoundSimulator
+from planecal.simulate.writer import atomic_dir, dump_yaml, write_png
 
 __all__ = ["simulate_session", "main_simulate", "Session"]
 
@@ -306,7 +306,6 @@ def simulate_session(out, seed: int = 0, config=None, force: bool = False, worke
     Path
         ``out``.
     """
-    import cv2
 
     out = Path(out)
     session = Session(seed, config)

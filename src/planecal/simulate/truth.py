@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..calibration import Calibration
-from ..geometry import invert_rigid, transform_planes
-from .probe import ProbeModel
-from .scene import Scene
+from planecal.calibration import Calibration
+from planecal.geometry import invert_rigid, transform_planes
+from planecal.simulate.probe import ProbeModel
+from planecal.simulate.scene import Scene
 
 __all__ = ["plane_truth", "wire_truth"]
 

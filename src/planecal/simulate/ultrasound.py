@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ..geometry import invert_rigid, transform_planes
-from .probe import ProbeModel
-from .scene import Scene
+from planecal.geometry import invert_rigid, transform_planes
+from planecal.simulate.probe import ProbeModel
+from planecal.simulate.scene import Scene
 
 __all__ = ["UltrasoundSimulator", "FrameResult"]
 

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import yaml
 
-from ..errors import DatasetError
+from planecal.errors import DatasetError
 
 __all__ = ["clean", "dump_yaml", "write_png", "atomic_dir"]
 

@@ -7,8 +7,8 @@
 Solvers never raise on degenerate or non-finite data: they return no solution.
 """
 
-from .batch import BatchSolutions, solve_minimal_batch
-from .known_scale import solve_known_scale
-from .minimal import solve_minimal
+from planecal.solvers.batch import BatchSolutions, solve_minimal_batch
+from planecal.solvers.known_scale import solve_known_scale
+from planecal.solvers.minimal import solve_minimal
 
 __all__ = ["BatchSolutions", "solve_known_scale", "solve_minimal", "solve_minimal_batch"]

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._common import (
+from planecal.solvers._common import (
     RANK_TOL,
     constraint_coefficients,
     image_normalisation,
@@ -75,7 +75,7 @@ class BatchSolutions:
 
     def calibrations(self, k: int):
         """The valid solutions of sample ``k`` as a list of :class:`~planecal.Calibration`."""
-        from ..calibration import Calibration
+        from planecal.calibration import Calibration
 
         return [
             Calibration(self.rotation[k, j], self.translation[k, j], self.scale[k, j])

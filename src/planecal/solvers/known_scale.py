@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..calibration import Calibration
-from ._common import as_measurements
-from .absolute_orientation import absolute_orientation
-from .p3p import p3p_signed
+from planecal.calibration import Calibration
+from planecal.solvers._common import as_measurements
+from planecal.solvers.absolute_orientation import absolute_orientation
+from planecal.solvers.p3p import p3p_signed
 
 _PAIRS = ((0, 1), (0, 2), (1, 2))
 
@@ -63,7 +63,7 @@ def _polish_pose(R, t, planes, metric_segments, iterations: int = 3):
     them loses digits; a few Newton steps in ``(R, t)`` restore full precision. A step is
     kept only if it reduces the residual.
     """
-    from ..geometry import rotvec_to_matrix
+    from planecal.geometry import rotvec_to_matrix
 
     n = np.repeat(planes[:, :3], 2, axis=0)
     d = np.repeat(planes[:, 3], 2)

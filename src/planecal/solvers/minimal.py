@@ -36,8 +36,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..calibration import Calibration
-from ._common import (
+from planecal.calibration import Calibration
+from planecal.solvers._common import (
     RANK_TOL,
     as_measurements,
     constraint_coefficients,

@@ -11,11 +11,11 @@ Dataset-level driver::
     result = track_dataset(dataset)                 # TrackingResult (JSON: save/load, to_dict/from_dict)
 """
 
-from .board import canonical_order, detect_board, find_board, refine_corners
-from .driver import DEFAULT_MAX_RMS_PX, track_dataset
-from .intrinsics import Intrinsics, calibrate_intrinsics
-from .pose import Pose, estimate_pose, reprojection_residuals
-from .result import FrameTrack, PhantomPose, SequenceTrack, TrackingResult
+from planecal.tracking.board import canonical_order, detect_board, find_board, refine_corners
+from planecal.tracking.driver import DEFAULT_MAX_RMS_PX, track_dataset
+from planecal.tracking.intrinsics import Intrinsics, calibrate_intrinsics
+from planecal.tracking.pose import Pose, estimate_pose, reprojection_residuals
+from planecal.tracking.result import FrameTrack, PhantomPose, SequenceTrack, TrackingResult
 
 __all__ = [
     "DEFAULT_MAX_RMS_PX",

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DatasetError, InsufficientMeasurementsError
-from ..geometry import invert_rigid, transform_planes
-from ..io.images import read_image
-from .board import find_board
-from .intrinsics import Intrinsics, calibrate_intrinsics
-from .pose import estimate_pose
-from .result import FrameTrack, PhantomPose, SequenceTrack, TrackingResult
+from planecal.errors import DatasetError, InsufficientMeasurementsError
+from planecal.geometry import invert_rigid, transform_planes
+from planecal.io.images import read_image
+from planecal.tracking.board import find_board
+from planecal.tracking.intrinsics import Intrinsics, calibrate_intrinsics
+from planecal.tracking.pose import estimate_pose
+from planecal.tracking.result import FrameTrack, PhantomPose, SequenceTrack, TrackingResult
 
 __all__ = ["track_dataset", "DEFAULT_MAX_RMS_PX"]
 
@@ -228,7 +228,7 @@ def _track_frames_given(ds, key, label, phantom, frames, geometry, cam_from_ph, 
 
 
 def _track_plus(ds, key, seq, geometry, cam_from_ph, prog, cache):
-    from ..io.plus import read_sequence
+    from planecal.io.plus import read_sequence
 
     src = seq.plus
     path = Path(src.file)
@@ -312,14 +312,14 @@ def track_dataset(dataset, *, max_rms_px: float = DEFAULT_MAX_RMS_PX, progress=N
         intrinsics cannot be computed, or if every frame of a sequence is dropped; the
         message names the file and the likely cause.
     """
-    from .. import dataset as _dataset
+    from planecal.dataset import load as load_dataset
 
-    ds = dataset if hasattr(dataset, "sequences") else _dataset.load(dataset)
+    ds = dataset if hasattr(dataset, "sequences") else load_dataset(dataset)
     used = sorted({s.phantom for s in ds.sequences.values()} | ({ds.validation.phantom} if ds.validation else set()))
     cache: dict = {}
     n_frames = sum(len(s.frames) for s in ds.sequences.values()) + (len(ds.validation.frames) if ds.validation else 0)
     if ds.tracking == "tracker":
-        from ..io.plus import read_sequence
+        from planecal.io.plus import read_sequence
 
         for seq in ds.sequences.values():
             if seq.plus is not None:

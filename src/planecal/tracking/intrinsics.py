@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DatasetError, InsufficientMeasurementsError
-from .board import find_board
+from planecal.errors import DatasetError, InsufficientMeasurementsError
+from planecal.tracking.board import find_board
 
 __all__ = ["Intrinsics", "calibrate_intrinsics"]
 
@@ -80,7 +80,7 @@ class Intrinsics:
 def _load(item, k: int, expected_size):
     """An image from an array or a path; (image, reason) with reason '' on success."""
     if isinstance(item, (str, Path)):
-        from ..io.images import read_image
+        from planecal.io.images import read_image
 
         try:
             return read_image(item, expected_size=expected_size, what=f"calibration image {k}"), ""

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import make_transform
+from planecal.geometry import make_transform
 
 __all__ = ["Pose", "estimate_pose", "reprojection_residuals"]
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .intrinsics import Intrinsics
+from planecal.tracking.intrinsics import Intrinsics
 
 __all__ = ["FrameTrack", "PhantomPose", "SequenceTrack", "TrackingResult"]
 

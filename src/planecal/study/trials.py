@@ -12,9 +12,9 @@ import zlib
 
 import numpy as np
 
-from .calibrate import PARAM_NAMES, calibrate_sequence
-from .errors import PlanecalError
-from .measurements import SequenceMeasurements
+from planecal.procedure import PARAM_NAMES, calibrate_sequence
+from planecal.errors import PlanecalError
+from planecal.measurements import SequenceMeasurements
 
 TRIAL_COLUMNS = (
     "dataset",
@@ -63,7 +63,7 @@ def run_trials(
     reason, so the study reports failures instead of hiding them. N larger than the number
     of tracked frames gives one row with ``status = "skipped"`` and the reason. ``study_seed`` seeds the frame draws (with the names,
     N and the trial index); trial k's RANSAC uses ``ransac_seed + k``. ``calibrate_kwargs``
-    go to :func:`planecal.calibrate.calibrate_sequence`.
+    go to :func:`planecal.procedure.calibrate_sequence`.
     """
     rows = []
     available = meas.frame_ids
@@ -112,7 +112,7 @@ def write_rows(path, rows, columns=TRIAL_COLUMNS) -> None:
     import csv
     import io
 
-    from .io.atomic import write_text
+    from planecal.io.atomic import write_text
 
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")

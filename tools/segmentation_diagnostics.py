@@ -2,9 +2,9 @@
 
 Usage::
 
-    python scripts/segmentation_diagnostics.py data/sim_default [--sequence single_plane]
+    python tools/segmentation_diagnostics.py data/sim_default [--sequence single_plane]
         [--mask] [--out /tmp/seg_diag] [--option max_candidates=8 ...]
-    python scripts/segmentation_diagnostics.py recording.igs.mha [--out /tmp/seg_diag]
+    python tools/segmentation_diagnostics.py recording.igs.mha [--out /tmp/seg_diag]
 
 Prints candidates per frame and CPU time per frame; with a ``ground_truth.yaml`` beside the
 dataset (simulated sessions) also the fraction of frames with a candidate within 2 px RMS

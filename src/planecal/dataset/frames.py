@@ -6,9 +6,9 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from .dataset import Dataset
-from .errors import DatasetError
-from .io.images import read_image
+from planecal.dataset.model import Dataset
+from planecal.errors import DatasetError
+from planecal.io.images import read_image
 
 
 def ultrasound_mask(ds: Dataset) -> np.ndarray | None:
@@ -36,7 +36,7 @@ def ultrasound_frames(ds: Dataset, sequence: str) -> Iterator[tuple[int, np.ndar
         seq = ds.sequences[sequence]
         frames, plus = seq.frames, seq.plus
     if plus is not None:
-        from .io.plus import read_sequence
+        from planecal.io.plus import read_sequence
 
         rec = read_sequence(plus.file)
         idx = range(len(rec.images)) if plus.frames == "all" else plus.frames

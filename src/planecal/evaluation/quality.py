@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import rotation_angle_deg
+from planecal.geometry import rotation_angle_deg
 
 LINE_TOL_PX = 2.0  # a candidate "on" the plane echo: RMS distance to the true echo line
 

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python scripts/measurement_report.py data/sim_default reports/sim_default/measurement_report.md
+    python tools/measurement_report.py data/sim_default reports/sim_default/measurement_report.md
 
 Runs the estimation steps (``planecal.tracking.track_dataset``; ``planecal.wires``
 detection and assignment on the validation frames) and compares their output with the
@@ -229,5 +229,5 @@ def main(dataset_dir, out_md, *, tracking=None, workers: int = 2) -> dict:
 
 if __name__ == "__main__":
     if len(sys.argv) not in (3, 4):
-        sys.exit("usage: python scripts/measurement_report.py DATASET_DIR OUT.md [TRACKING.json]")
+        sys.exit("usage: python tools/measurement_report.py DATASET_DIR OUT.md [TRACKING.json]")
     main(sys.argv[1], sys.argv[2], tracking=sys.argv[3] if len(sys.argv) == 4 else None)

@@ -7,15 +7,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .calibrate import PARAM_NAMES
-from .calibration import Calibration
-from .evaluation import (
+from planecal.procedure import PARAM_NAMES
+from planecal.calibration import Calibration
+from planecal.evaluation import (
     DEFAULT_BANDS_MM,
     SoundSpeedCorrection,
     calibration_error,
     depth_band_labels,
     point_errors,
-    wire_errors,
+    pra,
 )
 
 
@@ -121,7 +121,7 @@ def evaluate_calibration(cal: Calibration, pts: ValidationPoints, correction: So
     if len(pts) == 0:
         z = np.zeros(0)
         return {"pra_mm": z, "reprojection_px": z, "pra_true_mm": z}
-    we = wire_errors(cal, pts.station_from_marker, pts.uv, pts.wire_point, pts.wire_direction, correction)
+    we = pra(cal, pts.station_from_marker, pts.uv, pts.wire_point, pts.wire_direction, correction)
     has_gt = np.all(np.isfinite(pts.true_uv), axis=1)
     pra_true = np.full(len(pts), np.nan)
     if has_gt.any():
@@ -154,7 +154,7 @@ def evaluate_trials(
     Parameters
     ----------
     rows : list of dict
-        Trial rows (:data:`planecal.trials.TRIAL_COLUMNS`), any sequences.
+        Trial rows (:data:`planecal.study.trials.TRIAL_COLUMNS`), any sequences.
     pts : ValidationPoints
     correction : SoundSpeedCorrection
         From the calibration medium to the validation medium.
@@ -187,7 +187,7 @@ def evaluate_trials(
             t[f"pra_{lab.replace(' mm', '').replace('-', '_')}_mm"] = v
         t["pra_true_mm"] = float(np.nanmean(ev["pra_true_mm"])) if np.isfinite(ev["pra_true_mm"]).any() else float("nan")
         if alternative is not None and len(pts):
-            alt = wire_errors(cal, pts.station_from_marker, pts.uv, pts.wire_point, pts.wire_direction, alternative)
+            alt = pra(cal, pts.station_from_marker, pts.uv, pts.wire_point, pts.wire_direction, alternative)
             t["pra_alt_mm"] = float(np.mean(alt.pra_mm))
         own = references["own"].get(r["sequence"])
         if own is not None:
@@ -279,9 +279,9 @@ def sound_speed_correction(ds, method: str = "scanline", axes: str = "both") -> 
     DatasetError
         ``scanline`` without a fan mask or validation images to read the geometry from.
     """
-    from .errors import DatasetError
-    from .frames import ultrasound_frames, ultrasound_mask
-    from .scan_geometry import estimate_scan_geometry
+    from planecal.errors import DatasetError
+    from planecal.dataset.frames import ultrasound_frames, ultrasound_mask
+    from planecal.scan_geometry import estimate_scan_geometry
 
     if ds.validation is None or ds.speed_of_sound.validation_medium is None:
         return SoundSpeedCorrection(ratio=1.0, method="none")

@@ -20,376 +20,33 @@ PosixPath('.../data/sim_default/us/single_plane/0000.png')
 
 from __future__ import annotations
 
-import json
 import os
-import re
-from dataclasses import dataclass, field
-from functools import lru_cache
-from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
 
 import numpy as np
-import yaml
 
-from .errors import DatasetError
-from .geometry import normalize_planes
-
-__all__ = [
-    "Board",
-    "CameraSpec",
-    "Dataset",
-    "Frame",
-    "Phantom",
-    "PlusSource",
-    "Sequence",
-    "SpeedOfSound",
-    "UltrasoundSpec",
-    "Validation",
-    "Wire",
-    "load",
-    "load_ground_truth",
-    "load_yaml",
-    "schema",
-]
-
-DATASET_FILE = "dataset.yaml"
-GROUND_TRUTH_FILE = "ground_truth.yaml"
-_RIGID_TOL = 1e-4  # orthonormality tolerance for given poses (trackers export ~1e-6 noise)
-
-
-# --------------------------------------------------------------------------- typed objects
-@dataclass(frozen=True)
-class Board:
-    """A checkerboard: ``rows`` x ``columns`` inner corners, squares ``square_mm`` wide.
-
-    The board's frame (the marker frame): origin at the first inner corner, x along the
-    first row of inner corners, y along the first column, z = x cross y.
-    """
-
-    rows: int
-    columns: int
-    square_mm: float
-
-    def object_points(self) -> np.ndarray:
-        """Inner corners in the board frame, shape (rows*columns, 3), mm.
-
-        Row-major over (row i, column j): point ``i*columns + j`` is ``(j*s, i*s, 0)``, the
-        order of OpenCV's corners for ``patternSize = (columns, rows)``.
-        """
-        i, j = np.mgrid[0 : self.rows, 0 : self.columns]
-        s = float(self.square_mm)
-        return np.stack([j.ravel() * s, i.ravel() * s, np.zeros(i.size)], axis=1).astype(float)
-
-    @property
-    def pattern_size(self) -> tuple[int, int]:
-        """OpenCV's ``patternSize``: (columns, rows) inner corners."""
-        return (self.columns, self.rows)
-
-
-@dataclass(frozen=True, eq=False)
-class CameraSpec:
-    """The stationary camera.
-
-    Attributes
-    ----------
-    image_size : (int, int)
-        (width, height), px.
-    matrix : ndarray (3, 3) or None
-        Given intrinsics ``K``; None when they are to be computed from ``calibration_images``.
-    distortion : ndarray (k,) or None
-        OpenCV distortion coefficients (k in 4, 5, 8, 12, 14), or None.
-    calibration_board : Board or None
-        The intrinsics checkerboard, when ``calibration_images`` are given.
-    calibration_images : list of Path
-        Images of ``calibration_board`` at varied poses (empty when intrinsics are given).
-    """
-
-    image_size: tuple[int, int]
-    matrix: np.ndarray | None
-    distortion: np.ndarray | None
-    calibration_board: Board | None
-    calibration_images: list[Path]
-
-
-@dataclass(frozen=True, eq=False)
-class UltrasoundSpec:
-    """Ultrasound image geometry: ``image_size`` (w, h) px, the scanner's ``nominal_spacing_mm``
-    (ax, ay) shape (2,), the imaging ``depth_mm`` and an optional fan ``mask`` image."""
-
-    image_size: tuple[int, int]
-    nominal_spacing_mm: np.ndarray
-    depth_mm: float
-    mask: Path | None
-
-
-@dataclass(frozen=True)
-class SpeedOfSound:
-    """Speeds of sound, m/s: assumed by the ``scanner``; in the ``calibration_medium``; in the
-    ``validation_medium`` (None when the dataset has no validation frames)."""
-
-    scanner: float
-    calibration_medium: float
-    validation_medium: float | None
-
-
-@dataclass(frozen=True, eq=False)
-class Wire:
-    """A straight wire in its phantom's marker frame: ``point`` (3,) mm, unit ``direction`` (3,)."""
-
-    id: str
-    point: np.ndarray
-    direction: np.ndarray
-
-
-@dataclass(frozen=True, eq=False)
-class Phantom:
-    """A physical object located in the station frame.
-
-    Attributes
-    ----------
-    name : str
-    marker : str or None
-        Key in :attr:`Dataset.markers` of the checkerboard attached to it (camera mode).
-    pose_image : Path or None
-        One camera image of its marker (camera mode).
-    pose : ndarray (4, 4) or None
-        ``station_from_phantom`` when given directly.
-    planes : ndarray (P, 4) or None
-        Planes ``(n, d)`` with ``|n| = 1`` in the phantom's marker frame (plane phantoms).
-    wires : list of Wire or None
-        Wires in the phantom's marker frame (wire phantoms).
-    """
-
-    name: str
-    marker: str | None
-    pose_image: Path | None
-    pose: np.ndarray | None
-    planes: np.ndarray | None
-    wires: list[Wire] | None
-
-
-@dataclass(frozen=True, eq=False)
-class Frame:
-    """One acquisition: ``ultrasound`` image, ``camera`` image (camera mode), ``pose``
-    (4, 4) ``station_from_marker`` (tracker mode), or ``plus_index`` into a PLUS file (set by
-    the tracking stage when it expands a :class:`PlusSource`)."""
-
-    id: int
-    ultrasound: Path | None
-    camera: Path | None
-    pose: np.ndarray | None
-    plus_index: int | None = None
-
-
-@dataclass(frozen=True)
-class PlusSource:
-    """Frames and poses from a PLUS sequence file: ``transform`` e.g. ``"ProbeToReference"``,
-    ``frames`` ``"all"`` or a list of frame indices."""
-
-    file: Path
-    transform: str
-    frames: Literal["all"] | list[int]
-
-
-@dataclass(frozen=True, eq=False)
-class Sequence:
-    """A calibration sequence on one plane phantom. ``frames`` is empty for a ``plus`` source."""
-
-    name: str
-    phantom: str
-    frames: list[Frame]
-    plus: PlusSource | None = None
-
-
-@dataclass(frozen=True, eq=False)
-class Validation:
-    """Wire-phantom frames for the point reconstruction accuracy."""
-
-    phantom: str
-    frames: list[Frame]
-
-
-@dataclass(frozen=True, eq=False)
-class Dataset:
-    """A validated dataset. Paths are absolute (resolved against :attr:`root`)."""
-
-    root: Path
-    name: str
-    description: str
-    tracking: Literal["camera", "tracker"]
-    camera: CameraSpec | None
-    markers: dict[str, Board]
-    ultrasound: UltrasoundSpec
-    speed_of_sound: SpeedOfSound
-    phantoms: dict[str, Phantom]
-    sequences: dict[str, Sequence]
-    validation: Validation | None
-    raw: dict = field(default_factory=dict, repr=False)
-
-    @property
-    def file(self) -> Path:
-        """The ``dataset.yaml`` this was loaded from."""
-        return self.root / DATASET_FILE
-
-    def sequence_kind(self, name: str) -> Literal["single_plane", "multi_plane"]:
-        """``"single_plane"`` if the sequence's phantom has one plane, else ``"multi_plane"``."""
-        if name not in self.sequences:
-            raise KeyError(f"{self.name}: no sequence {name!r} (have: {', '.join(self.sequences)})")
-        planes = self.phantoms[self.sequences[name].phantom].planes
-        return "single_plane" if planes is not None and len(planes) == 1 else "multi_plane"
-
-
-# --------------------------------------------------------------------------- YAML
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads YAML 1.2 floats such as ``1e-3`` and ``2E5`` as numbers
-    (PyYAML's YAML 1.1 resolver needs a dot: it would read ``1e-3`` as a string)."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(
-        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-        |[-+]?\.(?:inf|Inf|INF)
-        |\.(?:nan|NaN|NAN))$""",
-        re.X,
-    ),
-    list("-+0123456789."),
+from planecal.dataset.model import (
+    DATASET_FILE,
+    GROUND_TRUTH_FILE,
+    Board,
+    CameraSpec,
+    Dataset,
+    Frame,
+    Phantom,
+    PlusSource,
+    Sequence,
+    SpeedOfSound,
+    UltrasoundSpec,
+    Validation,
+    Wire,
 )
+from planecal.dataset.yaml_schema import _got, _validate_schema, load_yaml
+from planecal.errors import DatasetError
+from planecal.geometry import normalize_planes
 
+__all__ = ["load", "load_ground_truth"]
 
-def load_yaml(path: Path) -> Any:
-    """Parse a YAML file; a syntax error or a missing file raises :class:`DatasetError`."""
-    path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"{path}: file not found")
-    try:
-        with open(path, encoding="utf-8") as fh:
-            return yaml.load(fh, Loader=_Loader)
-    except yaml.YAMLError as exc:
-        raise DatasetError(f"{path}: not valid YAML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: cannot read: {exc}") from None
-
-
-# --------------------------------------------------------------------------- schema
-@lru_cache(maxsize=1)
-def schema() -> dict:
-    """The dataset JSON schema (Draft 2020-12) shipped inside the package."""
-    text = resources.files("planecal").joinpath("schemas/dataset.schema.json").read_text(encoding="utf-8")
-    return json.loads(text)
-
-
-def _field_path(parts) -> str:
-    out = ""
-    for p in parts:
-        if isinstance(p, int):
-            out += f"[{p}]"
-        else:
-            out += ("." if out else "") + str(p)
-    return out or "(top level)"
-
-
-def _describe_expected(sub: dict) -> str:
-    """A short phrase for what a (sub)schema expects, e.g. 'a number > 0'."""
-    sub = _resolve(sub)
-    if "const" in sub:
-        return f"{sub['const']!r}"
-    if "enum" in sub:
-        return "one of " + ", ".join(repr(v) for v in sub["enum"])
-    t = sub.get("type")
-    if isinstance(t, list):
-        return " or ".join(_article(x) for x in t)
-    if t == "number" or t == "integer":
-        s = _article(t)
-        if "exclusiveMinimum" in sub:
-            s += f" > {sub['exclusiveMinimum']}"
-        elif "minimum" in sub:
-            s += f" >= {sub['minimum']}"
-        return s
-    if t == "array":
-        n_min, n_max = sub.get("minItems"), sub.get("maxItems")
-        items = _describe_expected(sub.get("items", {})) if "items" in sub else "values"
-        if n_min is not None and n_min == n_max:
-            return f"a list of {n_min} x {items}"
-        if n_min:
-            return f"a list of at least {n_min} x {items}"
-        return f"a list of {items}"
-    if t == "object":
-        return "a mapping"
-    if t == "string":
-        return "a string" + (f" matching {sub['pattern']}" if "pattern" in sub else "")
-    if "oneOf" in sub:
-        return " or ".join(_describe_expected(s) for s in sub["oneOf"])
-    return "a valid value"
-
-
-def _article(t: str) -> str:
-    return {"integer": "an integer", "number": "a number", "string": "a string", "array": "a list",
-            "object": "a mapping", "boolean": "true/false", "null": "null"}.get(t, t)
-
-
-def _resolve(sub: dict) -> dict:
-    while isinstance(sub, dict) and "$ref" in sub:
-        ref = sub["$ref"]
-        assert ref.startswith("#/$defs/")
-        sub = schema()["$defs"][ref[len("#/$defs/"):]]
-    return sub
-
-
-def _got(value) -> str:
-    if isinstance(value, (dict, list)):
-        s = json.dumps(value, default=str)
-        return s if len(s) < 60 else s[:57] + "..."
-    return repr(value)
-
-
-def _schema_message(err) -> str:
-    """Translate one jsonschema error into 'field: expected ..., got ...'."""
-    path = list(err.absolute_path)
-    v = err.validator
-    if v == "additionalProperties":
-        allowed = sorted(err.schema.get("properties", {}))
-        extra = sorted(set(err.instance) - set(allowed)) if isinstance(err.instance, dict) else []
-        names = ", ".join(repr(e) for e in extra)
-        return (f"{_field_path(path)}: unknown field {names}"
-                + (f" (allowed: {', '.join(allowed)})" if allowed else ""))
-    if v == "required":
-        missing = re.findall(r"'([^']+)' is a required property", err.message)
-        return f"{_field_path(path)}: missing required field {', '.join(repr(m) for m in missing) or err.message}"
-    if v == "propertyNames":
-        return (f"{_field_path(path)}: invalid name {err.instance!r}: expected letters, digits, '_', '.', '-'"
-                " (not starting with '.' or '-')")
-    if v in ("minItems", "maxItems"):
-        n = len(err.instance) if isinstance(err.instance, list) else "?"
-        return f"{_field_path(path)}: expected {_describe_expected(err.schema)}, got {n} item(s): {_got(err.instance)}"
-    if v in ("minProperties",):
-        return f"{_field_path(path)}: expected at least {err.validator_value} entry, got none"
-    if v == "const":
-        return f"{_field_path(path)}: expected {err.validator_value!r}, got {_got(err.instance)}"
-    return f"{_field_path(path)}: expected {_describe_expected(err.schema)}, got {_got(err.instance)}"
-
-
-def _validate_schema(raw: Any, file: Path) -> None:
-    import jsonschema
-
-    validator = jsonschema.Draft202012Validator(schema())
-    errors = sorted(validator.iter_errors(raw), key=lambda e: (list(map(str, e.absolute_path)), e.validator))
-    if not errors:
-        return
-    # For a failed oneOf, report the branch that came closest instead of "is not valid under".
-    msgs = []
-    for e in errors:
-        if e.validator == "oneOf" and e.context:
-            best = jsonschema.exceptions.best_match(e.context)
-            msgs.append(_schema_message(best) if best.validator != "const" else _schema_message(e))
-        else:
-            msgs.append(_schema_message(e))
-    msgs = list(dict.fromkeys(msgs))
-    more = f"\n  ... and {len(msgs) - 8} more" if len(msgs) > 8 else ""
-    raise DatasetError(f"{file}: invalid dataset:\n  " + "\n  ".join(msgs[:8]) + more)
+_RIGID_TOL = 1e-4  # orthonormality tolerance for given poses (trackers export ~1e-6 noise)
 
 
 # --------------------------------------------------------------------------- loading
@@ -661,7 +318,7 @@ def load_ground_truth(path) -> dict:
     DatasetError
         If the file is missing (e.g. a real, non-simulated dataset) or malformed.
     """
-    from .calibration import Calibration
+    from planecal.calibration import Calibration
 
     p = Path(path)
     if p.is_dir():

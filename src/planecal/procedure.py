@@ -10,11 +10,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .calibration import Calibration
-from .errors import InsufficientMeasurementsError
-from .measurements import SequenceMeasurements
-from .refine import refine
-from .robust import ransac
+from planecal.calibration import Calibration
+from planecal.errors import InsufficientMeasurementsError
+from planecal.measurements import SequenceMeasurements
+from planecal.refine import refine
+from planecal.robust import ransac
 
 PARAM_NAMES = ("rx", "ry", "rz", "tx", "ty", "tz", "ax", "ay")
 

@@ -1,9 +1,9 @@
 """Figures of docs/simulation.md: simulated vs real ultrasound, a camera frame, artefacts.
 
-Usage: ``python scripts/make_simulation_figures.py [--seed 0] [--out docs/img]``
+Usage: ``python tools/make_simulation_figures.py [--seed 0] [--out docs/img]``
 
 Writes ``sim_us_vs_real.png``, ``sim_camera.png`` and ``sim_artefacts.png``. The real frame
-comes from ``../shared/data/plus/SingleWallCalibrationTest.mha`` (a PLUS sequence metafile:
+comes from ``data/plus-single-wall/SingleWallCalibrationTest.mha`` (a PLUS sequence metafile:
 text header up to ``ElementDataFile = LOCAL``, then a zlib-compressed uint8 block), read here
 with a few lines so the figure does not depend on planecal.io.plus.
 """
@@ -27,7 +27,7 @@ from planecal.simulate.camera_render import CameraRenderer  # noqa: E402
 from planecal.simulate.ultrasound import UltrasoundSimulator  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-REAL = ROOT.parent / "shared" / "data" / "plus" / "SingleWallCalibrationTest.mha"
+REAL = ROOT / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha"
 
 
 def read_mha_frames(path: Path) -> np.ndarray:

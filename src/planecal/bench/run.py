@@ -1,6 +1,6 @@
 """Solver and estimator benchmark, PoseLib style: ``python -m planecal.bench``.
 
-For each solver, on random noise-free instances (:func:`planecal.problems.random_instance`):
+For each solver, on random noise-free instances (:func:`planecal.bench.problems.random_instance`):
 solutions per instance, % of instances with at least one solution ("valid"), % in which
 the ground truth is among the solutions (relative matrix error < 1e-6), the median and
 99th percentile of log10 of the best solution's relative error, and the time per solve (per
@@ -20,7 +20,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from .problems import random_instance, realistic_instance  # noqa: E402
+from planecal.bench.problems import random_instance, realistic_instance  # noqa: E402
 
 
 def _rel_error(sol_matrix: np.ndarray, truth_matrix: np.ndarray) -> float:
@@ -46,7 +46,7 @@ def _summarise(name, n_sols, best_err, seconds, unit):
 
 
 def bench_minimal(n: int, seed: int):
-    from .solvers import solve_minimal
+    from planecal.solvers import solve_minimal
 
     rng = np.random.default_rng(seed)
     insts = [random_instance(rng) for _ in range(n)]
@@ -61,7 +61,7 @@ def bench_minimal(n: int, seed: int):
 
 
 def bench_batch(n: int, seed: int):
-    from .solvers import solve_minimal_batch
+    from planecal.solvers import solve_minimal_batch
 
     rng = np.random.default_rng(seed)
     insts = [random_instance(rng) for _ in range(n)]
@@ -86,7 +86,7 @@ def bench_batch(n: int, seed: int):
 
 
 def bench_known_scale(n: int, seed: int):
-    from .solvers import solve_known_scale
+    from planecal.solvers import solve_known_scale
 
     rng = np.random.default_rng(seed)
     insts = [random_instance(rng, n=3) for _ in range(n)]
@@ -100,9 +100,9 @@ def bench_known_scale(n: int, seed: int):
 
 def bench_robust(runs: int, seed: int):
     """Median time of ransac + refine on 60 candidates (24 wrong) from 40 frames."""
-    from .geometry import rotation_angle_deg
-    from .refine import refine
-    from .robust import ransac
+    from planecal.geometry import rotation_angle_deg
+    from planecal.refine import refine
+    from planecal.robust import ransac
 
     rng = np.random.default_rng(seed)
     times, rot, trans, right = [], [], [], []

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .errors import PlanecalError
+from planecal.errors import PlanecalError
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -39,11 +39,11 @@ def main(argv: list[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
     try:
         if args.command == "simulate":
-            from .simulate import main_simulate
+            from planecal.simulate import main_simulate
 
             return int(main_simulate(seed=args.seed, out=args.out, config=args.config, force=args.force) or 0)
         if args.command == "calibrate":
-            from .calibrate_dataset import main_calibrate
+            from planecal.cli.calibrate import main_calibrate
 
             return int(main_calibrate(args) or 0)
     except PlanecalError as exc:

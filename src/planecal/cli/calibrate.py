@@ -14,15 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .calibrate import calibrate_sequence, primary_sequence
-from .dataset import load
-from .errors import DatasetError
-from .geometry import matrix_to_rotvec
-from .io.atomic import write_json, write_text
-from .io.plus_xml import plus_transform_xml
-from .measurements import build_measurements
-from .stages import segment_dataset
+from planecal import __version__
+from planecal.procedure import calibrate_sequence, primary_sequence
+from planecal.dataset import load
+from planecal.errors import DatasetError
+from planecal.geometry import matrix_to_rotvec
+from planecal.io.atomic import write_json, write_text
+from planecal.io.plus_xml import plus_transform_xml
+from planecal.measurements import build_measurements
+from planecal.segmentation.driver import segment_dataset
 
 log = logging.getLogger("planecal")
 
@@ -33,8 +33,8 @@ def format_calibration(out, name: str) -> str:
     rv = np.degrees(matrix_to_rotvec(cal.rotation))
     lines = [
         f"calibration of {name} (marker_from_image, X_marker = R (ax u, ay v, 0) + t)",
-        f"  rotation vector (deg): " + ", ".join(f"{v:9.4f} ± {np.degrees(s):.4f}" for v, s in zip(rv, std[:3])),
-        f"  translation (mm):      " + ", ".join(f"{v:9.4f} ± {s:.4f}" for v, s in zip(cal.translation, std[3:6])),
+        "  rotation vector (deg): " + ", ".join(f"{v:9.4f} ± {np.degrees(s):.4f}" for v, s in zip(rv, std[:3])),
+        "  translation (mm):      " + ", ".join(f"{v:9.4f} ± {s:.4f}" for v, s in zip(cal.translation, std[3:6])),
         f"  scale (mm/px):         ax {cal.scale[0]:.6f} ± {std[6]:.6f}, ay {cal.scale[1]:.6f} ± {std[7]:.6f}",
         f"  rms {out.rms_px:.3f} px over the inliers; inlier frames {len(out.inlier_frames)}/{len(out.frames_used)}; "
         f"{out.n_measurements} candidate measurements; {out.iterations} RANSAC samples",
@@ -45,8 +45,8 @@ def format_calibration(out, name: str) -> str:
 
 
 def main_calibrate(args) -> int:
-    from .jobs import setup_logging
-    from .tracking import track_dataset
+    from planecal.jobs import setup_logging
+    from planecal.tracking import track_dataset
 
     setup_logging(None)
     logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .calibration import Calibration
-from .geometry import invert_rigid, make_transform, rotvec_to_matrix, transform_planes
+from planecal.calibration import Calibration
+from planecal.geometry import clip_line_to_image, invert_rigid, make_transform, rotvec_to_matrix, transform_planes
 
 IMAGE_SIZE = (640, 480)
 
@@ -93,30 +93,6 @@ def random_instance(rng: np.random.Generator, n: int = 4, noise_px: float = 0.0,
     if noise_px > 0:
         segs = segs + rng.normal(scale=noise_px, size=segs.shape)
     return Instance(planes, segs, cal, np.arange(n), np.ones(n, bool))
-
-
-def clip_line_to_image(line: np.ndarray, size=IMAGE_SIZE, margin: float = 0.0) -> np.ndarray | None:
-    """The part (2, 2) of an image line inside ``[margin, w-1-margin] x [margin, h-1-margin]``, or None."""
-    a, b, c = line
-    w, h = size
-    lo, hu, hv = margin, w - 1 - margin, h - 1 - margin
-    pts = []
-    if abs(b) > 1e-12:
-        for u in (lo, hu):
-            v = -(a * u + c) / b
-            if lo <= v <= hv:
-                pts.append((u, v))
-    if abs(a) > 1e-12:
-        for v in (lo, hv):
-            u = -(b * v + c) / a
-            if lo <= u <= hu:
-                pts.append((u, v))
-    if len(pts) < 2:
-        return None
-    pts = np.array(pts)
-    dmat = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
-    i, j = np.unravel_index(np.argmax(dmat), dmat.shape)
-    return np.array([pts[i], pts[j]])
 
 
 def realistic_calibration() -> Calibration:

@@ -1,0 +1,5 @@
+import sys
+
+from planecal.bench.run import main
+
+sys.exit(main())

@@ -1,0 +1,167 @@
+"""Reading ``dataset.yaml`` and validating it against the JSON schema, with messages that
+name the field and what was expected."""
+
+from __future__ import annotations
+
+import json
+import re
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from planecal.errors import DatasetError
+
+
+# --------------------------------------------------------------------------- YAML
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads YAML 1.2 floats such as ``1e-3`` and ``2E5`` as numbers
+    (PyYAML's YAML 1.1 resolver needs a dot: it would read ``1e-3`` as a string)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
+def load_yaml(path: Path) -> Any:
+    """Parse a YAML file; a syntax error or a missing file raises :class:`DatasetError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: file not found")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return yaml.load(fh, Loader=_Loader)
+    except yaml.YAMLError as exc:
+        raise DatasetError(f"{path}: not valid YAML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{path}: cannot read: {exc}") from None
+
+
+# --------------------------------------------------------------------------- schema
+@lru_cache(maxsize=1)
+def schema() -> dict:
+    """The dataset JSON schema (Draft 2020-12) shipped inside the package."""
+    text = resources.files("planecal").joinpath("schemas/dataset.schema.json").read_text(encoding="utf-8")
+    return json.loads(text)
+
+
+def _field_path(parts) -> str:
+    out = ""
+    for p in parts:
+        if isinstance(p, int):
+            out += f"[{p}]"
+        else:
+            out += ("." if out else "") + str(p)
+    return out or "(top level)"
+
+
+def _describe_expected(sub: dict) -> str:
+    """A short phrase for what a (sub)schema expects, e.g. 'a number > 0'."""
+    sub = _resolve(sub)
+    if "const" in sub:
+        return f"{sub['const']!r}"
+    if "enum" in sub:
+        return "one of " + ", ".join(repr(v) for v in sub["enum"])
+    t = sub.get("type")
+    if isinstance(t, list):
+        return " or ".join(_article(x) for x in t)
+    if t == "number" or t == "integer":
+        s = _article(t)
+        if "exclusiveMinimum" in sub:
+            s += f" > {sub['exclusiveMinimum']}"
+        elif "minimum" in sub:
+            s += f" >= {sub['minimum']}"
+        return s
+    if t == "array":
+        n_min, n_max = sub.get("minItems"), sub.get("maxItems")
+        items = _describe_expected(sub.get("items", {})) if "items" in sub else "values"
+        if n_min is not None and n_min == n_max:
+            return f"a list of {n_min} x {items}"
+        if n_min:
+            return f"a list of at least {n_min} x {items}"
+        return f"a list of {items}"
+    if t == "object":
+        return "a mapping"
+    if t == "string":
+        return "a string" + (f" matching {sub['pattern']}" if "pattern" in sub else "")
+    if "oneOf" in sub:
+        return " or ".join(_describe_expected(s) for s in sub["oneOf"])
+    return "a valid value"
+
+
+def _article(t: str) -> str:
+    return {"integer": "an integer", "number": "a number", "string": "a string", "array": "a list",
+            "object": "a mapping", "boolean": "true/false", "null": "null"}.get(t, t)
+
+
+def _resolve(sub: dict) -> dict:
+    while isinstance(sub, dict) and "$ref" in sub:
+        ref = sub["$ref"]
+        assert ref.startswith("#/$defs/")
+        sub = schema()["$defs"][ref[len("#/$defs/"):]]
+    return sub
+
+
+def _got(value) -> str:
+    if isinstance(value, (dict, list)):
+        s = json.dumps(value, default=str)
+        return s if len(s) < 60 else s[:57] + "..."
+    return repr(value)
+
+
+def _schema_message(err) -> str:
+    """Translate one jsonschema error into 'field: expected ..., got ...'."""
+    path = list(err.absolute_path)
+    v = err.validator
+    if v == "additionalProperties":
+        allowed = sorted(err.schema.get("properties", {}))
+        extra = sorted(set(err.instance) - set(allowed)) if isinstance(err.instance, dict) else []
+        names = ", ".join(repr(e) for e in extra)
+        return (f"{_field_path(path)}: unknown field {names}"
+                + (f" (allowed: {', '.join(allowed)})" if allowed else ""))
+    if v == "required":
+        missing = re.findall(r"'([^']+)' is a required property", err.message)
+        return f"{_field_path(path)}: missing required field {', '.join(repr(m) for m in missing) or err.message}"
+    if v == "propertyNames":
+        return (f"{_field_path(path)}: invalid name {err.instance!r}: expected letters, digits, '_', '.', '-'"
+                " (not starting with '.' or '-')")
+    if v in ("minItems", "maxItems"):
+        n = len(err.instance) if isinstance(err.instance, list) else "?"
+        return f"{_field_path(path)}: expected {_describe_expected(err.schema)}, got {n} item(s): {_got(err.instance)}"
+    if v in ("minProperties",):
+        return f"{_field_path(path)}: expected at least {err.validator_value} entry, got none"
+    if v == "const":
+        return f"{_field_path(path)}: expected {err.validator_value!r}, got {_got(err.instance)}"
+    return f"{_field_path(path)}: expected {_describe_expected(err.schema)}, got {_got(err.instance)}"
+
+
+def _validate_schema(raw: Any, file: Path) -> None:
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(schema())
+    errors = sorted(validator.iter_errors(raw), key=lambda e: (list(map(str, e.absolute_path)), e.validator))
+    if not errors:
+        return
+    # For a failed oneOf, report the branch that came closest instead of "is not valid under".
+    msgs = []
+    for e in errors:
+        if e.validator == "oneOf" and e.context:
+            best = jsonschema.exceptions.best_match(e.context)
+            msgs.append(_schema_message(best) if best.validator != "const" else _schema_message(e))
+        else:
+            msgs.append(_schema_message(e))
+    msgs = list(dict.fromkeys(msgs))
+    more = f"\n  ... and {len(msgs) - 8} more" if len(msgs) > 8 else ""
+    raise DatasetError(f"{file}: invalid dataset:\n  " + "\n  ".join(msgs[:8]) + more)
