@@ -3,28 +3,28 @@ all-frame calibration and, for simulated datasets, vs ground truth."""
 import json
 from pathlib import Path
 
-from planecal.procedure import CalibrationOutcome
 from planecal.calibration import Calibration
 from planecal.dataset import load, load_ground_truth
 from planecal.errors import DatasetError
 from planecal.jobs import job
+from planecal.procedure import CalibrationOutcome
 from planecal.study.evaluate import POINT_COLUMNS, evaluate_trials, sound_speed_correction, validation_points
-from planecal.tracking import TrackingResult
 from planecal.study.trials import TRIAL_COLUMNS, read_rows, write_rows
+from planecal.tracking import TrackingResult
 
-with job(snakemake, "evaluate") as log:  # noqa: F821
-    ds = load(Path(snakemake.input.dataset).parent)  # noqa: F821
-    tracking = TrackingResult.load(snakemake.input.tracking)  # noqa: F821
-    wires = json.loads(Path(snakemake.input.wires).read_text())  # noqa: F821
-    cal_all = json.loads(Path(snakemake.input.calibration).read_text())  # noqa: F821
+with job(snakemake, "evaluate") as log:
+    ds = load(Path(snakemake.input.dataset).parent)
+    tracking = TrackingResult.load(snakemake.input.tracking)
+    wires = json.loads(Path(snakemake.input.wires).read_text())
+    cal_all = json.loads(Path(snakemake.input.calibration).read_text())
     gt = load_ground_truth(ds.root) if (ds.root / "ground_truth.yaml").exists() else None
     truth = Calibration.from_dict(gt["calibration"]) if gt else None
     own = {k: CalibrationOutcome.from_dict(v).calibration for k, v in cal_all["sequences"].items()}
     refs = {"own": own, "common": own[cal_all["primary"]]}
     pts = validation_points(ds, tracking, wires, gt)
     log.info("%d validation points from %d frames", len(pts), len(set(pts.frame.tolist())))
-    rows = [r for f in snakemake.input.trials for r in read_rows(f)]  # noqa: F821
-    ev = snakemake.params.evaluation  # noqa: F821
+    rows = [r for f in snakemake.input.trials for r in read_rows(f)]
+    ev = snakemake.params.evaluation
     bands = [tuple(b) for b in ev.get("depth_bands_mm", [[0, 40], [40, 80], [80, 120]])]
     axes = ev.get("speed_of_sound_axes", "both")
     method = ev.get("speed_of_sound_correction", "scanline")
@@ -44,5 +44,5 @@ with job(snakemake, "evaluate") as log:  # noqa: F821
              "d_tz_mm", "ref_rotation_deg", "ref_translation_mm", "ref_mapping_mm"]
     if truth is not None:
         extra += ["gt_rotation_deg", "gt_translation_mm", "gt_scale_x_pct", "gt_scale_y_pct", "gt_mapping_mm"]
-    write_rows(snakemake.output.trials, trial_rows, list(TRIAL_COLUMNS) + extra)  # noqa: F821
-    write_rows(snakemake.output.points, point_rows, POINT_COLUMNS)  # noqa: F821
+    write_rows(snakemake.output.trials, trial_rows, list(TRIAL_COLUMNS) + extra)
+    write_rows(snakemake.output.points, point_rows, POINT_COLUMNS)

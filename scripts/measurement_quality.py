@@ -4,13 +4,13 @@ import json
 from pathlib import Path
 
 from planecal.dataset import load, load_ground_truth
+from planecal.evaluation.quality import measurement_quality, quality_markdown
 from planecal.io.atomic import write_text
 from planecal.jobs import job
-from planecal.evaluation.quality import measurement_quality, quality_markdown
 from planecal.tracking import TrackingResult
 
-with job(snakemake, "measurement_quality"):  # noqa: F821
-    inp = snakemake.input  # noqa: F821
+with job(snakemake, "measurement_quality"):
+    inp = snakemake.input
     ds = load(Path(inp.dataset).parent)
     gt = load_ground_truth(ds.root) if (ds.root / "ground_truth.yaml").exists() else None
     q = measurement_quality(
@@ -20,4 +20,4 @@ with job(snakemake, "measurement_quality"):  # noqa: F821
         json.loads(Path(inp.calibration).read_text()),
         gt,
     )
-    write_text(snakemake.output[0], quality_markdown(q, ds.name))  # noqa: F821
+    write_text(snakemake.output[0], quality_markdown(q, ds.name))

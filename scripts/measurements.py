@@ -7,12 +7,12 @@ from planecal.jobs import job
 from planecal.measurements import build_measurements, save_measurements
 from planecal.tracking import TrackingResult
 
-with job(snakemake, "measurements") as log:  # noqa: F821
-    ds = load(Path(snakemake.input.dataset).parent)  # noqa: F821
-    tracking = TrackingResult.load(snakemake.input.tracking)  # noqa: F821
-    segments = json.loads(Path(snakemake.input.segments).read_text())["sequences"]  # noqa: F821
+with job(snakemake, "measurements") as log:
+    ds = load(Path(snakemake.input.dataset).parent)
+    tracking = TrackingResult.load(snakemake.input.tracking)
+    segments = json.loads(Path(snakemake.input.segments).read_text())["sequences"]
     meas = build_measurements(tracking, segments, {k: ds.sequence_kind(k) for k in ds.sequences})
     for m in meas.values():
         n_c = sum(len(f.segments) for f in m.frames)
         log.info("%s (%s): %d frames, %d candidates, %d dropped", m.name, m.kind, len(m.frames), n_c, len(m.dropped))
-    save_measurements(snakemake.output[0], meas)  # noqa: F821
+    save_measurements(snakemake.output[0], meas)

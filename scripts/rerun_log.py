@@ -7,12 +7,12 @@ from planecal.dataset import load
 from planecal.jobs import job
 from planecal.tracking import TrackingResult
 
-with job(snakemake, f"rerun {snakemake.wildcards.stage}"):  # noqa: F821
-    inp, stage = snakemake.input, snakemake.wildcards.stage  # noqa: F821
+with job(snakemake, f"rerun {snakemake.wildcards.stage}"):
+    inp, stage = snakemake.input, snakemake.wildcards.stage
     ds = load(Path(inp.dataset).parent)
     tracking = TrackingResult.load(inp.tracking)
-    max_frames = int(snakemake.params.max_frames)  # noqa: F821
-    rec = rd.recording(ds.name, snakemake.output[0])  # noqa: F821
+    max_frames = int(snakemake.params.max_frames)
+    rec = rd.recording(ds.name, snakemake.output[0])
     if stage == "tracking":
         rec.send_blueprint(rd.blueprint(list(ds.sequences)))
         rd.log_tracking(rec, ds, tracking, max_frames)
@@ -27,7 +27,7 @@ with job(snakemake, f"rerun {snakemake.wildcards.stage}"):  # noqa: F821
             from planecal.study.evaluate import sound_speed_correction
             from planecal.study.trials import read_rows
 
-            ev = snakemake.params.evaluation  # noqa: F821
+            ev = snakemake.params.evaluation
             corr = sound_speed_correction(ds, ev.get("speed_of_sound_correction", "scanline"), ev.get("speed_of_sound_axes", "both"))
             rd.log_evaluation(rec, ds, tracking, json.loads(Path(inp.wires).read_text()), cal, read_rows(inp.trials), corr)
     rec.flush()

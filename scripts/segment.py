@@ -6,6 +6,6 @@ from planecal.io.atomic import write_json
 from planecal.jobs import job
 from planecal.segmentation.driver import segment_dataset
 
-with job(snakemake, "segment"):  # noqa: F821
-    ds = load(Path(snakemake.input.dataset).parent)  # noqa: F821
-    write_json(snakemake.output[0], segment_dataset(ds, dict(snakemake.params.segmentation)))  # noqa: F821
+with job(snakemake, "segment"):
+    ds = load(Path(snakemake.input.dataset).parent)
+    write_json(snakemake.output[0], segment_dataset(ds, dict(snakemake.params.segmentation)))

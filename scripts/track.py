@@ -6,9 +6,9 @@ from planecal.io.atomic import write_json
 from planecal.jobs import job
 from planecal.tracking import track_dataset
 
-with job(snakemake, "track") as log:  # noqa: F821
-    ds = load(Path(snakemake.input.dataset).parent)  # noqa: F821
-    result = track_dataset(ds, max_rms_px=float(snakemake.params.max_rms_px), progress=log.info)  # noqa: F821
+with job(snakemake, "track") as log:
+    ds = load(Path(snakemake.input.dataset).parent)
+    result = track_dataset(ds, max_rms_px=float(snakemake.params.max_rms_px), progress=log.info)
     for seq, fid, why in result.dropped:
         log.warning("dropped %s frame %s: %s", seq, fid, why)
-    write_json(snakemake.output[0], result.to_dict())  # noqa: F821
+    write_json(snakemake.output[0], result.to_dict())

@@ -1,21 +1,21 @@
 """Rule trials: for one N, the configured number of trials on every sequence."""
-from planecal.procedure import options_from_config
 from planecal.jobs import Progress, job
 from planecal.measurements import load_measurements
+from planecal.procedure import options_from_config
 from planecal.study.trials import run_trials, write_rows
 
-with job(snakemake, "trials") as log:  # noqa: F821
-    n = int(snakemake.wildcards.n)  # noqa: F821
-    p_t = snakemake.params.trials  # noqa: F821
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine)  # noqa: F821
+with job(snakemake, "trials") as log:
+    n = int(snakemake.wildcards.n)
+    p_t = snakemake.params.trials
+    options = options_from_config(snakemake.params.ransac, snakemake.params.refine)
     options["ransac_seed"] = options.pop("seed", 0)
-    meas = load_measurements(snakemake.input.measurements)  # noqa: F821
+    meas = load_measurements(snakemake.input.measurements)
     rows = []
     for name, m in meas.items():
         prog = Progress(int(p_t["count"]), f"trials {name} N={n}")
         rows += run_trials(
             m,
-            snakemake.wildcards.dataset,  # noqa: F821
+            snakemake.wildcards.dataset,
             n,
             int(p_t["count"]),
             int(p_t["seed"]),
@@ -29,4 +29,4 @@ with job(snakemake, "trials") as log:  # noqa: F821
     for r in failed:
         log.warning("trial %s N=%s #%s failed: %s", r["sequence"], n, r["trial"], r["reason"])
     log.info("%d trials, %d failed", len(rows), len(failed))
-    write_rows(snakemake.output[0], rows)  # noqa: F821
+    write_rows(snakemake.output[0], rows)

@@ -6,6 +6,6 @@ from planecal.io.atomic import write_json
 from planecal.jobs import job
 from planecal.wires.driver import detect_wires_dataset
 
-with job(snakemake, "wires"):  # noqa: F821
-    ds = load(Path(snakemake.input.dataset).parent)  # noqa: F821
-    write_json(snakemake.output[0], detect_wires_dataset(ds))  # noqa: F821
+with job(snakemake, "wires"):
+    ds = load(Path(snakemake.input.dataset).parent)
+    write_json(snakemake.output[0], detect_wires_dataset(ds))

@@ -18,9 +18,9 @@ def test_calibrate_command_writes_calibration(tiny_session, tmp_path, capsys):
     for key in ("rotation", "translation", "scale", "matrix", "covariance", "rms_px", "inlier_frames", "threshold_px", "version"):
         assert key in d
     # the command is the library's procedure: the same result through the API
-    from planecal.procedure import calibrate_sequence
     from planecal.dataset import load
     from planecal.measurements import build_measurements
+    from planecal.procedure import calibrate_sequence
     from planecal.segmentation.driver import segment_dataset
     from planecal.tracking import track_dataset
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from planecal import Calibration, DegenerateConfigurationError, InsufficientMeasurementsError
-from planecal.geometry import rotvec_to_matrix
 from planecal.bench.problems import realistic_instance
+from planecal.geometry import rotvec_to_matrix
 from planecal.refine import refine, residuals_and_jacobian
 
 

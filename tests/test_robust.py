@@ -8,8 +8,8 @@ import pytest
 
 import planecal.robust as robust
 from planecal import CalibrationFailedError, InsufficientMeasurementsError
-from planecal.geometry import rotation_angle_deg
 from planecal.bench.problems import realistic_instance
+from planecal.geometry import rotation_angle_deg
 from planecal.refine import refine
 from planecal.robust import ransac, required_iterations
 
@@ -123,7 +123,6 @@ def test_stopping_rule_iteration_count(monkeypatch):
     segs[~is_in] = rng.uniform(0, 480, size=((~is_in).sum(), 2, 2))
     real = robust.solve_minimal_batch
     calls = {"n": 0, "first": None}
-    truth_sol = real(inst.planes[None, :4], inst.segments[None, :4])
 
     def mock(P, S, **kwargs):
         out = real(P, S, **kwargs)
@@ -134,8 +133,6 @@ def test_stopping_rule_iteration_count(monkeypatch):
             if is_in[idx].all():
                 if calls["first"] is None:
                     calls["first"] = calls["n"]
-                ok = truth_sol.valid[0]
-                j = int(np.argmin([np.abs(truth_sol.scale[0, i] - inst.truth.scale).max() if ok[i] else np.inf for i in range(2)]))
                 rot[k, 0], tr[k, 0], sc[k, 0], val[k] = inst.truth.rotation, inst.truth.translation, inst.truth.scale, [True, False]
             else:
                 val[k] = False  # garbage never wins
@@ -152,9 +149,8 @@ def test_stopping_rule_iteration_count(monkeypatch):
 def test_degenerate_motion_raises_a_named_error():
     """Pure translation of the probe over the floor: every image line parallel (Fig. 6a)."""
     from planecal import DegenerateConfigurationError
-    from planecal.geometry import invert_rigid, make_transform, transform_planes
     from planecal.bench.problems import realistic_calibration
-    from planecal.geometry import clip_line_to_image
+    from planecal.geometry import clip_line_to_image, invert_rigid, make_transform, transform_planes
 
     cal = realistic_calibration()
     floor = np.array([0.0, 0.0, 1.0, 0.0])

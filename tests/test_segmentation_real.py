@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from planecal.io.plus import read_sequence
 from planecal.segmentation import detect_segments

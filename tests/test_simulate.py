@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
+from conftest import TINY_CONFIG, TINY_SEED
 
 from planecal import dataset as pds
 from planecal.cli import main as cli_main
@@ -16,8 +17,6 @@ from planecal.errors import DatasetError
 from planecal.geometry import invert_rigid, rotation_angle_deg, transform_planes
 from planecal.simulate import Session, simulate_session
 from planecal.simulate.config import load_config
-
-from conftest import TINY_CONFIG, TINY_SEED
 
 MICRO = {"session": {"n_intrinsics_images": 3, "n_single_plane": 2, "n_multi_plane": 1, "n_validation": 1, "workers": 1}}
 
@@ -292,7 +291,6 @@ def test_motion_modes_and_their_degeneracies(mode):
     P = _marker_planes(S, "single_plane")
     n = P[:, :3]
     sv_n = np.linalg.svd(n, compute_uv=False)
-    sv_p = np.linalg.svd(P, compute_uv=False)
     if mode == "translation":
         # one orientation: the same plane normal in the marker frame, all lines parallel
         assert np.abs(n - n[0]).max() < 1e-9

@@ -143,7 +143,9 @@ def test_brightest_line_is_wrong_in_a_quarter_to_a_third_of_frames(seed):
             continue
         crossing += 1
         E = np.asarray(echoes[0])
-        on = lambda l: np.median(np.abs(E @ l[:2] + l[2])) < 6.0
+        def on(l, E=E):
+            return np.median(np.abs(E @ l[:2] + l[2])) < 6.0
+
         top = _hough_lines(img, mask, thr=160, k=1)
         wrong += not (top and on(top[0]))
         found += any(on(l) for l in _hough_lines(img, mask, thr=128, k=5))

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from planecal import Calibration
-from planecal.geometry import skew
 from planecal.bench.problems import random_calibration, random_instance, random_segment, realistic_instance
+from planecal.geometry import skew
 from planecal.solvers import solve_known_scale, solve_minimal, solve_minimal_batch
 from planecal.solvers.p3p import p3p_signed
 
@@ -236,7 +236,7 @@ def test_known_scale_degenerate():
     cal = random_calibration(rng)
     # parallel image lines
     segs = np.array([[[50.0, v], [600.0, v]] for v in (60.0, 200.0, 400.0)])
-    planes = np.array([np.append(n := np.cross(x[1] - x[0], rng.normal(size=3)) / np.linalg.norm(np.cross(x[1] - x[0], rng.normal(size=3))), 0) for x in cal.image_to_marker(segs)])
+    planes = np.array([np.append(np.cross(x[1] - x[0], rng.normal(size=3)) / np.linalg.norm(np.cross(x[1] - x[0], rng.normal(size=3))), 0) for x in cal.image_to_marker(segs)])
     assert solve_known_scale(planes, segs, cal.scale) == []
     # coplanar normals (no common point of the three planes)
     p, s, c = degenerate_instance("parallel_intersections", rng)

@@ -216,7 +216,7 @@ T_WIRES = make_transform(Rotation.from_euler("xyz", [10, 20, 30], degrees=True).
 T_PROBE = [board_pose(PROBE, 300.0 + 20 * k, 15.0 - 10 * k, 20.0 * k - 15, 40.0 * k, (10.0 * k - 15, 5.0)) for k in range(4)]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _probe_image(k):
     return render_board(PROBE, T_PROBE[k], rng=np.random.default_rng(10 + k))
 

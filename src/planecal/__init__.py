@@ -1,6 +1,6 @@
 """planecal: single-plane spatial calibration of freehand 3D ultrasound.
 
-The public API is fixed by DESIGN.md section 4::
+The public API (docs/conventions.md)::
 
     from planecal import Calibration
     from planecal.solvers import solve_minimal, solve_known_scale, solve_minimal_batch

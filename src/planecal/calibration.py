@@ -6,7 +6,7 @@ ultrasound image maps to the tracking-sensor (marker) frame as
     X_marker = R @ (ax*u, ay*v, 0) + t  =  H @ (u, v) + t,   H = [ax*r1, ay*r2],
 
 with ``R`` a rotation (probe frame -> marker frame), ``t`` in mm and the pixel scales
-``ax, ay > 0`` in mm per pixel (DESIGN.md section 3).
+``ax, ay > 0`` in mm per pixel (docs/conventions.md).
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 
 _ORTHO_TOL = 1e-6
 
@@ -73,7 +72,7 @@ class Calibration:
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def from_h(cls, h1, h2, t) -> "Calibration":
+    def from_h(cls, h1, h2, t) -> Calibration:
         """From the columns ``h1 = ax*r1``, ``h2 = ay*r2`` of ``H`` and ``t``.
 
         ``h1`` and ``h2`` must be orthogonal to within the rotation tolerance.
@@ -86,7 +85,7 @@ class Calibration:
         return cls(R, t, (ax, ay))
 
     @classmethod
-    def from_matrix(cls, matrix) -> "Calibration":
+    def from_matrix(cls, matrix) -> Calibration:
         """From a (4, 4) ``marker_from_image`` matrix (columns ax*r1, ay*r2, r3, t)."""
         M = np.asarray(matrix, dtype=float)
         if M.shape != (4, 4):
@@ -96,7 +95,7 @@ class Calibration:
         return cls(R, M[:3, 3], (ax, ay))
 
     @classmethod
-    def from_params(cls, params) -> "Calibration":
+    def from_params(cls, params) -> Calibration:
         """From the 8-vector ``(rotvec (3), t (3), ax, ay)`` used by the refiner."""
         from planecal.geometry import rotvec_to_matrix
 
@@ -134,7 +133,7 @@ class Calibration:
 
         return np.concatenate([matrix_to_rotvec(self.rotation), self.translation, self.scale])
 
-    def with_scale(self, scale) -> "Calibration":
+    def with_scale(self, scale) -> Calibration:
         """The same rigid part with other pixel scales (e.g. a speed-of-sound correction)."""
         return Calibration(self.rotation, self.translation, scale)
 
@@ -164,7 +163,7 @@ class Calibration:
         """Image lines (..., 3), normalised, where marker-frame planes (..., 4) cut the scan plane.
 
         With ``n' = R^T n`` and ``d' = n.t + d`` the plane in the probe frame, the line is
-        ``(ax n'x, ay n'y, d')`` (DESIGN.md erratum to eq. 16). A plane parallel to the scan
+        ``(ax n'x, ay n'y, d')`` (docs/conventions.md, erratum to eq. 16). A plane parallel to the scan
         plane gives a line with ``a = b = 0`` and is returned as NaN.
         """
         P = np.asarray(planes, dtype=float)
@@ -187,7 +186,7 @@ class Calibration:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Calibration":
+    def from_dict(cls, d: dict) -> Calibration:
         """Inverse of :meth:`to_dict` (reads ``rotation``, ``translation``, ``scale``)."""
         return cls(d["rotation"], d["translation"], d["scale"])
 

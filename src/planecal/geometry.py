@@ -1,6 +1,6 @@
 """Small geometric helpers shared by the solvers, the estimators and the simulator.
 
-Conventions (DESIGN.md section 3): transforms are 4x4 matrices named ``a_from_b``; a plane
+Conventions (docs/conventions.md): transforms are 4x4 matrices named ``a_from_b``; a plane
 is ``(nx, ny, nz, d)`` with ``|n| = 1`` and ``n.X + d = 0``; an image line is ``(a, b, c)``
 with ``a^2 + b^2 = 1`` and ``a*u + b*v + c = 0``.
 """
@@ -95,14 +95,6 @@ def normalize_lines(lines: np.ndarray) -> np.ndarray:
     """Scale image lines (..., 3) so that ``a^2 + b^2 = 1``."""
     l = np.asarray(lines, dtype=float)
     return l / np.linalg.norm(l[..., :2], axis=-1, keepdims=True)
-
-
-def line_through(segments: np.ndarray) -> np.ndarray:
-    """Normalised image lines (..., 3) through the end points of segments (..., 2, 2)."""
-    s = np.asarray(segments, dtype=float)
-    p = np.concatenate([s[..., 0, :], np.ones(s.shape[:-2] + (1,))], axis=-1)
-    q = np.concatenate([s[..., 1, :], np.ones(s.shape[:-2] + (1,))], axis=-1)
-    return normalize_lines(np.cross(p, q))
 
 
 def point_line_distance(lines: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -45,7 +45,7 @@ class FrameMeasurements:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "FrameMeasurements":
+    def from_dict(cls, d: dict) -> FrameMeasurements:
         cands = d["candidates"]
         return cls(
             id=int(d["id"]),
@@ -126,7 +126,7 @@ class SequenceMeasurements:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "SequenceMeasurements":
+    def from_dict(cls, d: dict) -> SequenceMeasurements:
         return cls(
             name=d["name"],
             kind=d["kind"],

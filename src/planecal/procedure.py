@@ -80,7 +80,7 @@ class CalibrationOutcome:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "CalibrationOutcome":
+    def from_dict(cls, d: dict) -> CalibrationOutcome:
         return cls(
             calibration=Calibration.from_dict(d),
             covariance=np.asarray(d["covariance"], float),
@@ -96,7 +96,7 @@ class CalibrationOutcome:
         )
 
 
-def plausibility_warnings(out: "CalibrationOutcome", nominal_spacing_mm=None, *, min_inlier_fraction: float = 0.5,
+def plausibility_warnings(out: CalibrationOutcome, nominal_spacing_mm=None, *, min_inlier_fraction: float = 0.5,
                           max_scale_deviation: float = 0.2) -> tuple:
     """Reasons to distrust a calibration that RANSAC and LM did produce.
 

@@ -1,7 +1,7 @@
 """Levenberg-Marquardt refinement of a calibration (paper section 5.3).
 
 Cost: the sum of squared orthogonal pixel distances of line points to the re-projected
-plane lines. For a marker-frame plane ``(n, d)`` the image line is (DESIGN.md erratum to
+plane lines. For a marker-frame plane ``(n, d)`` the image line is (docs/conventions.md, erratum to
 eq. 16)
 
     l = (A, B, C) = (ax n.r1, ay n.r2, n.t + d),    r(p) = (A u + B v + C) / sqrt(A^2 + B^2).

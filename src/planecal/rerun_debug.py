@@ -245,8 +245,8 @@ def log_evaluation(rec, ds, tracking, wires: dict, calibration_all: dict, trials
     """Reconstructed wire points vs wire crossings (3D), and trial errors over N."""
     import rerun as rr
 
-    from planecal.procedure import CalibrationOutcome
     from planecal.evaluation import pra
+    from planecal.procedure import CalibrationOutcome
     from planecal.study.evaluate import validation_points
 
     pts = validation_points(ds, tracking, wires)

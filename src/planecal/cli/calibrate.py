@@ -14,14 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from planecal import __version__
-from planecal.procedure import calibrate_sequence, primary_sequence
 from planecal.dataset import load
 from planecal.errors import DatasetError
 from planecal.geometry import matrix_to_rotvec
-from planecal.io.atomic import write_json, write_text
-from planecal.io.plus_xml import plus_transform_xml
+from planecal.io.calibration_document import plus_xml_path, write_calibration
 from planecal.measurements import build_measurements
+from planecal.procedure import calibrate_sequence, primary_sequence
 from planecal.segmentation.driver import segment_dataset
 
 log = logging.getLogger("planecal")
@@ -69,9 +67,6 @@ def main_calibrate(args) -> int:
     for w in out.warnings:
         print(f"  WARNING: {w}")
     target = Path(args.out) if args.out else Path(f"{ds.name}_calibration.json")
-    d = out.to_dict()
-    d.update(sequence=name, version=__version__)
-    write_json(target, d)
-    write_text(target.with_name(target.stem + "_plus.xml"), plus_transform_xml(out.calibration, error_px=out.rms_px))
-    print(f"written {target} and {target.with_name(target.stem + '_plus.xml')}", file=sys.stderr)
+    write_calibration(target, out, dataset=ds.name, sequence=name, kind=meas[name].kind)
+    print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
     return 0

@@ -23,6 +23,7 @@ import numpy as np
 from planecal.calibration import Calibration
 from planecal.evaluation.sound_speed import SoundSpeedCorrection
 
+
 @dataclass(frozen=True)
 class PRAResult:
     """Per validation point results (V points).

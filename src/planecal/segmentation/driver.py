@@ -8,8 +8,8 @@ import logging
 
 import numpy as np
 
-from planecal.dataset.model import Dataset
 from planecal.dataset.frames import ultrasound_frames, ultrasound_mask
+from planecal.dataset.model import Dataset
 
 log = logging.getLogger(__name__)
 

@@ -127,7 +127,7 @@ class SegmentationParams:
         "subpixel_smooth", "refine_inlier_px", "min_length", "duplicate_px", "hough_rho_step",
     )
 
-    def scaled(self, shape, factor: float = 1.0) -> "SegmentationParams":
+    def scaled(self, shape, factor: float = 1.0) -> SegmentationParams:
         """A copy with every (px) length multiplied by the scale of an image of ``shape``
         (times ``factor``, e.g. ``1 / q`` for an image reduced q times)."""
         s = image_scale(shape) * factor
@@ -143,7 +143,7 @@ class SegmentationParams:
         return replace(self, **kw)
 
     @classmethod
-    def from_options(cls, **options) -> "SegmentationParams":
+    def from_options(cls, **options) -> SegmentationParams:
         """Build from keyword options, refusing unknown names with a clear message."""
         known = {f.name for f in fields(cls)}
         bad = sorted(set(options) - known)

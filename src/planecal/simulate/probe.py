@@ -54,7 +54,7 @@ class ProbeModel:
     image_size: tuple[int, int]
 
     @classmethod
-    def from_config(cls, cfg: dict) -> "ProbeModel":
+    def from_config(cls, cfg: dict) -> ProbeModel:
         p, s = cfg["probe"], cfg["scanner"]
         R, half = float(p["radius_mm"]), np.radians(float(p["fan_angle_deg"])) / 2
         ps = float(s["display_spacing_mm"])

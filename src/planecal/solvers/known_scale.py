@@ -11,7 +11,7 @@ Distances are preserved, which gives the P3P system (eq. 10, corrected) in the d
 ``alpha``; for each real solution, the points ``P_ij`` and ``P'_ij`` give ``R, t`` by
 absolute orientation (Horn). Any real depth triple yields a valid pose: the transformed
 ``L'_i`` passes through ``P_ij`` and ``P_ik``, both on plane ``i``. The ``d_ij`` are lines,
-not rays, so depths of either sign are admissible: up to 8 solutions (erratum, DESIGN.md).
+not rays, so depths of either sign are admissible: up to 8 solutions (erratum, docs/conventions.md).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ Given three unit directions ``b_k`` from a centre ``M`` and the three pairwise d
 
     s_k^2 + s_l^2 - 2 s_k s_l (b_k . b_l) = D_kl^2,     kl in {12, 13, 23}.
 
-(The seed's eq. (10) with the erratum of DESIGN.md: cross terms ``-2 a_ij a_ik d_ij.d_ik``.)
+(The seed's eq. (10) with the erratum in docs/conventions.md: cross terms ``-2 a_ij a_ik d_ij.d_ik``.)
 Camera P3P keeps ``s_k > 0``; in Algorithm 1 the directions are the intersection lines of
 plane pairs, so every sign is admissible. The system is invariant under ``s -> -s``; with
 ``u = s2/s1`` and ``v = s3/s1`` it reduces to two conics in ``(u, v)``

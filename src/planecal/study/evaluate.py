@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planecal.procedure import PARAM_NAMES
 from planecal.calibration import Calibration
 from planecal.evaluation import (
     DEFAULT_BANDS_MM,
@@ -17,6 +16,7 @@ from planecal.evaluation import (
     point_errors,
     pra,
 )
+from planecal.procedure import PARAM_NAMES
 
 
 @dataclass(frozen=True)
@@ -229,29 +229,6 @@ def evaluate_trials(
     return trial_out, point_out
 
 
-EVAL_COLUMNS = (
-    "pra_mm",
-    "reprojection_px",
-    "pra_0_40_mm",
-    "pra_40_80_mm",
-    "pra_80_120_mm",
-    "pra_true_mm",
-    "d_rx_deg",
-    "d_ry_deg",
-    "d_rz_deg",
-    "d_tx_mm",
-    "d_ty_mm",
-    "d_tz_mm",
-    "ref_rotation_deg",
-    "ref_translation_mm",
-    "ref_mapping_mm",
-    "gt_rotation_deg",
-    "gt_translation_mm",
-    "gt_scale_x_pct",
-    "gt_scale_y_pct",
-    "gt_mapping_mm",
-)
-
 POINT_COLUMNS = (
     "sequence",
     "kind",
@@ -279,8 +256,8 @@ def sound_speed_correction(ds, method: str = "scanline", axes: str = "both") -> 
     DatasetError
         ``scanline`` without a fan mask or validation images to read the geometry from.
     """
-    from planecal.errors import DatasetError
     from planecal.dataset.frames import ultrasound_frames, ultrasound_mask
+    from planecal.errors import DatasetError
     from planecal.scan_geometry import estimate_scan_geometry
 
     if ds.validation is None or ds.speed_of_sound.validation_medium is None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 from planecal.evaluation import mean_std
 
 # Table 1 of the seed paper: PRA (mm), mean +- std, real data (TITAN SONOSITE, 2-4 MHz).

@@ -12,9 +12,9 @@ import zlib
 
 import numpy as np
 
-from planecal.procedure import PARAM_NAMES, calibrate_sequence
 from planecal.errors import PlanecalError
 from planecal.measurements import SequenceMeasurements
+from planecal.procedure import PARAM_NAMES, calibrate_sequence
 
 TRIAL_COLUMNS = (
     "dataset",

@@ -64,7 +64,7 @@ class Intrinsics:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Intrinsics":
+    def from_dict(cls, d: dict) -> Intrinsics:
         """Inverse of :meth:`to_dict`."""
         return cls(
             matrix=np.asarray(d["matrix"], dtype=float),

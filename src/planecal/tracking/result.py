@@ -77,7 +77,7 @@ class FrameTrack:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "FrameTrack":
+    def from_dict(cls, d: dict) -> FrameTrack:
         return cls(
             id=d["id"],
             camera_from_marker=_arr(d["camera_from_marker"], (4, 4)),
@@ -156,7 +156,7 @@ class SequenceTrack:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "SequenceTrack":
+    def from_dict(cls, d: dict) -> SequenceTrack:
         return cls(
             name=d["name"],
             phantom=d["phantom"],
@@ -199,7 +199,7 @@ class PhantomPose:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "PhantomPose":
+    def from_dict(cls, d: dict) -> PhantomPose:
         return cls(d["name"], _arr(d["camera_from_phantom"], (4, 4)), d["source"], d.get("rms_px"), d.get("n_points"))
 
 
@@ -253,7 +253,7 @@ class TrackingResult:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "TrackingResult":
+    def from_dict(cls, d: dict) -> TrackingResult:
         if d.get("format_version") != FORMAT_VERSION:
             raise ValueError(f"TrackingResult: format_version {d.get('format_version')!r}, expected {FORMAT_VERSION}")
         return cls(
@@ -274,6 +274,6 @@ class TrackingResult:
         return p
 
     @classmethod
-    def load(cls, path) -> "TrackingResult":
+    def load(cls, path) -> TrackingResult:
         """Read a file written by :meth:`save`."""
         return cls.from_dict(json.loads(Path(path).read_text(encoding="utf-8")))

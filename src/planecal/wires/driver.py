@@ -6,8 +6,8 @@ import logging
 
 import numpy as np
 
-from planecal.dataset.model import Dataset
 from planecal.dataset.frames import ultrasound_frames, ultrasound_mask
+from planecal.dataset.model import Dataset
 from planecal.segmentation.driver import _n_frames, _progress
 
 log = logging.getLogger(__name__)

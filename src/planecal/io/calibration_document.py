@@ -1,0 +1,104 @@
+"""The calibration document, ``calibration.json``: one writer for the CLI and the pipeline.
+
+``planecal calibrate`` and the pipeline's ``calibrate_all`` rule both write the document
+with :func:`write_calibration`, so its keys are the same wherever it comes from. Every key
+is described in ``docs/calibration_document.md``; add a key there when you add it here.
+
+Examples
+--------
+>>> from planecal.io.calibration_document import calibration_document
+>>> doc = calibration_document(outcome, dataset="sim_default", sequence="single_plane")  # doctest: +SKIP
+>>> doc["matrix"]                    # doctest: +SKIP
+[[...], [...], [...], [0.0, 0.0, 0.0, 1.0]]
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from planecal.io.atomic import write_json, write_text
+from planecal.io.plus_xml import plus_transform_xml
+
+UNITS = {"translation": "mm", "scale": "mm/px", "rotation": "marker_from_probe", "covariance": "rad, mm, mm/px"}
+CONVENTION = "X_marker = R @ (ax*u, ay*v, 0) + t; matrix = marker_from_image (PLUS ImageToProbe)"
+
+
+def calibration_document(outcome, *, dataset: str, sequence: str, kind: str | None = None, extra: dict | None = None) -> dict:
+    """The JSON-ready calibration document of one calibration.
+
+    Parameters
+    ----------
+    outcome : planecal.procedure.CalibrationOutcome
+        The calibration with its uncertainty, inliers, warnings (and, where computed,
+        diagnostics and uncertainty).
+    dataset, sequence : str
+        Where the calibration comes from.
+    kind : {"single_plane", "multi_plane"}, optional
+        The sequence's phantom kind.
+    extra : dict, optional
+        Further top-level keys (for example the estimated plane of an unknown-plane
+        calibration); they must not overwrite the standard ones.
+
+    Returns
+    -------
+    dict
+        ``dataset``, ``sequence``, ``kind``, ``version``, ``units``, ``convention``, then the
+        keys of :meth:`CalibrationOutcome.to_dict` (``rotation``, ``translation``, ``scale``,
+        ``matrix``, ``covariance``, ``std``, ``rms_px``, ``inlier_frames``, ``threshold_px``,
+        ``warnings``, ...), then ``extra``.
+    """
+    from planecal import __version__
+
+    doc = {"dataset": str(dataset), "sequence": str(sequence), "kind": kind, "version": __version__,
+           "units": dict(UNITS), "convention": CONVENTION}
+    body = outcome.to_dict()
+    clash = set(doc) & set(body)
+    if clash:
+        raise ValueError(f"calibration document: outcome keys {sorted(clash)} clash with the header keys")
+    doc.update(body)
+    for k, v in (extra or {}).items():
+        if k in doc:
+            raise ValueError(f"calibration document: extra key {k!r} would overwrite a standard key")
+        doc[k] = v
+    return doc
+
+
+def plus_xml_path(json_path) -> Path:
+    """Where the PLUS XML goes beside ``json_path``: ``calibration.json`` ->
+    ``calibration_plus.xml``, ``x_calibration.json`` -> ``x_calibration_plus.xml``."""
+    p = Path(json_path)
+    return p.with_name(p.stem + "_plus.xml")
+
+
+def write_calibration(json_path, outcome, *, dataset: str, sequence: str, kind: str | None = None,
+                      extra: dict | None = None, xml_path=None) -> dict:
+    """Write the calibration document (atomically) and the same transform as PLUS XML.
+
+    Parameters
+    ----------
+    json_path : path
+        The document.
+    outcome, dataset, sequence, kind, extra
+        As for :func:`calibration_document`.
+    xml_path : path, optional
+        The PLUS ``ImageToProbe`` transform (default :func:`plus_xml_path` of ``json_path``).
+
+    Returns
+    -------
+    dict
+        The document written.
+    """
+    doc = calibration_document(outcome, dataset=dataset, sequence=sequence, kind=kind, extra=extra)
+    write_json(json_path, doc)
+    write_text(xml_path if xml_path is not None else plus_xml_path(json_path),
+               plus_transform_xml(outcome.calibration, error_px=outcome.rms_px))
+    return doc
+
+
+def read_calibration(path):
+    """Read a calibration document back: ``(document dict, CalibrationOutcome)``."""
+    from planecal.procedure import CalibrationOutcome
+
+    doc = json.loads(Path(path).read_text())
+    return doc, CalibrationOutcome.from_dict(doc)
