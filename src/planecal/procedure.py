@@ -6,7 +6,7 @@ Used by the pipeline (the all-frame calibration and every trial) and by
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -43,6 +43,12 @@ class CalibrationOutcome:
         RANSAC reached its confidence before ``max_iterations``.
     warnings : tuple of str
         Reasons to distrust the result (see :func:`plausibility_warnings`).
+    diagnostics : dict
+        JSON-ready checks of the calibration (observability, competing models, goodness of
+        fit, ...), written as ``diagnostics`` in the calibration document.
+    uncertainty : dict or None
+        JSON-ready misfit-aware uncertainty (method, per-parameter std, mapped-point error),
+        written as ``uncertainty`` when computed.
     """
 
     calibration: Calibration
@@ -56,6 +62,8 @@ class CalibrationOutcome:
     n_measurements: int
     confident: bool = True
     warnings: tuple = ()
+    diagnostics: dict = field(default_factory=dict)
+    uncertainty: dict | None = None
 
     @property
     def std(self) -> np.ndarray:
@@ -77,6 +85,10 @@ class CalibrationOutcome:
             ransac_confident=bool(self.confident),
             warnings=list(self.warnings),
         )
+        if self.diagnostics:
+            d["diagnostics"] = self.diagnostics
+        if self.uncertainty is not None:
+            d["uncertainty"] = self.uncertainty
         return d
 
     @classmethod
@@ -93,6 +105,8 @@ class CalibrationOutcome:
             n_measurements=int(d["n_measurements"]),
             confident=bool(d.get("ransac_confident", True)),
             warnings=tuple(d.get("warnings", ())),
+            diagnostics=dict(d.get("diagnostics", {})),
+            uncertainty=d.get("uncertainty"),
         )
 
 
