@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from planecal.calibration import Calibration
-from planecal.errors import InsufficientMeasurementsError
+from planecal.errors import DegenerateConfigurationError, InsufficientMeasurementsError
 from planecal.measurements import SequenceMeasurements
 from planecal.refine import refine
 from planecal.robust import ransac
@@ -159,6 +159,10 @@ def calibrate_sequence(
     min_iterations: int = 50,
     max_iterations: int = 100000,
     nominal_spacing_mm=None,
+    image_size=None,
+    tolerance_mm: float = 1.0,
+    tracking_noise_mm: float = 0.15,
+    uncertainty: bool = True,
 ) -> CalibrationOutcome:
     """RANSAC + LM calibration from the candidates of the chosen frames.
 
@@ -174,6 +178,13 @@ def calibrate_sequence(
         What the final LM fits: each inlier's sub-pixel echo points, or its two end points.
     nominal_spacing_mm : (2,), optional
         The scanner's nominal spacing, for :func:`plausibility_warnings`.
+    image_size : (w, h), optional
+        The image over which mapped-point errors are judged (default: the points' extent).
+    tolerance_mm, tracking_noise_mm : float
+        Of :func:`planecal.diagnostics.assess`: the mapped-point std a determined direction
+        must stay below, and the tracking error the goodness of fit allows.
+    uncertainty : bool
+        Compute the jackknife uncertainty (:mod:`planecal.uncertainty`).
 
     Raises
     ------
@@ -204,7 +215,20 @@ def calibrate_sequence(
         pts = [arr.segments[k] for k in keep]
     else:
         raise ValueError(f"refine_points must be 'echo' or 'endpoints', got {refine_points!r}")
-    ref = refine(res.calibration, arr.planes[keep], pts)
+    from planecal.diagnostics import assess, verdict
+
+    where = f"sequence {meas.name}, frames {used}"
+    in_frames = arr.frames[keep]
+    try:
+        ref = refine(res.calibration, arr.planes[keep], pts)
+    except DegenerateConfigurationError:
+        # singular normal equations: name the motion problem from the RANSAC model
+        assess(res.calibration, arr.planes[keep], pts, in_frames, where=where, image_size=image_size,
+               tolerance_mm=tolerance_mm, uncertainty=False)
+        raise
+    diagnostics, unc, diag_warnings = assess(
+        ref.calibration, arr.planes[keep], pts, in_frames, where=where, image_size=image_size, rms_px=ref.rms_px,
+        tolerance_mm=tolerance_mm, tracking_noise_mm=tracking_noise_mm, uncertainty=uncertainty)
     out = CalibrationOutcome(
         calibration=ref.calibration,
         covariance=ref.covariance,
@@ -216,8 +240,13 @@ def calibrate_sequence(
         iterations=res.iterations,
         n_measurements=len(arr.planes),
         confident=res.confident,
+        diagnostics=diagnostics,
+        uncertainty=unc,
     )
-    return replace(out, warnings=plausibility_warnings(out, nominal_spacing_mm))
+    warnings = plausibility_warnings(out, nominal_spacing_mm) + tuple(diag_warnings)
+    diagnostics["warnings"] = list(warnings)
+    diagnostics.update(verdict(res.confident, warnings))
+    return replace(out, warnings=warnings)
 
 
 def primary_sequence(meas: dict) -> str:
