@@ -26,6 +26,11 @@ ransac:
 refine:
   points: echo            # echo: the segmentation's sub-pixel echo points; endpoints: the two end points
 
+diagnostics:              # checks of every calibration (docs/readme: trust diagnostics)
+  tolerance_mm: 1.0       # a direction whose mapped-point std exceeds this is not (noise-only: refused) or poorly (jackknife: warned) determined
+  tracking_noise_mm: 0.15 # tracking error at the image along the plane normal allowed by the goodness-of-fit test (0.25 for an NDI Polaris)
+  uncertainty: true       # jackknife over frames for the all-frame calibration and every trial
+
 trials:
   n_frames: [10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30]
   count: 50               # trials per N (the paper: 50)

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 from planecal.dataset import load
+from planecal.errors import PlanecalError
 from planecal.io.atomic import write_json
 from planecal.io.calibration_document import write_calibration
 from planecal.jobs import job
@@ -10,13 +11,17 @@ from planecal.measurements import load_measurements
 from planecal.procedure import calibrate_sequence, options_from_config, primary_sequence
 
 with job(snakemake, "calibrate_all") as log:
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine)
+    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.diagnostics)
     ds = load(Path(snakemake.input.dataset).parent)
     options["nominal_spacing_mm"] = ds.ultrasound.nominal_spacing_mm
+    options["image_size"] = tuple(ds.ultrasound.image_size)
     meas = load_measurements(snakemake.input.measurements)
     results, outcomes = {}, {}
     for name, m in meas.items():
-        out = calibrate_sequence(m, **options)
+        try:
+            out = calibrate_sequence(m, **options)
+        except PlanecalError as exc:  # a refusal fails the job, naming dataset and sequence
+            raise type(exc)(f"dataset {ds.name}: {exc}") from exc
         log.info("%s: %s; rms %.3f px; %d/%d frames inliers", name, out.calibration, out.rms_px, len(out.inlier_frames), len(out.frames_used))
         for w in out.warnings:
             log.warning("%s: %s", name, w)

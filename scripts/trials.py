@@ -7,7 +7,7 @@ from planecal.study.trials import run_trials, write_rows
 with job(snakemake, "trials") as log:
     n = int(snakemake.wildcards.n)
     p_t = snakemake.params.trials
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine)
+    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.diagnostics)
     options["ransac_seed"] = options.pop("seed", 0)
     meas = load_measurements(snakemake.input.measurements)
     rows = []
@@ -25,7 +25,7 @@ with job(snakemake, "trials") as log:
     failed = [r for r in rows if r["status"] == "failed"]
     for r in rows:
         if r["status"] == "skipped":
-            log.warning("%s N=%s skipped: %s", r["sequence"], n, r["reason"])
+            log.warning("%s N=%s #%s skipped: %s", r["sequence"], n, r["trial"], r["reason"])
     for r in failed:
         log.warning("trial %s N=%s #%s failed: %s", r["sequence"], n, r["trial"], r["reason"])
     log.info("%d trials, %d failed", len(rows), len(failed))

@@ -30,7 +30,7 @@ and does the model explain them". Three independent pieces of evidence, all JSON
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats
+from scipy.special import chdtrc, chdtri
 
 from planecal.calibration import Calibration
 from planecal.errors import DegenerateConfigurationError
@@ -403,13 +403,13 @@ def goodness_of_fit(cal: Calibration, planes, points, *, tracking_noise_mm: floa
     E = s_i ** 2 + track_px ** 2
     X = float(np.sum(ms / E))
     dof = max(2 * len(points) - 8, 1)
-    p_value = float(stats.chi2.sf(X, dof))
+    p_value = float(chdtrc(dof, X))
     return {
         "ratio": round(float(np.sqrt(X / dof)), 4),
         "chi2": round(X, 3),
         "dof": int(dof),
         "p_value": p_value,
-        "critical_ratio": round(float(np.sqrt(stats.chi2.isf(alpha, dof) / dof)), 4),
+        "critical_ratio": round(float(np.sqrt(chdtri(dof, alpha) / dof)), 4),
         "rms_px": round(float(np.sqrt(np.mean(ms))), 4),
         "expected_rms_px": round(float(np.sqrt(np.mean(E))), 4),
         "segmentation_rms_px": round(float(np.median(s_i)), 4),

@@ -110,14 +110,25 @@ class CalibrationOutcome:
         )
 
 
+#: What can legitimately make a pixel scale differ from the scanner's nominal spacing:
+#: the speed of sound of the calibration medium against the scanner's 1540 m/s (water from 0
+#: to 40 degC: 1402-1529 m/s; gels and tissue-mimicking media up to 1600 m/s), which scales
+#: ranges, and a frame grabber's resampling of analogue video lines (non-square pixels: PAL
+#: and NTSC digitised at 720 samples give pixel aspects 59/54 and 10/11, i.e. up to 9 %).
+SPEED_RATIO_RANGE = (1402.0 / 1540.0, 1600.0 / 1540.0)
+GRABBER_ASPECT_RANGE = (10.0 / 11.0, 1.0 / (10.0 / 11.0))
+SCALE_RATIO_BOUNDS = (SPEED_RATIO_RANGE[0] * GRABBER_ASPECT_RANGE[0], SPEED_RATIO_RANGE[1] * GRABBER_ASPECT_RANGE[1])
+
+
 def plausibility_warnings(out: CalibrationOutcome, nominal_spacing_mm=None, *, min_inlier_fraction: float = 0.5,
-                          max_scale_deviation: float = 0.2) -> tuple:
+                          scale_ratio_bounds=SCALE_RATIO_BOUNDS) -> tuple:
     """Reasons to distrust a calibration that RANSAC and LM did produce.
 
     RANSAC returns the best-supported model even when the data support no model well (a
     wrong plane pose, a detector that found the wrong echo everywhere): flag few inlier
-    frames, scales far from the scanner's nominal spacing, and a search stopped by the
-    iteration bound.
+    frames, scales outside what the speed of sound and a frame grabber can explain
+    (:data:`SCALE_RATIO_BOUNDS`, 0.83-1.14 x the nominal spacing), and a search stopped by
+    the iteration bound.
     """
     w = []
     n_used, n_in = len(out.frames_used), len(out.inlier_frames)
@@ -125,26 +136,30 @@ def plausibility_warnings(out: CalibrationOutcome, nominal_spacing_mm=None, *, m
         w.append(f"only {n_in} of {n_used} frames are inliers: check the phantom plane pose and the line detections")
     if nominal_spacing_mm is not None:
         nom = np.asarray(nominal_spacing_mm, float)
-        dev = out.calibration.scale / nom - 1.0
-        if np.any(np.abs(dev) > max_scale_deviation):
+        ratio = out.calibration.scale / nom
+        lo, hi = scale_ratio_bounds
+        if np.any((ratio < lo) | (ratio > hi)):
             w.append(
-                f"scales {np.round(out.calibration.scale, 5).tolist()} mm/px differ from the nominal spacing "
-                f"{nom.tolist()} by {np.round(100 * dev, 1).tolist()} %: check the plane(s), the motion and the detections"
+                f"scales {np.round(out.calibration.scale, 5).tolist()} mm/px are {np.round(ratio, 3).tolist()} x the nominal "
+                f"spacing {nom.tolist()}, outside the {lo:.2f}-{hi:.2f} that the speed of sound (1402-1600 m/s vs 1540) "
+                "and a frame grabber's resampling (up to 10/11) explain: check the nominal spacing, the plane(s), the "
+                "motion and the detections"
             )
     if not out.confident:
         w.append("RANSAC stopped at its iteration bound before reaching its confidence (raise ransac.max_iterations)")
     return tuple(w)
 
 
-def options_from_config(ransac: dict | None = None, refine: dict | None = None) -> dict:
-    """Keyword arguments of :func:`calibrate_sequence` from the pipeline config's ``ransac``
-    and ``refine`` sections (missing keys keep the function's defaults)."""
+def options_from_config(ransac: dict | None = None, refine: dict | None = None, diagnostics: dict | None = None) -> dict:
+    """Keyword arguments of :func:`calibrate_sequence` from the pipeline config's ``ransac``,
+    ``refine`` and ``diagnostics`` sections (missing keys keep the function's defaults)."""
     ransac, refine = dict(ransac or {}), dict(refine or {})
     keys = {"threshold_px": "threshold_px", "seed": "seed", "confidence": "confidence",
             "min_iterations": "min_iterations", "max_iterations": "max_iterations"}
     out = {dst: ransac[src] for src, dst in keys.items() if src in ransac}
     if "points" in refine:
         out["refine_points"] = refine["points"]
+    out.update({k: v for k, v in dict(diagnostics or {}).items() if k in ("tolerance_mm", "tracking_noise_mm", "uncertainty")})
     return out
 
 

@@ -28,7 +28,7 @@ import numpy as np
 from planecal.calibration import Calibration
 from planecal.errors import PlanecalError
 from planecal.geometry import matrix_to_rotvec
-from planecal.refine import refine
+from planecal.refine import _apply, _stack, refine, residuals_and_jacobian
 
 #: Echo points kept per line in the refits (evenly spaced): the line's offset and direction,
 #: which is all a line constrains, are kept; the refits cost ~1/10.
@@ -51,7 +51,33 @@ def local_difference(cal: Calibration, ref: Calibration) -> np.ndarray:
                            cal.scale - ref.scale])
 
 
-def jackknife(cal: Calibration, planes, points, frames, grid) -> dict | None:
+def _gauss_newton_replicates(cal: Calibration, planes, points, frames, ids, steps: int):
+    """Replicates by Gauss-Newton from the all-frame solution, from per-frame normal-equation
+    blocks: the first step needs no new Jacobian, ``delta_i = -(H - H_i)^-1 (g - g_i)``."""
+    H_f, g_f, data = {}, {}, {}
+    for fid in ids:
+        sel = np.flatnonzero(frames == fid)
+        n, d, p = _stack(planes[sel], [points[k] for k in sel])
+        r, J = residuals_and_jacobian(cal.rotation, cal.translation, cal.scale, n, d, p)
+        H_f[fid], g_f[fid], data[fid] = J.T @ J, J.T @ r, (n, d, p)
+    H, g = sum(H_f.values()), sum(g_f.values())
+    out = []
+    for fid in ids:
+        try:
+            step = -np.linalg.solve(H - H_f[fid], g - g_f[fid])
+            R, t, s = _apply(cal.rotation, cal.translation, cal.scale, step)
+            rest = [data[k] for k in ids if k != fid]
+            n, d, p = (np.concatenate([x[i] for x in rest]) for i in range(3))
+            for _ in range(steps - 1):
+                r, J = residuals_and_jacobian(R, t, s, n, d, p)
+                R, t, s = _apply(R, t, s, -np.linalg.solve(J.T @ J, J.T @ r))
+            out.append(local_difference(Calibration(R, t, s), cal) if np.all(s > 0) else None)
+        except (np.linalg.LinAlgError, ValueError):
+            out.append(None)
+    return out
+
+
+def jackknife(cal: Calibration, planes, points, frames, grid, *, refit: str = "gauss_newton", steps: int = 1) -> dict | None:
     """Delete-one-frame jackknife of the calibration.
 
     Parameters
@@ -66,6 +92,12 @@ def jackknife(cal: Calibration, planes, points, frames, grid) -> dict | None:
         Frame id of each measurement.
     grid : (G, 2)
         Pixels at which the mapped-point error is reported.
+    refit : {"gauss_newton", "lm"}
+        ``gauss_newton``: ``steps`` Gauss-Newton iterations from the all-frame solution (the
+        first from per-frame blocks of the normal equations, no new Jacobian); ``lm``: a full
+        :func:`planecal.refine.refine` per replicate (``REFIT_ITERATIONS``). Both start one
+        frame away from the solution, where Gauss-Newton converges quadratically; the test
+        suite checks that they agree.
 
     Returns
     -------
@@ -85,14 +117,23 @@ def jackknife(cal: Calibration, planes, points, frames, grid) -> dict | None:
     thin = [_thin(p) for p in points]
     planes = np.asarray(planes, float)
     deltas, failed = [], 0
-    for fid in ids:
-        keep = np.flatnonzero(frames != fid)
-        try:
-            res = refine(cal, planes[keep], [thin[k] for k in keep], max_iterations=REFIT_ITERATIONS, tolerance=1e-10)
-        except PlanecalError:
-            failed += 1  # leaving this frame out makes the problem degenerate: the frame is essential
-            continue
-        deltas.append(local_difference(res.calibration, cal))
+    if refit == "gauss_newton":
+        for dlt in _gauss_newton_replicates(cal, planes, thin, frames, ids, steps):
+            if dlt is None:
+                failed += 1  # leaving this frame out makes the problem degenerate: the frame is essential
+            else:
+                deltas.append(dlt)
+    elif refit == "lm":
+        for fid in ids:
+            keep = np.flatnonzero(frames != fid)
+            try:
+                res = refine(cal, planes[keep], [thin[k] for k in keep], max_iterations=REFIT_ITERATIONS, tolerance=1e-10)
+            except PlanecalError:
+                failed += 1
+                continue
+            deltas.append(local_difference(res.calibration, cal))
+    else:
+        raise ValueError(f"jackknife: refit must be 'gauss_newton' or 'lm', got {refit!r}")
     n = len(deltas)
     if n < 3:
         return None
@@ -102,7 +143,7 @@ def jackknife(cal: Calibration, planes, points, frames, grid) -> dict | None:
     pstd = point_std_mm(cal, cov, grid)
     names = ("rx", "ry", "rz", "tx", "ty", "tz", "ax", "ay")
     return {
-        "method": "jackknife over frames (delete one inlier frame, LM refit)",
+        "method": f"jackknife over frames (delete one inlier frame, {refit} refit)",
         "n_replicates": n,
         "n_failed": failed,
         "std": {k: float(v) for k, v in zip(names, np.sqrt(np.diag(cov)))},

@@ -12,6 +12,7 @@ rule calibrate_all:
     params:
         ransac=config["ransac"],
         refine=config["refine"],
+        diagnostics=config.get("diagnostics", {}),
     log:
         "logs/{dataset}/calibrate_all.log",
     benchmark:
@@ -32,6 +33,7 @@ rule trials:
     params:
         ransac=config["ransac"],
         refine=config["refine"],
+        diagnostics=config.get("diagnostics", {}),
         trials=config["trials"],
     log:
         "logs/{dataset}/trials_N{n}.log",

@@ -48,6 +48,26 @@ properties:
     additionalProperties: false
     properties:
       points: {enum: [echo, endpoints]}
+  diagnostics:
+    type: object
+    additionalProperties: false
+    default: {}
+    description: checks of every calibration (planecal.diagnostics); refusal of undetermined ones
+    properties:
+      tolerance_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 1.0
+        description: mapped-point std (mm, RMS over the image) above which a direction of the calibration is not determined (noise-only std; refused) or poorly determined (jackknife std; warned)
+      tracking_noise_mm:
+        type: number
+        minimum: 0
+        default: 0.15
+        description: tracking error at the image along the plane normal (mm RMS per frame) the goodness-of-fit test allows besides the segmentation's scatter
+      uncertainty:
+        type: boolean
+        default: true
+        description: compute the jackknife (misfit-aware) uncertainty for the all-frame calibration and every trial
   trials:
     type: object
     additionalProperties: false

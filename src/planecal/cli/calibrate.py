@@ -39,7 +39,41 @@ def format_calibration(out, name: str) -> str:
         "  matrix (marker_from_image):",
     ]
     lines += ["    " + " ".join(f"{x:12.6f}" for x in row) for row in cal.matrix]
+    lines += format_diagnostics(out)
     return "\n".join(lines)
+
+
+def format_diagnostics(out) -> list[str]:
+    """The diagnostics and the misfit-aware uncertainty of an outcome, as text lines."""
+    d, u = out.diagnostics or {}, out.uncertainty
+    lines = []
+    if u is not None:
+        pe = u["point_error_mm"]
+        lines.append(f"  misfit-aware uncertainty ({u['method']}): mapped points p50 {pe['p50']:.3f} mm, "
+                     f"p95 {pe['p95']:.3f} mm over the image"
+                     + ("" if u.get("trustworthy", True) else " (NOT trustworthy: too few frames)"))
+    obs = d.get("observability")
+    if obs:
+        worst = obs["directions"][0]
+        lines.append(f"  observability: worst direction {worst.get('text', '')}: noise-only std {worst['std_mm']:.3g} mm"
+                     + (f", condition {obs['condition']:.3g}" if obs.get("condition") else ""))
+        md = obs.get("misfit_directions")
+        if md:
+            lines.append(f"    misfit-aware: worst direction std {md[0]['std_mm']:.3g} mm ({md[0].get('text', '')}); "
+                         f"tolerance {obs['tolerance_mm']:g} mm")
+    c = d.get("section_4_3")
+    if c:
+        cp = "n/a" if c.get("common_point_angle_deg") is None else f"{c['common_point_angle_deg']:.2f} deg"
+        lines.append(f"  section 4.3: line directions spread {c['line_angle_spread_deg']:.2f} deg, normals out of a "
+                     f"common plane {c['normal_out_of_plane_deg']:.2f} deg, planes from a common point {cp} (0 = degenerate)")
+    g = d.get("goodness_of_fit")
+    if g and g.get("consistent") is not None:
+        lines.append(f"  goodness of fit: residuals {g['ratio']:.2f} x the reported noise (critical {g['critical_ratio']:.2f}; "
+                     f"rms {g['rms_px']:.2f} px, expected {g['expected_rms_px']:.2f} px) -> "
+                     + ("consistent" if g["consistent"] else "INCONSISTENT"))
+    if "confident" in d:
+        lines.append("  confident: " + ("yes" if d["confident"] else "NO (see the warnings)"))
+    return lines
 
 
 def main_calibrate(args) -> int:
@@ -59,7 +93,8 @@ def main_calibrate(args) -> int:
     name = args.sequence or primary_sequence(meas)
     if name not in meas:
         raise DatasetError(f"{ds.file}: --sequence {name!r}: no such calibration sequence (have: {', '.join(meas)})")
-    options = {"seed": args.seed, "nominal_spacing_mm": ds.ultrasound.nominal_spacing_mm}
+    options = {"seed": args.seed, "nominal_spacing_mm": ds.ultrasound.nominal_spacing_mm,
+               "image_size": tuple(ds.ultrasound.image_size)}
     if args.threshold_px is not None:
         options["threshold_px"] = args.threshold_px
     out = calibrate_sequence(meas[name], **options)

@@ -12,7 +12,7 @@ import zlib
 
 import numpy as np
 
-from planecal.errors import PlanecalError
+from planecal.errors import DegenerateConfigurationError, PlanecalError
 from planecal.measurements import SequenceMeasurements
 from planecal.procedure import PARAM_NAMES, calibrate_sequence
 
@@ -30,7 +30,33 @@ TRIAL_COLUMNS = (
     "ransac_iterations",
     "ransac_confident",
     "rms_px",
-) + PARAM_NAMES
+) + PARAM_NAMES + (
+    "confident",
+    "gof_ratio",
+    "n_warnings",
+    "unc_trustworthy",
+) + tuple(f"unc_std_{k}" for k in PARAM_NAMES) + ("unc_point_p50_mm", "unc_point_p95_mm", "unc_cov_local")
+"""Columns of a trial row. ``unc_*``: the jackknife uncertainty (:mod:`planecal.uncertainty`):
+``unc_std_rx..rz`` about the marker axes (rad, the local rotation increment), ``unc_std_tx..ay``;
+``unc_point_p50/p95_mm`` of the mapped points' std over the image; ``unc_cov_local`` the 36
+upper-triangle entries (row-major) of its covariance over (delta, t, ax, ay), space-separated."""
+
+
+def uncertainty_columns(out) -> dict:
+    """The trial-row columns of an outcome's diagnostics and uncertainty."""
+    d = out.diagnostics or {}
+    row = {"confident": int(bool(d.get("confident", False))),
+           "gof_ratio": (d.get("goodness_of_fit") or {}).get("ratio", ""),
+           "n_warnings": len(out.warnings)}
+    u = out.uncertainty
+    if u is not None:
+        row["unc_trustworthy"] = int(bool(u.get("trustworthy", False)))
+        row.update({f"unc_std_{k}": float(u["std"][k]) for k in PARAM_NAMES})
+        row["unc_point_p50_mm"] = float(u["point_error_mm"]["p50"])
+        row["unc_point_p95_mm"] = float(u["point_error_mm"]["p95"])
+        C = np.asarray(u["cov_local"], float)
+        row["unc_cov_local"] = " ".join(repr(float(x)) for x in C[np.triu_indices(8)])
+    return row
 
 
 def trial_seed(seed: int, dataset: str, sequence: str, n: int, trial: int) -> np.random.SeedSequence:
@@ -59,8 +85,10 @@ def run_trials(
     """``count`` calibrations from ``n`` random frames each; one row per trial.
 
     A trial whose calibration fails (too few usable frames among the drawn ones, no
-    consistent hypothesis, a degenerate draw) gives a row with ``status = "failed"`` and the
-    reason, so the study reports failures instead of hiding them. N larger than the number
+    consistent hypothesis) gives a row with ``status = "failed"`` and the reason, so the
+    study reports failures instead of hiding them; a draw whose motion does not determine the
+    calibration (:class:`DegenerateConfigurationError`) gives ``status = "skipped"`` and the
+    reason ("degenerate draw: ..."). N larger than the number
     of tracked frames gives one row with ``status = "skipped"`` and the reason. ``study_seed`` seeds the frame draws (with the names,
     N and the trial index); trial k's RANSAC uses ``ransac_seed + k``. ``calibrate_kwargs``
     go to :func:`planecal.procedure.calibrate_sequence`.
@@ -85,6 +113,13 @@ def run_trials(
         }
         try:
             out = calibrate_sequence(meas, frames, seed=int(ransac_seed) + k, **calibrate_kwargs)
+        except DegenerateConfigurationError as exc:
+            # the draw's motion does not determine the calibration: not a failure of the method
+            row.update(status="skipped", reason=f"degenerate draw: {exc}")
+            rows.append(row)
+            if progress:
+                progress()
+            continue
         except PlanecalError as exc:
             row.update(status="failed", reason=str(exc))
             rows.append(row)
@@ -101,6 +136,7 @@ def run_trials(
             rms_px=out.rms_px,
         )
         row.update(dict(zip(PARAM_NAMES, out.calibration.params().tolist())))
+        row.update(uncertainty_columns(out))
         rows.append(row)
         if progress:
             progress()
