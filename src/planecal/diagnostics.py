@@ -311,12 +311,21 @@ def ambiguities(cal: Calibration, checks: dict, planes) -> dict:
     return out
 
 
-def classify(cal: Calibration, subspace: np.ndarray, checks: dict, planes, metric) -> tuple[str, dict]:
+#: Lever arm (mm) over which an angle of the section 4.3 checks is judged: the marker of a
+#: tracked probe is 100-200 mm from the image. A spread of angles theta "meets" a condition
+#: when theta * LEVER_MM < tolerance (0.57 deg at 1 mm): such a spread gives no leverage.
+LEVER_MM = 100.0
+
+
+def classify(cal: Calibration, subspace: np.ndarray, checks: dict, planes, metric,
+             tolerance_mm: float = TOLERANCE_MM) -> tuple[str, dict]:
     """Which section 4.3 condition explains the undetermined ``subspace`` (8, k) of directions.
 
-    For each condition, the share (cosine, in the mapped-point metric) of its predicted
-    ambiguity that lies in the subspace; the first condition (in :data:`CONDITIONS` order)
-    with a share of at least 0.7 names the problem, else ``"unknown"``.
+    First the checks: a condition whose angle (:func:`condition_angle_deg`) is below
+    ``degrees(tolerance_mm / LEVER_MM)`` is met. Else, for each condition, the share (cosine,
+    in the mapped-point metric) of its predicted ambiguity that lies in the subspace: those with
+    a share of at least 0.7 whose angle is within 3 x the smallest. ``one_orientation`` absorbs
+    the two parallel conditions it implies. ``"unknown"`` when nothing explains it.
     """
     U = np.asarray(subspace, float).reshape(8, -1)
     L = np.linalg.cholesky(metric)
@@ -328,14 +337,15 @@ def classify(cal: Calibration, subspace: np.ndarray, checks: dict, planes, metri
         share[k] = round(float(np.linalg.norm(B.T @ w) / nw), 4) if nw > 0 else 0.0
     # one orientation leaves both translations free
     share["one_orientation"] = min(share["parallel_lines"], share["parallel_intersections"])
-    matched = [k for k in CONDITIONS if share.get(k, 0.0) >= 0.7]
-    if not matched:
-        return "unknown", share
-    # several conditions explain it when many directions are free (one orientation: lines and
-    # intersections both parallel); name those that hold nearly as exactly as the best one
-    ang = {k: condition_angle_deg(k, checks) for k in matched}
-    best = min(ang.values())
-    keep = [k for k in matched if ang[k] <= 3.0 * best + 1e-9]
+    ang = {k: condition_angle_deg(k, checks) for k in CONDITIONS}
+    limit = float(np.degrees(tolerance_mm / LEVER_MM))
+    keep = [k for k in CONDITIONS if ang[k] < limit]
+    if not keep:
+        matched = [k for k in CONDITIONS if share.get(k, 0.0) >= 0.7]
+        if not matched:
+            return "unknown", share
+        best = min(ang[k] for k in matched)
+        keep = [k for k in matched if ang[k] <= 3.0 * best + 1e-9]
     if "one_orientation" in keep:  # it implies the other two
         keep = [k for k in keep if k not in ("parallel_lines", "parallel_intersections")]
     return "+".join(keep), share
@@ -465,7 +475,7 @@ def observability(cal: Calibration, info: np.ndarray, grid, checks: dict, planes
         entry = {"std_mm": float(std[k]) if np.isfinite(std[k]) else None,
                  "status": "not determined" if bad[k] else "determined"}
         if bad[k] or k == 0:
-            entry.update(_explain(cal, V[:, bad] if bad[k] else p, p, grid, checks, planes, M))
+            entry.update(_explain(cal, V[:, bad] if bad[k] else p, p, grid, checks, planes, M, tolerance_mm))
         out.append(entry)
     misfit = None
     if jackknife_cov_local is not None:
@@ -478,7 +488,7 @@ def observability(cal: Calibration, info: np.ndarray, grid, checks: dict, planes
             entry = {"std_mm": round(s, 5), "status": "poorly determined" if s > tolerance_mm else "determined"}
             if entry["status"] != "determined" or not misfit:
                 p = np.linalg.solve(L.T, W[:, k])
-                entry.update(_explain(cal, p, p, grid, checks, planes, M))
+                entry.update(_explain(cal, p, p, grid, checks, planes, M, tolerance_mm))
             misfit.append(entry)
     finite = std[np.isfinite(std)]
     cond = float(finite.max() / finite.min()) if len(finite) == 8 and finite.min() > 0 else None
@@ -495,9 +505,9 @@ def observability(cal: Calibration, info: np.ndarray, grid, checks: dict, planes
             "misfit_directions": misfit, "parameters": params}
 
 
-def _explain(cal, subspace, p, grid, checks, planes, M) -> dict:
+def _explain(cal, subspace, p, grid, checks, planes, M, tolerance_mm=TOLERANCE_MM) -> dict:
     e = describe_direction(cal, p, grid)
-    cause, cos = classify(cal, subspace, checks, planes, M)
+    cause, cos = classify(cal, subspace, checks, planes, M, tolerance_mm)
     problem, remedy = advice(cause)
     e.update(cause=cause, match=cos, problem=problem, advice=remedy)
     return e
@@ -624,3 +634,54 @@ def verdict(ransac_confident: bool, warnings) -> dict:
     if not ransac_confident and not any("iteration bound" in w for w in reasons):
         reasons.append("RANSAC stopped at its iteration bound")
     return {"confident": not reasons, "reasons": reasons}
+
+
+def diagnostics_markdown(sequences: dict, dataset: str) -> str:
+    """A report section on the diagnostics of each sequence's all-frame calibration.
+
+    Parameters
+    ----------
+    sequences : dict
+        ``{sequence: calibration dict}`` as ``calibration_all.json`` holds them
+        (:meth:`CalibrationOutcome.to_dict` plus ``kind``).
+    """
+    L = [f"# Calibration diagnostics: {dataset}", "",
+         "Checks of each sequence's all-frame calibration (`diagnostics` and `uncertainty` in calibration.json). "
+         "Directions are the independent parameter combinations, with the RMS standard deviation (mm) of the "
+         "mapped points over the image they leave: noise-only (from the refinement's information matrix) and "
+         "misfit-aware (jackknife over frames). A direction above the tolerance is not determined (noise-only: "
+         "the calibration is refused) or poorly determined (jackknife: a warning). Section 4.3 checks: 0 means "
+         "the degenerate configuration.", ""]
+    for name, d in sequences.items():
+        dg, u = d.get("diagnostics") or {}, d.get("uncertainty")
+        L.append(f"## {name}")
+        L.append("")
+        if not dg:
+            L += ["no diagnostics recorded", ""]
+            continue
+        obs, c, g = dg.get("observability", {}), dg.get("section_4_3", {}), dg.get("goodness_of_fit", {})
+        L.append(f"- confident: **{'yes' if dg.get('confident') else 'no'}**")
+        if obs:
+            w = obs["directions"][0]
+            L.append(f"- worst direction (noise-only): {w.get('text', '')}: {w['std_mm']:.3g} mm "
+                     f"(tolerance {obs['tolerance_mm']:g} mm; condition {obs.get('condition') or float('nan'):.3g})")
+            md = obs.get("misfit_directions")
+            if md:
+                L.append(f"- worst direction (jackknife): {md[0].get('text', '')}: {md[0]['std_mm']:.3g} mm")
+        if u:
+            pe = u["point_error_mm"]
+            L.append(f"- misfit-aware mapped-point std: p50 {pe['p50']:.3f} mm, p95 {pe['p95']:.3f} mm "
+                     f"({u['n_replicates']} replicates; trustworthy: {'yes' if u.get('trustworthy') else 'no'})")
+        if c:
+            cp = c.get("common_point_angle_deg")
+            L.append(f"- section 4.3: image-line directions spread {c['line_angle_spread_deg']:.2f} deg; normals out of a "
+                     f"common plane {c['normal_out_of_plane_deg']:.2f} deg; planes from a common point "
+                     f"{'n/a' if cp is None else f'{cp:.2f} deg'}; normals spread {c['normal_spread_deg']:.2f} deg")
+        if g.get("consistent") is not None:
+            L.append(f"- goodness of fit: residuals {g['ratio']:.2f} x the reported noise (critical {g['critical_ratio']:.2f}, "
+                     f"chi-square {g['chi2']:.1f} on {g['dof']} dof, p = {g['p_value']:.2g}): "
+                     f"{'consistent' if g['consistent'] else 'INCONSISTENT'}")
+        for w in dg.get("warnings", []):
+            L.append(f"- WARNING: {w}")
+        L.append("")
+    return "\n".join(L) + "\n"

@@ -239,6 +239,11 @@ def log_calibration(rec, ds, tracking, calibration_all: dict, max_frames: int | 
         oc = CalibrationOutcome.from_dict(res)
         rec.log(f"calibration/{name}", rr.TextDocument(f"{name}: {oc.calibration}\nrms {oc.rms_px:.3f} px, "
                                                         f"{len(oc.inlier_frames)}/{len(oc.frames_used)} frames inliers"), static=True)
+        if oc.diagnostics:
+            from planecal.diagnostics import diagnostics_markdown
+
+            rec.log(f"calibration/{name}/diagnostics", rr.TextDocument(diagnostics_markdown({name: res}, ds.name),
+                                                                         media_type=rr.MediaType.MARKDOWN), static=True)
 
 
 def log_evaluation(rec, ds, tracking, wires: dict, calibration_all: dict, trials: list[dict], correction) -> None:

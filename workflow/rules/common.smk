@@ -59,6 +59,9 @@ REPORT_FILES = [
     "calibration_plus.xml",
     "trials.csv",
     "measurement_quality.md",
+    "diagnostics.md",
+    "uncertainty_coverage.md",
+    "uncertainty_coverage.csv",
     "debug.rrd",
 ]
 

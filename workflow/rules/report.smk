@@ -113,3 +113,32 @@ rule debug_recording:
         runtime=5,
     shell:
         "rerun rrd merge {input} -o {output} > {log} 2>&1"
+
+
+rule trust_report:
+    input:
+        dataset=dataset_yaml,
+        calibration="results/{dataset}/calibration_all.json",
+        trials="reports/{dataset}/trials.csv",
+    output:
+        diagnostics=report(
+            "reports/{dataset}/diagnostics.md",
+            caption="../report/diagnostics.rst",
+            category="{dataset}",
+            labels={"figure": "diagnostics"},
+        ),
+        coverage_md=report(
+            "reports/{dataset}/uncertainty_coverage.md",
+            caption="../report/uncertainty_coverage.rst",
+            category="{dataset}",
+            labels={"figure": "uncertainty coverage"},
+        ),
+        coverage_csv="reports/{dataset}/uncertainty_coverage.csv",
+    log:
+        "logs/{dataset}/trust_report.log",
+    threads: 1
+    resources:
+        mem_mb=500,
+        runtime=5,
+    script:
+        "../../scripts/trust_report.py"
