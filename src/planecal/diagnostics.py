@@ -257,9 +257,9 @@ def section_43(cal: Calibration, planes, frames, image_size=None, points=None) -
     _, s, Vt = np.linalg.svd(n, full_matrices=False)
     out_of_plane = float(np.degrees(np.arcsin(min(1.0, s[-1] / np.sqrt(len(n))))))
     common = common_angle = common_point = None
-    # a common point is only defined when the normals span 3-D (normals within ~6 deg of one
-    # plane make it ill-conditioned: that is the parallel-intersections condition)
-    if s[-1] > 0.1 * s[0]:
+    # a common point is only defined when the normals span 3-D; normals (nearly) in one plane
+    # make it ill-conditioned, and that is the parallel-intersections condition instead
+    if np.degrees(np.arcsin(min(1.0, s[-1] / np.sqrt(len(n))))) >= np.degrees(TOLERANCE_MM / LEVER_MM):
         X, *_ = np.linalg.lstsq(n, -d, rcond=None)
         common = float(np.sqrt(np.mean((n @ X + d) ** 2)))
         common_point = X
@@ -359,7 +359,8 @@ def condition_angle_deg(cond: str, checks: dict) -> float:
         return float(checks["line_angle_spread_deg"])
     if cond == "parallel_intersections":
         return float(checks["normal_out_of_plane_deg"])
-    return float(checks.get("common_point_angle_deg") or np.inf)
+    a = checks.get("common_point_angle_deg")
+    return float(np.inf if a is None else a)
 
 
 def advice(cause: str) -> tuple[str, str]:
@@ -605,8 +606,8 @@ def assess(cal: Calibration, planes, points, frames, *, where: str, image_size=N
     if not trust["trustworthy"]:
         warnings.append(
             f"only {n_lines} inlier line measurements ({checks['n_frames']} frames) for 8 parameters: "
-            f"{redundancy} redundant constraints < {MIN_REDUNDANCY}, so neither the stated uncertainty "
-            f"nor the residuals can be trusted; add frames (at least {(8 + MIN_REDUNDANCY + 1) // 2} single-plane "
+            f"{redundancy} redundant constraints < {MIN_REDUNDANCY}, so the stated uncertainty and the "
+            f"goodness of fit are not trustworthy; add frames (at least {(8 + MIN_REDUNDANCY + 1) // 2} single-plane "
             "frames, better 15 or more)"
         )
     gof = goodness_of_fit(cal, planes, points, tracking_noise_mm=tracking_noise_mm)
@@ -685,3 +686,23 @@ def diagnostics_markdown(sequences: dict, dataset: str) -> str:
             L.append(f"- WARNING: {w}")
         L.append("")
     return "\n".join(L) + "\n"
+
+
+def explain_measurements(planes, points, frames, *, tolerance_mm: float = TOLERANCE_MM) -> tuple[str, str, dict]:
+    """The section 4.3 problem of measurements that admit no calibration hypothesis at all.
+
+    Used when RANSAC's minimal samples are all degenerate, so that there is no calibration to
+    analyse: the checks are taken on all candidates (lines from their own points, normals
+    and the common point from the planes; the common point's angle is seen from the marker
+    origin). Returns ``(problem, remedy, checks)``.
+    """
+    P = np.asarray(planes, float).reshape(-1, 4)
+    probe = Calibration(np.eye(3), np.zeros(3), (1.0, 1.0))
+    checks = section_43(probe, P, frames, (1, 1), points)
+    ang = {k: condition_angle_deg(k, checks) for k in CONDITIONS}
+    limit = float(np.degrees(tolerance_mm / LEVER_MM))
+    keep = [k for k in CONDITIONS if ang[k] < limit]
+    if "one_orientation" in keep:
+        keep = [k for k in keep if k not in ("parallel_lines", "parallel_intersections")]
+    problem, remedy = advice("+".join(keep) if keep else "unknown")
+    return problem, remedy, {k: v for k, v in checks.items() if not k.startswith("_")}

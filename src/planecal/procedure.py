@@ -223,6 +223,13 @@ def calibrate_sequence(
         )
     except InsufficientMeasurementsError as exc:
         raise InsufficientMeasurementsError(f"sequence {meas.name}, frames {used}: {exc}") from exc
+    except DegenerateConfigurationError as exc:
+        from planecal.diagnostics import explain_measurements
+
+        problem, remedy, _ = explain_measurements(arr.planes, arr.points, arr.frames)
+        raise DegenerateConfigurationError(
+            f"sequence {meas.name}, frames {used}: the measurements do not determine the calibration: {problem}. "
+            f"Remedy: {remedy} ({exc})") from exc
     keep = np.flatnonzero(res.inliers)
     if refine_points == "echo":
         pts = [arr.points[k] if len(arr.points[k]) >= 2 else arr.segments[k] for k in keep]

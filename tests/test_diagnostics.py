@@ -1,0 +1,184 @@
+"""Trust diagnostics: degenerate motions refused with the right advice, good sessions silent,
+inconsistent geometry flagged, few frames flagged, and the jackknife's coverage.
+
+Fast sessions at the motion level: the simulator's own probe poses (``simulate.motion``,
+every ``motion.mode``), scene and marker bracket, its true calibration (the water fit), and
+for each frame the true image line of the plate's top sampled as echo points with a
+segmentation-like scatter (0.5 px) and a per-frame offset of the whole line (a tracking
+error of 0.1 mm). No images are rendered, so each session takes milliseconds; the image
+formation is covered by the simulator's and the pipeline's tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planecal.errors import DegenerateConfigurationError
+from planecal.geometry import clip_line_to_image, invert_rigid, transform_planes
+from planecal.measurements import FrameMeasurements, SequenceMeasurements
+from planecal.procedure import calibrate_sequence
+
+POINT_NOISE_PX = 0.5
+TRACK_NOISE_MM = 0.1
+
+
+def motion_session(mode: str, n: int, seed: int, *, square_factor: float = 1.0, point_noise_px=POINT_NOISE_PX,
+                   track_noise_mm=TRACK_NOISE_MM):
+    """Measurements (single plane) and the true calibration of a motion-level session.
+
+    ``square_factor`` scales the probe marker's translation in the camera as a pose solver
+    does with a board whose ``square_mm`` is wrong by that factor (the whole board, hence its
+    distance, scales): the planes are then expressed in a wrong marker frame.
+    """
+    from planecal.simulate.config import load_config
+    from planecal.simulate.motion import calibration_poses
+    from planecal.simulate.probe import ProbeModel, fit_calibration
+    from planecal.simulate.scene import build_setup
+
+    cfg = load_config({"motion": {"mode": mode}})
+    setup = build_setup(cfg)
+    model = ProbeModel.from_config(cfg)
+    truth = fit_calibration(model, setup.marker_from_probe, float(cfg["speed_of_sound"]["water"])).calibration
+    rng = np.random.default_rng(seed)
+    poses = calibration_poses(setup, "single_plane", n, rng, mode)
+    plate_top = np.array([0.0, 0.0, 1.0, -float(cfg["surfaces"]["plate_thickness_mm"])])
+    plane_cam = transform_planes(setup.camera_from_tank, plate_top)
+    frames = []
+    for i, p in enumerate(poses):
+        cam_from_marker = setup.camera_from_tank @ p.tank_from_probe @ invert_rigid(setup.marker_from_probe)
+        true_plane = transform_planes(invert_rigid(cam_from_marker), plane_cam)
+        tracked = cam_from_marker.copy()
+        tracked[:3, 3] *= square_factor
+        plane_m = transform_planes(invert_rigid(tracked), plane_cam)
+        line = truth.plane_to_image_line(true_plane)
+        seg = clip_line_to_image(line, (640, 480), margin=5.0)
+        if seg is None:
+            continue
+        t = np.linspace(0, 1, 200)[:, None]
+        pts = seg[0] + t * (seg[1] - seg[0])
+        nrm = line[:2] / np.linalg.norm(line[:2])
+        pts = pts + nrm * (rng.normal(scale=track_noise_mm / truth.scale.mean()) + rng.normal(scale=point_noise_px, size=(len(pts), 1)))
+        frames.append(FrameMeasurements(id=i, planes=plane_m[None], segments=seg[None], scores=np.ones(1), points=[pts]))
+    return SequenceMeasurements(name="single_plane", kind="single_plane", frames=frames), truth
+
+
+DEGENERACY_WORDS = ("not determined", "poorly determined", "parallel", "one point", "one orientation")
+
+
+def _degeneracy_warnings(out):
+    return [w for w in out.warnings if any(k in w for k in DEGENERACY_WORDS)]
+
+
+@pytest.mark.parametrize(
+    "mode, problem, remedy",
+    [
+        ("translation", "kept one orientation", "rotate the probe between frames"),
+        ("parallel_axis", "plane intersections are parallel", "rotate the probe about a second axis"),
+        ("point_rotation", "one point", "scan other regions of the plane"),
+    ],
+)
+def test_degenerate_motion_is_refused_with_advice(mode, problem, remedy):
+    """Both paths: RANSAC finds every minimal sample degenerate (clean lines), and the
+    observability analysis of a calibration fitted to such data (the true one here)."""
+    from planecal.diagnostics import assess
+
+    meas, truth = motion_session(mode, 12, seed=3)
+    with pytest.raises(DegenerateConfigurationError) as exc:
+        calibrate_sequence(meas, image_size=(640, 480), max_iterations=2000)
+    msg = str(exc.value)
+    assert "sequence single_plane" in msg
+    assert problem in msg and remedy in msg, msg
+    arr = meas.arrays()
+    with pytest.raises(DegenerateConfigurationError) as exc:
+        assess(truth, arr.planes, arr.points, arr.frames, where="here", image_size=(640, 480))
+    msg = str(exc.value)
+    assert problem in msg and remedy in msg, msg
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_good_session_raises_no_warning(seed):
+    meas, truth = motion_session("freehand", 20, seed=seed)
+    out = calibrate_sequence(meas, image_size=(640, 480), nominal_spacing_mm=(0.3, 0.3))
+    assert out.warnings == ()
+    assert out.diagnostics["confident"] is True
+    assert out.diagnostics["goodness_of_fit"]["consistent"] is True
+    assert all(d["status"] == "determined" for d in out.diagnostics["observability"]["directions"])
+
+
+def test_wrong_square_size_triggers_goodness_of_fit_warning():
+    # the switch: the same session (same seed, poses, noise) with the right and a wrong size
+    right, _ = motion_session("freehand", 20, seed=4)
+    wrong, _ = motion_session("freehand", 20, seed=4, square_factor=1.1)
+    ok = calibrate_sequence(right, image_size=(640, 480))
+    bad = calibrate_sequence(wrong, image_size=(640, 480))
+    assert ok.diagnostics["goodness_of_fit"]["consistent"] is True
+    assert bad.diagnostics["goodness_of_fit"]["consistent"] is False
+    assert any("square size" in w for w in bad.warnings)
+    assert bad.diagnostics["confident"] is False
+
+
+def test_few_frames_say_the_uncertainty_is_not_trustworthy():
+    meas, truth = motion_session("freehand", 5, seed=5)
+    out = calibrate_sequence(meas, image_size=(640, 480))
+    assert out.diagnostics["uncertainty_trust"]["trustworthy"] is False
+    assert any("not trustworthy" in w for w in out.warnings)
+    assert out.diagnostics["confident"] is False
+
+
+def test_jackknife_gauss_newton_matches_lm_refits():
+    from planecal.diagnostics import image_grid
+    from planecal.uncertainty import jackknife
+
+    meas, _ = motion_session("freehand", 15, seed=6)
+    out = calibrate_sequence(meas, image_size=(640, 480), uncertainty=False)
+    fr = {f.id: f for f in meas.frames}
+    planes = np.array([fr[f].planes[q] for f, c, q in out.inliers])
+    pts = [fr[f].points[c] for f, c, q in out.inliers]
+    frames = np.array([f for f, _, _ in out.inliers])
+    g = image_grid((640, 480))
+    a = jackknife(out.calibration, planes, pts, frames, g, refit="gauss_newton")
+    b = jackknife(out.calibration, planes, pts, frames, g, refit="lm")
+    # one Newton step from a solution one frame away: the same variance to a few per cent
+    for k in a["std"]:
+        assert a["std"][k] == pytest.approx(b["std"][k], rel=0.05)
+
+
+def test_jackknife_covers_the_true_error_and_the_noise_only_covariance_does_not():
+    """Coverage on 40 sessions of 20 frames against the true calibration.
+
+    Stated bounds: the 2-sigma bound of a mapped point covers 95.4-99.3 % of a Gaussian error
+    (one-dimensional to isotropic); a jackknife from 20 frames estimates the variance with
+    ~19 degrees of freedom, so we require >= 85 % pooled over the grid and a median ratio of
+    true to stated RMS error within [0.6, 1.5]. The noise-only covariance treats 200 points per
+    line as independent although the tracking moves whole lines: its ratio must exceed 2.
+    """
+    from planecal.diagnostics import image_grid, point_std_mm, to_local
+
+    grid = image_grid((640, 480))
+    inside, ratio_jk, ratio_noise = [], [], []
+    for seed in range(40):
+        meas, truth = motion_session("freehand", 20, seed=100 + seed)
+        out = calibrate_sequence(meas, image_size=(640, 480))
+        err = np.linalg.norm(out.calibration.image_to_marker(grid) - truth.image_to_marker(grid), axis=1)
+        s_jk = point_std_mm(out.calibration, np.asarray(out.uncertainty["cov_local"]), grid)
+        s_no = point_std_mm(out.calibration, to_local(out.calibration, out.covariance), grid)
+        inside.append(np.mean(err <= 2 * s_jk))
+        ratio_jk.append(np.sqrt(np.mean(err ** 2) / np.mean(s_jk ** 2)))
+        ratio_noise.append(np.sqrt(np.mean(err ** 2) / np.mean(s_no ** 2)))
+    assert np.mean(inside) >= 0.85
+    assert 0.6 <= np.median(ratio_jk) <= 1.5
+    assert np.median(ratio_noise) > 2.0
+
+
+def test_coverage_table_from_trial_rows():
+    from planecal.study.coverage import coverage_table
+    from planecal.study.trials import run_trials
+
+    meas, truth = motion_session("freehand", 16, seed=7)
+    rows = run_trials(meas, "motion", 12, 6, 1)
+    table = coverage_table(rows, truth)
+    assert len(table) == 1 and table[0]["n_trials"] == 6
+    assert 0.0 <= table[0]["point_coverage_2sigma"] <= 1.0
+    # the table is the per-trial computation, not a constant
+    assert table[0]["true_mapping_rms_mm_median"] > 0
