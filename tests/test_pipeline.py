@@ -69,6 +69,9 @@ REPORT_FILES = [
     "calibration_plus.xml",
     "trials.csv",
     "measurement_quality.md",
+    "diagnostics.md",
+    "uncertainty_coverage.md",
+    "uncertainty_coverage.csv",
     "debug.rrd",
 ]
 
@@ -268,3 +271,27 @@ def test_measurement_quality_against_ground_truth(run):
     assert w["recall"] >= 0.9 and w["centre_error_px"]["median"] < 0.5 and w["centre_error_px"]["p95"] < 1.0, w
     md = (wd / "reports" / "sim_tiny" / "measurement_quality.md").read_text()
     assert "candidate within 2 px of the true echo" in md
+
+
+def test_trust_report_and_per_trial_uncertainty(run):
+    """Every ok trial records its jackknife uncertainty; the coverage table is computed from
+    them against the simulated ground truth; the diagnostics report names its checks."""
+    import csv
+
+    wd, _ = run
+    rows = list(csv.DictReader(open(wd / "reports/sim_tiny/trials.csv")))
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert ok and all(r["unc_cov_local"].strip() and float(r["unc_point_p95_mm"]) > 0 for r in ok)
+    for r in rows:
+        if r["status"] == "skipped" and r["trial"] != "":
+            assert r["reason"].startswith("degenerate draw:")
+    cov = list(csv.DictReader(open(wd / "reports/sim_tiny/uncertainty_coverage.csv")))
+    assert {int(r["n_frames"]) for r in cov} >= {8, 10}
+    for r in cov:
+        if r["point_coverage_2sigma"]:
+            assert 0.0 <= float(r["point_coverage_2sigma"]) <= 1.0
+    md = (wd / "reports/sim_tiny/diagnostics.md").read_text()
+    assert "section 4.3" in md and "goodness of fit" in md and "confident" in md
+    doc = __import__("json").loads((wd / "reports/sim_tiny/calibration.json").read_text())
+    assert {"observability", "section_4_3", "goodness_of_fit", "confident"} <= set(doc["diagnostics"])
+    assert doc["uncertainty"]["point_error_mm"]["p95"] > 0
