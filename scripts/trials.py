@@ -1,4 +1,7 @@
 """Rule trials: for one N, the configured number of trials on every sequence."""
+from pathlib import Path
+
+from planecal.dataset import load
 from planecal.jobs import Progress, job
 from planecal.measurements import load_measurements
 from planecal.procedure import options_from_config
@@ -9,6 +12,7 @@ with job(snakemake, "trials") as log:
     p_t = snakemake.params.trials
     options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.diagnostics)
     options["ransac_seed"] = options.pop("seed", 0)
+    options["image_size"] = tuple(load(Path(snakemake.input.dataset).parent).ultrasound.image_size)
     meas = load_measurements(snakemake.input.measurements)
     rows = []
     for name, m in meas.items():

@@ -27,6 +27,7 @@ rule calibrate_all:
 
 rule trials:
     input:
+        dataset=dataset_yaml,
         measurements="results/{dataset}/measurements.json",
     output:
         "results/{dataset}/trials/N{n}.csv",

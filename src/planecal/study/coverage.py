@@ -24,12 +24,13 @@ from planecal.procedure import PARAM_NAMES
 COVERAGE_COLUMNS = ("sequence", "n_frames", "n_trials", "n_skipped", "n_failed", "param_coverage_95",
                     "rotation_coverage_95", "translation_coverage_95", "scale_coverage_95", "point_coverage_2sigma",
                     "ratio_true_to_stated_median", "ratio_true_to_stated_p90", "stated_point_p95_mm_median",
-                    "true_mapping_rms_mm_median", "trustworthy_share")
+                    "true_mapping_rms_mm_median", "ratio_true_to_noise_only_median", "trustworthy_share",
+                    "confident_share", "true_mapping_rms_mm_confident", "true_mapping_rms_mm_not_confident")
 
 
-def cov_from_row(row: dict) -> np.ndarray:
-    """The (8, 8) jackknife covariance of a trial row (``unc_cov_local``, upper triangle)."""
-    vals = np.array([float(x) for x in str(row["unc_cov_local"]).split()])
+def cov_from_row(row: dict, column: str = "unc_cov_local") -> np.ndarray:
+    """The (8, 8) covariance of a trial row (``unc_cov_local`` or ``noise_cov_local``, upper triangle)."""
+    vals = np.array([float(x) for x in str(row[column]).split()])
     C = np.zeros((8, 8))
     C[np.triu_indices(8)] = vals
     return C + np.triu(C, 1).T
@@ -49,7 +50,13 @@ def trial_coverage(row: dict, truth: Calibration, grid) -> dict | None:
     inside = np.abs(e) <= 1.96 * sd
     true_pt = np.linalg.norm(cal.image_to_marker(grid) - truth.image_to_marker(grid), axis=1)
     stated = point_std_mm(cal, C, grid)
+    noise = float("nan")
+    if str(row.get("noise_cov_local", "")).strip():
+        s_no = point_std_mm(cal, cov_from_row(row, "noise_cov_local"), grid)
+        noise = float(np.sqrt(np.mean(true_pt ** 2)) / max(np.sqrt(np.mean(s_no ** 2)), 1e-300))
     return {
+        "ratio_noise": noise,
+        "confident": str(row.get("confident", "")) in ("1", "True", "true"),
         "inside": inside,
         "point_inside": float(np.mean(true_pt <= 2.0 * stated)),
         "ratio": float(np.sqrt(np.mean(true_pt ** 2)) / max(np.sqrt(np.mean(stated ** 2)), 1e-300)),
@@ -86,7 +93,12 @@ def coverage_table(rows, truth: Calibration, image_size=(640, 480)) -> list[dict
                 stated_point_p95_mm_median=float(np.median([c["stated_p95"] for c in cov])),
                 true_mapping_rms_mm_median=float(np.median([c["true_rms"] for c in cov])),
                 trustworthy_share=float(np.mean([c["trustworthy"] for c in cov])),
+                ratio_true_to_noise_only_median=float(np.nanmedian([c["ratio_noise"] for c in cov])),
+                confident_share=float(np.mean([c["confident"] for c in cov])),
             )
+            for flag, key in ((True, "true_mapping_rms_mm_confident"), (False, "true_mapping_rms_mm_not_confident")):
+                v = [c["true_rms"] for c in cov if c["confident"] == flag]
+                row[key] = float(np.median(v)) if v else float("nan")
         out.append(row)
     return out
 
@@ -99,10 +111,13 @@ def coverage_markdown(table: list[dict], dataset: str) -> str:
          "the repeatability study. Nominal values for a calibrated Gaussian uncertainty: parameter "
          "coverage 0.95 (|error| <= 1.96 sigma); point coverage 0.954-0.993 (mapped-point error <= "
          "2 x its stated RMS std, on a 9 x 9 grid over the image); true / stated RMS ratio 1 (> 1: "
-         "the stated uncertainty is too small).", "",
+         "the stated uncertainty is too small). For comparison, the median true / stated ratio of the "
+         "noise-only covariance (`covariance`). Last columns: the share of trials that call themselves "
+         "`confident`, and the median true mapping error of the confident and the other trials.", "",
          "| sequence | N | trials | skipped | failed | parameters | rotation | translation | scales | points (2 sigma) "
-         "| true/stated median | p90 | stated p95 (mm) | true RMS (mm) | trustworthy |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "| true/stated median | p90 | noise-only true/stated | stated p95 (mm) | true RMS (mm) | trustworthy "
+         "| confident | true RMS confident (mm) | true RMS not confident (mm) |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def f(x, fmt="{:.2f}"):
         return "" if x is None or (isinstance(x, float) and not np.isfinite(x)) else fmt.format(x)
@@ -112,6 +127,9 @@ def coverage_markdown(table: list[dict], dataset: str) -> str:
                  f"{f(r.get('param_coverage_95'))} | {f(r.get('rotation_coverage_95'))} | "
                  f"{f(r.get('translation_coverage_95'))} | {f(r.get('scale_coverage_95'))} | "
                  f"{f(r.get('point_coverage_2sigma'))} | {f(r.get('ratio_true_to_stated_median'))} | "
-                 f"{f(r.get('ratio_true_to_stated_p90'))} | {f(r.get('stated_point_p95_mm_median'), '{:.3f}')} | "
-                 f"{f(r.get('true_mapping_rms_mm_median'), '{:.3f}')} | {f(r.get('trustworthy_share'))} |")
+                 f"{f(r.get('ratio_true_to_stated_p90'))} | {f(r.get('ratio_true_to_noise_only_median'), '{:.1f}')} | "
+                 f"{f(r.get('stated_point_p95_mm_median'), '{:.3f}')} | "
+                 f"{f(r.get('true_mapping_rms_mm_median'), '{:.3f}')} | {f(r.get('trustworthy_share'))} | "
+                 f"{f(r.get('confident_share'))} | {f(r.get('true_mapping_rms_mm_confident'), '{:.3f}')} | "
+                 f"{f(r.get('true_mapping_rms_mm_not_confident'), '{:.3f}')} |")
     return "\n".join(L) + "\n"

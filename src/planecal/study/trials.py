@@ -35,11 +35,17 @@ TRIAL_COLUMNS = (
     "gof_ratio",
     "n_warnings",
     "unc_trustworthy",
-) + tuple(f"unc_std_{k}" for k in PARAM_NAMES) + ("unc_point_p50_mm", "unc_point_p95_mm", "unc_cov_local")
+) + tuple(f"unc_std_{k}" for k in PARAM_NAMES) + ("unc_point_p50_mm", "unc_point_p95_mm", "unc_cov_local", "noise_cov_local")
 """Columns of a trial row. ``unc_*``: the jackknife uncertainty (:mod:`planecal.uncertainty`):
 ``unc_std_rx..rz`` about the marker axes (rad, the local rotation increment), ``unc_std_tx..ay``;
 ``unc_point_p50/p95_mm`` of the mapped points' std over the image; ``unc_cov_local`` the 36
-upper-triangle entries (row-major) of its covariance over (delta, t, ax, ay), space-separated."""
+upper-triangle entries (row-major) of its covariance over (delta, t, ax, ay), space-separated;
+``noise_cov_local`` the same for the noise-only covariance of the refinement."""
+
+
+def _triu_text(C) -> str:
+    C = np.asarray(C, float)
+    return " ".join(repr(float(x)) for x in C[np.triu_indices(8)])
 
 
 def uncertainty_columns(out) -> dict:
@@ -54,8 +60,10 @@ def uncertainty_columns(out) -> dict:
         row.update({f"unc_std_{k}": float(u["std"][k]) for k in PARAM_NAMES})
         row["unc_point_p50_mm"] = float(u["point_error_mm"]["p50"])
         row["unc_point_p95_mm"] = float(u["point_error_mm"]["p95"])
-        C = np.asarray(u["cov_local"], float)
-        row["unc_cov_local"] = " ".join(repr(float(x)) for x in C[np.triu_indices(8)])
+        row["unc_cov_local"] = _triu_text(u["cov_local"])
+    from planecal.diagnostics import to_local
+
+    row["noise_cov_local"] = _triu_text(to_local(out.calibration, out.covariance))
     return row
 
 
