@@ -182,3 +182,29 @@ def test_coverage_table_from_trial_rows():
     assert 0.0 <= table[0]["point_coverage_2sigma"] <= 1.0
     # the table is the per-trial computation, not a constant
     assert table[0]["true_mapping_rms_mm_median"] > 0
+
+
+def test_mapping_jacobian_and_directions_against_finite_differences():
+    """The metric's Jacobian against a numerical derivative of Calibration.image_to_marker, and
+    the directions' variances summing to the mean mapped-point variance (two computations)."""
+    from planecal.bench.problems import realistic_calibration
+    from planecal.calibration import Calibration
+    from planecal.diagnostics import directions, image_grid, mapping_jacobian, mapping_metric, point_std_mm
+    from planecal.geometry import rotvec_to_matrix
+
+    cal = realistic_calibration()
+    grid = image_grid((640, 480), 5)
+    G = mapping_jacobian(cal, grid)
+    h = 1e-6
+    for i in range(8):
+        step = np.zeros(8)
+        step[i] = h
+        moved = Calibration(rotvec_to_matrix(step[:3]) @ cal.rotation, cal.translation + step[3:6], cal.scale + step[6:8])
+        num = (moved.image_to_marker(grid) - cal.image_to_marker(grid)) / h
+        np.testing.assert_allclose(G[:, :, i], num, rtol=1e-4, atol=1e-4)
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(8, 8)) * np.r_[1e-3, 1e-3, 1e-3, 0.3, 0.3, 0.3, 1e-3, 1e-3]
+    cov = A @ A.T
+    std, _ = directions(np.linalg.inv(cov), mapping_metric(cal, grid))
+    # exact algebraically; numerically the covariance (condition ~1e7) is inverted twice
+    assert np.sum(std ** 2) == pytest.approx(np.mean(point_std_mm(cal, cov, grid) ** 2), rel=1e-4)

@@ -455,17 +455,19 @@ def observability(cal: Calibration, info: np.ndarray, grid, checks: dict, planes
     info : (8, 8)
         Noise-only information matrix ``J^T J / sigma^2`` over (delta, t, ax, ay).
     jackknife_cov_local : (8, 8), optional
-        Misfit-aware covariance over (delta, t, ax, ay); its std along each direction decides
-        "poorly determined".
+        Misfit-aware covariance over (delta, t, ax, ay): its own worst directions
+        (``misfit_directions``) decide "poorly determined".
 
     Returns
     -------
     dict
         ``condition`` (ratio of the largest to the smallest direction std), ``tolerance_mm``,
-        ``directions`` (worst first: ``std_mm`` noise-only, ``jackknife_std_mm``, ``status``
-        "not determined" / "poorly determined" / "determined", ``text``, ``cause``,
-        ``advice``), ``parameters`` (per-parameter noise-only std and the mapped-point mm a
-        1-sigma change alone moves).
+        ``directions`` (of the noise-only information, worst first: ``std_mm``, ``status``
+        "not determined" / "determined"; the worst and every undetermined one also ``text``,
+        ``parts``, ``cause``, ``match``, ``problem``, ``advice``), ``misfit_directions`` (the
+        same for the jackknife covariance, status "poorly determined" / "determined"; None
+        without it), ``parameters`` (per-parameter noise-only std and the mapped-point mm a
+        1-sigma change of it alone moves).
     """
     M = mapping_metric(cal, grid)
     std, V = directions(info, M)
