@@ -82,7 +82,7 @@ ADVICE = {
         "not only rotate it about one point",
     ),
     "unknown": (
-        "the motion does not determine the calibration",
+        "the measurements constrain this combination weakly (no section 4.3 condition is met)",
         "vary the probe's rotation about all three axes and scan different regions of the plane (section 4.3)",
     ),
 }
@@ -140,9 +140,11 @@ def to_local(cal: Calibration, cov_params: np.ndarray) -> np.ndarray:
 def describe_direction(cal: Calibration, p: np.ndarray, grid) -> dict:
     """A parameter direction (delta, t, ax, ay) in words: its parts and the mm each moves.
 
-    Returns ``{"text": str, "parts": {"rotation"|"translation"|"ax"|"ay": mm}}``; the rotation
-    axis and the translation direction are given in the image's axes (lateral u, axial v,
-    elevation), the frame the user moves the probe in.
+    Returns ``{"text": str, "parts": {"rotation"|"translation"|"ax"|"ay": mm}}``: the parts
+    moving the mapped points by at least a quarter of the largest part are named, largest
+    first (``parts``: RMS mm each part alone moves for a direction of 1 mm RMS; parts can
+    partly cancel). The rotation axis and the translation direction are given in the image's
+    axes (lateral u, axial v, elevation), the frame the user moves the probe in.
     """
     G = mapping_jacobian(cal, grid)
     R = cal.rotation
@@ -164,9 +166,9 @@ def describe_direction(cal: Calibration, p: np.ndarray, grid) -> dict:
             main = [f"{abs(c):.2f} {AXES[i].split(' ')[0]}" for i, c in enumerate(v) if abs(c) >= 0.3]
             k = int(np.argmax(np.abs(v)))
             where = f"the {AXES[k]} axis" if abs(v[k]) > 0.9 else "(" + ", ".join(main) + ")"
-            words.append(f"{name} {'about' if name == 'rotation' else 'along'} {where} ({mm:.3g} mm)")
+            words.append(f"{name} {'about' if name == 'rotation' else 'along'} {where}")
         else:
-            words.append(f"scale {name} ({'lateral' if name == 'ax' else 'axial'} pixel spacing, {mm:.3g} mm)")
+            words.append(f"scale {name} ({'lateral' if name == 'ax' else 'axial'} pixel spacing)")
     return {"text": " with ".join(words), "parts": {k: round(v, 6) for k, v in parts.items()}}
 
 
