@@ -137,77 +137,14 @@ def pearl(
     K = len(models)
     if N == 0 or K == 0:
         return PearlResult(np.zeros((0, 3)), -np.ones(N, dtype=int), [0.0], 0)
-
-    lam = float(smoothness)
-    if lam > 0:
-        E_pairs = neighbour_pairs(P) if neighbours is None else np.asarray(neighbours, dtype=np.int64)
-        if E_pairs.shape[0] == 0:
-            lam = 0.0
-    else:
-        E_pairs = np.zeros((0, 2), dtype=np.int64)
-    if lam > 0:
-        pix = np.rint(P).astype(np.int64)
-        colour = np.mod(pix[:, 0], 3) + 3 * np.mod(pix[:, 1], 3)
-        src = np.r_[E_pairs[:, 0], E_pairs[:, 1]]
-        dst = np.r_[E_pairs[:, 1], E_pairs[:, 0]]
-        classes = []
-        for c in range(9):
-            members = np.nonzero(colour == c)[0]
-            if members.size == 0:
-                continue
-            pos = np.full(N, -1, dtype=np.int64)
-            pos[members] = np.arange(members.size)
-            e = colour[src] == c
-            rows, nb = pos[src[e]], dst[e]
-            deg = np.bincount(rows, minlength=members.size).astype(np.float64)
-            classes.append((members, rows, nb, deg))
-    else:
-        classes = [(np.arange(N), None, None, None)]
-
-    def data_column(line):
-        d = (P @ line[:2] + line[2]) / sigma
-        cost = w * d * d
-        if normals is not None:
-            ang = np.arctan2(line[1], line[0])
-            diff = np.abs(np.mod(normals - ang + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
-            cost = np.where(diff <= orientation_tol, cost, np.inf)
-        return cost
+    lam, E_pairs, classes = _smoothness_graph(P, smoothness, neighbours)
+    cost = _Costs(P, w, sigma, normals, orientation_tol, lam, E_pairs, label_cost, K)
 
     # column 0: outlier; column k + 1: model k
     D = np.empty((N, K + 1))
     D[:, 0] = w * outlier_cost
     for k, m in enumerate(models):
-        D[:, k + 1] = data_column(m)
-
-    rowsN = np.arange(N)
-
-    def energy(lab):
-        e = D[rowsN, lab].sum()
-        if lam > 0:
-            e += lam * np.count_nonzero(lab[E_pairs[:, 0]] != lab[E_pairs[:, 1]])
-        e += label_cost * np.count_nonzero(np.bincount(lab, minlength=K + 1)[1:])
-        return float(e)
-
-    def icm(lab, active, max_sweeps=10):
-        lab = lab.copy()
-        inactive = ~active
-        for _ in range(max_sweeps):
-            changed = 0
-            for cls, rows, nb, deg in classes:
-                cost = D[cls].copy()
-                if lam > 0:
-                    cnt = np.bincount(rows * (K + 1) + lab[nb], minlength=cls.size * (K + 1))
-                    cost += lam * (deg[:, None] - cnt.reshape(cls.size, K + 1))
-                cost[:, inactive] = np.inf
-                cur = lab[cls]
-                new = np.argmin(cost, axis=1)
-                better = cost[np.arange(cls.size), new] < cost[np.arange(cls.size), cur] - 1e-12
-                if better.any():
-                    lab[cls[better]] = new[better]
-                    changed += int(better.sum())
-            if changed == 0 or lam == 0:
-                break
-        return lab
+        D[:, k + 1] = cost.data_column(m)
 
     active = np.ones(K + 1, dtype=bool)
     lab = np.argmin(D, axis=1)
@@ -215,45 +152,22 @@ def pearl(
     used[np.unique(lab)] = True
     used[0] = True
     active &= used
-    E = energy(lab)
+    E = cost.energy(D, lab)
     history = [E]
     it = 0
     for it in range(1, max_iter + 1):
         E_start = E
         # 1. re-labelling
-        lab = icm(lab, active)
-        E = energy(lab)
+        lab = _icm(D, lab, active, classes, lam)
+        E = cost.energy(D, lab)
         history.append(E)
         # 2. greedy label deletion under the label cost
-        while True:
-            best_E, best_lab, best_k = E, None, None
-            for k in np.unique(lab[lab > 0]):
-                act = active.copy()
-                act[k] = False
-                trial = lab.copy()
-                sel = trial == k
-                cost = D[sel][:, act]
-                trial[sel] = np.nonzero(act)[0][np.argmin(cost, axis=1)]
-                e = energy(trial)
-                if e < best_E - 1e-12:
-                    best_E, best_lab, best_k = e, trial, k
-            if best_k is None:
-                break
-            active[best_k] = False
-            lab, E = best_lab, best_E
+        lab, E = _delete_labels(D, lab, active, E, cost)
         active[1:] &= np.isin(np.arange(1, K + 1), lab)
         history.append(E)
         # 3. re-fitting: weighted TLS per model, kept only if its points' cost drops
-        for k in np.nonzero(active[1:])[0] + 1:
-            sel = lab == k
-            new = fit_line_tls(P[sel], w[sel])
-            if new is None:
-                continue
-            col = data_column(new)
-            if col[sel].sum() <= D[sel, k].sum():
-                models[k - 1] = new
-                D[:, k] = col
-        E = energy(lab)
+        _refit(D, lab, active, models, cost)
+        E = cost.energy(D, lab)
         history.append(E)
         if E_start - E <= 1e-9 * max(1.0, abs(E_start)):
             break
@@ -263,3 +177,121 @@ def pearl(
     remap[kept] = np.arange(len(kept))
     lines = np.array([models[k - 1] for k in kept]).reshape(-1, 3)
     return PearlResult(lines=lines, labels=remap[lab], energy=history, iterations=it)
+
+
+def _smoothness_graph(P, smoothness, neighbours):
+    """The Potts term's weight, neighbour pairs (E, 2) and the points split into 9 classes
+    by pixel colouring (u mod 3, v mod 3), so that ICM can update a whole class at once:
+    each class as (members, row of each directed edge, its neighbour, degree)."""
+    N = P.shape[0]
+    lam = float(smoothness)
+    if lam > 0:
+        E_pairs = neighbour_pairs(P) if neighbours is None else np.asarray(neighbours, dtype=np.int64)
+        if E_pairs.shape[0] == 0:
+            lam = 0.0
+    else:
+        E_pairs = np.zeros((0, 2), dtype=np.int64)
+    if lam <= 0:
+        return lam, E_pairs, [(np.arange(N), None, None, None)]
+    pix = np.rint(P).astype(np.int64)
+    colour = np.mod(pix[:, 0], 3) + 3 * np.mod(pix[:, 1], 3)
+    src = np.r_[E_pairs[:, 0], E_pairs[:, 1]]
+    dst = np.r_[E_pairs[:, 1], E_pairs[:, 0]]
+    classes = []
+    for c in range(9):
+        members = np.nonzero(colour == c)[0]
+        if members.size == 0:
+            continue
+        pos = np.full(N, -1, dtype=np.int64)
+        pos[members] = np.arange(members.size)
+        e = colour[src] == c
+        rows, nb = pos[src[e]], dst[e]
+        deg = np.bincount(rows, minlength=members.size).astype(np.float64)
+        classes.append((members, rows, nb, deg))
+    return lam, E_pairs, classes
+
+
+class _Costs:
+    """The PEARL energy's terms: data cost of a line, total energy of a labelling."""
+
+    def __init__(self, P, w, sigma, normals, orientation_tol, lam, E_pairs, label_cost, K):
+        self.P, self.w, self.sigma = P, w, sigma
+        self.normals, self.orientation_tol = normals, orientation_tol
+        self.lam, self.E_pairs, self.label_cost, self.K = lam, E_pairs, label_cost, K
+        self.rowsN = np.arange(P.shape[0])
+
+    def data_column(self, line):
+        d = (self.P @ line[:2] + line[2]) / self.sigma
+        cost = self.w * d * d
+        if self.normals is not None:
+            ang = np.arctan2(line[1], line[0])
+            diff = np.abs(np.mod(self.normals - ang + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
+            cost = np.where(diff <= self.orientation_tol, cost, np.inf)
+        return cost
+
+    def energy(self, D, lab):
+        e = D[self.rowsN, lab].sum()
+        if self.lam > 0:
+            e += self.lam * np.count_nonzero(lab[self.E_pairs[:, 0]] != lab[self.E_pairs[:, 1]])
+        e += self.label_cost * np.count_nonzero(np.bincount(lab, minlength=self.K + 1)[1:])
+        return float(e)
+
+
+def _icm(D, lab, active, classes, lam, max_sweeps=10):
+    """Iterated conditional modes over the colour classes, inactive labels excluded."""
+    K1 = D.shape[1]
+    lab = lab.copy()
+    inactive = ~active
+    for _ in range(max_sweeps):
+        changed = 0
+        for cls, rows, nb, deg in classes:
+            cost = D[cls].copy()
+            if lam > 0:
+                cnt = np.bincount(rows * K1 + lab[nb], minlength=cls.size * K1)
+                cost += lam * (deg[:, None] - cnt.reshape(cls.size, K1))
+            cost[:, inactive] = np.inf
+            cur = lab[cls]
+            new = np.argmin(cost, axis=1)
+            better = cost[np.arange(cls.size), new] < cost[np.arange(cls.size), cur] - 1e-12
+            if better.any():
+                lab[cls[better]] = new[better]
+                changed += int(better.sum())
+        if changed == 0 or lam == 0:
+            break
+    return lab
+
+
+def _delete_labels(D, lab, active, E, cost: _Costs):
+    """Greedily deactivate (in place in ``active``) the model whose removal lowers the energy
+    most, its points going to their best remaining label, until none does: (labels, energy)."""
+    while True:
+        best_E, best_lab, best_k = E, None, None
+        for k in np.unique(lab[lab > 0]):
+            act = active.copy()
+            act[k] = False
+            trial = lab.copy()
+            sel = trial == k
+            c = D[sel][:, act]
+            trial[sel] = np.nonzero(act)[0][np.argmin(c, axis=1)]
+            e = cost.energy(D, trial)
+            if e < best_E - 1e-12:
+                best_E, best_lab, best_k = e, trial, k
+        if best_k is None:
+            return lab, E
+        active[best_k] = False
+        lab, E = best_lab, best_E
+
+
+def _refit(D, lab, active, models, cost: _Costs):
+    """Weighted TLS refit of every active model on its points, kept (in ``models`` and the
+    column of ``D``) only if its points' cost drops."""
+    P, w = cost.P, cost.w
+    for k in np.nonzero(active[1:])[0] + 1:
+        sel = lab == k
+        new = fit_line_tls(P[sel], w[sel])
+        if new is None:
+            continue
+        col = cost.data_column(new)
+        if col[sel].sum() <= D[sel, k].sum():
+            models[k - 1] = new
+            D[:, k] = col

@@ -146,13 +146,12 @@ class UltrasoundSimulator:
         homogeneous : bool
             Ignore surfaces and wires (speckle-statistics checks).
         """
-        cfg, m = self.cfg, self.m
-        md, su = cfg["media"], cfg["surfaces"]
-        c, c0, R = scene.speed, m.c0, m.radius
+        md = self.cfg["media"]
+        c = scene.speed
         nb, ns = self.nb, self.ns
         probe_from_tank = invert_rigid(tank_from_probe)
-        r_face = self.rho_d - R  # display range from the face (mm)
-        r_true = r_face * (c / c0)
+        r_face = self.rho_d - self.m.radius  # display range from the face (mm)
+        r_true = r_face * (c / self.m.c0)
         structures: list[str] = []
 
         # ---- diffuse media
@@ -163,74 +162,127 @@ class UltrasoundSimulator:
         att_path = np.broadcast_to(att_db_cm * self.f0 * 2 * r_true / 10.0, (nb, ns)).copy()  # dB
         grid = np.zeros((nb, ns), np.complex64)
 
-        # ---- surfaces: first hit along each line, integrated over the elevation beam
+        if homogeneous:
+            first, first_kind, first_surface, hits = np.full(nb, np.inf), [""] * nb, [None] * nb, []
+        else:
+            first, first_kind, first_surface, hits = self._surface_hits(scene, tank_from_probe, probe_from_tank)
+        shadow = np.ones(nb, np.float32)
+        if event == "bubble_ringdown":
+            structures.append("bubble_ringdown")
+            shadow = self._bubble_ringdown(grid, event_param, r_face, rng)
+        if self._surface_echoes(grid, sc_map, scene, hits, first, first_surface, shadow, rng):
+            structures.append("reverberation")
+        if any(kd == "glass_floor" for kd in first_kind) and scene.name == "single_plane":
+            structures.append("glass_floor")
+        if any(kd == "tank_wall" for kd in first_kind):
+            structures.append("tank_wall")
+        if scene.wires is not None and not homogeneous:
+            self._wire_echoes(grid, scene, probe_from_tank)
+        if water and not homogeneous:
+            self._free_bubbles(grid, first, rng)
+
+        # ---- speckle field
+        speck = (rng.standard_normal((nb, ns), dtype=np.float32) + 1j * rng.standard_normal((nb, ns), dtype=np.float32)) / np.sqrt(2)
+        grid += (sc_map * shadow[:, None]).astype(np.float32) * speck
+
+        field_ = self._psf(grid, r_face)
+        env = self._receive(field_, att_path, r_face, water, rng)
+        bmode = self._display(env)
+        if any(s is not None and scene.surfaces[s].second is not None for s in first_surface):
+            structures.append("second_surface")
+        if water:
+            structures.append("bubbles")
+        return FrameResult(bmode, env, first, first_kind, structures)
+
+    # ------------------------------------------------------------------ frame sections
+    def _surface_hits(self, scene: Scene, tank_from_probe, probe_from_tank):
+        """Where each scan line, integrated over the elevation beam, meets each surface, and
+        the first surface per line.
+
+        Returns
+        -------
+        first : ndarray (nb,)
+            Display range (mm from the apex) of the first surface hit per line (inf if none).
+        first_kind : list of str
+        first_surface : list of int or None
+            Index into ``scene.surfaces`` of the first surface per line.
+        hits : list of (rho_disp, theta, valid), each (nb, ne)
+            Per surface: displayed range, incidence angle and validity per line and elevation offset.
+        """
+        m, nb = self.m, self.nb
+        c, c0, R = scene.speed, m.c0, m.radius
         b_dir = np.stack([np.sin(self.phi), np.cos(self.phi), np.zeros(nb)], 1)  # (nb, 3) probe frame
         first = np.full(nb, np.inf)
         first_kind = [""] * nb
         first_surface = [None] * nb
-        hits = []  # per surface: (rho_disp (nb, ne), amp (nb, ne), valid (nb, ne), theta (nb, ne))
-        if not homogeneous:
-            planes_p = transform_planes(probe_from_tank, np.array([s.plane for s in scene.surfaces]))
-            for si, (surf, pl) in enumerate(zip(scene.surfaces, planes_p)):
-                n, d = pl[:3], pl[3]
-                nb_dot = b_dir @ n  # (nb,)
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    r = -(d + R * nb_dot) / nb_dot  # central ray: range from face
-                r = np.where(np.isfinite(r), r, -1.0)[:, None] + 0 * self.e_std[None]
-                for _ in range(4):  # Newton on n.P(r) + d = 0, P(r) = (R + r) b + e sigma(r) z
-                    sig, dsig = self.elevation_sigma(r), self.elevation_sigma_slope(r)
-                    f = (R + r) * nb_dot[:, None] + self.e_std[None] * sig * n[2] + d
-                    df = nb_dot[:, None] + self.e_std[None] * dsig * n[2]
-                    with np.errstate(divide="ignore", invalid="ignore"):
-                        r = r - np.where(np.abs(df) > 1e-9, f / df, np.nan)
+        hits = []
+        planes_p = transform_planes(probe_from_tank, np.array([s.plane for s in scene.surfaces]))
+        for si, (surf, pl) in enumerate(zip(scene.surfaces, planes_p)):
+            n, d = pl[:3], pl[3]
+            nb_dot = b_dir @ n  # (nb,)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r = -(d + R * nb_dot) / nb_dot  # central ray: range from face
+            r = np.where(np.isfinite(r), r, -1.0)[:, None] + 0 * self.e_std[None]
+            for _ in range(4):  # Newton on n.P(r) + d = 0, P(r) = (R + r) b + e sigma(r) z
                 sig, dsig = self.elevation_sigma(r), self.elevation_sigma_slope(r)
-                P = (R + r)[..., None] * b_dir[:, None, :] + (self.e_std[None] * sig)[..., None] * np.array([0, 0, 1.0])
-                Pt = P @ tank_from_probe[:3, :3].T + tank_from_probe[:3, 3]
-                tang = b_dir[:, None, :] + (self.e_std[None] * dsig)[..., None] * np.array([0, 0, 1.0])
-                cos_t = np.abs(tang @ n) / np.linalg.norm(tang, axis=-1)
-                theta = np.arccos(np.clip(cos_t, 0, 1))
-                valid = np.isfinite(r) & (r > 0.5) & (r < m.depth * c / c0 + 5)
-                if surf.kind == "tank_wall":
-                    hx, hy, wl = scene.walls_box
-                    valid &= (Pt[..., 2] < wl) & (Pt[..., 2] > 0)
-                else:
-                    valid &= np.abs(Pt[..., 2] - scene.height(Pt[..., 0], Pt[..., 1])) < 1e-6
-                rho_disp = R + r * (c0 / c)
-                hits.append((rho_disp, theta, valid))
-            # first surface per line = smallest central-ish range among valid hits
-            for si, (rho_disp, theta, valid) in enumerate(hits):
-                rc = np.where(valid, rho_disp, np.inf).min(axis=1)
-                better = rc < first
-                first = np.where(better, rc, first)
-                for k in np.nonzero(better)[0]:
-                    first_surface[k] = si
-            for k in range(nb):
-                if first_surface[k] is not None:
-                    s = scene.surfaces[first_surface[k]]
-                    first_kind[k] = f"plane:{s.index}" if s.kind == "plane" else s.kind
+                f = (R + r) * nb_dot[:, None] + self.e_std[None] * sig * n[2] + d
+                df = nb_dot[:, None] + self.e_std[None] * dsig * n[2]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    r = r - np.where(np.abs(df) > 1e-9, f / df, np.nan)
+            sig, dsig = self.elevation_sigma(r), self.elevation_sigma_slope(r)
+            P = (R + r)[..., None] * b_dir[:, None, :] + (self.e_std[None] * sig)[..., None] * np.array([0, 0, 1.0])
+            Pt = P @ tank_from_probe[:3, :3].T + tank_from_probe[:3, 3]
+            tang = b_dir[:, None, :] + (self.e_std[None] * dsig)[..., None] * np.array([0, 0, 1.0])
+            cos_t = np.abs(tang @ n) / np.linalg.norm(tang, axis=-1)
+            theta = np.arccos(np.clip(cos_t, 0, 1))
+            valid = np.isfinite(r) & (r > 0.5) & (r < m.depth * c / c0 + 5)
+            if surf.kind == "tank_wall":
+                hx, hy, wl = scene.walls_box
+                valid &= (Pt[..., 2] < wl) & (Pt[..., 2] > 0)
+            else:
+                valid &= np.abs(Pt[..., 2] - scene.height(Pt[..., 0], Pt[..., 1])) < 1e-6
+            rho_disp = R + r * (c0 / c)
+            hits.append((rho_disp, theta, valid))
+        # first surface per line = smallest central-ish range among valid hits
+        for si, (rho_disp, theta, valid) in enumerate(hits):
+            rc = np.where(valid, rho_disp, np.inf).min(axis=1)
+            better = rc < first
+            first = np.where(better, rc, first)
+            for k in np.nonzero(better)[0]:
+                first_surface[k] = si
+        for k in range(nb):
+            if first_surface[k] is not None:
+                s = scene.surfaces[first_surface[k]]
+                first_kind[k] = f"plane:{s.index}" if s.kind == "plane" else s.kind
+        return first, first_kind, first_surface, hits
 
-        # ---- bubble on the face: ring-down streak and shadow
-        shadow = np.ones(nb, np.float32)
-        if event == "bubble_ringdown":
-            structures.append("bubble_ringdown")
-            centre = (event_param * m.half_angle + m.half_angle) / (self.phi[1] - self.phi[0])
-            half_w = 0.5 * cfg["distractors"]["ringdown_bubble_mm"] / R / (self.phi[1] - self.phi[0])
-            kk = np.arange(nb)
-            prof = np.clip(1.0 - np.abs(kk - centre) / max(half_w, 1.0), 0, 1).astype(np.float32)
-            shadow = 1.0 - 0.85 * prof
-            amp = cfg["distractors"]["ringdown_amplitude"] * np.exp(-r_face / cfg["distractors"]["ringdown_decay_mm"])
-            # the ring-down: the bubble rings at the probe's frequency, a long coherent echo train;
-            # in baseband its phase drifts slowly (random walk), its amplitude decays
-            drift = np.cumsum(rng.normal(0.0, 0.05, ns))
-            ring = amp * (1.0 + 0.25 * rng.standard_normal(ns)) * np.exp(1j * drift)
-            grid += (prof[:, None] * ring[None, :]).astype(np.complex64)
+    def _bubble_ringdown(self, grid, event_param, r_face, rng):
+        """A bubble on the probe face at ``event_param`` (fraction of the half fan): adds its
+        ring-down streak to ``grid``; returns the shadow it casts per line, (nb,)."""
+        m, nb, ns, cfg = self.m, self.nb, self.ns, self.cfg
+        centre = (event_param * m.half_angle + m.half_angle) / (self.phi[1] - self.phi[0])
+        half_w = 0.5 * cfg["distractors"]["ringdown_bubble_mm"] / m.radius / (self.phi[1] - self.phi[0])
+        kk = np.arange(nb)
+        prof = np.clip(1.0 - np.abs(kk - centre) / max(half_w, 1.0), 0, 1).astype(np.float32)
+        shadow = 1.0 - 0.85 * prof
+        amp = cfg["distractors"]["ringdown_amplitude"] * np.exp(-r_face / cfg["distractors"]["ringdown_decay_mm"])
+        # the ring-down: the bubble rings at the probe's frequency, a long coherent echo train;
+        # in baseband its phase drifts slowly (random walk), its amplitude decays
+        drift = np.cumsum(rng.normal(0.0, 0.05, ns))
+        ring = amp * (1.0 + 0.25 * rng.standard_normal(ns)) * np.exp(1j * drift)
+        grid += (prof[:, None] * ring[None, :]).astype(np.complex64)
+        return shadow
 
-        # ---- deposit surface echoes (first hit only; later surfaces are shadowed)
+    def _surface_echoes(self, grid, sc_map, scene: Scene, hits, first, first_surface, shadow, rng) -> bool:
+        """Deposit the first surface's echo on each line (later surfaces are shadowed), its
+        reverberations and back face, and attenuate the scatterers below it (``sc_map``, in
+        place). Returns whether a visible reverberation was formed."""
+        m, c, c0, R = self.m, scene.speed, self.m.c0, self.m.radius
         lobe_amp = lambda surf, th: surf.specular * np.exp(-0.5 * (th / surf.lobe) ** 2)
         surf_speed = lambda surf, c_med: surf.second[1] if surf.second is not None else c_med
-        rf = cfg["surfaces"]["probe_face_reflectance"]
+        rf = self.cfg["surfaces"]["probe_face_reflectance"]
         any_rev = False
-        for k in range(nb):
+        for k in range(self.nb):
             si = first_surface[k]
             if si is None:
                 continue
@@ -256,54 +308,47 @@ class UltrasoundSimulator:
                 loss = 10 ** (-(surf.behind_attenuation * self.f0 * 2 * path / 10.0) / 20.0)
                 self._deposit(grid, np.full(len(w), k), rho_disp + extra,
                               (w * a2 * lobe_amp(surf, theta) * loss * shadow[k]).astype(np.complex64))
-            # below the surface: shadowed material
             # below the surface: shadowed, attenuating material (applied to its own scatterers only:
             # reverberations never travel through it)
             below = self.rho_d > first[k]
             extra_db = surf.behind_attenuation * self.f0 * 2 * (self.rho_d[below] - first[k]) * (c0 / surf_speed(surf, c)) / 10.0
             sc_map[k, below] = surf.behind_scatter * 10 ** (-extra_db / 20.0)
-        if any_rev:
-            structures.append("reverberation")
-        if any(kd == "glass_floor" for kd in first_kind) and scene.name == "single_plane":
-            structures.append("glass_floor")
-        if any(kd == "tank_wall" for kd in first_kind):
-            structures.append("tank_wall")
+        return any_rev
 
-        # ---- wires (point scatterers where each wire crosses the elevation beam)
-        if scene.wires is not None and not homogeneous:
-            for (pnt, dvec) in scene.wires:
-                p = probe_from_tank[:3, :3] @ pnt + probe_from_tank[:3, 3]
-                dv = probe_from_tank[:3, :3] @ dvec
-                if abs(dv[2]) < 1e-6:
-                    continue
-                # sample the wire around its crossing of the scan plane
-                s0 = -p[2] / dv[2]
-                ss = s0 + np.linspace(-4, 4, 33) / abs(dv[2])
-                X = p[None] + ss[:, None] * dv[None]
-                rho = np.hypot(X[:, 0], X[:, 1])
-                ph = np.arctan2(X[:, 0], X[:, 1])
-                sig = self.elevation_sigma(rho - R)
-                we = np.exp(-0.5 * (X[:, 2] / sig) ** 2) * (ss[1] - ss[0]) * abs(dv[2]) / (np.sqrt(2 * np.pi) * sig)
-                bf = (ph + m.half_angle) / (self.phi[1] - self.phi[0])
-                self._deposit2(grid, bf, m.display_range(rho, c), (su["wire"] * we).astype(np.complex64))
+    def _wire_echoes(self, grid, scene: Scene, probe_from_tank):
+        """Point scatterers where each wire crosses the elevation beam."""
+        m, R = self.m, self.m.radius
+        for (pnt, dvec) in scene.wires:
+            p = probe_from_tank[:3, :3] @ pnt + probe_from_tank[:3, 3]
+            dv = probe_from_tank[:3, :3] @ dvec
+            if abs(dv[2]) < 1e-6:
+                continue
+            # sample the wire around its crossing of the scan plane
+            s0 = -p[2] / dv[2]
+            ss = s0 + np.linspace(-4, 4, 33) / abs(dv[2])
+            X = p[None] + ss[:, None] * dv[None]
+            rho = np.hypot(X[:, 0], X[:, 1])
+            ph = np.arctan2(X[:, 0], X[:, 1])
+            sig = self.elevation_sigma(rho - R)
+            we = np.exp(-0.5 * (X[:, 2] / sig) ** 2) * (ss[1] - ss[0]) * abs(dv[2]) / (np.sqrt(2 * np.pi) * sig)
+            bf = (ph + m.half_angle) / (self.phi[1] - self.phi[0])
+            self._deposit2(grid, bf, m.display_range(rho, scene.speed), (self.cfg["surfaces"]["wire"] * we).astype(np.complex64))
 
-        # ---- free bubbles in the water
-        if water and not homogeneous:
-            nbub = rng.poisson(md["bubbles_per_frame"])
-            for _ in range(nbub):
-                bf = rng.uniform(0, nb - 1)
-                rd = R + rng.uniform(2, 0.9 * m.depth)
-                kb = int(round(bf))
-                if rd < first[kb]:
-                    e = rng.normal() * 1.0
-                    self._deposit2(grid, np.array([bf]), np.array([rd]),
-                                   np.array([rng.uniform(3, 12) * np.exp(-0.5 * e * e)], np.complex64))
+    def _free_bubbles(self, grid, first, rng):
+        """Free bubbles in the water, in front of the first surface."""
+        m, nb = self.m, self.nb
+        nbub = rng.poisson(self.cfg["media"]["bubbles_per_frame"])
+        for _ in range(nbub):
+            bf = rng.uniform(0, nb - 1)
+            rd = m.radius + rng.uniform(2, 0.9 * m.depth)
+            kb = int(round(bf))
+            if rd < first[kb]:
+                e = rng.normal() * 1.0
+                self._deposit2(grid, np.array([bf]), np.array([rd]),
+                               np.array([rng.uniform(3, 12) * np.exp(-0.5 * e * e)], np.complex64))
 
-        # ---- speckle field
-        speck = (rng.standard_normal((nb, ns), dtype=np.float32) + 1j * rng.standard_normal((nb, ns), dtype=np.float32)) / np.sqrt(2)
-        grid += (sc_map * shadow[:, None]).astype(np.float32) * speck
-
-        # ---- PSF: lateral (angular, constant in beams) then axial (two kernels blended by depth)
+    def _psf(self, grid, r_face):
+        """Lateral PSF (angular, constant in beams) then axial (two kernels blended by depth)."""
         re, im = np.ascontiguousarray(grid.real), np.ascontiguousarray(grid.imag)
         one = np.ones(1, np.float32)
         out = []
@@ -311,27 +356,26 @@ class UltrasoundSimulator:
             lat = cv2.sepFilter2D(ch, cv2.CV_32F, one, self.k_lat, borderType=cv2.BORDER_REFLECT)  # along beams (rows)
             a0 = cv2.sepFilter2D(lat, cv2.CV_32F, self.k_ax[0], one, borderType=cv2.BORDER_REFLECT)
             a1 = cv2.sepFilter2D(lat, cv2.CV_32F, self.k_ax[1], one, borderType=cv2.BORDER_REFLECT)
-            t = (r_face / m.depth).astype(np.float32)[None, :]
+            t = (r_face / self.m.depth).astype(np.float32)[None, :]
             out.append(a0 * (1 - t) + a1 * t)
-        field_ = out[0] + 1j * out[1]
+        return out[0] + 1j * out[1]
 
-        # ---- attenuation, TGC (before which receiver noise enters)
+    def _receive(self, field_, att_path, r_face, water, rng):
+        """Attenuation and TGC, receiver noise entering before the TGC: the envelope (nb, ns)."""
+        md = self.cfg["media"]
         tgc_db_cm = md["tgc_water_db_cm"] if water else md["tgc_gel_db_cm"]
         tgc = 10 ** ((tgc_db_cm * r_face / 10.0) / 20.0)
         att = 10 ** (-att_path / 20.0)
-        noise = (rng.standard_normal((nb, ns), dtype=np.float32) + 1j * rng.standard_normal((nb, ns), dtype=np.float32)) / np.sqrt(2)
-        env = np.abs((field_ * att + md["electronic_noise"] * noise) * tgc[None, :]).astype(np.float32)
+        noise = (rng.standard_normal((self.nb, self.ns), dtype=np.float32)
+                 + 1j * rng.standard_normal((self.nb, self.ns), dtype=np.float32)) / np.sqrt(2)
+        return np.abs((field_ * att + md["electronic_noise"] * noise) * tgc[None, :]).astype(np.float32)
 
-        # ---- log compression and scan conversion
-        sc = cfg["scanner"]
+    def _display(self, env):
+        """Log compression and scan conversion: the (H, W) uint8 B-mode, zero outside the fan."""
+        sc = self.cfg["scanner"]
         ref = 30.0  # amplitude displayed white at 0 dB gain (a strong specular echo)
         dbv = 20 * np.log10(np.maximum(env, 1e-6) / ref) + sc["gain_db"]
         gray = np.clip((dbv + sc["dynamic_range_db"]) / sc["dynamic_range_db"], 0, 1) * 255.0
         img = cv2.remap(gray.astype(np.float32), self.map_s, self.map_b, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         img = np.where(self.mask, img, 0)
-        bmode = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-        if any(s is not None and scene.surfaces[s].second is not None for s in first_surface):
-            structures.append("second_surface")
-        if water:
-            structures.append("bubbles")
-        return FrameResult(bmode, env, first, first_kind, structures)
+        return np.clip(np.rint(img), 0, 255).astype(np.uint8)

@@ -259,14 +259,48 @@ def register_wires(
     uv = np.asarray(blobs.uv if isinstance(blobs, Blobs) else blobs, dtype=float).reshape(-1, 2)
     spacing = np.asarray(nominal_spacing_mm, dtype=float).reshape(2)
     ids, pattern, _ = wire_pattern(wires)
-    k, n = len(uv), len(pattern)
+    k = len(uv)
     out = WireRegistration(dropped=[])
     if k < min_matches:
         out.dropped = [(i, f"too few blobs to register the pattern ({k} < {min_matches})") for i in range(k)]
         return out
     B = uv * spacing
+    patterns = {False: pattern}
+    if allow_mirror:
+        patterns[True] = pattern * np.array([1.0, -1.0])
+    hyps = _pair_hypotheses(B, patterns, scale_range, max_seed_blobs, min_pair_mm)
+    total = sum(len(A) for _, A in hyps)
+    if total == 0:
+        out.dropped = [(i, "no pair of blobs is spaced like any pair of wires") for i in range(k)]
+        return out
+    rng = np.random.default_rng(seed)
+    if total > max_hypotheses:
+        frac = max_hypotheses / total
+        hyps = [(mi, A[rng.random(len(A)) < frac]) for mi, A in hyps]
+    scored = _score_hypotheses(hyps, patterns, B, coarse_gate_mm)
+    cands = _refined_registrations(scored[:max_refined], patterns, B, coarse_gate_mm, gate_mm, scale_range,
+                                   max_stretch, min_matches)
+    if not cands:
+        out.dropped = [(i, f"no registration of the wire pattern matches >= {min_matches} blobs") for i in range(k)]
+        return out
+    cost, mirrored, A, w, d1, d2 = cands[0]
+    out.transform, out.mirrored, out.cost = A, bool(mirrored), cost
+    conflict, out.ambiguous_with = _ambiguity(cands, k, ambiguity_margin * gate_mm**2)
+    reasons = _drop_reasons(w, d1, d2, conflict, ids, gate_mm)
+    matched = [i for i in range(k) if i not in reasons]
+    matched.sort(key=lambda i: int(w[i]))
+    out.matches = [(ids[w[i]], uv[i].copy()) for i in matched]
+    out.residual_mm = np.array([d1[i] for i in matched])
+    out.blob_index = np.array(matched, dtype=int)
+    out.dropped = sorted(reasons.items())
+    return out
 
-    # ---- hypotheses from (blob pair, wire pair) correspondences
+
+def _pair_hypotheses(B, patterns, scale_range, max_seed_blobs, min_pair_mm):
+    """Similarities from (blob pair, wire pair) correspondences whose lengths agree within
+    ``scale_range``: a list of (mirrored, (h, 2, 3) array), empty arrays left out."""
+    pattern = patterns[False]
+    k, n = len(B), len(pattern)
     m = min(k, max_seed_blobs)
     bi, bj = np.triu_indices(m, 1)
     db = np.linalg.norm(B[bi] - B[bj], axis=1)
@@ -278,27 +312,20 @@ def register_wires(
     wa, wb, dw = wa[okw], wb[okw], dw[okw]
     ratio = db[:, None] / dw[None, :]
     hb, hw = np.nonzero((ratio >= scale_range[0]) & (ratio <= scale_range[1]))
-    patterns = {False: pattern}
-    if allow_mirror:
-        patterns[True] = pattern * np.array([1.0, -1.0])
     hyps = []
     for mirrored, Pm in patterns.items():
         if len(hb) == 0:
             break
         A = _similarity_from_pairs(Pm[wa[hw]], Pm[wb[hw]], B[bi[hb]], B[bj[hb]])
         hyps.append((mirrored, A))
-    total = sum(len(A) for _, A in hyps)
-    if total == 0:
-        out.dropped = [(i, "no pair of blobs is spaced like any pair of wires") for i in range(k)]
-        return out
-    rng = np.random.default_rng(seed)
-    if total > max_hypotheses:
-        frac = max_hypotheses / total
-        hyps = [(mi, A[rng.random(len(A)) < frac]) for mi, A in hyps]
+    return hyps
 
-    # ---- score (truncated squared distance of every blob to its nearest predicted wire),
-    # keeping the best hypothesis per distinct coarse assignment so that the runner-up
-    # registrations (needed to detect ambiguity) are not crowded out by copies of the best.
+
+def _score_hypotheses(hyps, patterns, B, coarse_gate_mm):
+    """Score each hypothesis by the truncated squared distance of every blob to its nearest
+    predicted wire, keeping the best hypothesis per distinct coarse assignment so that the
+    runner-up registrations (needed to detect ambiguity) are not crowded out by copies of
+    the best. Returns (cost, mirrored, A) sorted by cost."""
     best_per_key: dict = {}
     for mirrored, A in hyps:
         Pm = patterns[mirrored]
@@ -315,13 +342,16 @@ def register_wires(
                 key = (mirrored, labels[h].tobytes())
                 if key not in best_per_key or cost[h] < best_per_key[key][0]:
                     best_per_key[key] = (float(cost[h]), mirrored, Ac[h])
-    scored = sorted(best_per_key.values(), key=lambda x: x[0])
+    return sorted(best_per_key.values(), key=lambda x: x[0])
 
-    # ---- refine the best distinct ones, keep one per distinct final assignment
+
+def _refined_registrations(scored, patterns, B, coarse_gate_mm, gate_mm, scale_range, max_stretch, min_matches):
+    """Refine the given coarse registrations, keep one per distinct final assignment:
+    a list of (cost, mirrored, A, wire per blob, nearest distance, second distance), best first."""
     cands = []
     seen = set()
     gates = [coarse_gate_mm, 0.5 * (coarse_gate_mm + gate_mm), 0.5 * (coarse_gate_mm + gate_mm), gate_mm, gate_mm, gate_mm]
-    for _, mirrored, A in scored[:max_refined]:
+    for _, mirrored, A in scored:
         Pm = patterns[mirrored]
         A = _refine(A, Pm, B, gates, scale_range, max_stretch, min_matches)
         w, d1, d2 = _assign(A, Pm, B, gate_mm)
@@ -332,26 +362,31 @@ def register_wires(
             continue
         seen.add(key)
         cands.append((_cost(A, Pm, B, gate_mm), mirrored, A, w, d1, d2))
-    if not cands:
-        out.dropped = [(i, f"no registration of the wire pattern matches >= {min_matches} blobs") for i in range(k)]
-        return out
     cands.sort(key=lambda c: c[0])
-    cost, mirrored, A, w, d1, d2 = cands[0]
-    out.transform, out.mirrored, out.cost = A, bool(mirrored), cost
+    return cands
 
-    # ---- ambiguity: another registration nearly as good that assigns some blob differently
+
+def _ambiguity(cands, k, margin_mm2):
+    """Blobs that another registration, within ``margin_mm2`` of the best's cost, assigns
+    differently: ((k,) bool, the first such registration or None)."""
+    cost, w = cands[0][0], cands[0][3]
     conflict = np.zeros(k, bool)
+    ambiguous_with = None
     for c2, _, A2, w2, _, _ in cands[1:]:
-        if c2 > cost + ambiguity_margin * gate_mm**2:
+        if c2 > cost + margin_mm2:
             break
         # A genuinely different registration (some blob gets another wire) makes every blob
         # it does not give the same wire ambiguous, including those it leaves unmatched.
         if ((w >= 0) & (w2 >= 0) & (w != w2)).any():
             conflict |= (w >= 0) & (w2 != w)
-            if out.ambiguous_with is None:
-                out.ambiguous_with = A2
+            if ambiguous_with is None:
+                ambiguous_with = A2
+    return conflict, ambiguous_with
 
-    # ---- final matches
+
+def _drop_reasons(w, d1, d2, conflict, ids, gate_mm) -> dict[int, str]:
+    """Why each unmatched blob is dropped under the best registration: {blob index: reason}."""
+    k = len(w)
     reasons: dict[int, str] = {}
     for i in range(k):
         if w[i] < 0:
@@ -373,13 +408,7 @@ def register_wires(
             else:
                 for i in idx[1:]:
                     reasons[i] = f"wire {ids[wi]} already matched by a closer blob"
-    matched = [i for i in range(k) if i not in reasons]
-    matched.sort(key=lambda i: int(w[i]))
-    out.matches = [(ids[w[i]], uv[i].copy()) for i in matched]
-    out.residual_mm = np.array([d1[i] for i in matched])
-    out.blob_index = np.array(matched, dtype=int)
-    out.dropped = sorted(reasons.items())
-    return out
+    return reasons
 
 
 def assign_wires(blobs, wires, nominal_spacing_mm, **kwargs) -> list:
