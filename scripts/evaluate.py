@@ -6,6 +6,7 @@ from pathlib import Path
 from planecal.calibration import Calibration
 from planecal.dataset import load, load_ground_truth
 from planecal.errors import DatasetError
+from planecal.evaluation.bands import as_bands, band_columns
 from planecal.jobs import job
 from planecal.procedure import CalibrationOutcome
 from planecal.study.evaluate import POINT_COLUMNS, evaluate_trials, sound_speed_correction, validation_points
@@ -25,9 +26,9 @@ with job(snakemake, "evaluate") as log:
     log.info("%d validation points from %d frames", len(pts), len(set(pts.frame.tolist())))
     rows = [r for f in snakemake.input.trials for r in read_rows(f)]
     ev = snakemake.params.evaluation
-    bands = [tuple(b) for b in ev.get("depth_bands_mm", [[0, 40], [40, 80], [80, 120]])]
-    axes = ev.get("speed_of_sound_axes", "both")
-    method = ev.get("speed_of_sound_correction", "scanline")
+    bands = as_bands(ev["depth_bands_mm"])
+    axes = ev["speed_of_sound_axes"]
+    method = ev["speed_of_sound_correction"]
     correction = sound_speed_correction(ds, method, axes)
     if correction.geometry is not None:
         log.info("scan geometry from the fan mask: %s", correction.geometry.to_dict())
@@ -39,8 +40,7 @@ with job(snakemake, "evaluate") as log:
     trial_rows, point_rows = evaluate_trials(
         rows, pts, correction, refs, truth, bands=bands, image_size=tuple(ds.ultrasound.image_size), alternative=alternative,
     )
-    band_cols = [f"pra_{lo:g}_{hi:g}_mm" for lo, hi in bands]
-    extra = ["pra_mm", "reprojection_px", *band_cols, "pra_true_mm", "pra_alt_mm", "d_rx_deg", "d_ry_deg", "d_rz_deg", "d_tx_mm", "d_ty_mm",
+    extra = ["pra_mm", "reprojection_px", *band_columns(bands), "pra_true_mm", "pra_alt_mm", "d_rx_deg", "d_ry_deg", "d_rz_deg", "d_tx_mm", "d_ty_mm",
              "d_tz_mm", "ref_rotation_deg", "ref_translation_mm", "ref_mapping_mm"]
     if truth is not None:
         extra += ["gt_rotation_deg", "gt_translation_mm", "gt_scale_x_pct", "gt_scale_y_pct", "gt_mapping_mm"]

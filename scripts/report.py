@@ -1,4 +1,5 @@
 """Rule report: Table 1 (CSV and Markdown) and Figs. 9, 11, 12."""
+from planecal.evaluation.bands import as_bands
 from planecal.io.atomic import atomic_path, write_text
 from planecal.jobs import job
 from planecal.study.figures import figure9, figure11, figure12
@@ -15,7 +16,7 @@ with job(snakemake, "report") as log:
     single = next((s for s, k in kinds.items() if k == "single_plane"), None)
     multi = next((s for s, k in kinds.items() if k == "multi_plane"), None)
     primary = single or multi
-    bands = [tuple(b) for b in snakemake.params.bands]
+    bands = as_bands(snakemake.params.bands)
     tab = table1(points, primary, rows=snakemake.params.rows, bands=bands, trials=trials)
     write_text(snakemake.output.table_csv, table1_csv(tab, bands))
     note = "" if points else "This dataset has no validation (wire phantom) frames: no PRA."

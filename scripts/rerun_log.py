@@ -28,6 +28,6 @@ with job(snakemake, f"rerun {snakemake.wildcards.stage}"):
             from planecal.study.trials import read_rows
 
             ev = snakemake.params.evaluation
-            corr = sound_speed_correction(ds, ev.get("speed_of_sound_correction", "scanline"), ev.get("speed_of_sound_axes", "both"))
+            corr = sound_speed_correction(ds, ev["speed_of_sound_correction"], ev["speed_of_sound_axes"])
             rd.log_evaluation(rec, ds, tracking, json.loads(Path(inp.wires).read_text()), cal, read_rows(inp.trials), corr)
     rec.flush()

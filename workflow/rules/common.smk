@@ -21,7 +21,7 @@ def _discover():
                 raise WorkflowError(
                     f"config/config.yaml: datasets: '{n}' has no data/{n}/dataset.yaml and is not in 'simulate'"
                 )
-    return [n for n in names if n not in set(config.get("exclude", []))]
+    return [n for n in names if n not in set(config["exclude"])]
 
 
 DATASETS = _discover()

@@ -32,8 +32,8 @@ rule report:
             labels={"figure": "Fig. 12"},
         ),
     params:
-        rows=config["report"].get("table_rows", [10, 20, 30]),
-        bands=config["evaluation"].get("depth_bands_mm", [[0, 40], [40, 80], [80, 120]]),
+        rows=config["report"]["table_rows"],
+        bands=config["evaluation"]["depth_bands_mm"],
     log:
         "logs/{dataset}/report.log",
     threads: 1
@@ -86,7 +86,7 @@ rule rerun_stage:
     output:
         "results/{dataset}/rerun/{stage}.rrd",
     params:
-        max_frames=config["rerun"].get("max_frames", 30),
+        max_frames=config["rerun"]["max_frames"],
         evaluation=config["evaluation"],
     wildcard_constraints:
         stage="tracking|segmentation|calibration|evaluation",

@@ -7,7 +7,7 @@ rule segment:
     output:
         "results/{dataset}/segments.json",
     params:
-        segmentation=config.get("segmentation", {}),
+        segmentation=config["segmentation"],
     log:
         "logs/{dataset}/segment.log",
     benchmark:

@@ -7,7 +7,7 @@ rule track:
     output:
         "results/{dataset}/tracking.json",
     params:
-        max_rms_px=config["tracking"].get("max_rms_px", 1.0),
+        max_rms_px=config["tracking"]["max_rms_px"],
     log:
         "logs/{dataset}/track.log",
     benchmark:

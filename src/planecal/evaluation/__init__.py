@@ -10,7 +10,7 @@
 """
 
 from planecal.evaluation.accuracy import CalibrationError, calibration_error, mean_std
-from planecal.evaluation.bands import DEFAULT_BANDS_MM, depth_band_labels
+from planecal.evaluation.bands import DEFAULT_BANDS_MM, band_column, band_columns, band_label, band_labels, depth_band_labels
 from planecal.evaluation.pra import PRAResult, point_errors, pra
 from planecal.evaluation.sound_speed import SoundSpeedCorrection, speed_of_sound_corrected
 
@@ -19,6 +19,10 @@ __all__ = [
     "CalibrationError",
     "PRAResult",
     "SoundSpeedCorrection",
+    "band_column",
+    "band_columns",
+    "band_label",
+    "band_labels",
     "calibration_error",
     "depth_band_labels",
     "mean_std",

@@ -11,6 +11,8 @@ from planecal.calibration import Calibration
 from planecal.evaluation import (
     DEFAULT_BANDS_MM,
     SoundSpeedCorrection,
+    band_column,
+    band_label,
     calibration_error,
     depth_band_labels,
     point_errors,
@@ -130,11 +132,12 @@ def evaluate_calibration(cal: Calibration, pts: ValidationPoints, correction: So
 
 
 def _band_means(values, labels, bands):
+    """Mean of ``values`` over the points of each band: {band column: mean}."""
     out = {}
     for lo, hi in bands:
-        lab = f"{lo:g}-{hi:g} mm"
+        lab = band_label(lo, hi)
         sel = np.array([l == lab for l in labels], bool)
-        out[lab] = float(np.nanmean(values[sel])) if sel.any() and np.isfinite(values[sel]).any() else float("nan")
+        out[band_column(lo, hi)] = float(np.nanmean(values[sel])) if sel.any() and np.isfinite(values[sel]).any() else float("nan")
     return out
 
 
@@ -183,8 +186,7 @@ def evaluate_trials(
         ev = evaluate_calibration(cal, pts, correction)
         t["pra_mm"] = float(np.mean(ev["pra_mm"])) if len(pts) else float("nan")
         t["reprojection_px"] = float(np.mean(ev["reprojection_px"])) if len(pts) else float("nan")
-        for lab, v in _band_means(ev["pra_mm"], labels, bands).items():
-            t[f"pra_{lab.replace(' mm', '').replace('-', '_')}_mm"] = v
+        t.update(_band_means(ev["pra_mm"], labels, bands))
         t["pra_true_mm"] = float(np.nanmean(ev["pra_true_mm"])) if np.isfinite(ev["pra_true_mm"]).any() else float("nan")
         if alternative is not None and len(pts):
             alt = pra(cal, pts.station_from_marker, pts.uv, pts.wire_point, pts.wire_direction, alternative)

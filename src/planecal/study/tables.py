@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from planecal.evaluation import mean_std
+from planecal.evaluation.bands import DEFAULT_BANDS_MM, TOTAL, band_labels
 
 # Table 1 of the seed paper: PRA (mm), mean +- std, real data (TITAN SONOSITE, 2-4 MHz).
 PAPER_TABLE1 = {
@@ -19,7 +20,7 @@ def _f(x):
         return float("nan")
 
 
-def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=((0, 40), (40, 80), (80, 120)), column="pra_mm", trials=None):
+def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=DEFAULT_BANDS_MM, column="pra_mm", trials=None):
     """PRA by depth band: pooled over all trials and validation points of each N.
 
     ``trials`` (the trial rows) gives the number of successful trials per N; without it
@@ -32,7 +33,7 @@ def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=((0, 40),
         ``mean``, ``std`` and ``n``; with the paper's values where it has them.
     """
     out = []
-    labels = [f"{lo:g}-{hi:g} mm" for lo, hi in bands]
+    labels = band_labels(bands)
     for n in rows:
         sel = [p for p in points if p["sequence"] == sequence and int(p["n_frames"]) == int(n)]
         if trials is not None:
@@ -40,8 +41,8 @@ def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=((0, 40),
         else:
             n_trials = len({p["trial"] for p in sel})
         row = {"n_frames": int(n), "trials": n_trials, "points": len(sel)}
-        for lab in labels + ["total"]:
-            in_band = (lambda p: bool(p["band"])) if lab == "total" else (lambda p, lab=lab: p["band"] == lab)
+        for lab in labels + [TOTAL]:
+            in_band = (lambda p: bool(p["band"])) if lab == TOTAL else (lambda p, lab=lab: p["band"] == lab)
             vals = [_f(p[column]) for p in sel if in_band(p)]
             m, s, k = mean_std(vals)
             row[lab] = (m, s, k)
@@ -51,8 +52,8 @@ def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=((0, 40),
     return out
 
 
-def table1_csv(table, bands=((0, 40), (40, 80), (80, 120))) -> str:
-    labels = [f"{lo:g}-{hi:g} mm" for lo, hi in bands] + ["total"]
+def table1_csv(table, bands=DEFAULT_BANDS_MM) -> str:
+    labels = band_labels(bands) + [TOTAL]
     head = ["n_frames", "trials", "points"]
     for lab in labels:
         head += [f"{lab} mean", f"{lab} std", f"{lab} n"]
@@ -71,8 +72,8 @@ def table1_csv(table, bands=((0, 40), (40, 80), (80, 120))) -> str:
     return "\n".join(lines) + "\n"
 
 
-def table1_markdown(table, title: str, bands=((0, 40), (40, 80), (80, 120)), note: str = "") -> str:
-    labels = [f"{lo:g}-{hi:g} mm" for lo, hi in bands] + ["total"]
+def table1_markdown(table, title: str, bands=DEFAULT_BANDS_MM, note: str = "") -> str:
+    labels = band_labels(bands) + [TOTAL]
     out = [f"# {title}", ""]
     out.append("| N | " + " | ".join(f"{l} (ours)" for l in labels) + " | " + " | ".join(f"{l} (paper)" for l in labels) + " |")
     out.append("|---" * (1 + 2 * len(labels)) + "|")

@@ -1,0 +1,73 @@
+"""The pipeline's defaults live in one place: workflow/schemas/config.schema.yaml.
+
+Every key there has a ``default:`` and a ``description:``; snakemake's ``validate`` fills the
+defaults in, so an empty configuration becomes the shipped ``config/config.yaml``, and the
+library's own defaults (depth bands, speed-of-sound method) are the schema's.
+"""
+
+import inspect
+from pathlib import Path
+
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+SCHEMA = REPO / "workflow" / "schemas" / "config.schema.yaml"
+
+
+def _properties(schema, path=""):
+    """(dotted key, subschema, required by its parent) for every property, recursively."""
+    required = set(schema.get("required", []))
+    for key, sub in schema.get("properties", {}).items():
+        yield f"{path}{key}", sub, key in required
+        yield from _properties(sub, f"{path}{key}.")
+        if "items" in sub:
+            yield from _properties(sub["items"], f"{path}{key}[].")
+
+
+def test_every_key_has_a_default_and_a_description():
+    schema = yaml.safe_load(SCHEMA.read_text())
+    keys = list(_properties(schema))
+    assert len(keys) > 20
+    for key, sub, required in keys:
+        assert sub.get("description"), f"{key}: no description in {SCHEMA.name}"
+        # the required fields of a list entry (a simulated session's name and seed) have none
+        assert required or "default" in sub, f"{key}: no default in {SCHEMA.name}"
+
+
+def test_empty_config_gets_the_shipped_config():
+    from snakemake.utils import validate
+
+    cfg = {}
+    validate(cfg, str(SCHEMA))
+    assert cfg == yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+
+
+def test_library_defaults_are_the_schema_defaults():
+    from planecal.evaluation.bands import DEFAULT_BANDS_MM
+    from planecal.study.evaluate import sound_speed_correction
+
+    ev = yaml.safe_load(SCHEMA.read_text())["properties"]["evaluation"]["properties"]
+    assert [tuple(map(float, b)) for b in ev["depth_bands_mm"]["default"]] == list(DEFAULT_BANDS_MM)
+    sig = inspect.signature(sound_speed_correction).parameters
+    assert sig["method"].default == ev["speed_of_sound_correction"]["default"]
+    assert sig["axes"].default == ev["speed_of_sound_axes"]["default"]
+
+
+def test_calibration_defaults_are_the_schema_defaults():
+    """``planecal calibrate`` (the library's defaults) and the pipeline (the schema's) agree."""
+    from planecal.procedure import calibrate_sequence
+
+    props = yaml.safe_load(SCHEMA.read_text())["properties"]
+    sig = inspect.signature(calibrate_sequence).parameters
+    for key in ("threshold_px", "seed", "confidence", "min_iterations", "max_iterations"):
+        assert sig[key].default == props["ransac"]["properties"][key]["default"], key
+    assert sig["refine_points"].default == props["refine"]["properties"]["points"]["default"]
+
+
+def test_invalid_value_is_refused():
+    from snakemake.exceptions import WorkflowError
+    from snakemake.utils import validate
+
+    with pytest.raises(WorkflowError, match="count"):
+        validate({"trials": {"count": 0}}, str(SCHEMA))
