@@ -41,7 +41,8 @@ def check_valid_solution(cal: Calibration, planes, segments):
 @pytest.mark.parametrize("generator", ["random", "realistic"])
 def test_minimal_finds_ground_truth_noise_free(generator):
     rng = np.random.default_rng(20261213)
-    n, found, counts = 10_000 if generator == "random" else 2_000, 0, []
+    # a few hundred instances here; python -m planecal.bench checks the same on 10,000
+    n, found, counts = 1_000 if generator == "random" else 300, 0, []
     for _ in range(n):
         if generator == "random":
             inst = random_instance(rng)
@@ -125,14 +126,14 @@ def test_endpoint_system_equals_eq14_construction():
 
 def test_batch_matches_minimal():
     rng = np.random.default_rng(11)
-    insts = [random_instance(rng, noise_px=rng.choice([0.0, 0.5])) for _ in range(3000)]
+    insts = [random_instance(rng, noise_px=rng.choice([0.0, 0.5])) for _ in range(500)]
     P = np.array([i.planes for i in insts])
     S = np.array([i.segments for i in insts])
     batch = solve_minimal_batch(P, S)
-    assert batch.rotation.shape == (3000, 2, 3, 3)
-    assert batch.translation.shape == (3000, 2, 3)
-    assert batch.scale.shape == (3000, 2, 2)
-    assert batch.valid.shape == (3000, 2)
+    assert batch.rotation.shape == (500, 2, 3, 3)
+    assert batch.translation.shape == (500, 2, 3)
+    assert batch.scale.shape == (500, 2, 2)
+    assert batch.valid.shape == (500, 2)
     for k, inst in enumerate(insts):
         ref = solve_minimal(inst.planes, inst.segments)
         got = batch.calibrations(k)
@@ -143,7 +144,7 @@ def test_batch_matches_minimal():
 
 def test_batch_finds_ground_truth():
     rng = np.random.default_rng(5)
-    insts = [random_instance(rng) for _ in range(10_000)]
+    insts = [random_instance(rng) for _ in range(2_000)]  # 100,000 in python -m planecal.bench
     batch = solve_minimal_batch(np.array([i.planes for i in insts]), np.array([i.segments for i in insts]))
     found = sum(any(rel_error(c, i.truth) < 1e-6 for c in batch.calibrations(k)) for k, i in enumerate(insts))
     assert found / len(insts) >= 0.999
@@ -217,7 +218,7 @@ def test_fewer_than_four_and_nan_give_no_solution():
 # --------------------------------------------------------------------------- Algorithm 1
 def test_known_scale_finds_ground_truth_noise_free():
     rng = np.random.default_rng(99)
-    n, found, max_count = 10_000, 0, 0
+    n, found, max_count = 300, 0, 0  # 10,000 in python -m planecal.bench
     for _ in range(n):
         inst = random_instance(rng, n=3)
         sols = solve_known_scale(inst.planes, inst.segments, inst.truth.scale)
@@ -303,7 +304,7 @@ def test_inconsistent_data_never_returns_a_non_solution():
     """Random planes and random segments: whatever is returned solves the equations."""
     rng = np.random.default_rng(77)
     returned = 0
-    for _ in range(2000):
+    for _ in range(400):  # 10,000 in python -m planecal.bench
         n = rng.normal(size=(4, 3))
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         planes = np.concatenate([n, rng.uniform(-200, 200, (4, 1))], axis=1)
@@ -314,7 +315,7 @@ def test_inconsistent_data_never_returns_a_non_solution():
         b = solve_minimal_batch(planes[None], segs[None])
         for s in b.calibrations(0):
             check_valid_solution(s, planes, segs)
-    assert returned > 1000  # most random instances have real solutions
+    assert returned > 200  # most random instances have real solutions
 
 
 def test_empty_batch():

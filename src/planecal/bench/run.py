@@ -7,6 +7,13 @@ the ground truth is among the solutions (relative matrix error < 1e-6), the medi
 hypothesis for the batch solver). Then the median wall time of a complete robust
 calibration (``ransac`` + ``refine``) on 60 candidates from 40 frames, 40 % of them wrong.
 All timings are single-threaded (BLAS threads pinned to 1).
+
+Then the success rates that the test suite checks on a few hundred instances, here on many
+(``--check-instances``): ground truth among the solutions and every returned solution a valid
+one (orthonormal rotation, positive scales, end points on their planes), for
+``solve_minimal`` on random and realistic instances and ``solve_known_scale``; the batch
+solver agreeing with ``solve_minimal`` instance by instance; and random inconsistent data
+(random planes, random segments) never returning a non-solution.
 """
 
 from __future__ import annotations
@@ -129,6 +136,74 @@ def bench_robust(runs: int, seed: int):
     }
 
 
+def _valid_solution(cal, planes, segments) -> bool:
+    """Orthonormal right-handed rotation, positive scales, mapped end points on their planes
+    (within 1e-7 of the mapped points' size)."""
+    R = cal.rotation
+    if np.abs(R.T @ R - np.eye(3)).max() >= 1e-9 or np.linalg.det(R) <= 0 or not np.all(cal.scale > 0):
+        return False
+    X = cal.image_to_marker(segments)
+    n = planes[:, None, :3] / np.linalg.norm(planes[:, None, :3], axis=-1, keepdims=True)
+    d = planes[:, None, 3] / np.linalg.norm(planes[:, :3], axis=-1)[:, None]
+    size = np.abs(X).max() + 1.0
+    return float(np.abs((X * n).sum(-1) + d).max()) < 1e-7 * size
+
+
+def success_rates(n: int, seed: int) -> list[dict]:
+    """The test suite's success criteria on ``n`` instances per check (realistic: n / 5)."""
+    from planecal.bench.problems import random_segment
+    from planecal.solvers import solve_known_scale, solve_minimal, solve_minimal_batch
+
+    rng = np.random.default_rng(seed)
+    rows = []
+
+    def solver_check(name, insts, solve):
+        found = all_valid = 0
+        max_sols = 0
+        for inst in insts:
+            sols = solve(inst)
+            max_sols = max(max_sols, len(sols))
+            all_valid += all(_valid_solution(c, inst.planes, inst.segments) for c in sols)
+            found += any(_rel_error(c.matrix, inst.truth.matrix) < 1e-6 for c in sols)
+        rows.append({"check": name, "instances": len(insts), "GT found %": 100.0 * found / len(insts),
+                     "all valid %": 100.0 * all_valid / len(insts), "max sols": max_sols})
+
+    solver_check("solve_minimal, random", [random_instance(rng) for _ in range(n)],
+                 lambda i: solve_minimal(i.planes, i.segments))
+    solver_check("solve_minimal, realistic", [realistic_instance(rng, n_frames=4) for _ in range(max(n // 5, 1))],
+                 lambda i: solve_minimal(i.planes, i.segments))
+    solver_check("solve_known_scale, random", [random_instance(rng, n=3) for _ in range(n)],
+                 lambda i: solve_known_scale(i.planes, i.segments, i.truth.scale))
+    insts = [random_instance(rng, noise_px=rng.choice([0.0, 0.5])) for _ in range(n)]
+    batch = solve_minimal_batch(np.array([i.planes for i in insts]), np.array([i.segments for i in insts]))
+    agree = 0
+    for k, inst in enumerate(insts):
+        ref, got = solve_minimal(inst.planes, inst.segments), batch.calibrations(k)
+        agree += len(got) == len(ref) and all(min(_rel_error(g.matrix, r.matrix) for g in got) < 1e-9 for r in ref)
+    rows.append({"check": "solve_minimal_batch == solve_minimal (noise 0 or 0.5 px)", "instances": n,
+                 "agree %": 100.0 * agree / n})
+    returned = all_valid = 0
+    for _ in range(n):
+        nrm = rng.normal(size=(4, 3))
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        planes = np.concatenate([nrm, rng.uniform(-200, 200, (4, 1))], axis=1)
+        segs = np.array([random_segment(rng) for _ in range(4)])
+        sols = solve_minimal(planes, segs) + solve_minimal_batch(planes[None], segs[None]).calibrations(0)
+        returned += len(sols)
+        all_valid += all(_valid_solution(c, planes, segs) for c in sols)
+    rows.append({"check": "random inconsistent data: every returned solution valid", "instances": n,
+                 "all valid %": 100.0 * all_valid / n, "solutions returned": returned})
+    return rows
+
+
+def format_checks(rows) -> str:
+    out = ["| check | instances | result |", "|---|---|---|"]
+    for r in rows:
+        res = ", ".join(f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items() if k not in ("check", "instances"))
+        out.append(f"| {r['check']} | {r['instances']} | {res} |")
+    return "\n".join(out)
+
+
 def format_table(rows) -> str:
     head = "| solver | instances | sols/inst | valid % | GT found % | median log10 err | p99 log10 err | time |"
     out = [head, "|" + "---|" * 8]
@@ -149,6 +224,7 @@ def main(argv=None) -> int:
     p.add_argument("--instances", type=int, default=100_000, help="instances for the Algorithm 2 solvers")
     p.add_argument("--known-scale-instances", type=int, default=10_000, help="instances for Algorithm 1")
     p.add_argument("--robust-runs", type=int, default=50)
+    p.add_argument("--check-instances", type=int, default=10_000, help="instances per success-rate check (0: skip)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
     rows = [
@@ -165,6 +241,9 @@ def main(argv=None) -> int:
         f"right inlier set in {rb['right inliers %']:.0f} % of runs; median error {rb['median rot err deg']:.3f} deg, "
         f"{rb['median trans err mm']:.3f} mm"
     )
+    if a.check_instances > 0:
+        print()
+        print(format_checks(success_rates(a.check_instances, a.seed)))
     return 0
 
 
