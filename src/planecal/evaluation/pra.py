@@ -63,7 +63,8 @@ def pra(cal: Calibration, station_from_marker, uv, wire_point, wire_direction, c
     Returns
     -------
     PRAResult
-        NaN where a wire is parallel to the scan plane.
+        NaN where a wire is parallel to the scan plane (``|cos|`` of its angle to the plane's
+        normal below 1e-9).
     """
     T = np.asarray(station_from_marker, dtype=float)
     uv = np.asarray(uv, dtype=float)
@@ -77,8 +78,12 @@ def pra(cal: Calibration, station_from_marker, uv, wire_point, wire_direction, c
     rec = np.einsum("vij,vj->vi", S[:, :3, :2], uv_c) + S[:, :3, 3]
     normal = T[:, :3, :3] @ cal.rotation[:, 2]  # scan-plane normal, station frame
     origin = S[:, :3, 3]
+    nd = np.einsum("vi,vi->v", normal, d)
+    # a wire in (or within rounding of) the scan plane meets it nowhere or everywhere: NaN,
+    # not the rounding noise that 0 / 1e-17 would give
+    nd = np.where(np.abs(nd) > 1e-9 * np.linalg.norm(d, axis=1), nd, np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.einsum("vi,vi->v", normal, origin - p) / np.einsum("vi,vi->v", normal, d)
+        s = np.einsum("vi,vi->v", normal, origin - p) / nd
     inter = p + s[:, None] * d
     marker_pts = np.einsum("vji,vj->vi", T[:, :3, :3], inter - T[:, :3, 3])  # R^T (X - t)
     inter_uv, _ = cal.marker_to_image(marker_pts)
