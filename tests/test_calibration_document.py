@@ -1,0 +1,37 @@
+"""docs/calibration_document.md documents every key that io.calibration_document writes."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from planecal import Calibration
+from planecal.io.calibration_document import calibration_document
+from planecal.procedure import CalibrationOutcome
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "calibration_document.md"
+
+
+def _outcome(**kw):
+    cal = Calibration(np.eye(3), [1.0, 2.0, 3.0], (0.3, 0.25))
+    return CalibrationOutcome(cal, np.eye(8) * 1e-4, 0.5, 4.0, [0, 1, 2, 3, 4], [0, 1, 2, 3], [(0, 0, 0), (1, 0, 0)],
+                              100, 12, **kw)
+
+
+def test_every_written_key_is_documented():
+    documented = set(re.findall(r"^\| `([a-z_]+)` \|", DOC.read_text(), flags=re.M))
+    documented |= set(re.findall(r"^### `([a-z_]+)`", DOC.read_text(), flags=re.M))
+    doc = calibration_document(_outcome(diagnostics={"x": 1}, uncertainty={"method": "m"}), dataset="d", sequence="s",
+                               kind="single_plane", extra={"plane": [0, 0, 1, 0]})
+    missing = set(doc) - documented
+    assert not missing, f"keys written but not described in {DOC.name}: {sorted(missing)}"
+    stale = documented - set(doc)
+    assert not stale, f"keys described in {DOC.name} but never written: {sorted(stale)}"
+
+
+def test_document_round_trips():
+    out = _outcome(warnings=("w",))
+    doc = calibration_document(out, dataset="d", sequence="s")
+    back = CalibrationOutcome.from_dict(doc)
+    np.testing.assert_array_equal(back.calibration.matrix, out.calibration.matrix)
+    assert back.inliers == out.inliers and back.warnings == out.warnings
