@@ -2,8 +2,8 @@
 
 Runs tracking, segmentation and the calibration procedure (RANSAC over all candidates, then
 LM) in-process, prints the calibration with its uncertainty, and writes
-``<name>_calibration.json`` in the current folder (or ``--out``; the keys of DESIGN.md
-section 6) and the same transform in PLUS XML beside it.
+``<name>_calibration.json`` in the current folder (or ``--out``; its keys are described in
+docs/calibration_document.md) and the same transform in PLUS XML beside it.
 """
 
 from __future__ import annotations

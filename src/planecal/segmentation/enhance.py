@@ -136,18 +136,13 @@ def ridge_points(
     -------
     RidgePoints
     """
-    import cv2
 
     f = norm.image
     H, W = f.shape
     offs = np.array([(1, 0), (1, 1), (0, 1), (-1, 1)])  # (du, dv) for normal 0, 45, 90, 135 deg
     found = []
     for s in sigmas:
-        g = cv2.GaussianBlur(f, (0, 0), sigmaX=float(s * along_factor), sigmaY=float(s),
-                             borderType=cv2.BORDER_REFLECT)
-        hxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, scale=0.25, borderType=cv2.BORDER_REFLECT)
-        hyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, scale=0.25, borderType=cv2.BORDER_REFLECT)
-        hxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, scale=0.25, borderType=cv2.BORDER_REFLECT)
+        g, hxx, hyy, hxy = smoothed_hessian(f, float(s), float(s * along_factor))
         half_tr = 0.5 * (hxx + hyy)
         disc = np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy**2)
         # -l1 - |l2| with l1 = half_tr - disc (most negative eigenvalue: curvature across a
@@ -194,6 +189,24 @@ def ridge_points(
     idx = idx[np.lexsort((uu[idx], vv[idx]))]  # raster order: deterministic
     uv = np.stack([uu[idx], vv[idx]], axis=1).astype(np.float64)
     return RidgePoints(uv=uv, normal=th[idx].astype(np.float64), contrast=contrast[idx].astype(np.float64), sigma=sig[idx])
+
+
+def smoothed_hessian(f: np.ndarray, sigma_v: float, sigma_u: float):
+    """The frame smoothed by an anisotropic Gaussian (``sigma_u`` px along rows, ``sigma_v``
+    across) and its Hessian: (g, h_uu, h_vv, h_uv), each (H, W) float32.
+
+    Second differences (3x3 Sobel, scale 1/4) of the OpenCV-smoothed image: on the simulator's
+    truth and on real PLUS frames this is as accurate as scikit-image's Gaussian-derivative
+    Hessian (``skimage.feature.hessian_matrix``) and several times faster, and the smoothed
+    image itself is needed for the flank test (see ``tools/skimage_comparison.py``).
+    """
+    import cv2
+
+    g = cv2.GaussianBlur(f, (0, 0), sigmaX=sigma_u, sigmaY=sigma_v, borderType=cv2.BORDER_REFLECT)
+    hxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3, scale=0.25, borderType=cv2.BORDER_REFLECT)
+    hyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3, scale=0.25, borderType=cv2.BORDER_REFLECT)
+    hxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3, scale=0.25, borderType=cv2.BORDER_REFLECT)
+    return g, hxx, hyy, hxy
 
 
 def _empty_ridges() -> RidgePoints:
