@@ -25,12 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from planecal.dataset import load, load_ground_truth
+from planecal.evaluation.bands import DEFAULT_BANDS_MM, band_label
 from planecal.geometry import invert_rigid, point_line_distance, rotation_angle_deg, transform_planes
 from planecal.io.images import read_image
 from planecal.tracking import TrackingResult, track_dataset
 from planecal.wires import detect_blobs, register_wires
 
-DEPTH_BANDS_MM = [(0.0, 40.0), (40.0, 80.0), (80.0, 120.0), (120.0, np.inf)]
+DEPTH_BANDS_MM = [*DEFAULT_BANDS_MM, (120.0, np.inf)]  # the tables' bands and what lies below them
 
 
 def _stats(x) -> dict:
@@ -147,7 +148,7 @@ def wire_figures(ds, gt) -> dict:
     for lo, hi in DEPTH_BANDS_MM:
         sel = (depth >= lo) & (depth < hi)
         if sel.any():
-            bands[f"{lo:g}-{hi:g}"] = _stats(errs[sel])
+            bands[band_label(lo, hi)] = _stats(errs[sel])
     return {"frames": len(ds.validation.frames), "present": n_true, "matched": int(len(errs) + wrong), "wrong": wrong,
             "ambiguous_frames": int(ambiguous_frames), "error_px": _stats(errs),
             "error_mm": _stats(errs * float(np.mean(spacing))), "by_depth_px": bands,
@@ -193,7 +194,7 @@ def to_markdown(name: str, trk: dict, wir: dict, seconds: float) -> str:
               f"registration; {wir['seconds_per_frame']:.2f} s per frame.", "",
               "| | median / 95th percentile / max |", "|---|---|",
               f"| error (px) | {_fmt(wir['error_px'])} |", f"| error (mm, nominal spacing) | {_fmt(wir['error_mm'])} |",
-              "", "| image depth v*ay (mm) | n | median (px) | 95th percentile (px) |", "|---|---|---|---|"]
+              "", "| image depth v*ay | n | median (px) | 95th percentile (px) |", "|---|---|---|---|"]
         for band, s in wir["by_depth_px"].items():
             L.append(f"| {band} | {s['n']} | {s['median']:.3f} | {s['p95']:.3f} |")
     return "\n".join(L) + "\n"
