@@ -5,6 +5,11 @@ of its flanks darker (above: tissue or water; below: the acoustic shadow). The d
 therefore looks for *ridges* (not step edges): pixels where the most negative eigenvalue of
 the Hessian of the smoothed image dominates, that are maxima across the ridge, and whose
 two flanks are both darker by a significant margin.
+
+Why this is written here rather than taken from scikit-image: the Hessian of an anisotropic
+Gaussian is a few OpenCV calls (:func:`smoothed_hessian`) that give the same candidates as
+``skimage.feature.hessian_matrix`` 4-5x faster; the thinning across the ridge and the flank
+test have no library equivalent.
 """
 
 from __future__ import annotations
@@ -195,10 +200,13 @@ def smoothed_hessian(f: np.ndarray, sigma_v: float, sigma_u: float):
     """The frame smoothed by an anisotropic Gaussian (``sigma_u`` px along rows, ``sigma_v``
     across) and its Hessian: (g, h_uu, h_vv, h_uv), each (H, W) float32.
 
-    Second differences (3x3 Sobel, scale 1/4) of the OpenCV-smoothed image: on the simulator's
-    truth and on real PLUS frames this is as accurate as scikit-image's Gaussian-derivative
-    Hessian (``skimage.feature.hessian_matrix``) and several times faster, and the smoothed
-    image itself is needed for the flank test (see ``tools/skimage_comparison.py``).
+    Second differences (3x3 Sobel, scale 1/4) of the OpenCV-smoothed image. Measured against
+    ``skimage.feature.hessian_matrix`` (Gaussian derivatives, the same anisotropic sigma) with
+    the rest of the detector unchanged (``tools/skimage_comparison.py``): the same plane-echo
+    candidates on 44 simulated frames (44/44 within 2 px RMS of the true line, median RMS
+    0.564 px, both) and on the 100 real PLUS frames of ``data/plus-single-wall`` (100/100,
+    both), at 33 vs 120 ms per simulated frame and 19 vs 93 ms per real frame. The smoothed
+    image itself is needed for the flank test, so OpenCV computes both.
     """
     import cv2
 

@@ -3,6 +3,14 @@ Gaussian, a robust per-depth-band noise normalisation, non-maximum suppression, 
 background-subtracted, Gaussian-windowed centroid for the sub-pixel centre.
 
 Independent of any calibration being evaluated and of ground truth.
+
+Why not ``skimage.feature.blob_log``: measured on the simulator's truth
+(``tools/skimage_comparison.py``, 20 validation frames, 340 wire crossings), ``blob_log`` on
+the same decompressed image with the same scales and the same sub-pixel refinement matches
+338 of 340 crossings after registration (this detector: 340), with the same centre error
+(median 0.079 vs 0.083 px, 95th percentile 0.225 vs 0.224 px), at about twice the CPU time
+(430-500 vs 243 ms per frame). Its threshold is also in units of the whole fan's speckle,
+where this detector normalises per depth band.
 """
 
 
