@@ -6,6 +6,8 @@ Subcommands
     Write a complete simulated acquisition session in the drop-in dataset format.
 ``planecal calibrate data/<name>``
     Calibrate one dataset from all its frames and write ``calibration.json``.
+``planecal temporal VIDEO.mha TRACKER.mha [--transform ProbeToReference] --out lag.json``
+    Estimate the tracker's time lag behind the video from a plane moved up and down.
 """
 
 from __future__ import annotations
@@ -32,6 +34,10 @@ def _build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default=None, help="output JSON (default: ./<dataset name>_calibration.json)")
     c.add_argument("--threshold-px", type=float, default=None, help="RANSAC inlier threshold (px)")
     c.add_argument("--seed", type=int, default=0)
+
+    from planecal.cli.temporal import add_parser as add_temporal
+
+    add_temporal(sub)
     return p
 
 
@@ -46,6 +52,10 @@ def main(argv: list[str] | None = None) -> int:
             from planecal.cli.calibrate import main_calibrate
 
             return int(main_calibrate(args) or 0)
+        if args.command == "temporal":
+            from planecal.cli.temporal import main_temporal
+
+            return int(main_temporal(args) or 0)
     except PlanecalError as exc:
         print(f"planecal {args.command}: error: {exc}", file=sys.stderr)
         return 2

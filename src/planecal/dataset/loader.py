@@ -266,8 +266,11 @@ def load(path) -> Dataset:
                 ctx.fail(f"{fp}.plus", "a PLUS source gives tracker poses: it needs tracking: tracker")
             pl = s["plus"]
             sel = pl.get("frames", "all")
+            lag = pl.get("tracker_lag_s")
             plus = PlusSource(ctx.file_path(pl["file"], f"{fp}.plus.file"), pl["transform"],
-                              "all" if sel == "all" else [int(i) for i in sel])
+                              "all" if sel == "all" else [int(i) for i in sel],
+                              ctx.file_path(pl.get("tracker"), f"{fp}.plus.tracker"),
+                              lag if lag in (None, "estimate") else float(lag))
         else:
             frames = _frames(ctx, s["frames"], f"{fp}.frames", tracking)
         sequences[name] = Sequence(name, ph, frames, plus)

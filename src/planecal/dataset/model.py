@@ -138,11 +138,16 @@ class Frame:
 @dataclass(frozen=True)
 class PlusSource:
     """Frames and poses from a PLUS sequence file: ``transform`` e.g. ``"ProbeToReference"``,
-    ``frames`` ``"all"`` or a list of frame indices."""
+    ``frames`` ``"all"`` or a list of frame indices. ``tracker``: a separate tracker stream whose
+    poses are interpolated at the frames' time stamps + ``tracker_lag_s`` (s, PLUS convention:
+    positive when the tracker lags the video; ``"estimate"``: computed by
+    :func:`planecal.temporal.temporal_calibration`)."""
 
     file: Path
     transform: str
     frames: Literal["all"] | list[int]
+    tracker: Path | None = None
+    tracker_lag_s: float | Literal["estimate"] | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -243,6 +243,9 @@ def _parse_metaimage(p: Path, raw: bytes) -> _Meta:
     etype = get("ElementType")
     if etype is None:
         raise DatasetError(f"{p}: header has no ElementType")
+    if width * height == 0 and etype.upper() == "MET_OTHER":
+        # A tracker-only buffer (DimSize = 0 0 N): PLUS writes MET_OTHER, there are no pixels.
+        etype = "MET_UCHAR"
     if etype.upper() not in _MET_TYPES:
         raise DatasetError(
             f"{p}: unsupported ElementType {etype!r} (supported: MET_UCHAR; MET_USHORT is "
@@ -532,7 +535,16 @@ def _decode_pixels(p: Path, m: _Meta) -> np.ndarray:
 
 
 def _to_mf(p: Path, images: np.ndarray, orient: str) -> np.ndarray:
-    """Convert (F, H, W) images stored in ``orient`` to MF (see the module docstring)."""
+    """Convert (F, H, W) images stored in ``orient`` to MF (see the module docstring).
+
+    A third letter (``MFA``, ``UND``, ...: PLUS's direction of the frame axis, ascending or
+    descending) does not change a 2-D frame and is ignored; ``XX`` (PLUS: undefined) is accepted
+    for a file without pixels (a tracker-only buffer).
+    """
+    if len(orient) == 3 and orient[2] in "AD":
+        orient = orient[:2]
+    if orient == "XX" and images.size == 0:
+        return images
     if orient in ("", "??", "MF"):
         return images
     if len(orient) != 2 or set(orient) - set("MUFN") or (orient[0] in "MU") == (orient[1] in "MU"):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planecal.errors import DatasetError, InsufficientMeasurementsError
+from planecal.errors import DatasetError, InsufficientMeasurementsError, PlanecalError
 from planecal.geometry import invert_rigid, transform_planes
 from planecal.io.images import read_image
 from planecal.tracking.board import find_board
@@ -235,6 +235,8 @@ def _track_plus(ds, key, seq, geometry, cam_from_ph, prog, cache):
     if path not in cache:
         cache[path] = read_sequence(path)
     ps = cache[path]
+    if src.tracker is not None or src.tracker_lag_s is not None:
+        return _track_plus_timed(ds, key, seq, ps, geometry, cam_from_ph, prog, cache)
     if src.transform not in ps.transforms:
         raise DatasetError(
             f"{path}: sequences.{key}.plus.transform: no transform {src.transform!r} in the file "
@@ -270,6 +272,85 @@ def _track_plus(ds, key, seq, geometry, cam_from_ph, prog, cache):
         )
     _log_summary(key, kept, dropped)
     return SequenceTrack(key, seq.phantom, kept, dropped, wire_ids, _rel(ds, path))
+
+
+def _track_plus_timed(ds, key, seq, video, geometry, cam_from_ph, prog, cache):
+    """PLUS frames whose poses are interpolated from a tracker stream at the frames' time stamps
+    plus the tracker lag (given, or estimated from the recording); see docs/dataset_format.md."""
+    from planecal.io.plus import read_sequence
+    from planecal.io.plus_transforms import resolve_transform
+    from planecal.tracking.interpolate import interpolate_poses
+
+    src = seq.plus
+    field_ = f"sequences.{key}.plus"
+    tpath = Path(src.tracker) if src.tracker is not None else Path(src.file)
+    if tpath not in cache:
+        cache[tpath] = read_sequence(tpath)
+    tracker = cache[tpath]
+    try:
+        T, ok, how, reasons = resolve_transform(tracker, src.transform)
+    except DatasetError as exc:
+        raise DatasetError(f"{field_}.transform: {exc}") from None
+    ts = tracker.timestamps
+    ok = ok & np.isfinite(ts)
+    if ok.sum() < 2:
+        raise DatasetError(f"{tpath}: {field_}: fewer than 2 tracker samples with a valid {how} and a time stamp")
+    lag = src.tracker_lag_s
+    if lag == "estimate":
+        from planecal.temporal import temporal_calibration
+
+        try:
+            est, _ = temporal_calibration(video, tracker, transform=src.transform)
+        except PlanecalError as exc:
+            raise DatasetError(f"{ds.file}: {field_}.tracker_lag_s: estimate: {exc}") from None
+        lag = est.tracker_lag_s
+        log.info("%s: tracker lag estimated %+.2f ms (|r| = %.4f, residual %.2f px, standard error %.2f ms)",
+                 key, lag * 1000, abs(est.correlation), est.residual_rms_px, est.lag_std_s * 1000)
+        for w in est.warnings:
+            log.warning("%s: temporal calibration: %s", key, w)
+    elif lag is None:
+        lag = 0.0
+        log.warning("%s: separate video and tracker streams but no %s.tracker_lag_s: assuming the clocks agree "
+                    "(lag 0); estimate it with 'tracker_lag_s: estimate' or 'planecal temporal'", key, field_)
+    lag = float(lag)
+    order = np.flatnonzero(ok)[np.argsort(ts[ok], kind="stable")]
+    try:
+        T_q, found, why_q = interpolate_poses(ts[order], T[order], video.timestamps + lag)
+    except ValueError as exc:
+        raise DatasetError(f"{tpath}: {field_}: tracker samples cannot be interpolated: {exc}") from None
+    F = video.n_frames
+    indices = list(range(F)) if src.frames == "all" else [int(i) for i in src.frames]
+    bad = [i for i in indices if not 0 <= i < F]
+    if bad:
+        raise DatasetError(f"{src.file}: {field_}.frames: indices {bad[:5]} outside 0..{F - 1}")
+    planes, wires, wire_ids = geometry
+    kept, dropped = [], []
+    vname = _rel(ds, src.file)
+    for i in indices:
+        prog.step(f"{key}: interpolating PLUS poses")
+        if not video.image_valid[i]:
+            dropped.append((i, f"{vname} frame {i}: image status invalid"))
+            continue
+        if not np.isfinite(video.timestamps[i]):
+            dropped.append((i, f"{vname} frame {i}: no time stamp"))
+            continue
+        if not found[i]:
+            dropped.append((i, f"{vname} frame {i}: no tracker pose: {why_q[i]} (tracker lag {lag:+.4f} s)"))
+            continue
+        why = _pose_problem(T_q[i])
+        if why:
+            dropped.append((i, f"{vname} frame {i}: interpolated {how} {why}"))
+            continue
+        pm, wm = _marker_geometry(T_q[i], cam_from_ph, planes, wires)
+        kept.append(FrameTrack(i, T_q[i], None, None, pm, wm, None, i))
+    if indices and not kept:
+        raise DatasetError(
+            f"{ds.file}: {field_}: no frame has a tracker pose (first: {dropped[0][1]}); check that the "
+            f"two files are one acquisition and the tracker lag"
+        )
+    log.info("%s: poses %s from %s interpolated at the video time stamps %+.4f s", key, how, _rel(ds, tpath), lag)
+    _log_summary(key, kept, dropped)
+    return SequenceTrack(key, seq.phantom, kept, dropped, wire_ids, vname, lag)
 
 
 # --------------------------------------------------------------------------- driver

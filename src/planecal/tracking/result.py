@@ -108,6 +108,9 @@ class SequenceTrack:
         Wire order of ``FrameTrack.wires_marker`` (wire phantoms).
     plus_file : str or None
         The PLUS file the frames come from, relative to the dataset root.
+    tracker_lag_s : float or None
+        The tracker lag (s, PLUS convention) applied when the poses were interpolated at the
+        frames' time stamps; None when they were taken frame by frame.
     """
 
     name: str
@@ -116,6 +119,7 @@ class SequenceTrack:
     dropped: list = field(default_factory=list)
     wire_ids: list | None = None
     plus_file: str | None = None
+    tracker_lag_s: float | None = None
 
     @property
     def ids(self) -> list:
@@ -153,6 +157,7 @@ class SequenceTrack:
             "dropped": [[i, r] for i, r in self.dropped],
             "wire_ids": self.wire_ids,
             "plus_file": self.plus_file,
+            "tracker_lag_s": self.tracker_lag_s,
         }
 
     @classmethod
@@ -164,6 +169,7 @@ class SequenceTrack:
             dropped=[(i, str(r)) for i, r in d.get("dropped", [])],
             wire_ids=d.get("wire_ids"),
             plus_file=d.get("plus_file"),
+            tracker_lag_s=d.get("tracker_lag_s"),
         )
 
 

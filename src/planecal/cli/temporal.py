@@ -1,0 +1,124 @@
+"""``planecal temporal VIDEO.mha TRACKER.mha [--transform ProbeToReference] --out lag.json``.
+
+Estimates the constant clock offset between a tracker and an ultrasound video from a recording
+of a plane (a water tank's floor) while the probe moves up and down (see
+:mod:`planecal.temporal`). Writes ``lag.json`` (``tracker_lag_s`` in PLUS's convention:
+positive when the tracker data lags the video; the correlation and residual at the optimum,
+the searched range, the sample counts, the lags of the two halves of the recording) and
+``lag.png`` beside it: the two signals aligned, and the correlation against the lag.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from planecal.errors import DatasetError
+
+log = logging.getLogger("planecal")
+
+
+def add_parser(sub) -> None:
+    """Add the ``temporal`` subcommand to the ``planecal`` parser's subparsers."""
+    t = sub.add_parser("temporal", help="estimate the tracker's time lag behind the video (plane moved up and down)")
+    t.add_argument("video", help="PLUS file with the images (e.g. VideoBuffer.igs.mha)")
+    t.add_argument("tracker", help="PLUS file with the poses (e.g. TrackerBuffer.igs.mha; may be the same file)")
+    t.add_argument("--transform", default=None,
+                   help="the probe's pose (default ProbeToReference, composed from ProbeToTracker and "
+                        "ReferenceToTracker when the file has only those)")
+    t.add_argument("--out", required=True, help="output JSON, e.g. lag.json (the plot is written beside it as .png)")
+    t.add_argument("--max-lag", type=float, default=None, help="searched lag range ± seconds (default 0.5)")
+    t.add_argument("--step", type=float, default=None, help="coarse lag grid step, s (default 0.002)")
+
+
+def plot_alignment(est, path, title: str = "") -> None:
+    """Write a PNG: the video and tracker signals aligned (the tracker mapped to px by the fitted
+    affine map), and the correlation against the lag (the score is its magnitude).
+
+    Parameters
+    ----------
+    est : planecal.temporal.LagEstimate
+    path : str or Path
+        The PNG written (atomically).
+    title : str
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from planecal.io.atomic import atomic_path
+
+    v, tr = est.video, est.tracker
+    t0 = v.times[0]
+    # tracker in video pixels through the fitted affine map, on the corrected (video) clock
+    sel = (tr.times >= v.times[0] + est.tracker_lag_s) & (tr.times <= v.times[-1] + est.tracker_lag_s)
+    t_corr = tr.times[sel] - est.tracker_lag_s
+    y_tr = est.offset + est.scale * tr.values[sel]
+    y_raw = est.offset + est.scale * np.interp(v.times, tr.times, tr.values)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), gridspec_kw={"height_ratios": [2, 1]})
+    ax1.plot(v.times - t0, y_raw, color="0.7", lw=1, label="tracker, uncorrected time stamps")
+    ax1.plot(t_corr - t0, y_tr, color="C1", lw=1.5, label=f"tracker at video time t {'+' if est.tracker_lag_s >= 0 else '-'} "
+             f"{abs(est.tracker_lag_s) * 1000:.1f} ms (aligned)")
+    ax1.plot(v.times - t0, v.values, "o", ms=3, color="C0", label="video: plane line depth")
+    ax1.set_xlabel("video time (s)")
+    ax1.set_ylabel("line depth (px)")
+    ax1.invert_yaxis()
+    ax1.legend(loc="upper right", fontsize=8)
+    ax1.set_title(title or "temporal calibration", fontsize=9)
+    ax2.plot(est.lags_s * 1000, est.correlations, color="C2")
+    ax2.axhline(0, color="0.8", lw=0.8)
+    ax2.axvline(est.tracker_lag_s * 1000, color="C1", ls="--",
+                label=f"tracker lag {est.tracker_lag_s * 1000:+.1f} ms, r = {est.correlation:+.4f}")
+    ax2.set_xlabel("tracker lag (ms)")
+    ax2.set_ylabel("correlation r")
+    ax2.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def main_temporal(args) -> int:
+    from planecal.io.atomic import write_json
+    from planecal.io.plus import read_sequence
+    from planecal.jobs import setup_logging
+    from planecal.temporal import DEFAULT_MAX_LAG_S, DEFAULT_STEP_S, split_half_lags, temporal_calibration
+
+    setup_logging(None)
+    logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)
+    out = Path(args.out)
+    if out.suffix.lower() != ".json":
+        raise DatasetError(f"--out {out}: expected a .json file name (the plot goes beside it as .png)")
+    video = read_sequence(args.video)
+    tracker = video if Path(args.tracker).resolve() == Path(args.video).resolve() else read_sequence(args.tracker)
+    max_lag = DEFAULT_MAX_LAG_S if args.max_lag is None else args.max_lag
+    step = DEFAULT_STEP_S if args.step is None else args.step
+    n = video.n_frames
+    every = max(1, n // 10)
+
+    def progress(done, total):
+        if done % every == 0 or done == total:
+            log.info("line detection: %d/%d frames", done, total)
+
+    est, how = temporal_calibration(video, tracker, transform=args.transform, max_lag_s=max_lag, step_s=step,
+                                    progress=progress)
+    halves = split_half_lags(est.video, est.tracker, max_lag_s=max_lag, step_s=step)
+    doc = {"format_version": 1, "video": str(args.video), "tracker": str(args.tracker), "transform": how}
+    doc.update(est.to_dict())
+    doc["halves_lag_s"] = [float(x) for x in halves]
+    doc["halves_difference_s"] = float(abs(halves[1] - halves[0]))
+    write_json(out, doc)
+    png = out.with_suffix(".png")
+    plot_alignment(est, png, title=f"{Path(args.video).name} vs {Path(args.tracker).name}")
+    print(f"tracker lag {est.tracker_lag_s * 1000:+.2f} ms (positive: the tracker lags the video), "
+          f"|r| = {abs(est.correlation):.4f}, residual {est.residual_rms_px:.2f} px = {est.residual_rms_mm:.2f} mm, "
+          f"standard error {est.lag_std_s * 1000:.2f} ms, halves {halves[0] * 1000:+.2f} / {halves[1] * 1000:+.2f} ms; "
+          f"{est.n_video_used}/{est.n_video_frames} video frames, {est.n_tracker_samples} tracker samples; pose {how}")
+    for w in est.warnings:
+        print(f"  WARNING: {w}")
+    print(f"written {out} and {png}", file=sys.stderr)
+    return 0

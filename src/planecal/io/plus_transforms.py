@@ -1,0 +1,81 @@
+"""Per-sample tool poses from a PLUS file, composed when the file holds only tracker-frame poses.
+
+PLUS names a pose ``<From>To<To>`` (e.g. ``ProbeToReference``: maps probe coordinates to
+reference coordinates). A tracker buffer usually holds every tool in the tracker's frame
+(``ProbeToTracker``, ``ReferenceToTracker``); the probe's pose relative to the reference marker
+is then ``ProbeToReference = inv(ReferenceToTracker) @ ProbeToTracker``, valid where both are.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from planecal.errors import DatasetError
+from planecal.geometry import invert_rigid
+
+__all__ = ["DEFAULT_TRANSFORM", "resolve_transform"]
+
+DEFAULT_TRANSFORM = "ProbeToReference"
+
+
+def _splits(name: str):
+    """Every (From, To) reading of ``<From>To<To>`` (``To`` followed by an upper-case letter)."""
+    for m in re.finditer(r"To(?=[A-Z])", name):
+        a, b = name[: m.start()], name[m.end():]
+        if a and b:
+            yield a, b
+
+
+def resolve_transform(seq, name: str | None = None):
+    """The per-sample pose ``name`` of a PLUS sequence, stored or composed through a common frame.
+
+    Parameters
+    ----------
+    seq : planecal.io.plus.PlusSequence
+    name : str, optional
+        ``<From>To<To>`` without the ``Transform`` suffix; default ``ProbeToReference``.
+
+    Returns
+    -------
+    poses : ndarray, shape (F, 4, 4)
+        ``to_from_from`` per sample (NaN where unusable).
+    valid : ndarray, shape (F,), bool
+        True where the pose (every factor of a composed one) is present, finite and OK.
+    how : str
+        ``"ProbeToReference"`` when stored, or e.g.
+        ``"inv(ReferenceToTracker) @ ProbeToTracker"`` when composed.
+    reasons : dict[int, str]
+        Why each invalid sample is invalid (e.g. ``"ProbeToTracker status INVALID"``).
+
+    Raises
+    ------
+    DatasetError
+        If the file has no transform of that name and none to compose it from (the message
+        lists the transforms the file has).
+    """
+    name = name or DEFAULT_TRANSFORM
+    if name in seq.transforms:
+        return (np.asarray(seq.transforms[name], float), np.asarray(seq.valid[name], bool), name,
+                {i: f"{name} {r}" for i, r in seq.dropped(name)})
+    for a, b in _splits(name):
+        for other in sorted(seq.transforms):
+            for a2, common in _splits(other):
+                if a2 != a or f"{b}To{common}" not in seq.transforms:
+                    continue
+                first, second = f"{a}To{common}", f"{b}To{common}"
+                A, B = seq.transforms[first], seq.transforms[second]
+                ok = seq.valid[first] & seq.valid[second]
+                T = np.full(A.shape, np.nan)
+                T[ok] = invert_rigid(B[ok]) @ A[ok]
+                reasons: dict[int, str] = {}
+                for n in (second, first):
+                    for i, r in seq.dropped(n):
+                        reasons.setdefault(i, f"{n} {r}")
+                return T, ok, f"inv({second}) @ {first}", reasons
+    raise DatasetError(
+        f"{seq.path}: no transform {name!r} in the file and none to compose it from "
+        f"(available: {', '.join(sorted(seq.transforms)) or 'none'}); pass the name of the "
+        f"probe's pose, e.g. --transform ProbeToTracker"
+    )
