@@ -20,6 +20,7 @@ from planecal.temporal import (
     PositionSignal,
     estimate_lag,
     split_half_lags,
+    split_lags,
     temporal_calibration,
     tracker_position_signal,
 )
@@ -126,7 +127,9 @@ def test_known_offset_is_recovered_from_images_and_poses(stream_files):
     # the 12 INVALID tracker samples were dropped, and said so
     assert len(est.tracker_dropped) == 12 and all("status INVALID" in r for _, r in est.tracker_dropped)
     halves = split_half_lags(est.video, est.tracker)
-    assert all(abs(h - stream_files["lag"]) < 3e-3 for h in halves)
+    assert all(abs(h - stream_files["lag"]) < 2e-3 for h in halves)  # half the frames: sqrt(2) x the error
+    assert split_lags(est.video, est.tracker, 2) == halves
+    assert len(split_lags(est.video, est.tracker, 3)) == 3
 
 
 def _signals(lag_s, seed=3):
@@ -153,6 +156,43 @@ def test_sign_convention_positive_when_tracker_lags(lag):
     misfit = lambda L: np.polyfit(x(L), video.values, 1, full=True)[1][0]
     assert misfit(est.tracker_lag_s) < misfit(est.tracker_lag_s - 0.02)
     assert misfit(est.tracker_lag_s) < misfit(est.tracker_lag_s + 0.02)
+
+
+def _plus_style_lag(video, tracker, max_lag=0.5, resolution=0.001):
+    """A second implementation, after vtkPlusTemporalCalibrationAlgo: the tracker resampled at
+    the video times + offset, both normalised (mean 0, std 1), score -SSD; a coarse grid at the
+    video frame period, then a 1 ms grid over +-3 periods; both signs of the tracker signal,
+    the smaller |lag| adopted."""
+    tv, yv = video.times, video.values
+    norm = lambda x: (x - x.mean()) / x.std(ddof=1)
+    period = (tv[-1] - tv[0]) / (tv.size - 1)
+    best = []
+    for sign in (1.0, -1.0):
+        yt = sign * tracker.values
+        score = lambda off, yt=yt: -np.sum((norm(yv) - norm(np.interp(tv + off, tracker.times, yt))) ** 2)
+        coarse = np.arange(-max_lag, max_lag + 1e-9, period)
+        c = coarse[np.argmax([score(o) for o in coarse])]
+        fine = np.arange(c - 3 * period, c + 3 * period + 1e-9, resolution)
+        best.append(fine[np.argmax([score(o) for o in fine])])
+    return min(best, key=abs)
+
+
+@pytest.mark.parametrize("lag", [0.137, -0.211])
+def test_agrees_with_a_plus_style_implementation(lag):
+    """Same signals, PLUS's alignment (normalised SSD, 1 ms grid): the lags agree within its 1 ms grid."""
+    video, tracker = _signals(lag, seed=11)
+    video = PositionSignal(video.times, -video.values, "px", video.indices)  # PLUS handles either sign
+    assert abs(estimate_lag(video, tracker).tracker_lag_s - _plus_style_lag(video, tracker)) <= 1e-3
+
+
+def test_given_direction_is_used():
+    video, tracker = _signals(0.1)
+    s = np.arange(-1, 16, 0.02)
+    along_z = tracker_position_signal(s + 0.1, _reference_from_probe(s), direction=[0, 0, 2.0])
+    np.testing.assert_allclose(along_z.direction, [0, 0, 1])
+    assert abs(estimate_lag(video, along_z).tracker_lag_s - 0.1) < 1e-3
+    with pytest.raises(ValueError, match="non-zero 3-vector"):
+        tracker_position_signal(s, _reference_from_probe(s), direction=[0, 0, 0])
 
 
 def test_outlier_frames_are_rejected_and_named():
@@ -257,7 +297,8 @@ def test_cli_writes_lag_json_and_png(stream_files, tmp_path, capsys):
     assert doc["searched_range_s"] == [-0.5, 0.5]
     assert doc["samples"]["video_frames"] == read_sequence(stream_files["video"]).n_frames
     assert doc["samples"]["tracker_samples"] == len(stream_files["tt"])
-    assert abs(doc["correlation"]) > 0.99 and len(doc["halves_lag_s"]) == 2
+    assert abs(doc["correlation"]) > 0.99 and len(doc["halves_lag_s"]) == 2 and len(doc["quarters_lag_s"]) == 4
+    assert 0 < doc["quarters_std_error_s"] < 2e-3
     png = out.with_suffix(".png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

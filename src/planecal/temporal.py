@@ -47,6 +47,7 @@ __all__ = [
     "tracker_position_signal",
     "estimate_lag",
     "split_half_lags",
+    "split_lags",
     "temporal_calibration",
 ]
 
@@ -465,17 +466,32 @@ def estimate_lag(video: PositionSignal, tracker: PositionSignal, *, max_lag_s: f
     )
 
 
-def split_half_lags(video: PositionSignal, tracker: PositionSignal, **options) -> list[float]:
-    """The lag estimated on the first and on the second half (in time) of the video samples.
+def split_lags(video: PositionSignal, tracker: PositionSignal, parts: int = 2, **options) -> list[float]:
+    """The lag estimated separately on ``parts`` disjoint, consecutive time segments of the video.
 
-    Their difference is an honest precision figure: the two halves share no video frame.
-    ``options`` are those of :func:`estimate_lag`.
+    An honest precision figure: the segments share no video frame, and their spread also shows
+    errors the curvature-based ``lag_std_s`` misses (correlated residuals, a latency that
+    drifts during the recording). ``std(lags) / sqrt(parts)`` estimates the standard error of
+    the whole recording's lag. ``options`` are those of :func:`estimate_lag`.
+
+    Returns
+    -------
+    list of float, length ``parts``
+        In time order, s.
     """
-    mid = np.median(video.times)
+    if parts < 2:
+        raise ValueError(f"parts must be >= 2, got {parts}")
+    edges = np.quantile(video.times, np.linspace(0.0, 1.0, parts + 1))
     out = []
-    for keep in (video.times <= mid, video.times > mid):
+    for k in range(parts):
+        keep = (video.times >= edges[k]) & ((video.times < edges[k + 1]) if k < parts - 1 else (video.times <= edges[k + 1]))
         out.append(estimate_lag(video.subset(keep), tracker, **options).tracker_lag_s)
     return out
+
+
+def split_half_lags(video: PositionSignal, tracker: PositionSignal, **options) -> list[float]:
+    """The lag on the first and on the second half (in time) of the video: ``split_lags(parts=2)``."""
+    return split_lags(video, tracker, 2, **options)
 
 
 def temporal_calibration(video_seq, tracker_seq, *, transform: str | None = None, max_lag_s: float = DEFAULT_MAX_LAG_S,

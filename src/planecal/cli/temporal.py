@@ -4,7 +4,8 @@ Estimates the constant clock offset between a tracker and an ultrasound video fr
 of a plane (a water tank's floor) while the probe moves up and down (see
 :mod:`planecal.temporal`). Writes ``lag.json`` (``tracker_lag_s`` in PLUS's convention:
 positive when the tracker data lags the video; the correlation and residual at the optimum,
-the searched range, the sample counts, the lags of the two halves of the recording) and
+the searched range, the sample counts, the lags of the two halves and of the four quarters
+of the recording, and the standard error the quarters give) and
 ``lag.png`` beside it: the two signals aligned, and the correlation against the lag.
 """
 
@@ -32,6 +33,9 @@ def add_parser(sub) -> None:
     t.add_argument("--out", required=True, help="output JSON, e.g. lag.json (the plot is written beside it as .png)")
     t.add_argument("--max-lag", type=float, default=None, help="searched lag range ± seconds (default 0.5)")
     t.add_argument("--step", type=float, default=None, help="coarse lag grid step, s (default 0.002)")
+    t.add_argument("--direction", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
+                   help="project the probe's position on this direction of the reference frame (e.g. the "
+                        "plane's normal, once known) instead of its principal direction of motion")
 
 
 def plot_alignment(est, path, title: str = "") -> None:
@@ -86,7 +90,7 @@ def main_temporal(args) -> int:
     from planecal.io.atomic import write_json
     from planecal.io.plus import read_sequence
     from planecal.jobs import setup_logging
-    from planecal.temporal import DEFAULT_MAX_LAG_S, DEFAULT_STEP_S, split_half_lags, temporal_calibration
+    from planecal.temporal import DEFAULT_MAX_LAG_S, DEFAULT_STEP_S, split_lags, temporal_calibration
 
     setup_logging(None)
     logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)
@@ -105,18 +109,23 @@ def main_temporal(args) -> int:
             log.info("line detection: %d/%d frames", done, total)
 
     est, how = temporal_calibration(video, tracker, transform=args.transform, max_lag_s=max_lag, step_s=step,
-                                    progress=progress)
-    halves = split_half_lags(est.video, est.tracker, max_lag_s=max_lag, step_s=step)
+                                    direction=args.direction, progress=progress)
+    halves = split_lags(est.video, est.tracker, 2, max_lag_s=max_lag, step_s=step)
+    quarters = split_lags(est.video, est.tracker, 4, max_lag_s=max_lag, step_s=step)
+    sem = float(np.std(quarters, ddof=1) / 2.0)
     doc = {"format_version": 1, "video": str(args.video), "tracker": str(args.tracker), "transform": how}
     doc.update(est.to_dict())
     doc["halves_lag_s"] = [float(x) for x in halves]
     doc["halves_difference_s"] = float(abs(halves[1] - halves[0]))
+    doc["quarters_lag_s"] = [float(x) for x in quarters]
+    doc["quarters_std_error_s"] = sem
     write_json(out, doc)
     png = out.with_suffix(".png")
     plot_alignment(est, png, title=f"{Path(args.video).name} vs {Path(args.tracker).name}")
     print(f"tracker lag {est.tracker_lag_s * 1000:+.2f} ms (positive: the tracker lags the video), "
           f"|r| = {abs(est.correlation):.4f}, residual {est.residual_rms_px:.2f} px = {est.residual_rms_mm:.2f} mm, "
-          f"standard error {est.lag_std_s * 1000:.2f} ms, halves {halves[0] * 1000:+.2f} / {halves[1] * 1000:+.2f} ms; "
+          f"standard error {est.lag_std_s * 1000:.2f} ms (curvature) / {sem * 1000:.2f} ms (quarters), "
+          f"halves {halves[0] * 1000:+.2f} / {halves[1] * 1000:+.2f} ms; "
           f"{est.n_video_used}/{est.n_video_frames} video frames, {est.n_tracker_samples} tracker samples; pose {how}")
     for w in est.warnings:
         print(f"  WARNING: {w}")
