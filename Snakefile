@@ -19,9 +19,11 @@ include: "workflow/rules/segment.smk"
 include: "workflow/rules/calibrate.smk"
 include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/report.smk"
+include: "workflow/rules/temporal.smk"
 
 
 rule all:
     input:
         all_outputs(),
+        temporal_outputs(),
     default_target: True

@@ -44,3 +44,13 @@ report:
 
 rerun:
   max_frames: 30          # frames per sequence logged with their images
+
+# Temporal calibrations (tracker lag behind the video) by the `temporal` rule: one entry per
+# pair of PLUS streams of a plane recorded while the probe moves up and down; writes
+# reports/<name>/lag.json and lag.png (see `planecal temporal`).
+temporal:
+  - name: plus-water-tank
+    video: data/plus-water-tank/WaterTankBottomTranslationVideoBuffer.igs.mha
+    tracker: data/plus-water-tank/WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha
+    transform: null       # null: ProbeToReference (composed from ProbeToTracker and ReferenceToTracker)
+    max_lag_s: 0.5        # lags searched: +-max_lag_s (keep below half the motion's period)

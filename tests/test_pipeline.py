@@ -32,6 +32,7 @@ def tiny_config(workdir: Path) -> dict:
     cfg["trials"] = {"n_frames": [8, 10], "count": 3, "seed": 1}
     cfg["report"] = {"table_rows": [8, 10]}
     cfg["rerun"] = {"max_frames": 3}
+    cfg["temporal"] = []  # the water-tank lag is not part of the tiny run (its data are not in workdir)
     return cfg
 
 

@@ -86,3 +86,17 @@ properties:
     additionalProperties: false
     properties:
       max_frames: {type: integer, minimum: 0}
+  temporal:
+    description: pairs of PLUS streams (video, tracker) whose tracker lag the `temporal` rule estimates into reports/<name>/lag.json
+    type: array
+    default: []
+    items:
+      type: object
+      additionalProperties: false
+      required: [name, video, tracker]
+      properties:
+        name: {type: string, pattern: "^[A-Za-z0-9_.-]+$", description: "report folder name"}
+        video: {type: string, description: "PLUS file with the images"}
+        tracker: {type: string, description: "PLUS file with the poses (may be the video file)"}
+        transform: {type: ["string", "null"], default: null, description: "the probe's pose; null: ProbeToReference"}
+        max_lag_s: {type: number, exclusiveMinimum: 0, default: 0.5, description: "lags searched, +-s"}

@@ -86,48 +86,76 @@ def plot_alignment(est, path, title: str = "") -> None:
     plt.close(fig)
 
 
-def main_temporal(args) -> int:
+def run_temporal(video, tracker, out, *, transform=None, max_lag_s=None, step_s=None, direction=None,
+                 progress=None):
+    """Estimate the lag, write ``out`` (lag.json) and the plot beside it (same name, ``.png``).
+
+    Parameters
+    ----------
+    video, tracker : str or Path
+        PLUS files (may be the same file).
+    out : str or Path
+        The JSON written (atomically); must end in ``.json``.
+    transform, max_lag_s, step_s, direction, progress
+        As :func:`planecal.temporal.temporal_calibration` (None: the defaults).
+
+    Returns
+    -------
+    doc : dict
+        The content of ``lag.json``.
+    est : planecal.temporal.LagEstimate
+    """
     from planecal.io.atomic import write_json
     from planecal.io.plus import read_sequence
-    from planecal.jobs import setup_logging
     from planecal.temporal import DEFAULT_MAX_LAG_S, DEFAULT_STEP_S, split_lags, temporal_calibration
 
-    setup_logging(None)
-    logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)
-    out = Path(args.out)
+    out = Path(out)
     if out.suffix.lower() != ".json":
         raise DatasetError(f"--out {out}: expected a .json file name (the plot goes beside it as .png)")
-    video = read_sequence(args.video)
-    tracker = video if Path(args.tracker).resolve() == Path(args.video).resolve() else read_sequence(args.tracker)
-    max_lag = DEFAULT_MAX_LAG_S if args.max_lag is None else args.max_lag
-    step = DEFAULT_STEP_S if args.step is None else args.step
-    n = video.n_frames
-    every = max(1, n // 10)
-
-    def progress(done, total):
-        if done % every == 0 or done == total:
-            log.info("line detection: %d/%d frames", done, total)
-
-    est, how = temporal_calibration(video, tracker, transform=args.transform, max_lag_s=max_lag, step_s=step,
-                                    direction=args.direction, progress=progress)
+    vseq = read_sequence(video)
+    tseq = vseq if Path(tracker).resolve() == Path(video).resolve() else read_sequence(tracker)
+    max_lag = DEFAULT_MAX_LAG_S if max_lag_s is None else float(max_lag_s)
+    step = DEFAULT_STEP_S if step_s is None else float(step_s)
+    est, how = temporal_calibration(vseq, tseq, transform=transform, max_lag_s=max_lag, step_s=step,
+                                    direction=direction, progress=progress)
     halves = split_lags(est.video, est.tracker, 2, max_lag_s=max_lag, step_s=step)
     quarters = split_lags(est.video, est.tracker, 4, max_lag_s=max_lag, step_s=step)
-    sem = float(np.std(quarters, ddof=1) / 2.0)
-    doc = {"format_version": 1, "video": str(args.video), "tracker": str(args.tracker), "transform": how}
+    doc = {"format_version": 1, "video": Path(video).name, "tracker": Path(tracker).name, "transform": how}
     doc.update(est.to_dict())
     doc["halves_lag_s"] = [float(x) for x in halves]
     doc["halves_difference_s"] = float(abs(halves[1] - halves[0]))
     doc["quarters_lag_s"] = [float(x) for x in quarters]
-    doc["quarters_std_error_s"] = sem
+    doc["quarters_std_error_s"] = float(np.std(quarters, ddof=1) / 2.0)
     write_json(out, doc)
-    png = out.with_suffix(".png")
-    plot_alignment(est, png, title=f"{Path(args.video).name} vs {Path(args.tracker).name}")
-    print(f"tracker lag {est.tracker_lag_s * 1000:+.2f} ms (positive: the tracker lags the video), "
-          f"|r| = {abs(est.correlation):.4f}, residual {est.residual_rms_px:.2f} px = {est.residual_rms_mm:.2f} mm, "
-          f"standard error {est.lag_std_s * 1000:.2f} ms (curvature) / {sem * 1000:.2f} ms (quarters), "
-          f"halves {halves[0] * 1000:+.2f} / {halves[1] * 1000:+.2f} ms; "
-          f"{est.n_video_used}/{est.n_video_frames} video frames, {est.n_tracker_samples} tracker samples; pose {how}")
-    for w in est.warnings:
+    plot_alignment(est, out.with_suffix(".png"), title=f"{Path(video).name} vs {Path(tracker).name}")
+    return doc, est
+
+
+def summary(doc: dict) -> str:
+    """One line for a person: the lag, its precision and the data used."""
+    h, s = doc["halves_lag_s"], doc["samples"]
+    return (f"tracker lag {doc['tracker_lag_s'] * 1000:+.2f} ms (positive: the tracker lags the video), "
+            f"|r| = {abs(doc['correlation']):.4f}, residual {doc['residual_rms_px']:.2f} px = "
+            f"{doc['residual_rms_mm']:.2f} mm, standard error {doc['lag_std_s'] * 1000:.2f} ms (curvature) / "
+            f"{doc['quarters_std_error_s'] * 1000:.2f} ms (quarters), halves {h[0] * 1000:+.2f} / {h[1] * 1000:+.2f} ms; "
+            f"{s['video_used']}/{s['video_frames']} video frames, {s['tracker_samples']} tracker samples; "
+            f"pose {doc['transform']}")
+
+
+def main_temporal(args) -> int:
+    from planecal.jobs import setup_logging
+
+    setup_logging(None)
+    logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)
+
+    def progress(done, total):
+        if done % max(1, total // 10) == 0 or done == total:
+            log.info("line detection: %d/%d frames", done, total)
+
+    doc, _ = run_temporal(args.video, args.tracker, args.out, transform=args.transform, max_lag_s=args.max_lag,
+                          step_s=args.step, direction=args.direction, progress=progress)
+    print(summary(doc))
+    for w in doc["warnings"]:
         print(f"  WARNING: {w}")
-    print(f"written {out} and {png}", file=sys.stderr)
+    print(f"written {args.out} and {Path(args.out).with_suffix('.png')}", file=sys.stderr)
     return 0

@@ -1,0 +1,16 @@
+"""Rule temporal: the tracker lag of one pair of PLUS streams (lag.json and lag.png)."""
+from planecal.cli.temporal import run_temporal, summary
+from planecal.jobs import Progress, job
+
+with job(snakemake, "temporal") as log:
+    p = snakemake.params
+    state = {}
+
+    def progress(done, total):
+        state.setdefault("bar", Progress(total, "line detection"))()
+
+    doc, _ = run_temporal(snakemake.input.video, snakemake.input.tracker, snakemake.output.json,
+                          transform=p.transform, max_lag_s=p.max_lag_s, progress=progress)
+    log.info(summary(doc))
+    for w in doc["warnings"]:
+        log.warning("temporal calibration: %s", w)
