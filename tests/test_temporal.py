@@ -373,3 +373,19 @@ def test_dataset_lag_estimated_from_the_recording(stream_files, tmp_path):
     seq = track_dataset(root).sequences["tank"]
     assert abs(seq.tracker_lag_s - stream_files["lag"]) < 2e-3
     assert json.loads(json.dumps(seq.to_dict()))["tracker_lag_s"] == pytest.approx(seq.tracker_lag_s)
+
+
+def test_loader_reads_and_refuses_the_stream_fields(stream_files, tmp_path):
+    from planecal.dataset import load
+
+    root = _tracker_dataset(tmp_path / "ok", stream_files, -0.25)
+    src = load(root).sequences["tank"].plus
+    assert src.tracker == root / "tracker.igs.mha" and src.tracker_lag_s == -0.25
+    assert load(_tracker_dataset(tmp_path / "est", stream_files, "estimate")).sequences["tank"].plus.tracker_lag_s == "estimate"
+    bad = _tracker_dataset(tmp_path / "bad", stream_files, "soon")
+    with pytest.raises(DatasetError, match="tracker_lag_s"):
+        load(bad)
+    gone = _tracker_dataset(tmp_path / "gone", stream_files, 0.0)
+    (gone / "tracker.igs.mha").unlink()
+    with pytest.raises(DatasetError, match=r"sequences\.tank\.plus\.tracker: file not found"):
+        load(gone)
