@@ -21,7 +21,7 @@ searched range, so every lag is scored on the same data. Unlike PLUS:
   ``video = a + b * tracker`` at each lag: no unit or sign convention is needed (the sign of
   ``b`` says whether the line moves deeper when the probe moves along the direction); PLUS's
   normalised SSD fixes the scale by each signal's standard deviation instead;
-- the optimum of the coarse grid is refined by a bounded scalar search to ~1e-5 s instead of a
+- the optimum of the coarse grid is refined by a bounded scalar search (tolerance 1 µs) instead of a
   fixed 1 ms grid;
 - frames whose line position does not fit the aligned tracker signal (a wrongly detected line)
   are rejected (residual > 4 robust sigma) and the lag re-estimated;
@@ -415,7 +415,8 @@ def estimate_lag(video: PositionSignal, tracker: PositionSignal, *, max_lag_s: f
     if abs(lag) > max_lag_s - step_s:
         raise CalibrationFailedError(
             f"the best alignment is at the edge of the searched range (lag {lag:+.4f} s, range "
-            f"±{max_lag_s:g} s): the true offset may lie outside it; search a larger range "
+            f"±{max_lag_s:g} s, |r| = {abs(corr):.3f} there): the true offset may lie outside it, or the "
+            f"recording is not of a plane while the probe moves up and down; search a larger range "
             f"(--max-lag), keeping it below half the period of the up-and-down motion")
     rms = float(np.sqrt(np.mean(resid[keep] ** 2)))
     # standard error: d(video)/d(lag) = b * tracker velocity at the aligned times
