@@ -216,6 +216,10 @@ def test_refusals_edge_of_range_no_overlap_no_motion():
     far = PositionSignal(tracker.times + 1000.0, tracker.values, "mm", tracker.indices)
     with pytest.raises(DatasetError, match="overlap in time by too little"):
         estimate_lag(video, far)
+    rng = np.random.default_rng(0)
+    noise = PositionSignal(video.times, rng.normal(0, 20, video.times.size), "px", video.indices)
+    with pytest.raises(CalibrationFailedError, match="do not follow each other"):
+        estimate_lag(noise, tracker)
     still = PositionSignal(tracker.times, 0.01 * tracker.values, "mm", tracker.indices)
     with pytest.raises(InsufficientMeasurementsError, match="move it up and down"):
         estimate_lag(video, still)

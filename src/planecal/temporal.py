@@ -59,7 +59,8 @@ MIN_SAMPLES = 20  # video samples needed in the common time range
 OUTLIER_SIGMA = 4.0
 MIN_TRACKER_SWING_MM = 5.0  # below this the probe barely moved: the lag is undetermined
 MIN_VIDEO_SWING_PX = 5.0
-LOW_CORRELATION = 0.9
+LOW_CORRELATION = 0.9  # below: a warning
+MIN_CORRELATION = 0.5  # below: refused; the tracker explains < 25 % of the line's motion
 AMBIGUITY_MARGIN = 0.02
 
 
@@ -349,7 +350,8 @@ def estimate_lag(video: PositionSignal, tracker: PositionSignal, *, max_lag_s: f
     InsufficientMeasurementsError
         If fewer than 20 video samples remain, or a signal barely moves.
     CalibrationFailedError
-        If the optimum lies at the edge of the searched range (the true lag may be outside it).
+        If the optimum lies at the edge of the searched range (the true lag may be outside it),
+        or the signals correlate at |r| < 0.5 at best (they do not show the same motion).
     """
     if not max_lag_s > 0 or not 0 < step_s <= max_lag_s:
         raise ValueError(f"need max_lag_s > 0 and 0 < step_s <= max_lag_s, got {max_lag_s}, {step_s}")
@@ -412,6 +414,11 @@ def estimate_lag(video: PositionSignal, tracker: PositionSignal, *, max_lag_s: f
                              f"(> {OUTLIER_SIGMA:g} robust sigma = {OUTLIER_SIGMA * sigma:.1f} px)")
                     for j, i in enumerate(video.indices) if inside[j] and not keep[j]]
     corr = score(lag, keep)
+    if abs(corr) < MIN_CORRELATION:
+        raise CalibrationFailedError(
+            f"the video and tracker signals do not follow each other: the best |r| is {abs(corr):.3f} "
+            f"(at lag {lag:+.4f} s; {MIN_CORRELATION} needed): is the probe moved up and down over the "
+            "plane, is the line detected in the frames, and is --transform the probe's pose?")
     if abs(lag) > max_lag_s - step_s:
         raise CalibrationFailedError(
             f"the best alignment is at the edge of the searched range (lag {lag:+.4f} s, range "
