@@ -120,6 +120,7 @@ def test_known_offset_is_recovered_from_images_and_poses(stream_files):
     assert abs(est.tracker_lag_s - stream_files["lag"]) < 1e-3, est.tracker_lag_s
     assert abs(est.correlation) > 0.99
     assert est.lag_std_s < 1e-3
+    assert est.video_dropped == [] and est.n_video_used == v.n_frames  # no outliers in clean frames
     # the direction found is the plane normal (z of the reference), the motion's main axis
     assert abs(est.tracker.direction[2]) > 0.95
     # the fitted scale is the synthetic depth sampling, 1 / 0.25 mm = 4 px/mm, within 5 %
@@ -354,15 +355,20 @@ def test_dataset_poses_interpolated_at_corrected_times(stream_files, tmp_path):
     assert seq.tracker_lag_s == pytest.approx(lag)
     tv = stream_files["tv"] - 100.0  # the video's stamps: with the true lag, the tracker's pose there
     truth = _reference_from_probe(tv)
-    # interpolation error of a 50 Hz smooth motion: < 0.05 mm, < 0.01 degree
+    # linear interpolation error <= max|acceleration| * gap^2 / 8, with the longest gap between
+    # valid tracker samples (INVALID ones are left out) and |a| <= 8 w1^2 + 3 w2^2 + 2 w3^2 + w4^2
+    tk = read_sequence(stream_files["tracker"])
+    gap = np.diff(tk.timestamps[tk.valid["ProbeToTracker"]]).max()
+    acc = 8 * (2 * np.pi * 0.7) ** 2 + 3 * (2 * np.pi * 1.13) ** 2 + 2 * (2 * np.pi * 0.17) ** 2 + (2 * np.pi * 0.23) ** 2
+    bound = acc * gap**2 / 8 + 1e-6
     for f in seq.frames:
-        np.testing.assert_allclose(f.camera_from_marker[:3, 3], truth[f.id, :3, 3], atol=0.05)
+        assert np.linalg.norm(f.camera_from_marker[:3, 3] - truth[f.id, :3, 3]) <= bound
         ang = Rotation.from_matrix(f.camera_from_marker[:3, :3].T @ truth[f.id, :3, :3]).magnitude()
         assert np.degrees(ang) < 0.01
     # the marker-frame plane is the floor seen from the probe: its distance is the probe height
     f = seq.frames[0]
     # (plane z = 0 in the reference: in the marker frame d = n . t = z)
-    assert f.planes_marker[0][3] == pytest.approx(truth[f.id, 2, 3], abs=0.05)
+    assert f.planes_marker[0][3] == pytest.approx(truth[f.id, 2, 3], abs=bound)
     # the synthetic tracker covers the video with 1.5 s to spare: with a 2 s lag frames fall out
     root2 = _tracker_dataset(tmp_path / "ds2", stream_files, 2.0)
     seq2 = track_dataset(root2).sequences["tank"]

@@ -24,7 +24,7 @@ searched range, so every lag is scored on the same data. Unlike PLUS:
 - the optimum of the coarse grid is refined by a bounded scalar search (tolerance 1 µs) instead of a
   fixed 1 ms grid;
 - frames whose line position does not fit the aligned tracker signal (a wrongly detected line)
-  are rejected (residual > 4 robust sigma) and the lag re-estimated;
+  are rejected (residual > 4 robust sigma and > 2 px) and the lag re-estimated;
 - it refuses (raises) when the optimum lies at the edge of the searched range, and reports the
   runner-up peak, a standard error from the curvature of the misfit, and (see
   :func:`split_half_lags`) the spread over disjoint halves of the recording.
@@ -57,6 +57,10 @@ DEFAULT_MAX_LAG_S = 0.5  # PLUS's default maximum moving lag
 DEFAULT_STEP_S = 0.002
 MIN_SAMPLES = 20  # video samples needed in the common time range
 OUTLIER_SIGMA = 4.0
+# Residuals below this are never outliers: a wrongly picked line is tens of px off, while
+# detection noise and time-stamp jitter times the line's speed stay near a pixel (and are not
+# Gaussian: jitter x a varying speed is heavy-tailed, so 4 robust sigma alone would cut them).
+OUTLIER_FLOOR = 2.0
 MIN_TRACKER_SWING_MM = 5.0  # below this the probe barely moved: the lag is undetermined
 MIN_VIDEO_SWING_PX = 5.0
 LOW_CORRELATION = 0.9  # below: a warning
@@ -334,7 +338,7 @@ def estimate_lag(video: PositionSignal, tracker: PositionSignal, *, max_lag_s: f
     step_s : float
         Coarse grid step, s; the optimum is then refined continuously.
     reject_outliers : bool
-        Drop video samples whose residual exceeds 4 robust sigma and re-estimate.
+        Drop video samples whose residual exceeds 4 robust sigma (and 2 px) and re-estimate.
     n_video_frames, n_tracker_samples : int, optional
         Sizes of the inputs before dropping (for the report); default the signals' sizes.
 
@@ -406,12 +410,13 @@ def estimate_lag(video: PositionSignal, tracker: PositionSignal, *, max_lag_s: f
         if not reject_outliers or it == 5:
             break
         sigma = 1.4826 * np.median(np.abs(resid[keep] - np.median(resid[keep])))
-        new_keep = inside & (np.abs(resid) <= OUTLIER_SIGMA * max(sigma, 1e-9))
+        limit = max(OUTLIER_SIGMA * sigma, OUTLIER_FLOOR)
+        new_keep = inside & (np.abs(resid) <= limit)
         if np.array_equal(new_keep, keep):
             break
         keep = new_keep
-        outliers = [(int(i), f"line position off the aligned tracker signal by {resid[j]:.1f} px "
-                             f"(> {OUTLIER_SIGMA:g} robust sigma = {OUTLIER_SIGMA * sigma:.1f} px)")
+        outliers = [(int(i), f"line position off the aligned tracker signal by {resid[j]:.1f} {video.unit} "
+                             f"(> {limit:.1f}: {OUTLIER_SIGMA:g} robust sigma, at least {OUTLIER_FLOOR:g})")
                     for j, i in enumerate(video.indices) if inside[j] and not keep[j]]
     corr = score(lag, keep)
     if abs(corr) < MIN_CORRELATION:

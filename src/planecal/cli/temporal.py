@@ -5,7 +5,7 @@ of a plane (a water tank's floor) while the probe moves up and down (see
 :mod:`planecal.temporal`). Writes ``lag.json`` (``tracker_lag_s`` in PLUS's convention:
 positive when the tracker data lags the video; the correlation and residual at the optimum,
 the searched range, the sample counts, the lags of the two halves and of the four quarters
-of the recording, and the standard error the quarters give) and
+of the recording and the standard errors they give, ``std / sqrt(parts)``) and
 ``lag.png`` beside it: the two signals aligned, and the correlation against the lag.
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planecal.errors import DatasetError
+from planecal.errors import DatasetError, PlanecalError
 
 log = logging.getLogger("planecal")
 
@@ -118,14 +118,16 @@ def run_temporal(video, tracker, out, *, transform=None, max_lag_s=None, step_s=
     step = DEFAULT_STEP_S if step_s is None else float(step_s)
     est, how = temporal_calibration(vseq, tseq, transform=transform, max_lag_s=max_lag, step_s=step,
                                     direction=direction, progress=progress)
-    halves = split_lags(est.video, est.tracker, 2, max_lag_s=max_lag, step_s=step)
-    quarters = split_lags(est.video, est.tracker, 4, max_lag_s=max_lag, step_s=step)
     doc = {"format_version": 1, "video": Path(video).name, "tracker": Path(tracker).name, "transform": how}
     doc.update(est.to_dict())
-    doc["halves_lag_s"] = [float(x) for x in halves]
-    doc["halves_difference_s"] = float(abs(halves[1] - halves[0]))
-    doc["quarters_lag_s"] = [float(x) for x in quarters]
-    doc["quarters_std_error_s"] = float(np.std(quarters, ddof=1) / 2.0)
+    for key, parts in (("halves", 2), ("quarters", 4)):
+        try:
+            lags = split_lags(est.video, est.tracker, parts, max_lag_s=max_lag, step_s=step)
+        except PlanecalError as exc:  # a segment too short or too still: say so, keep the main result
+            lags = None
+            doc["warnings"].append(f"no lag for the {parts} {key} of the recording: {exc}")
+        doc[f"{key}_lag_s"] = None if lags is None else [float(x) for x in lags]
+        doc[f"{key}_std_error_s"] = None if lags is None else float(np.std(lags, ddof=1) / np.sqrt(parts))
     write_json(out, doc)
     plot_alignment(est, out.with_suffix(".png"), title=f"{Path(video).name} vs {Path(tracker).name}")
     return doc, est
@@ -133,11 +135,13 @@ def run_temporal(video, tracker, out, *, transform=None, max_lag_s=None, step_s=
 
 def summary(doc: dict) -> str:
     """One line for a person: the lag, its precision and the data used."""
-    h, s = doc["halves_lag_s"], doc["samples"]
+    h, q, s = doc["halves_lag_s"], doc["quarters_std_error_s"], doc["samples"]
+    halves = "halves n/a" if h is None else f"halves {h[0] * 1000:+.2f} / {h[1] * 1000:+.2f} ms"
+    quarters = "n/a" if q is None else f"{q * 1000:.2f} ms"
     return (f"tracker lag {doc['tracker_lag_s'] * 1000:+.2f} ms (positive: the tracker lags the video), "
             f"|r| = {abs(doc['correlation']):.4f}, residual {doc['residual_rms_px']:.2f} px = "
             f"{doc['residual_rms_mm']:.2f} mm, standard error {doc['lag_std_s'] * 1000:.2f} ms (curvature) / "
-            f"{doc['quarters_std_error_s'] * 1000:.2f} ms (quarters), halves {h[0] * 1000:+.2f} / {h[1] * 1000:+.2f} ms; "
+            f"{quarters} (quarters), {halves}; "
             f"{s['video_used']}/{s['video_frames']} video frames, {s['tracker_samples']} tracker samples; "
             f"pose {doc['transform']}")
 
