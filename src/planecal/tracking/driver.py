@@ -297,10 +297,11 @@ def _track_plus_timed(ds, key, seq, video, geometry, cam_from_ph, prog, cache):
         raise DatasetError(f"{tpath}: {field_}: fewer than 2 tracker samples with a valid {how} and a time stamp")
     lag = src.tracker_lag_s
     if lag == "estimate":
+        from planecal.dataset.frames import ultrasound_mask
         from planecal.temporal import temporal_calibration
 
         try:
-            est, _ = temporal_calibration(video, tracker, transform=src.transform)
+            est, _ = temporal_calibration(video, tracker, transform=src.transform, mask=ultrasound_mask(ds))
         except PlanecalError as exc:
             raise DatasetError(f"{ds.file}: {field_}.tracker_lag_s: estimate: {exc}") from None
         lag = est.tracker_lag_s
