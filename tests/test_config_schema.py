@@ -35,12 +35,21 @@ def test_every_key_has_a_default_and_a_description():
         assert required or "default" in sub, f"{key}: no default in {SCHEMA.name}"
 
 
+# Keys whose shipped value is a choice of the default study, not the default: the temporal
+# calibration of the vendored water-tank recording (by default no temporal jobs, so that a
+# configuration elsewhere does not ask for files it does not have).
+STUDY_CHOICES = {"temporal"}
+
+
 def test_empty_config_gets_the_shipped_config():
     from snakemake.utils import validate
 
     cfg = {}
     validate(cfg, str(SCHEMA))
-    assert cfg == yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    shipped = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    assert set(cfg) == set(shipped)
+    assert {k: v for k, v in cfg.items() if k not in STUDY_CHOICES} == {k: v for k, v in shipped.items() if k not in STUDY_CHOICES}
+    assert cfg["temporal"] == []
 
 
 def test_library_defaults_are_the_schema_defaults():

@@ -116,9 +116,7 @@ properties:
   temporal:
     description: pairs of PLUS streams (video, tracker) whose tracker lag the `temporal` rule estimates into reports/<name>/lag.json
     type: array
-    default:
-      - {name: plus-water-tank, video: data/plus-water-tank/WaterTankBottomTranslationVideoBuffer.igs.mha,
-         tracker: data/plus-water-tank/WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha, transform: null, max_lag_s: 0.5}
+    default: []  # config/config.yaml lists the vendored water-tank pair
     items:
       type: object
       additionalProperties: false
