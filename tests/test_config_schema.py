@@ -63,6 +63,13 @@ def test_library_defaults_are_the_schema_defaults():
     assert sig["axes"].default == ev["speed_of_sound_axes"]["default"]
 
 
+def test_temporal_defaults_are_the_schema_defaults():
+    from planecal.temporal import DEFAULT_MAX_LAG_S
+
+    item = yaml.safe_load(SCHEMA.read_text())["properties"]["temporal"]["items"]["properties"]
+    assert item["max_lag_s"]["default"] == DEFAULT_MAX_LAG_S
+
+
 def test_calibration_defaults_are_the_schema_defaults():
     """``planecal calibrate`` (the library's defaults) and the pipeline (the schema's) agree."""
     from planecal.procedure import calibrate_sequence
