@@ -208,3 +208,13 @@ def test_mapping_jacobian_and_directions_against_finite_differences():
     std, _ = directions(np.linalg.inv(cov), mapping_metric(cal, grid))
     # exact algebraically; numerically the covariance (condition ~1e7) is inverted twice
     assert np.sum(std ** 2) == pytest.approx(np.mean(point_std_mm(cal, cov, grid) ** 2), rel=1e-4)
+
+
+def test_degenerate_trial_draw_is_skipped_with_the_reason():
+    from planecal.study.trials import run_trials
+
+    meas, _ = motion_session("parallel_axis", 10, seed=8)
+    rows = run_trials(meas, "motion", 8, 2, 1, max_iterations=500)
+    assert [r["status"] for r in rows] == ["skipped", "skipped"]
+    assert all(r["reason"].startswith("degenerate draw:") and "rotate the probe about a second axis" in r["reason"]
+               for r in rows)
