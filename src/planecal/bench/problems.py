@@ -193,3 +193,88 @@ def _wrong_line(rng, true_line, size):
         if seg is not None and np.linalg.norm(seg[1] - seg[0]) > 0.15 * size[0]:
             return seg
     raise RuntimeError("could not draw a spurious segment")
+
+
+MOTIONS = ("freehand", "about_normal", "translation", "one_axis")
+
+
+def unknown_plane_session(
+    rng: np.random.Generator,
+    n_frames: int = 40,
+    *,
+    motion: str = "freehand",
+    noise_px: float = 0.3,
+    outlier_fraction: float = 0.0,
+    points_per_line: int = 24,
+    max_tilt_deg: float = 25.0,
+    cal: Calibration | None = None,
+    size=IMAGE_SIZE,
+):
+    """Tracked frames of one plane whose pose is to be estimated, with the truth.
+
+    The plane is the floor ``z = 0`` of a station frame placed at a random pose in the
+    tracker's reference frame. ``motion`` (see ``docs/unknown_plane.md``):
+
+    - ``"freehand"``: tilts about all three probe axes up to ``max_tilt_deg``, slides over
+      200 x 200 mm and varied heights (the floor line anywhere in the image);
+    - ``"about_normal"``: one fixed tilt, turned only about the plane normal, any slide;
+    - ``"translation"``: one fixed orientation, translations only;
+    - ``"one_axis"``: tilted about the probe's elevation axis only (line tilt), any slide.
+
+    Each frame has the true line (``points_per_line`` echo points with ``noise_px`` normal
+    noise, orthogonal to the line) and, in ``outlier_fraction`` of the frames, one extra
+    spurious candidate ranked first or second at random.
+
+    Returns
+    -------
+    frames : list of planecal.unknown_plane.PoseFrame
+    truth : Calibration
+    plane : ndarray (4,)
+        The plane in the reference frame.
+    """
+    from planecal.unknown_plane.model import PoseFrame, unit_plane
+
+    if motion not in MOTIONS:
+        raise ValueError(f"unknown_plane_session: motion must be one of {MOTIONS}, got {motion!r}")
+    cal = realistic_calibration() if cal is None else cal
+    ref_from_station = make_transform(random_rotation(rng), rng.uniform(-300, 300, 3))
+    plane_ref = unit_plane(transform_planes(ref_from_station, np.array([0.0, 0.0, 1.0, 0.0])))
+    base = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]).T
+    fixed = rotvec_to_matrix(np.radians(rng.uniform(-max_tilt_deg, max_tilt_deg, 3)))
+    frames = []
+    f = 0
+    while len(frames) < n_frames:
+        if motion == "freehand":
+            tilt = rotvec_to_matrix(np.radians(rng.uniform(-max_tilt_deg, max_tilt_deg, 3)))
+            R_sp = base @ tilt
+        elif motion == "about_normal":
+            R_sp = rotvec_to_matrix([0, 0, np.radians(rng.uniform(-60, 60))]) @ base @ fixed
+        elif motion == "translation":
+            R_sp = base @ fixed
+        else:
+            R_sp = base @ fixed @ rotvec_to_matrix([0, 0, np.radians(rng.uniform(-max_tilt_deg, max_tilt_deg))])
+        target = rng.uniform([0.1 * size[0], 0.3 * size[1]], [0.9 * size[0], 0.9 * size[1]])
+        Xp = np.array([cal.scale[0] * target[0], cal.scale[1] * target[1], 0.0])
+        xy = rng.uniform(-100, 100, 2)
+        t_sp = np.array([xy[0], xy[1], -(R_sp @ Xp)[2]]) - np.array([(R_sp @ Xp)[0], (R_sp @ Xp)[1], 0.0])
+        station_from_marker = make_transform(R_sp, t_sp) @ invert_rigid(cal.marker_from_probe)
+        plane_m = transform_planes(invert_rigid(station_from_marker), np.array([0.0, 0.0, 1.0, 0.0]))
+        line = cal.plane_to_image_line(plane_m)
+        seg = clip_line_to_image(line, size, margin=2.0)
+        if seg is None or np.linalg.norm(seg[1] - seg[0]) < 0.25 * size[0]:
+            continue
+        s = np.linspace(0.05, 0.95, points_per_line)[:, None]
+        pts = seg[0] + s * (seg[1] - seg[0])
+        nrm = line[:2] / np.hypot(line[0], line[1])
+        pts = pts + rng.normal(scale=noise_px, size=(len(pts), 1)) * nrm if noise_px else pts
+        segs, plist = [pts[[0, -1]]], [pts]
+        if rng.random() < outlier_fraction:
+            wrong = _wrong_line(rng, line, size)
+            wp = wrong[0] + s * (wrong[1] - wrong[0])
+            if rng.random() < 0.5:
+                segs, plist = [wrong] + segs, [wp] + plist
+            else:
+                segs, plist = segs + [wrong], plist + [wp]
+        frames.append(PoseFrame(f, ref_from_station @ station_from_marker, np.asarray(segs), plist))
+        f += 1
+    return frames, cal, plane_ref

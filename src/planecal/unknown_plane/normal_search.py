@@ -1,0 +1,149 @@
+"""Initialisation of the unknown-plane calibration by a search over the plane's normal.
+
+For a fixed unit normal ``n`` of the plane in the reference frame, every image point
+``(u, v)`` of frame ``i`` (pose ``R_i, p_i``) on the plane's line satisfies
+
+    (R_i^T n) . (u h1 + v h2 + t) + d = -n . p_i,      h1 = ax r1, h2 = ay r2,
+
+which is *linear* in the 10 unknowns ``(h1, h2, t, d)``, and its residual is the mapped
+point's signed distance to the plane, in mm. The normal has two degrees of freedom, so
+:func:`search_normal` evaluates this linear least-squares fit for a Fibonacci grid of
+normals over the hemisphere (``n`` and ``-n`` are the same plane), keeps the normal of the
+smallest RMS distance, and turns ``(h1, h2, t)`` into a calibration (the closest orthonormal
+pair to ``h1/|h1|, h2/|h2|``). Two end points per frame give two rows, so at least 6 frames
+(12 rows, 12 unknowns with the normal) are needed; more make the minimum sharper.
+
+Why not the linear system of Prager et al. (31 unknowns ``n h1^T, n h2^T, n t^T, n, d``):
+its coefficients are ``vec(R_i)``, which spans few directions when the rotations are small.
+On the PLUS single-wall recording (rotation ranges 32, 6 and 11 degrees) its two smallest
+singular values were 5.3e-5 and 5.2e-5 (the next 2.9e-4, column-equilibrated) and the
+solution gave ``ay = 223 mm/px``. The normal search needs no lifting: for the true normal the
+10-unknown system is well posed whenever the calibration is determined at all.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planecal.calibration import Calibration
+
+MIN_FRAMES = 6
+
+
+def hemisphere(n_dirs: int) -> np.ndarray:
+    """``n_dirs`` near-uniform unit vectors (n_dirs, 3) with z > 0 (a Fibonacci lattice)."""
+    i = np.arange(n_dirs) + 0.5
+    z = i / n_dirs
+    phi = i * np.pi * (3.0 - np.sqrt(5.0))
+    r = np.sqrt(1.0 - z * z)
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+def cone(n, half_angle: float, n_dirs: int) -> np.ndarray:
+    """``n_dirs`` unit vectors (n_dirs + 1, 3) within ``half_angle`` (rad) of ``n``, ``n`` first."""
+    n = np.asarray(n, float) / np.linalg.norm(n)
+    a = np.eye(3)[int(np.argmin(np.abs(n)))]
+    e1 = np.cross(n, a)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    i = np.arange(n_dirs) + 0.5
+    rho = half_angle * np.sqrt(i / n_dirs)
+    phi = i * np.pi * (3.0 - np.sqrt(5.0))
+    d = np.cos(rho)[:, None] * n + np.sin(rho)[:, None] * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+    return np.vstack([n, d])
+
+
+def fit_for_normals(poses, uv, normals):
+    """The 10-unknown least-squares fit for each candidate normal.
+
+    Parameters
+    ----------
+    poses : (k, 4, 4)
+        ``reference_from_marker`` of each point's frame.
+    uv : (k, 2)
+        Image points, px.
+    normals : (D, 3)
+        Unit normals to try.
+
+    Returns
+    -------
+    rms_mm : ndarray (D,)
+        RMS point-to-plane distance of the fit, mm (inf where the system is singular).
+    x : ndarray (D, 10)
+        ``(h1, h2, t, d)`` per normal.
+    """
+    poses = np.asarray(poses, float)
+    uv = np.asarray(uv, float)
+    N = np.asarray(normals, float)
+    nm = np.einsum("kji,dj->dki", poses[:, :3, :3], N)
+    ones = np.ones(nm.shape[:2] + (1,))
+    A = np.concatenate([uv[None, :, :1] * nm, uv[None, :, 1:2] * nm, nm, ones], axis=2)
+    b = -np.einsum("kj,dj->dk", poses[:, :3, 3], N)
+    # equilibrate columns (pixel coordinates are ~100x the unit columns) before solving
+    s = np.sqrt(np.einsum("dki,dki->di", A, A)) + 1e-300
+    As = A / s[:, None, :]
+    AtA = np.einsum("dki,dkj->dij", As, As)
+    Atb = np.einsum("dki,dk->di", As, b)
+    rms = np.full(len(N), np.inf)
+    x = np.full((len(N), 10), np.nan)
+    ev = np.linalg.eigvalsh(AtA)
+    ok = ev[:, 0] > 1e-10 * ev[:, -1]
+    if ok.any():
+        y = np.linalg.solve(AtA[ok], Atb[ok][..., None])[..., 0]
+        x[ok] = y / s[ok]
+        r = np.einsum("dki,di->dk", A[ok], x[ok]) - b[ok]
+        rms[ok] = np.sqrt(np.mean(r * r, axis=1))
+    return rms, x
+
+
+def to_model(n, x):
+    """``(Calibration, plane (4,))`` from a normal and its fit ``(h1, h2, t, d)``, or None."""
+    h1, h2, t, d = x[0:3], x[3:6], x[6:9], x[9]
+    ax, ay = np.linalg.norm(h1), np.linalg.norm(h2)
+    if not (np.isfinite(ax) and np.isfinite(ay) and ax > 1e-9 and ay > 1e-9):
+        return None
+    U, _, Vt = np.linalg.svd(np.column_stack([h1 / ax, h2 / ay]), full_matrices=False)
+    r12 = U @ Vt
+    R = np.column_stack([r12, np.cross(r12[:, 0], r12[:, 1])])
+    try:
+        cal = Calibration(R, t, (ax, ay))
+    except ValueError:
+        return None
+    return cal, np.concatenate([np.asarray(n, float), [d]])
+
+
+def search_normal(poses, uv, *, n_dirs: int = 600, polish: bool = True):
+    """Calibration and plane from points ``uv`` (k, 2) with poses (k, 4, 4), by the normal search.
+
+    Parameters
+    ----------
+    poses, uv
+        As for :func:`fit_for_normals`; use at least :data:`MIN_FRAMES` frames' end points.
+    n_dirs : int
+        Normals on the hemisphere (600: about 6 degrees apart).
+    polish : bool
+        Refine the best normal on a finer cone around it (2 levels).
+
+    Returns
+    -------
+    (Calibration, ndarray (4,), float) or None
+        The calibration, the plane ``(n, d)`` in the reference frame and the RMS
+        point-to-plane distance (mm) of the fit; None when no normal gives a usable fit.
+    """
+    N = hemisphere(n_dirs)
+    rms, x = fit_for_normals(poses, uv, N)
+    k = int(np.argmin(rms))
+    if not np.isfinite(rms[k]):
+        return None
+    n, best, xb = N[k], rms[k], x[k]
+    if polish:
+        step = np.sqrt(4.0 * np.pi / (2 * n_dirs))  # grid spacing, rad
+        for _ in range(2):
+            C = cone(n, 1.5 * step, 60)
+            r2, x2 = fit_for_normals(poses, uv, C)
+            j = int(np.argmin(r2))
+            if r2[j] < best:
+                n, best, xb = C[j], r2[j], x2[j]
+            step /= 4.0
+    out = to_model(n, xb)
+    return None if out is None else (out[0], out[1], float(best))

@@ -1,0 +1,246 @@
+"""The unknown-plane calibration of one sequence: RANSAC over all candidates, LM, checks.
+
+For recordings of one flat plane whose pose in the tracker's reference frame is unknown (a
+water-tank floor, the Stradwin practice of Prager et al. 1998): the plane ``(n, d)`` in the
+reference frame is estimated with the calibration (11 unknowns). Known-plane datasets use
+:func:`planecal.procedure.calibrate_sequence` (the paper's method) instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from planecal.errors import InsufficientMeasurementsError
+from planecal.procedure import PARAM_NAMES as CAL_NAMES
+from planecal.procedure import CalibrationOutcome, plausibility_warnings
+from planecal.unknown_plane.model import PARAM_NAMES, PoseFrame, to_reference
+from planecal.unknown_plane.observability import check_motion, observability, require_determined, weak_warning
+from planecal.unknown_plane.refine import refine_unknown_plane, stack_points
+from planecal.unknown_plane.robust import ransac_unknown_plane
+from planecal.unknown_plane.uncertainty import image_grid, jackknife_covariance, jackknife_point_spread, jackknife_steps
+
+
+@dataclass(frozen=True)
+class UnknownPlaneOutcome:
+    """A calibration with the plane it was estimated with.
+
+    Attributes
+    ----------
+    outcome : CalibrationOutcome
+        The calibration, its 8x8 covariance (the calibration block of the 11x11 one),
+        inliers (``(frame, candidate, 0)``), warnings, diagnostics and uncertainty.
+    plane : ndarray (4,)
+        ``(n, d)`` in the reference frame, ``|n| = 1``, ``d <= 0``.
+    covariance : ndarray (11, 11)
+        Formal covariance over :data:`planecal.unknown_plane.model.PARAM_NAMES`.
+    rms_mm : float
+        RMS distance of the inliers' echo points, mapped to the reference frame, to the plane.
+    dropped : list of (frame id, reason)
+        Frames not used, with why (given by the caller, plus frames with no line found and
+        frames whose candidates all miss the plane's line).
+    """
+
+    outcome: CalibrationOutcome
+    plane: np.ndarray
+    covariance: np.ndarray
+    rms_mm: float
+    dropped: list = field(default_factory=list)
+
+    @property
+    def calibration(self):
+        return self.outcome.calibration
+
+    def plane_dict(self) -> dict:
+        """The plane, its formal and jackknife standard deviations, JSON-ready."""
+        sd = np.sqrt(np.clip(np.diag(self.covariance), 0, None))
+        d = {
+            "frame": "tracker reference (the frame of the poses)",
+            "normal": [float(x) for x in self.plane[:3]],
+            "d_mm": float(self.plane[3]),
+            "std_normal_deg": float(np.degrees(np.hypot(sd[8], sd[9]))),
+            "std_d_mm": float(sd[10]),
+        }
+        jk = (self.outcome.uncertainty or {}).get("plane")
+        if jk:
+            d["jackknife_std_normal_deg"] = jk["std_normal_deg"]
+            d["jackknife_std_d_mm"] = jk["std_d_mm"]
+        return d
+
+    def extra(self) -> dict:
+        """Top-level keys for the calibration document (``write_calibration(extra=...)``)."""
+        return {
+            "method": "unknown_plane",
+            "plane": self.plane_dict(),
+            "residuals": {"rms_px": float(self.outcome.rms_px), "rms_mm": float(self.rms_mm)},
+            "dropped_frames": [[int(i), str(r)] for i, r in self.dropped],
+        }
+
+
+def _decimate(pts, max_points):
+    pts = np.asarray(pts, float).reshape(-1, 2)
+    if max_points is None or len(pts) <= max_points:
+        return pts
+    return pts[np.round(np.linspace(0, len(pts) - 1, max_points)).astype(int)]
+
+
+def calibrate_unknown_plane(
+    frames,
+    *,
+    threshold_px: float = 4.0,
+    seed: int = 0,
+    refine_points: str = "echo",
+    max_points_per_line: int | None = None,
+    nominal_spacing_mm=None,
+    image_size=None,
+    dropped=(),
+    jackknife: bool = True,
+    sample_frames: int = 10,
+    min_iterations: int = 30,
+    max_iterations: int = 3000,
+    name: str = "sequence",
+) -> UnknownPlaneOutcome:
+    """Calibration and plane from tracked frames with line candidates, the plane unknown.
+
+    Parameters
+    ----------
+    frames : sequence of PoseFrame
+    threshold_px : float
+        RANSAC inlier threshold on the end-point distances.
+    refine_points : {"echo", "endpoints"}
+        What the final LM fits.
+    max_points_per_line : int, optional
+        Evenly spaced subset of each line's echo points (None: all), to bound the cost.
+    nominal_spacing_mm : (2,), optional
+        For :func:`planecal.procedure.plausibility_warnings` only (the scales are unknowns).
+    image_size : (w, h), optional
+        For the reconstructed-point spread (default: the extent of the points).
+    dropped : sequence of (frame id, reason)
+        Frames the caller already left out (e.g. invalid tracker status), reported as such.
+    jackknife : bool
+        Compute the delete-one-frame jackknife uncertainty.
+
+    Raises
+    ------
+    InsufficientMeasurementsError, CalibrationFailedError
+        Too few frames with lines; no consistent model.
+    DegenerateConfigurationError
+        The motion does not determine plane and calibration jointly (the message names the
+        undetermined combination and what to record instead).
+    """
+    frames = list(frames)
+    with_lines = [f for f in frames if len(f.segments)]
+    if len(with_lines) < max(sample_frames, 12):
+        raise InsufficientMeasurementsError(
+            f"{name}: {len(with_lines)} frames with a line candidate; at least {max(sample_frames, 12)} are needed "
+            "for the plane and the calibration (11 unknowns)")
+    spread = check_motion([f.reference_from_marker for f in with_lines], where=f"{name} (unknown plane)")
+    res = ransac_unknown_plane(frames, threshold_px=threshold_px, seed=seed, sample_frames=sample_frames,
+                               min_iterations=min_iterations, max_iterations=max_iterations)
+    used = [f.id for f in frames]
+    drop = [(int(i), str(r)) for i, r in dropped]
+    inl = []
+    for f, c in zip(frames, res.choice):
+        if c >= 0:
+            inl.append((f, int(c)))
+        elif len(f.segments) == 0:
+            drop.append((int(f.id), "no line found"))
+        else:
+            drop.append((int(f.id), f"no candidate within {threshold_px:g} px of the plane's line "
+                                    f"(closest {res.errors_px[frames.index(f)]:.1f} px)"))
+    if len(inl) < 12:
+        raise InsufficientMeasurementsError(f"{name}: only {len(inl)} frames have a line on the plane; at least 12 are needed")
+    if refine_points == "echo":
+        pts = [_decimate(f.points[c] if len(f.points) > c and len(f.points[c]) >= 2 else f.segments[c],
+                         max_points_per_line) for f, c in inl]
+    elif refine_points == "endpoints":
+        pts = [np.asarray(f.segments[c], float) for f, c in inl]
+    else:
+        raise ValueError(f"refine_points must be 'echo' or 'endpoints', got {refine_points!r}")
+    poses = [np.asarray(f.reference_from_marker, float) for f, _ in inl]
+    ref = refine_unknown_plane(res.calibration, res.plane, poses, pts)
+    obs = observability(ref.information)
+    require_determined(obs, f"{name} (unknown plane)")
+
+    P, uv = stack_points(poses, pts)
+    owner = np.concatenate([np.full(len(np.asarray(p).reshape(-1, 2)[np.all(np.isfinite(np.asarray(p).reshape(-1, 2)), axis=1)]), k)
+                            for k, p in enumerate(pts)])
+    X = to_reference(ref.calibration, P, uv)
+    dist_mm = X @ ref.plane[:3] + ref.plane[3]
+    rms_mm = float(np.sqrt(np.mean(dist_mm**2)))
+    size = image_size if image_size is not None else (float(np.nanmax(uv[:, 0])) + 1, float(np.nanmax(uv[:, 1])) + 1)
+    grid = image_grid(size)
+
+    sd = ref.std
+    diagnostics = {
+        "method": "unknown_plane",
+        "observability": obs,
+        "rotation_spread_deg": [float(x) for x in spread],
+        "parameters": list(PARAM_NAMES),
+        "formal_std": {k: float(v) for k, v in zip(PARAM_NAMES, sd)},
+        "inlier_frames": len(inl),
+        "rms_px": float(ref.rms_px),
+        "rms_mm": rms_mm,
+        "ransac_iterations": int(res.iterations),
+        "lm_iterations": int(ref.iterations),
+        "lm_converged": bool(ref.converged),
+    }
+    uncertainty = None
+    if jackknife:
+        steps = jackknife_steps(ref, P, uv, owner)
+        cj = jackknife_covariance(steps, ref.calibration.rotation)
+        sj = np.sqrt(np.clip(np.diag(cj), 0, None))
+        uncertainty = {
+            "method": "delete-one-frame jackknife (one Gauss-Newton step per replicate)",
+            "frames": len(inl),
+            "std": {k: float(v) for k, v in zip(CAL_NAMES, sj[:8])},
+            "plane": {"std_normal_deg": float(np.degrees(np.hypot(sj[8], sj[9]))), "std_d_mm": float(sj[10])},
+            "mapped_point_std_mm": {k: v for k, v in jackknife_point_spread(ref.calibration, steps, grid).items()
+                                    if k != "per_point_mm"},
+            "ratio_to_formal": {k: float(a / b) if b > 0 else None for k, a, b in zip(PARAM_NAMES, sj, sd)},
+            "covariance": cj.tolist(),
+        }
+    inlier_ids = [f.id for f, _ in inl]
+    out = CalibrationOutcome(
+        calibration=ref.calibration,
+        covariance=ref.covariance[:8, :8],
+        rms_px=ref.rms_px,
+        threshold_px=threshold_px,
+        frames_used=used,
+        inlier_frames=sorted(inlier_ids),
+        inliers=[(int(f.id), int(c), 0) for f, c in inl],
+        iterations=res.iterations,
+        n_measurements=int(sum(len(f.segments) for f in frames)),
+        confident=res.confident,
+        diagnostics=diagnostics,
+        uncertainty=uncertainty,
+    )
+    weak = weak_warning(obs)
+    out = replace(out, warnings=plausibility_warnings(out, nominal_spacing_mm) + ((weak,) if weak else ()))
+    return UnknownPlaneOutcome(out, ref.plane, ref.covariance, rms_mm, sorted(drop))
+
+
+def frames_from_tracking(track, segments: dict) -> list:
+    """PoseFrames of one tracked sequence and its segmentation, the plane left out.
+
+    Parameters
+    ----------
+    track : planecal.tracking.result.SequenceTrack
+        Only ``camera_from_marker`` of each frame is used (the reference frame is the
+        station: the camera or the tracker's reference).
+    segments : dict
+        ``{str(frame id): [candidate dicts with "segment" and "points"]}`` of that sequence.
+    """
+    out = []
+    for ft in track.frames:
+        cands = segments.get(str(ft.id), [])
+        out.append(PoseFrame(
+            id=int(ft.id),
+            reference_from_marker=np.asarray(ft.camera_from_marker, float),
+            segments=np.asarray([c["segment"] for c in cands], float).reshape(-1, 2, 2),
+            points=[np.asarray(c["points"], float).reshape(-1, 2) for c in cands],
+        ))
+    if not out:
+        raise InsufficientMeasurementsError(f"sequence {track.name}: no tracked frames")
+    return out

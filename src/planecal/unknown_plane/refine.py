@@ -1,0 +1,201 @@
+"""Levenberg-Marquardt refinement of calibration and plane together (11 parameters).
+
+Residuals are the orthogonal pixel distances of line points to the image line of the plane
+(:func:`planecal.unknown_plane.model.image_lines`), as in :mod:`planecal.refine`, with the
+plane now a parameter. With the per-point marker-frame plane ``n_i = R_i^T n``,
+``d_i = n.p_i + d`` the first 8 Jacobian columns are those of
+:func:`planecal.refine.residuals_and_jacobian`; the plane's are, with ``dr/dA, dr/dB, dr/dC``
+of that module,
+
+    dr/dn = dr/dA ax R_i r1 + dr/dB ay R_i r2 + dr/dC (R_i t + p_i),    dr/dd = dr/dC,
+
+and the normal moves on its tangent plane, ``n <- normalise(n + E delta)`` with ``E`` from
+:func:`planecal.unknown_plane.model.tangent_basis` (the two plane-tilt parameters, rad).
+
+The covariance is ``sigma^2 (J^T J)^-1`` with ``sigma^2 = sum r^2 / (m - 11)``, over
+``(rotvec, t, ax, ay, tilt_1, tilt_2, d)``; the tilts are about the basis ``E`` reported
+with the result.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planecal.calibration import Calibration
+from planecal.errors import InsufficientMeasurementsError
+from planecal.geometry import left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
+from planecal.refine import residuals_and_jacobian
+from planecal.unknown_plane.model import tangent_basis, unit_plane
+
+N_PARAMS = 11
+
+
+@dataclass(frozen=True)
+class PlaneRefineResult:
+    """Outcome of :func:`refine_unknown_plane`.
+
+    Attributes
+    ----------
+    calibration : Calibration
+    plane : ndarray (4,)
+        ``(n, d)`` in the reference frame, ``|n| = 1``, ``d <= 0``.
+    covariance : ndarray (11, 11)
+        Over ``(rotvec (rad), t (mm), ax, ay (mm/px), tilt_1, tilt_2 (rad), d (mm))``.
+    tilt_basis : ndarray (3, 2)
+        The directions ``E`` in which the two tilts move the normal.
+    information : ndarray (11, 11)
+        ``J^T J`` at the solution over the local increments (rotation increment instead of
+        the rotation vector), px^-2 units, for the observability analysis.
+    rms_px : float
+    residuals : ndarray (m,)
+    iterations : int
+    converged : bool
+    """
+
+    calibration: Calibration
+    plane: np.ndarray
+    covariance: np.ndarray
+    tilt_basis: np.ndarray
+    information: np.ndarray
+    rms_px: float
+    residuals: np.ndarray
+    iterations: int
+    converged: bool
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.covariance), 0, None))
+
+
+def stack_points(poses, points):
+    """Per-point poses (m, 4, 4) and points (m, 2) from per-measurement poses and point arrays."""
+    P, U = [], []
+    for T, pts in zip(poses, points):
+        pts = np.asarray(pts, float).reshape(-1, 2)
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        P.append(np.repeat(np.asarray(T, float)[None], len(pts), axis=0))
+        U.append(pts)
+    if not U:
+        raise InsufficientMeasurementsError("unknown-plane refinement: no measurements")
+    return np.concatenate(P), np.concatenate(U)
+
+
+def residuals_jacobian(R, t, s, n, d, poses, uv):
+    """Residuals (m,) and Jacobian (m, 11) over (delta_R, t, ax, ay, tilt_1, tilt_2, d)."""
+    Ri, pi = poses[:, :3, :3], poses[:, :3, 3]
+    n_m = np.einsum("mji,j->mi", Ri, n)
+    d_m = pi @ n + d
+    r, J8 = residuals_and_jacobian(R, t, s, n_m, d_m, uv)
+    ax, ay = s
+    A = ax * (n_m @ R[:, 0])
+    B = ay * (n_m @ R[:, 1])
+    g2 = A * A + B * B
+    g = np.sqrt(g2)
+    cA = uv[:, 0] / g - r * A / g2
+    cB = uv[:, 1] / g - r * B / g2
+    cC = 1.0 / g
+    Rr1 = Ri @ R[:, 0]
+    Rr2 = Ri @ R[:, 1]
+    Rt = Ri @ t + pi
+    dn = (cA * ax)[:, None] * Rr1 + (cB * ay)[:, None] * Rr2 + cC[:, None] * Rt
+    E = tangent_basis(n)
+    J = np.empty((len(r), N_PARAMS))
+    J[:, :8] = J8
+    J[:, 8:10] = dn @ E
+    J[:, 10] = cC
+    return r, J
+
+
+def _apply(state, step):
+    R, t, s, n, d = state
+    E = tangent_basis(n)
+    n2 = n + E @ step[8:10]
+    n2 /= np.linalg.norm(n2)
+    return rotvec_to_matrix(step[:3]) @ R, t + step[3:6], s + step[6:8], n2, d + step[10]
+
+
+def refine_unknown_plane(calibration: Calibration, plane, poses, points, *, max_iterations: int = 100,
+                         tolerance: float = 1e-12) -> PlaneRefineResult:
+    """Refine calibration and plane by Levenberg-Marquardt on point-to-line distances.
+
+    Parameters
+    ----------
+    calibration : Calibration
+        Starting calibration.
+    plane : array_like (4,)
+        Starting plane in the reference frame.
+    poses : sequence of (4, 4)
+        ``reference_from_marker`` per measurement.
+    points : sequence of arrays (k_i, 2)
+        Image points (px) of each measurement's line.
+
+    Returns
+    -------
+    PlaneRefineResult
+        Its covariance may be huge or infinite when the data do not determine all 11
+        parameters: :func:`planecal.unknown_plane.observability.observability` says which.
+
+    Raises
+    ------
+    InsufficientMeasurementsError
+        Fewer than 12 points.
+    """
+    P, uv = stack_points(poses, points)
+    m = len(uv)
+    if m <= N_PARAMS:
+        raise InsufficientMeasurementsError(f"unknown-plane refinement: {m} points; at least {N_PARAMS + 1} are needed")
+    pl = unit_plane(plane)
+    state = (calibration.rotation.copy(), calibration.translation.copy(), calibration.scale.copy(), pl[:3].copy(), float(pl[3]))
+    r, J = residuals_jacobian(*state, P, uv)
+    cost = float(r @ r)
+    lam, converged, it, rel = 1e-3, False, 0, np.inf
+    for it in range(1, max_iterations + 1):
+        JtJ, g = J.T @ J, J.T @ r
+        improved = False
+        for _ in range(20):
+            Aug = JtJ + lam * np.diag(np.maximum(np.diag(JtJ), 1e-12 * max(np.diag(JtJ).max(), 1e-300)))
+            try:
+                step = -np.linalg.solve(Aug, g)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            new = _apply(state, step)
+            if np.any(new[2] <= 0):
+                lam *= 10
+                continue
+            r_n, J_n = residuals_jacobian(*new, P, uv)
+            cost_n = float(r_n @ r_n)
+            if np.isfinite(cost_n) and cost_n <= cost:
+                rel = (cost - cost_n) / max(cost, 1e-300)
+                state, r, J, cost = new, r_n, J_n, cost_n
+                lam = max(lam / 10, 1e-12)
+                improved = True
+                break
+            lam *= 10
+        if not improved or rel < tolerance or cost == 0.0:
+            converged = True
+            break
+    R, t, s, n, d = state
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ Vt
+    # the basis of the reported tilts is the one at the solution (J was built with it)
+    JtJ = J.T @ J
+    sigma2 = cost / (m - N_PARAMS)
+    try:
+        cov_local = sigma2 * np.linalg.inv(JtJ)
+    except np.linalg.LinAlgError:
+        cov_local = np.full((N_PARAMS, N_PARAMS), np.inf)
+    T = np.eye(N_PARAMS)
+    T[:3, :3] = left_jacobian_inverse(matrix_to_rotvec(R))
+    cov = T @ cov_local @ T.T
+    plane_out, E = np.concatenate([n, [d]]), tangent_basis(n)
+    if d > 0:
+        # canonical sign d <= 0: with basis -E the tilts of -n are those of n; d changes sign
+        plane_out, E = -plane_out, -E
+        S = np.ones(N_PARAMS)
+        S[10] = -1.0
+        cov = cov * np.outer(S, S)
+        JtJ = JtJ * np.outer(S, S)
+    return PlaneRefineResult(Calibration(R, t, s), plane_out, cov, E, JtJ, float(np.sqrt(cost / m)), r, it, converged)

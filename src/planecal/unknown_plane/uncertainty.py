@@ -1,0 +1,91 @@
+"""Misfit-aware uncertainty of the unknown-plane calibration: the jackknife over frames.
+
+The formal covariance ``sigma^2 (J^T J)^-1`` treats every echo point as an independent
+measurement; neighbouring echo points of one line are not (they share the speckle, the
+beam thickness and the tracking error of their frame), so it is too small. The delete-one-
+frame jackknife takes the frame as the unit: with the replicates ``theta_(k)`` (all frames but
+``k``),
+
+    cov_jack = (F - 1) / F  sum_k (theta_(k) - mean)(theta_(k) - mean)^T.
+
+Each replicate is one Gauss-Newton step from the all-frame solution,
+``theta_(k) - theta = (H - H_k)^-1 J_k^T r_k`` (``H = J^T J``; ``J_k, r_k`` frame k's rows),
+which is the refit to first order: the all-frame solution is already the optimum of the other
+frames up to frame k's pull.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planecal.calibration import Calibration
+from planecal.geometry import left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
+from planecal.unknown_plane.refine import N_PARAMS, residuals_jacobian
+
+
+def jackknife_steps(result, poses_per_point, uv, frame_of_point) -> np.ndarray:
+    """Replicate offsets (F, 11) in local increments (rotation increment, t, scales, tilts, d)."""
+    cal, pl = result.calibration, result.plane
+    # residuals_jacobian's tilt basis is tangent_basis(n); use the n whose basis it reported
+    n = pl[:3]
+    r, J = residuals_jacobian(cal.rotation, cal.translation, cal.scale, n, pl[3], poses_per_point, uv)
+    H = J.T @ J
+    frames = np.unique(frame_of_point)
+    out = np.empty((len(frames), N_PARAMS))
+    for j, f in enumerate(frames):
+        sel = frame_of_point == f
+        Jk, rk = J[sel], r[sel]
+        try:
+            out[j] = np.linalg.solve(H - Jk.T @ Jk, Jk.T @ rk)
+        except np.linalg.LinAlgError:
+            out[j] = np.nan
+    return out
+
+
+def jackknife_covariance(steps: np.ndarray, rotation) -> np.ndarray:
+    """Jackknife covariance (11, 11) over ``(rotvec, t, ax, ay, tilts, d)`` from the offsets."""
+    steps = steps[np.all(np.isfinite(steps), axis=1)]
+    F = len(steps)
+    dev = steps - steps.mean(axis=0)
+    cov = (F - 1) / F * dev.T @ dev
+    T = np.eye(N_PARAMS)
+    T[:3, :3] = left_jacobian_inverse(matrix_to_rotvec(rotation))
+    return T @ cov @ T.T
+
+
+def image_grid(image_size, n: int = 5) -> np.ndarray:
+    """``n x n`` pixel positions (n*n, 2) spanning an image of ``image_size`` (w, h)."""
+    w, h = image_size
+    u, v = np.meshgrid(np.linspace(0, w - 1, n), np.linspace(0, h - 1, n))
+    return np.column_stack([u.ravel(), v.ravel()])
+
+
+def perturbed(cal: Calibration, step) -> Calibration:
+    """The calibration moved by a local increment (the first 8 of an 11-vector)."""
+    return Calibration(rotvec_to_matrix(step[:3]) @ cal.rotation, cal.translation + step[3:6], cal.scale + step[6:8])
+
+
+def point_spread(calibrations, grid) -> dict:
+    """Spread of the marker-frame points of ``grid`` (k, 2) over several calibrations.
+
+    Returns
+    -------
+    dict
+        ``rms_mm`` (RMS over the grid of each point's 3-D standard deviation), ``max_mm``
+        (the largest one), ``per_point_mm`` (k,).
+    """
+    X = np.stack([grid @ c.h.T + c.translation for c in calibrations])  # (C, k, 3)
+    sd = np.sqrt(np.sum(np.var(X, axis=0, ddof=1), axis=1))
+    return {"rms_mm": float(np.sqrt(np.mean(sd**2))), "max_mm": float(sd.max()), "per_point_mm": sd.tolist()}
+
+
+def jackknife_point_spread(cal: Calibration, steps, grid) -> dict:
+    """Jackknife standard deviation of the grid's marker-frame points (as :func:`point_spread`,
+    inflated by the jackknife factor ``(F - 1)``)."""
+    steps = steps[np.all(np.isfinite(steps), axis=1)]
+    F = len(steps)
+    cals = [perturbed(cal, s) for s in steps]
+    X = np.stack([grid @ c.h.T + c.translation for c in cals])
+    var = (F - 1) / F * np.sum((X - X.mean(axis=0)) ** 2, axis=0)  # (k, 3)
+    sd = np.sqrt(var.sum(axis=1))
+    return {"rms_mm": float(np.sqrt(np.mean(sd**2))), "max_mm": float(sd.max()), "per_point_mm": sd.tolist()}
