@@ -6,6 +6,8 @@ Subcommands
     Write a complete simulated acquisition session in the drop-in dataset format.
 ``planecal calibrate data/<name>``
     Calibrate one dataset from all its frames and write ``calibration.json``.
+``planecal calibrate RECORDING.mha [--transform ProbeToReference]``
+    Calibrate a PLUS recording of a plane whose pose is unknown (plane estimated jointly).
 """
 
 from __future__ import annotations
@@ -27,11 +29,16 @@ def _build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help="replace an existing output folder")
 
     c = sub.add_parser("calibrate", help="calibrate one dataset from all its frames")
-    c.add_argument("dataset", help="dataset folder (holding dataset.yaml)")
+    c.add_argument("dataset", help="dataset folder (holding dataset.yaml), or a PLUS recording (.mha, .igs.mha, .nrrd)")
     c.add_argument("--sequence", default=None, help="calibration sequence (default: all single-plane ones)")
     c.add_argument("--out", default=None, help="output JSON (default: ./<dataset name>_calibration.json)")
     c.add_argument("--threshold-px", type=float, default=None, help="RANSAC inlier threshold (px)")
     c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--transform", default=None,
+                   help="PLUS recording: the probe pose (default ProbeToReference, composed from ProbeToTracker "
+                        "and ReferenceToTracker when the file has only those)")
+    c.add_argument("--nominal-spacing", type=float, nargs=2, metavar=("AX", "AY"), default=None,
+                   help="PLUS recording: nominal mm/px, for a plausibility warning only (the scales are estimated)")
     return p
 
 
@@ -44,6 +51,10 @@ def main(argv: list[str] | None = None) -> int:
             return int(main_simulate(seed=args.seed, out=args.out, config=args.config, force=args.force) or 0)
         if args.command == "calibrate":
             from planecal.cli.calibrate import main_calibrate
+            from planecal.cli.calibrate_plus import is_plus_file, main_calibrate_plus
+
+            if is_plus_file(args.dataset):
+                return int(main_calibrate_plus(args) or 0)
 
             return int(main_calibrate(args) or 0)
     except PlanecalError as exc:

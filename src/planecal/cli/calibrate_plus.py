@@ -1,0 +1,76 @@
+"""``planecal calibrate RECORDING.mha``: calibrate a PLUS recording of a plane whose pose is unknown.
+
+Reads the recording (``.mha``, ``.igs.mha``, ``.nrrd``, ...), takes the probe poses
+(``--transform``, default ``ProbeToReference``, composed from ``ProbeToTracker`` and
+``ReferenceToTracker`` when only those are recorded), detects the plane's line in every
+frame, estimates the plane in the reference frame together with the calibration
+(:mod:`planecal.unknown_plane`), prints the result and writes the calibration document and
+the PLUS ``ImageToProbe`` XML beside it.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from planecal.io.calibration_document import plus_xml_path, write_calibration
+
+log = logging.getLogger("planecal")
+
+PLUS_SUFFIXES = (".mha", ".mhd", ".nrrd", ".nhdr")
+
+
+def is_plus_file(path) -> bool:
+    """True for a file named like a PLUS sequence (``.mha``, ``.igs.mha``, ``.seq.nrrd``, ...)."""
+    p = Path(path)
+    return p.is_file() and p.suffix.lower() in PLUS_SUFFIXES
+
+
+def main_calibrate_plus(args) -> int:
+    from planecal.cli.calibrate import format_calibration
+    from planecal.io.plus import read_sequence
+    from planecal.jobs import Progress, setup_logging
+    from planecal.unknown_plane import calibrate_unknown_plane
+    from planecal.unknown_plane.plus_recording import DEFAULT_TRANSFORM, frames_from_plus
+
+    setup_logging(None)
+    logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)
+    path = Path(args.dataset)
+    seq = read_sequence(path)
+    log.info("read %s: %d frames of %dx%d px", path, seq.n_frames, seq.images.shape[2], seq.images.shape[1])
+    frames, dropped, used = frames_from_plus(seq, args.transform or DEFAULT_TRANSFORM,
+                                             progress=Progress(seq.n_frames, f"detecting lines in {path.name}"))
+    log.info("poses: %s", used)
+    nominal = tuple(args.nominal_spacing) if getattr(args, "nominal_spacing", None) else None
+    options = {"seed": args.seed, "nominal_spacing_mm": nominal, "dropped": dropped,
+               "image_size": (seq.images.shape[2], seq.images.shape[1]), "name": path.name}
+    if args.threshold_px is not None:
+        options["threshold_px"] = args.threshold_px
+    log.info("calibrating (plane unknown, %d frames) ...", len(frames))
+    up = calibrate_unknown_plane(frames, **options)
+    out = up.outcome
+    print(f"poses: {used}")
+    print(format_calibration(out, f"{path.name} (plane unknown)"))
+    pl = up.plane_dict()
+    print(f"  plane in the reference frame: n = {np.round(pl['normal'], 6).tolist()}, d = {pl['d_mm']:.3f} mm "
+          f"(std {pl.get('jackknife_std_normal_deg', pl['std_normal_deg']):.3f} deg, "
+          f"{pl.get('jackknife_std_d_mm', pl['std_d_mm']):.3f} mm)")
+    print(f"  residual RMS {out.rms_px:.3f} px, {up.rms_mm:.3f} mm (echo points to the plane)")
+    if out.uncertainty:
+        u = out.uncertainty
+        print("  jackknife std: " + ", ".join(f"{k} {v:.4g}" for k, v in u["std"].items())
+              + f"; mapped points {u['mapped_point_std_mm']['rms_mm']:.3f} mm RMS over the image")
+    print(f"  frames: {len(out.inlier_frames)} used, {len(up.dropped)} dropped")
+    for i, why in up.dropped:
+        print(f"    frame {i}: {why}")
+    for w in out.warnings:
+        print(f"  WARNING: {w}")
+    target = Path(args.out) if args.out else Path(f"{path.name.split('.')[0]}_calibration.json")
+    extra = up.extra()
+    extra["source"] = {"file": path.name, "transform": used, "frames": seq.n_frames}
+    write_calibration(target, out, dataset=path.name, sequence=used.split(" ")[0], kind="unknown_plane", extra=extra)
+    print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
+    return 0
