@@ -164,7 +164,7 @@ def build_measurements(tracking, segments: dict, kinds: dict) -> dict[str, Seque
             frames.append(
                 FrameMeasurements(
                     id=ft.id,
-                    planes=np.asarray(ft.planes_marker, float).reshape(-1, 4),
+                    planes=np.asarray(ft.planes_marker if ft.planes_marker is not None else [], float).reshape(-1, 4),
                     segments=np.asarray([c["segment"] for c in cands], float).reshape(-1, 2, 2),
                     scores=np.asarray([c["score"] for c in cands], float),
                     points=[np.asarray(c["points"], float).reshape(-1, 2) for c in cands],

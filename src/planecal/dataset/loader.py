@@ -213,6 +213,13 @@ def load(path) -> Dataset:
                 ctx.fail(fp, "missing 'marker': a phantom located from 'pose_image' needs its board in 'markers'")
         if tracking == "tracker" and "pose" not in p:
             ctx.fail(fp, "missing 'pose': with tracking: tracker every phantom needs its 4x4 station_from_phantom")
+        unknown = p.get("pose") == "unknown"
+        if unknown:
+            if tracking != "tracker" or "planes" in p or "wires" in p or "pose_image" in p:
+                ctx.fail(f"{fp}.pose", "'pose: unknown' (a flat plane estimated with the calibration) needs "
+                                       "tracking: tracker and no 'planes', 'wires' or 'pose_image'")
+            phantoms[name] = Phantom(name, p.get("marker"), None, None, None, None, pose_unknown=True)
+            continue
         planes = None
         if "planes" in p:
             P = np.array(p["planes"], dtype=float)
@@ -254,7 +261,7 @@ def load(path) -> Dataset:
         ph = s["phantom"]
         if ph not in phantoms:
             ctx.fail(f"{fp}.phantom", f"unknown phantom {ph!r} (phantoms: {', '.join(phantoms)})")
-        if phantoms[ph].planes is None:
+        if phantoms[ph].planes is None and not phantoms[ph].pose_unknown:
             ctx.fail(f"{fp}.phantom", f"phantom {ph!r} has no 'planes': a calibration sequence needs a plane phantom")
         has_f, has_p = "frames" in s, "plus" in s
         if has_f == has_p:

@@ -112,6 +112,9 @@ class Phantom:
         Planes ``(n, d)`` with ``|n| = 1`` in the phantom's marker frame (plane phantoms).
     wires : list of Wire or None
         Wires in the phantom's marker frame (wire phantoms).
+    pose_unknown : bool
+        ``pose: unknown``: one flat plane whose pose in the station frame is estimated with
+        the calibration (``pose`` and ``planes`` are then None).
     """
 
     name: str
@@ -120,6 +123,7 @@ class Phantom:
     pose: np.ndarray | None
     planes: np.ndarray | None
     wires: list[Wire] | None
+    pose_unknown: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -185,9 +189,12 @@ class Dataset:
         """The ``dataset.yaml`` this was loaded from."""
         return self.root / DATASET_FILE
 
-    def sequence_kind(self, name: str) -> Literal["single_plane", "multi_plane"]:
-        """``"single_plane"`` if the sequence's phantom has one plane, else ``"multi_plane"``."""
+    def sequence_kind(self, name: str) -> Literal["single_plane", "multi_plane", "unknown_plane"]:
+        """``"single_plane"`` if the sequence's phantom has one plane, ``"unknown_plane"`` if its
+        pose is unknown (the plane is estimated), else ``"multi_plane"``."""
         if name not in self.sequences:
             raise KeyError(f"{self.name}: no sequence {name!r} (have: {', '.join(self.sequences)})")
+        if self.phantoms[self.sequences[name].phantom].pose_unknown:
+            return "unknown_plane"
         planes = self.phantoms[self.sequences[name].phantom].planes
         return "single_plane" if planes is not None and len(planes) == 1 else "multi_plane"

@@ -348,6 +348,9 @@ def track_dataset(dataset, *, max_rms_px: float = DEFAULT_MAX_RMS_PX, progress=N
     phantoms = {}
     for name in used:
         ph = ds.phantoms[name]
+        if ph.pose_unknown:  # estimated with the calibration: poses only, no marker-frame planes
+            phantoms[name] = PhantomPose(name, np.eye(4), "unknown")
+            continue
         if ph.pose is None:
             raise DatasetError(f"{ds.file}: phantoms.{name}.pose: required with tracking: tracker")
         phantoms[name] = PhantomPose(name, np.asarray(ph.pose, dtype=float), "given")

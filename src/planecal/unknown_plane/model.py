@@ -88,8 +88,10 @@ def to_reference(calibration: Calibration, poses, uv) -> np.ndarray:
 
 def tangent_basis(n) -> np.ndarray:
     """Two unit vectors (3, 2) orthogonal to ``n`` and to each other (the plane-tilt directions)."""
+    from planecal.geometry import cross
+
     n = np.asarray(n, float) / np.linalg.norm(n)
     a = np.eye(3)[int(np.argmin(np.abs(n)))]
-    e1 = np.cross(n, a)
+    e1 = cross(n, a)
     e1 /= np.linalg.norm(e1)
-    return np.column_stack([e1, np.cross(n, e1)])
+    return np.column_stack([e1, cross(n, e1)])

@@ -56,6 +56,10 @@ def cone(n, half_angle: float, n_dirs: int) -> np.ndarray:
 def fit_for_normals(poses, uv, normals):
     """The 10-unknown least-squares fit for each candidate normal.
 
+    The normal equations are assembled from moments of the data that do not depend on the
+    normal (``sum_k w_k R_k (x) R_k`` etc., ``w`` in ``u^2, uv, u, v^2, v, 1``), so the cost
+    per normal does not grow with the number of points.
+
     Parameters
     ----------
     poses : (k, 4, 4)
@@ -75,24 +79,39 @@ def fit_for_normals(poses, uv, normals):
     poses = np.asarray(poses, float)
     uv = np.asarray(uv, float)
     N = np.asarray(normals, float)
-    nm = np.einsum("kji,dj->dki", poses[:, :3, :3], N)
-    ones = np.ones(nm.shape[:2] + (1,))
-    A = np.concatenate([uv[None, :, :1] * nm, uv[None, :, 1:2] * nm, nm, ones], axis=2)
-    b = -np.einsum("kj,dj->dk", poses[:, :3, 3], N)
-    # equilibrate columns (pixel coordinates are ~100x the unit columns) before solving
-    s = np.sqrt(np.einsum("dki,dki->di", A, A)) + 1e-300
-    As = A / s[:, None, :]
-    AtA = np.einsum("dki,dkj->dij", As, As)
-    Atb = np.einsum("dki,dk->di", As, b)
+    R, p = poses[:, :3, :3], poses[:, :3, 3]
+    k = len(uv)
+    w = [uv[:, 0], uv[:, 1], np.ones(k)]
+    NN = (N[:, :, None] * N[:, None, :]).reshape(len(N), 9)
+    AtA = np.empty((len(N), 10, 10))
+    Atb = np.empty((len(N), 10))
+    for i in range(3):
+        for j in range(i, 3):
+            Q = np.einsum("k,kia,kjb->ijab", w[i] * w[j], R, R).reshape(9, 9)
+            G = (NN @ Q).reshape(len(N), 3, 3)
+            AtA[:, 3 * i:3 * i + 3, 3 * j:3 * j + 3] = G
+            AtA[:, 3 * j:3 * j + 3, 3 * i:3 * i + 3] = np.swapaxes(G, 1, 2)
+        col = np.einsum("k,kja->ja", w[i], R)  # sum_k w_i R_k^T, applied to n
+        AtA[:, 3 * i:3 * i + 3, 9] = AtA[:, 9, 3 * i:3 * i + 3] = N @ col
+        T = np.einsum("k,kja,kl->jla", w[i], R, p).reshape(9, 3)
+        Atb[:, 3 * i:3 * i + 3] = -(NN @ T)
+    AtA[:, 9, 9] = k
+    Atb[:, 9] = -N @ p.sum(axis=0)
+    btb = np.einsum("di,ij,dj->d", N, p.T @ p, N)
+    # equilibrate (pixel-coordinate columns are ~100x the unit columns) before solving
+    s = np.sqrt(np.maximum(np.einsum("dii->di", AtA), 1e-300))
+    As = AtA / (s[:, :, None] * s[:, None, :])
+    bs = Atb / s
     rms = np.full(len(N), np.inf)
     x = np.full((len(N), 10), np.nan)
-    ev = np.linalg.eigvalsh(AtA)
+    ev = np.linalg.eigvalsh(As)
     ok = ev[:, 0] > 1e-10 * ev[:, -1]
     if ok.any():
-        y = np.linalg.solve(AtA[ok], Atb[ok][..., None])[..., 0]
+        y = np.linalg.solve(As[ok], bs[ok][..., None])[..., 0]
         x[ok] = y / s[ok]
-        r = np.einsum("dki,di->dk", A[ok], x[ok]) - b[ok]
-        rms[ok] = np.sqrt(np.mean(r * r, axis=1))
+        # |A x - b|^2 = b.b - 2 x.Atb + x.AtA.x  (= b.b - x.Atb at the solution)
+        sse = btb[ok] - np.einsum("di,di->d", x[ok], Atb[ok])
+        rms[ok] = np.sqrt(np.maximum(sse, 0.0) / k)
     return rms, x
 
 
@@ -112,7 +131,7 @@ def to_model(n, x):
     return cal, np.concatenate([np.asarray(n, float), [d]])
 
 
-def search_normal(poses, uv, *, n_dirs: int = 600, polish: bool = True):
+def search_normal(poses, uv, *, n_dirs: int = 600, polish_levels: int = 2):
     """Calibration and plane from points ``uv`` (k, 2) with poses (k, 4, 4), by the normal search.
 
     Parameters
@@ -121,8 +140,8 @@ def search_normal(poses, uv, *, n_dirs: int = 600, polish: bool = True):
         As for :func:`fit_for_normals`; use at least :data:`MIN_FRAMES` frames' end points.
     n_dirs : int
         Normals on the hemisphere (600: about 6 degrees apart).
-    polish : bool
-        Refine the best normal on a finer cone around it (2 levels).
+    polish_levels : int
+        Refine the best normal on finer cones around it (each 4x finer).
 
     Returns
     -------
@@ -136,9 +155,9 @@ def search_normal(poses, uv, *, n_dirs: int = 600, polish: bool = True):
     if not np.isfinite(rms[k]):
         return None
     n, best, xb = N[k], rms[k], x[k]
-    if polish:
+    if polish_levels:
         step = np.sqrt(4.0 * np.pi / (2 * n_dirs))  # grid spacing, rad
-        for _ in range(2):
+        for _ in range(polish_levels):
             C = cone(n, 1.5 * step, 60)
             r2, x2 = fit_for_normals(poses, uv, C)
             j = int(np.argmin(r2))

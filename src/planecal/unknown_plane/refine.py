@@ -116,6 +116,27 @@ def _apply(state, step):
     return rotvec_to_matrix(step[:3]) @ R, t + step[3:6], s + step[6:8], n2, d + step[10]
 
 
+def best_offsets(state, poses, uv):
+    """``state`` with ``t`` and ``d`` replaced by their least-squares optimum for the rest.
+
+    The residual is linear in ``(t, d)`` (they enter only ``C``; ``A, B`` and ``g`` do not
+    depend on them), so for fixed rotation, scales and normal the optimum is a 4-unknown
+    linear fit. Projecting onto it after every step keeps LM out of the long valley along
+    which ``t`` (in the marker frame) trades against ``d`` (in the reference frame) when the
+    rotations are small (variable projection, Golub & Pereyra 1973, in its simplest form).
+    """
+    R, t, s, n, d = state
+    Ri, pi = poses[:, :3, :3], poses[:, :3, 3]
+    n_m = np.einsum("mji,j->mi", Ri, n)
+    A = s[0] * (n_m @ R[:, 0])
+    B = s[1] * (n_m @ R[:, 1])
+    g = np.hypot(A, B)
+    M = np.column_stack([n_m, np.ones(len(uv))]) / g[:, None]
+    y = -(A * uv[:, 0] + B * uv[:, 1] + pi @ n) / g
+    sol, *_ = np.linalg.lstsq(M, y, rcond=1e-12)
+    return R, sol[:3], s, n, float(sol[3])
+
+
 def refine_unknown_plane(calibration: Calibration, plane, poses, points, *, max_iterations: int = 100,
                          tolerance: float = 1e-12) -> PlaneRefineResult:
     """Refine calibration and plane by Levenberg-Marquardt on point-to-line distances.
@@ -148,9 +169,10 @@ def refine_unknown_plane(calibration: Calibration, plane, poses, points, *, max_
         raise InsufficientMeasurementsError(f"unknown-plane refinement: {m} points; at least {N_PARAMS + 1} are needed")
     pl = unit_plane(plane)
     state = (calibration.rotation.copy(), calibration.translation.copy(), calibration.scale.copy(), pl[:3].copy(), float(pl[3]))
+    state = best_offsets(state, P, uv)
     r, J = residuals_jacobian(*state, P, uv)
     cost = float(r @ r)
-    lam, converged, it, rel = 1e-3, False, 0, np.inf
+    lam, converged, it, rel = 1e-6, False, 0, np.inf
     for it in range(1, max_iterations + 1):
         JtJ, g = J.T @ J, J.T @ r
         improved = False
@@ -165,12 +187,13 @@ def refine_unknown_plane(calibration: Calibration, plane, poses, points, *, max_
             if np.any(new[2] <= 0):
                 lam *= 10
                 continue
+            new = best_offsets(new, P, uv)
             r_n, J_n = residuals_jacobian(*new, P, uv)
             cost_n = float(r_n @ r_n)
             if np.isfinite(cost_n) and cost_n <= cost:
                 rel = (cost - cost_n) / max(cost, 1e-300)
                 state, r, J, cost = new, r_n, J_n, cost_n
-                lam = max(lam / 10, 1e-12)
+                lam = max(lam / 10, 1e-15)
                 improved = True
                 break
             lam *= 10

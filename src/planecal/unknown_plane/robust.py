@@ -88,7 +88,7 @@ def score_model(calibration, plane, poses, owner, ends, n_frames, threshold_px):
     return float(cost.sum()), choice, err
 
 
-def ransac_unknown_plane(frames, *, threshold_px: float = 4.0, sample_frames: int = 10, n_dirs: int = 400,
+def ransac_unknown_plane(frames, *, threshold_px: float = 4.0, sample_frames: int = 10, n_dirs: int = 200,
                          rank_decay: float = 0.2, confidence: float = 0.999, min_iterations: int = 30,
                          max_iterations: int = 3000, seed: int = 0) -> PlaneRansacResult:
     """Robust calibration and plane from all candidates of ``frames`` (PoseFrame list).
@@ -125,7 +125,8 @@ def ransac_unknown_plane(frames, *, threshold_px: float = 4.0, sample_frames: in
         for j, f in enumerate(fs):
             sl = slice(starts[f], starts[f] + counts[f])
             pick[j] = starts[f] + rng.choice(counts[f], p=prob[sl])
-        hyp = search_normal(np.repeat(poses[owner[pick]], 2, axis=0), ends[pick].reshape(-1, 2), n_dirs=n_dirs)
+        hyp = search_normal(np.repeat(poses[owner[pick]], 2, axis=0), ends[pick].reshape(-1, 2), n_dirs=n_dirs,
+                            polish_levels=1)
         if hyp is None:
             continue
         solvable += 1
@@ -140,8 +141,8 @@ def ransac_unknown_plane(frames, *, threshold_px: float = 4.0, sample_frames: in
             if len(keep) < S:
                 break
             try:
-                ref = refine_unknown_plane(cal, plane, poses[owner[keep]], list(ends[keep]), max_iterations=30,
-                                           tolerance=1e-8)
+                ref = refine_unknown_plane(cal, plane, poses[owner[keep]], list(ends[keep]), max_iterations=15,
+                                           tolerance=1e-6)
             except Exception:  # noqa: BLE001 - a failed local step keeps the sampled model
                 break
             c2, ch2, e2 = score_model(ref.calibration, ref.plane, poses, owner, ends, F, threshold_px)
