@@ -44,3 +44,9 @@ report:
 
 rerun:
   max_frames: 30          # frames per sequence logged with their images
+
+unknown_plane:            # datasets whose plane phantom has 'pose: unknown' (docs/unknown_plane.md)
+  sample_frames: 10       # frames per RANSAC hypothesis (normal search; >= 6)
+  repeatability_halves: 50          # random halves calibrated from scratch (split-half repeatability)
+  repeatability_points_per_line: 32 # echo points per line kept in each half's refinement
+  repeatability_min_iterations: 10  # RANSAC's minimum samples per half

@@ -28,12 +28,15 @@ DATASETS = _discover()
 
 # A drop-in dataset is refused here, before any job runs; a simulated one is validated by
 # the track rule once the acquire rule has written it (and here, if it already exists).
+UNKNOWN_PLANE_DATASETS = []  # a sequence on a 'pose: unknown' plane and no validation frames
 for _name in DATASETS:
     if os.path.exists(f"data/{_name}/dataset.yaml"):
         try:
-            load_dataset(f"data/{_name}")
+            _ds = load_dataset(f"data/{_name}")
         except DatasetError as _exc:
             raise WorkflowError(f"dataset '{_name}' refused: {_exc}") from None
+        if _ds.validation is None and any(_ds.sequence_kind(k) == "unknown_plane" for k in _ds.sequences):
+            UNKNOWN_PLANE_DATASETS.append(_name)
 
 
 wildcard_constraints:
@@ -63,5 +66,17 @@ REPORT_FILES = [
 ]
 
 
+UNKNOWN_PLANE_REPORT_FILES = [
+    "calibration.json",
+    "calibration_plus.xml",
+    "residuals.csv",
+    "repeatability.json",
+    "repeatability.png",
+    "spacing.json",
+    "summary.md",
+]
+
+
 def all_outputs():
-    return [f"reports/{d}/{f}" for d in DATASETS for f in REPORT_FILES]
+    return [f"reports/{d}/{f}" for d in DATASETS
+            for f in (UNKNOWN_PLANE_REPORT_FILES if d in UNKNOWN_PLANE_DATASETS else REPORT_FILES)]

@@ -86,3 +86,29 @@ properties:
     additionalProperties: false
     properties:
       max_frames: {type: integer, minimum: 0}
+  unknown_plane:
+    description: calibration of datasets whose plane phantom has 'pose unknown' (the plane is estimated jointly)
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      sample_frames:
+        type: integer
+        minimum: 6
+        default: 10
+        description: frames per RANSAC hypothesis (the normal search needs at least 6)
+      repeatability_halves:
+        type: integer
+        minimum: 2
+        default: 50
+        description: random halves of the frames calibrated from scratch for the split-half repeatability
+      repeatability_points_per_line:
+        type: integer
+        minimum: 2
+        default: 32
+        description: evenly spaced echo points per line kept in each half's refinement (bounds the cost)
+      repeatability_min_iterations:
+        type: integer
+        minimum: 1
+        default: 10
+        description: RANSAC's minimum samples in each half (the adaptive stopping rule ends earlier than the all-frame 30 when every frame's first candidate is right)

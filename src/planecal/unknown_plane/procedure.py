@@ -40,6 +40,8 @@ class UnknownPlaneOutcome:
     dropped : list of (frame id, reason)
         Frames not used, with why (given by the caller, plus frames with no line found and
         frames whose candidates all miss the plane's line).
+    frame_residuals : list of dict
+        Per inlier frame: ``frame``, ``candidate``, ``points``, ``rms_px``, ``rms_mm``.
     """
 
     outcome: CalibrationOutcome
@@ -47,6 +49,7 @@ class UnknownPlaneOutcome:
     covariance: np.ndarray
     rms_mm: float
     dropped: list = field(default_factory=list)
+    frame_residuals: list = field(default_factory=list)
 
     @property
     def calibration(self):
@@ -218,7 +221,13 @@ def calibrate_unknown_plane(
     )
     weak = weak_warning(obs)
     out = replace(out, warnings=plausibility_warnings(out, nominal_spacing_mm) + ((weak,) if weak else ()))
-    return UnknownPlaneOutcome(out, ref.plane, ref.covariance, rms_mm, sorted(drop))
+    per_frame = []
+    for k, (f, c) in enumerate(inl):
+        sel = owner == k
+        per_frame.append({"frame": int(f.id), "candidate": int(c), "points": int(sel.sum()),
+                          "rms_px": float(np.sqrt(np.mean(ref.residuals[sel] ** 2))),
+                          "rms_mm": float(np.sqrt(np.mean(dist_mm[sel] ** 2)))})
+    return UnknownPlaneOutcome(out, ref.plane, ref.covariance, rms_mm, sorted(drop), per_frame)
 
 
 def frames_from_tracking(track, segments: dict) -> list:

@@ -3,10 +3,13 @@
 ``n_halves`` random halves of the frames are drawn (each half independently); each is calibrated
 from scratch (RANSAC, LM: nothing is carried over from the all-frame calibration) and the
 spread of each parameter, and of the marker-frame position of image points across the image,
-is taken over all the half-calibrations. A half has half the frames, so for a
-well-behaved estimator its spread is about sqrt(2) times the all-frame uncertainty; it also
-contains what the formal covariance misses (correlated errors within a frame, model misfit),
-but not what all frames share (a tracker bias, a wrong speed of sound, a curved floor).
+is taken over all the half-calibrations. The halves are drawn from the same F frames, so their
+spread estimates the standard error of the all-frame calibration itself (for a mean, the
+variance of a random half is ``(S^2 / (F/2)) (1 - 1/2) = S^2 / F``: halving the frames and the
+finite-population factor cancel), directly comparable to the frame jackknife; two independent
+recordings of F/2 frames each would differ by sqrt(2) times more. Like the jackknife it
+contains what the formal covariance misses (errors correlated within a frame, model misfit),
+and not what all frames share (a tracker bias, a wrong speed of sound, a curved floor).
 """
 
 from __future__ import annotations

@@ -1,0 +1,142 @@
+"""The unknown-plane calibration (plane estimated with the calibration, 11 unknowns).
+
+Truth comes from simulation: ``bench.problems.unknown_plane_session`` draws tracked frames of
+a plane at a random pose in the reference frame and gives the estimator only the poses and
+line candidates (true lines with 0.3 px noise, and spurious candidates in a quarter of the
+frames); the plane is hidden. Tolerances are several times the jackknife standard deviations
+seen over seeds 100-107 (rotation <= 0.035 deg, translation <= 0.22 mm, scales <= 0.04 %,
+normal <= 0.006 deg, offset <= 0.2 mm; every parameter within 2.4 jackknife sigma).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planecal.bench.problems import unknown_plane_session
+from planecal.errors import DegenerateConfigurationError
+from planecal.geometry import matrix_to_rotvec, rotation_angle_deg
+from planecal.unknown_plane import calibrate_unknown_plane
+from planecal.unknown_plane.refine import refine_unknown_plane, stack_points
+from planecal.unknown_plane.uncertainty import jackknife_steps
+
+JK = ("rx", "ry", "rz", "tx", "ty", "tz", "ax", "ay")
+
+
+def _errors(out, cal, plane):
+    c = out.calibration
+    # the reported std are over (rotvec, t, ax, ay), so compare rotation vectors
+    drv = matrix_to_rotvec(c.rotation) - matrix_to_rotvec(cal.rotation)
+    jk = out.outcome.uncertainty["std"]
+    z = np.concatenate([drv, c.translation - cal.translation, c.scale - cal.scale]) / np.array([jk[k] for k in JK])
+    return {
+        "rot_deg": rotation_angle_deg(c.rotation, cal.rotation),
+        "t_mm": np.linalg.norm(c.translation - cal.translation),
+        "scale_rel": np.abs(c.scale / cal.scale - 1).max(),
+        "normal_deg": np.degrees(np.arccos(min(1.0, out.plane[:3] @ plane[:3]))),
+        "d_mm": abs(out.plane[3] - plane[3]),
+        "max_z": np.abs(z).max(),
+    }
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_hidden_plane_and_calibration_recovered(seed):
+    frames, cal, plane = unknown_plane_session(np.random.default_rng(seed), 40, noise_px=0.3, outlier_fraction=0.25)
+    out = calibrate_unknown_plane(frames, image_size=(640, 480))
+    e = _errors(out, cal, plane)
+    assert e["rot_deg"] < 0.15 and e["t_mm"] < 0.6 and e["scale_rel"] < 2e-3, e
+    assert e["normal_deg"] < 0.03 and e["d_mm"] < 0.6, e
+    # the jackknife is honest: every calibration parameter within 4 of its standard deviations
+    assert e["max_z"] < 4.0, e
+    # the spurious candidates were rejected: each frame's inlier is its true line
+    for f, (_, c, _) in zip(frames, out.outcome.inliers):
+        assert np.allclose(f.segments[c], f.points[c][[0, -1]])
+    assert len(out.outcome.inlier_frames) == 40
+    assert out.outcome.diagnostics["observability"]["determined"]
+    assert not out.outcome.warnings
+
+
+@pytest.mark.parametrize("motion, words", [
+    ("translation", "only translates"),
+    ("about_normal", "one axis only"),
+    ("one_axis", "one axis only"),
+])
+def test_degenerate_motion_refused(motion, words):
+    frames, _, _ = unknown_plane_session(np.random.default_rng(0), 30, motion=motion)
+    with pytest.raises(DegenerateConfigurationError, match=words) as exc:
+        calibrate_unknown_plane(frames)
+    assert "tilt the probe" in str(exc.value)  # the advice
+
+
+def test_degenerate_direction_named_by_the_information_matrix():
+    """Rotations about one axis (any translations): t along the axis trades against d.
+
+    Derivation (docs/unknown_plane.md): with ``R_i = Rot(a, theta_i) R_0`` the marker-frame
+    normal ``R_i^T n`` keeps the component ``n.a`` along ``R_0^T a``, so ``t -> t + s R_0^T a``,
+    ``d -> d - s n.a`` leaves every image line unchanged.
+    """
+    from planecal.unknown_plane.observability import observability
+
+    frames, cal, plane = unknown_plane_session(np.random.default_rng(3), 30, motion="one_axis")
+    ref = refine_unknown_plane(cal, plane, [f.reference_from_marker for f in frames], [f.points[0] for f in frames],
+                               max_iterations=0)
+    obs = observability(ref.information)
+    assert not obs["determined"]
+    assert set(obs["weakest_direction"]) >= {"plane_d"}
+    assert any(k in obs["weakest_direction"] for k in ("tx", "ty", "tz"))
+
+
+def test_jackknife_step_matches_a_refit():
+    """The one-step jackknife replicate is the refit without that frame (to 10 % of its std)."""
+    frames, cal, plane = unknown_plane_session(np.random.default_rng(4), 25, noise_px=0.3)
+    poses = [f.reference_from_marker for f in frames]
+    pts = [f.points[0] for f in frames]
+    full = refine_unknown_plane(cal, plane, poses, pts)
+    P, uv = stack_points(poses, pts)
+    owner = np.repeat(np.arange(len(frames)), [len(p) for p in pts])
+    steps = jackknife_steps(full, P, uv, owner)
+    sd = steps.std(axis=0) * np.sqrt(len(frames) - 1)
+    for k in (0, 7, 19):
+        keep = [i for i in range(len(frames)) if i != k]
+        sub = refine_unknown_plane(full.calibration, full.plane, [poses[i] for i in keep], [pts[i] for i in keep])
+        dt = sub.calibration.translation - full.calibration.translation
+        np.testing.assert_allclose(dt, steps[k, 3:6], atol=0.1 * sd[3:6].max())
+        ds = sub.calibration.scale - full.calibration.scale
+        np.testing.assert_allclose(ds, steps[k, 6:8], atol=0.1 * sd[6:8].max())
+
+
+@pytest.mark.slow
+def test_hidden_plane_from_simulated_images(tmp_path):
+    """A simulated session (rendered images, the line detector): the estimator gets only the
+    probe poses and the candidates, never the floor's pose. Tolerances: mapped points within
+    4 jackknife standard deviations of the truth and 3 mm (seed 5: 1.4 mm against a jackknife
+    0.72 mm; the known-plane method on the same frames 0.39 mm); scales within 1.5 % (both
+    methods read them 0.35-0.45 % high on this session: the simulator's fan geometry and
+    speed-of-sound remap are not exactly the 8-parameter model)."""
+    from planecal.dataset import load, load_ground_truth
+    from planecal.geometry import transform_planes
+    from planecal.segmentation.driver import segment_dataset
+    from planecal.simulate import simulate_session
+    from planecal.unknown_plane import PoseFrame
+    from planecal.unknown_plane.model import unit_plane
+    from planecal.unknown_plane.uncertainty import image_grid
+
+    cfg = {"session": {"n_intrinsics_images": 3, "n_single_plane": 16, "n_multi_plane": 1, "n_validation": 1, "workers": 2}}
+    root = simulate_session(tmp_path / "sim16", seed=5, config=cfg)
+    ds, gt = load(root), load_ground_truth(root)
+    seg = segment_dataset(ds)["sequences"]["single_plane"]
+    frames = []
+    for g in gt["sequences"]["single_plane"]["frames"]:  # the poses a tracker would give
+        c = seg.get(str(g["id"]), [])
+        frames.append(PoseFrame(g["id"], np.asarray(g["camera_from_marker"]),
+                                np.asarray([x["segment"] for x in c]).reshape(-1, 2, 2),
+                                [np.asarray(x["points"]).reshape(-1, 2) for x in c]))
+    out = calibrate_unknown_plane(frames, image_size=ds.ultrasound.image_size)
+    truth = gt["calibration_obj"]
+    plane = unit_plane(transform_planes(np.asarray(gt["phantoms"]["floor"]["camera_from_phantom"]), ds.phantoms["floor"].planes[0]))
+    grid = image_grid(ds.ultrasound.image_size)
+    err = np.linalg.norm((grid @ out.calibration.h.T + out.calibration.translation) - (grid @ truth.h.T + truth.translation), axis=1)
+    jk = out.outcome.uncertainty["mapped_point_std_mm"]["rms_mm"]
+    assert np.sqrt(np.mean(err**2)) < min(3.0, 4 * jk), (err, jk)
+    assert np.all(np.abs(out.calibration.scale / truth.scale - 1) < 0.015)
+    assert np.degrees(np.arccos(min(1.0, out.plane[:3] @ plane[:3]))) < 0.2

@@ -1,0 +1,55 @@
+"""PLUS pose selection for the unknown-plane calibration, and the dataset format's 'pose: unknown'."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from planecal.errors import DatasetError
+from planecal.geometry import invert_rigid, make_transform, rotvec_to_matrix
+from planecal.io.plus import read_sequence, write_sequence
+from planecal.unknown_plane.plus_recording import frames_from_plus, select_transform
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _poses(rng, n):
+    return np.stack([make_transform(rotvec_to_matrix(rng.normal(scale=0.3, size=3)), rng.uniform(-200, 200, 3))
+                     for _ in range(n)])
+
+
+def test_probe_to_reference_composed_from_tracker_transforms(tmp_path):
+    rng = np.random.default_rng(0)
+    probe_to_tracker, ref_to_tracker = _poses(rng, 4), _poses(rng, 4)
+    valid_ref = np.array([True, True, False, True])
+    path = write_sequence(tmp_path / "rec.igs.mha", np.zeros((4, 8, 10), np.uint8),
+                          {"ProbeToTracker": probe_to_tracker, "ReferenceToTracker": ref_to_tracker},
+                          {"ReferenceToTracker": valid_ref}, image_valid=np.array([True, False, True, True]))
+    seq = read_sequence(path)
+    poses, valid, reasons, desc = select_transform(seq)
+    assert desc == "ProbeToReference = inv(ReferenceToTracker) @ ProbeToTracker (composed)"
+    for i in (0, 1, 3):  # independent: the inverse of the rigid transform, composed by hand
+        np.testing.assert_allclose(poses[i], invert_rigid(ref_to_tracker[i]) @ probe_to_tracker[i], atol=1e-9)
+    assert valid.tolist() == [True, True, False, True] and "ReferenceToTracker" in reasons[2]
+    frames, dropped, _ = frames_from_plus(seq)
+    assert [f.id for f in frames] == [0, 3]
+    assert dropped[0][0] == 1 and "INVALID image status" in dropped[0][1]
+    assert dropped[1][0] == 2 and "INVALID transform" in dropped[1][1]
+    with pytest.raises(DatasetError, match="StylusToReference"):
+        select_transform(seq, "StylusToReference")
+
+
+def test_dataset_pose_unknown(tmp_path):
+    from planecal.dataset import load
+
+    ds = load(ROOT / "data" / "plus-single-wall")
+    assert ds.sequence_kind("floor_sweep") == "unknown_plane" and ds.phantoms["tank_floor"].pose_unknown
+    doc = yaml.safe_load((ROOT / "data" / "plus-single-wall" / "dataset.yaml").read_text())
+    doc["phantoms"]["tank_floor"]["planes"] = [[0, 0, 1, 0]]
+    doc["sequences"]["floor_sweep"]["plus"]["file"] = str(ROOT / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha")
+    (tmp_path / "dataset.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(DatasetError, match="pose: unknown"):
+        load(tmp_path)
