@@ -50,3 +50,4 @@ unknown_plane:            # datasets whose plane phantom has 'pose: unknown' (do
   repeatability_halves: 50          # random halves calibrated from scratch (split-half repeatability)
   repeatability_points_per_line: 32 # echo points per line kept in each half's refinement
   repeatability_min_iterations: 10  # RANSAC's minimum samples per half
+  max_point_std_mm: 10.0  # refuse when the frame jackknife puts reconstructed points' std above this

@@ -19,6 +19,7 @@ with job(snakemake, "calibrate_unknown_plane") as log:
         frames_from_tracking(track, segments[name]), dropped=track.dropped, name=f"{ds.name}/{name}",
         threshold_px=float(snakemake.params.ransac.get("threshold_px", 4.0)), seed=int(snakemake.params.ransac.get("seed", 0)),
         sample_frames=int(snakemake.params.unknown_plane.get("sample_frames", 10)),
+        max_point_std_mm=float(snakemake.params.unknown_plane.get("max_point_std_mm", 10.0)),
         nominal_spacing_mm=ds.ultrasound.nominal_spacing_mm, image_size=ds.ultrasound.image_size)
     out = up.outcome
     log.info("%s: %s; plane %s; rms %.3f px, %.3f mm; %d/%d frames", name, out.calibration, up.plane.round(5).tolist(),

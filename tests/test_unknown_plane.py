@@ -140,3 +140,23 @@ def test_hidden_plane_from_simulated_images(tmp_path):
     assert np.sqrt(np.mean(err**2)) < min(3.0, 4 * jk), (err, jk)
     assert np.all(np.abs(out.calibration.scale / truth.scale - 1) < 0.015)
     assert np.degrees(np.arccos(min(1.0, out.plane[:3] @ plane[:3]))) < 0.2
+
+
+def test_turns_about_the_normal_do_not_hide_a_one_axis_motion():
+    """One-axis tilts plus turns about the plane normal: the poses rotate about two axes (the
+    rotation pre-check passes) but the marker-frame normals still lie on one cone, so tz and d
+    trade off exactly; the eigenvalue ratio at the drifted estimate is not small enough to
+    catch it, the frame jackknife is (hundreds of mm)."""
+    from planecal.geometry import make_transform, rotvec_to_matrix
+    from planecal.unknown_plane import PoseFrame
+
+    frames, _, plane = unknown_plane_session(np.random.default_rng(0), 30, motion="one_axis")
+    rng = np.random.default_rng(1)
+    n, p0 = plane[:3], -plane[3] * plane[:3]
+    turned = []
+    for f in frames:  # a turn about the normal through a point of the plane leaves every line as it was
+        R = rotvec_to_matrix(n * np.radians(rng.uniform(-40, 40)))
+        turned.append(PoseFrame(f.id, make_transform(R, p0 - R @ p0) @ f.reference_from_marker, f.segments, f.points))
+    with pytest.raises(DegenerateConfigurationError, match="plane_d") as exc:
+        calibrate_unknown_plane(turned)
+    assert "jackknife" in str(exc.value)

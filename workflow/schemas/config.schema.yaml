@@ -112,3 +112,8 @@ properties:
         minimum: 1
         default: 10
         description: RANSAC's minimum samples in each half (the adaptive stopping rule ends earlier than the all-frame 30 when every frame's first candidate is right)
+      max_point_std_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 10.0
+        description: refuse the calibration when the frame jackknife puts the reconstructed points' standard deviation (RMS over the image) above this, mm

@@ -121,3 +121,23 @@ def check_motion(poses, min_spread_deg: float = 0.5, where: str = "unknown-plane
             f"{s[2]:.2f} deg RMS): with the plane unknown the calibration translation along that axis and the "
             f"plane offset d cannot be told apart; {ADVICE}")
     return s
+
+
+# Refuse when the frame jackknife puts the reconstructed points' standard deviation above this
+# (mm, RMS over a 5 x 5 grid over the image). The eigenvalue ratio is scale-free but is
+# evaluated at the estimate: on an exactly degenerate motion (one-axis tilts plus turns about
+# the normal) the estimate slides along the undetermined family and the ratio there was 1.8e-9,
+# above MIN_EIGEN_RATIO, while the jackknife gave 239 mm (docs/unknown_plane.md). Measured:
+# simulated freehand 0.06-0.15 mm, the PLUS single-wall recording 2.2 mm.
+MAX_POINT_STD_MM = 10.0
+
+
+def require_repeatable(point_std_mm: float, obs: dict, max_point_std_mm: float = MAX_POINT_STD_MM,
+                       where: str = "unknown-plane calibration") -> None:
+    """Raise :class:`DegenerateConfigurationError` when the jackknife point spread is too large."""
+    if point_std_mm > max_point_std_mm:
+        raise DegenerateConfigurationError(
+            f"{where}: the frames do not determine the calibration: leaving out single frames moves the "
+            f"reconstructed points by {point_std_mm:.1f} mm (jackknife standard deviation, RMS over the image; "
+            f"limit {max_point_std_mm:g} mm); the least determined combination is "
+            f"{describe(obs['weakest_direction'])}; {ADVICE}")

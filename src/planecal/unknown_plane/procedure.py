@@ -16,7 +16,14 @@ from planecal.errors import InsufficientMeasurementsError
 from planecal.procedure import PARAM_NAMES as CAL_NAMES
 from planecal.procedure import CalibrationOutcome, plausibility_warnings
 from planecal.unknown_plane.model import PARAM_NAMES, PoseFrame, to_reference
-from planecal.unknown_plane.observability import check_motion, observability, require_determined, weak_warning
+from planecal.unknown_plane.observability import (
+    MAX_POINT_STD_MM,
+    check_motion,
+    observability,
+    require_determined,
+    require_repeatable,
+    weak_warning,
+)
 from planecal.unknown_plane.refine import refine_unknown_plane, stack_points
 from planecal.unknown_plane.robust import ransac_unknown_plane
 from planecal.unknown_plane.uncertainty import image_grid, jackknife_covariance, jackknife_point_spread, jackknife_steps
@@ -102,6 +109,7 @@ def calibrate_unknown_plane(
     sample_frames: int = 10,
     min_iterations: int = 30,
     max_iterations: int = 3000,
+    max_point_std_mm: float = MAX_POINT_STD_MM,
     name: str = "sequence",
 ) -> UnknownPlaneOutcome:
     """Calibration and plane from tracked frames with line candidates, the plane unknown.
@@ -122,15 +130,20 @@ def calibrate_unknown_plane(
     dropped : sequence of (frame id, reason)
         Frames the caller already left out (e.g. invalid tracker status), reported as such.
     jackknife : bool
-        Compute the delete-one-frame jackknife uncertainty.
+        Compute the delete-one-frame jackknife uncertainty (and refuse on it, below).
+    max_point_std_mm : float
+        Refuse when the jackknife standard deviation of reconstructed points (RMS over the
+        image) exceeds this.
 
     Raises
     ------
     InsufficientMeasurementsError, CalibrationFailedError
         Too few frames with lines; no consistent model.
     DegenerateConfigurationError
-        The motion does not determine plane and calibration jointly (the message names the
-        undetermined combination and what to record instead).
+        The motion does not determine plane and calibration jointly: rotations about fewer
+        than two axes, a singular information matrix, or a jackknife point spread above
+        ``max_point_std_mm`` (the message names the undetermined combination and what to
+        record instead).
     """
     frames = list(frames)
     with_lines = [f for f in frames if len(f.segments)]
@@ -204,6 +217,8 @@ def calibrate_unknown_plane(
             "ratio_to_formal": {k: float(a / b) if b > 0 else None for k, a, b in zip(PARAM_NAMES, sj, sd)},
             "covariance": cj.tolist(),
         }
+        require_repeatable(uncertainty["mapped_point_std_mm"]["rms_mm"], obs, max_point_std_mm,
+                           f"{name} (unknown plane)")
     inlier_ids = [f.id for f, _ in inl]
     out = CalibrationOutcome(
         calibration=ref.calibration,
