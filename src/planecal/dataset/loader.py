@@ -126,6 +126,165 @@ def _resolve_file(path) -> Path:
     return p
 
 
+def _markers(ctx: _Ctx, raw: dict) -> dict[str, Board]:
+    """The ``markers`` section: every checkerboard seen by the camera, by name."""
+    return {k: _board(ctx, b, f"markers.{k}") for k, b in (raw.get("markers") or {}).items()}
+
+
+def _camera(ctx: _Ctx, raw: dict, markers: dict[str, Board]) -> CameraSpec | None:
+    """The ``camera`` section: given intrinsics or calibration images (None without a camera)."""
+    tracking = raw["tracking"]
+    if tracking == "camera":
+        if "camera" not in raw:
+            ctx.fail("camera", "missing: with tracking: camera the dataset needs a 'camera' section")
+        if "probe" not in markers:
+            ctx.fail("markers", "missing 'probe': with tracking: camera the probe's checkerboard must be given "
+                                f"(have: {', '.join(markers) or 'none'})")
+    if "camera" not in raw:
+        return None
+    c = raw["camera"]
+    has_i, has_c = "intrinsics" in c, "calibration" in c
+    if has_i == has_c:
+        ctx.fail("camera", "expected exactly one of 'intrinsics' (matrix + distortion) or 'calibration' "
+                           f"(board + images), got {'both' if has_i else 'neither'}")
+    matrix = dist = board = None
+    images: list[Path] = []
+    if has_i:
+        matrix = np.array(c["intrinsics"]["matrix"], dtype=float)
+        dist = np.array(c["intrinsics"]["distortion"], dtype=float)
+        if len(dist) not in (4, 5, 8, 12, 14):
+            ctx.fail("camera.intrinsics.distortion", f"expected 4, 5, 8, 12 or 14 coefficients (OpenCV order), got {len(dist)}")
+        if not (matrix[0, 0] > 0 and matrix[1, 1] > 0 and np.allclose(matrix[2], [0, 0, 1])):
+            ctx.fail("camera.intrinsics.matrix", "expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+        matrix.setflags(write=False)
+        dist.setflags(write=False)
+    else:
+        board = _board(ctx, c["calibration"]["board"], "camera.calibration.board")
+        images = [ctx.file_path(p, f"camera.calibration.images[{k}]") for k, p in enumerate(c["calibration"]["images"])]
+    return CameraSpec(tuple(c["image_size"]), matrix, dist, board, images)
+
+
+def _ultrasound(ctx: _Ctx, raw: dict) -> UltrasoundSpec:
+    """The ``ultrasound`` section: image geometry and the optional fan mask."""
+    u = raw["ultrasound"]
+    spacing = np.array(u["nominal_spacing_mm"], dtype=float)
+    spacing.setflags(write=False)
+    return UltrasoundSpec(tuple(u["image_size"]), spacing, float(u["depth_mm"]),
+                          ctx.file_path(u.get("mask"), "ultrasound.mask"))
+
+
+def _speed_of_sound(ctx: _Ctx, raw: dict) -> SpeedOfSound:
+    """The ``speed_of_sound_m_s`` section."""
+    sos = raw["speed_of_sound_m_s"]
+    if "validation" in raw and "validation_medium" not in sos:
+        ctx.fail("speed_of_sound_m_s", "missing 'validation_medium': needed because the dataset has validation frames")
+    return SpeedOfSound(float(sos["scanner"]), float(sos["calibration_medium"]),
+                        float(sos["validation_medium"]) if "validation_medium" in sos else None)
+
+
+def _planes(ctx: _Ctx, planes: list, fp: str) -> np.ndarray:
+    """A plane phantom's ``planes``: (P, 4) with unit normals."""
+    P = np.array(planes, dtype=float)
+    norms = np.linalg.norm(P[:, :3], axis=1)
+    for k, nrm in enumerate(norms):
+        if not np.isfinite(P[k]).all() or nrm < 1e-9:
+            ctx.fail(f"{fp}[{k}]", f"expected a plane [nx, ny, nz, d] with a non-zero normal, got {P[k].tolist()}")
+    P = normalize_planes(P)
+    P.setflags(write=False)
+    return P
+
+
+def _wires(ctx: _Ctx, wires: list, fp: str) -> list[Wire]:
+    """A wire phantom's ``wires``, with unit directions and unique ids."""
+    out, ids = [], set()
+    for k, w in enumerate(wires):
+        d = np.array(w["direction"], dtype=float)
+        pt = np.array(w["point"], dtype=float)
+        if not np.isfinite(d).all() or np.linalg.norm(d) < 1e-9:
+            ctx.fail(f"{fp}[{k}].direction", f"expected a non-zero direction, got {d.tolist()}")
+        wid = str(w["id"])
+        if wid in ids:
+            ctx.fail(f"{fp}[{k}].id", f"duplicate wire id {wid!r}")
+        ids.add(wid)
+        d = d / np.linalg.norm(d)
+        d.setflags(write=False)
+        pt.setflags(write=False)
+        out.append(Wire(wid, pt, d))
+    return out
+
+
+def _phantom(ctx: _Ctx, name: str, p: dict, markers: dict[str, Board], tracking: str) -> Phantom:
+    """One entry of the ``phantoms`` section."""
+    fp = f"phantoms.{name}"
+    if "planes" in p and "wires" in p:
+        ctx.fail(fp, "expected either 'planes' (a plane phantom) or 'wires' (a wire phantom), got both")
+    if "marker" in p and p["marker"] not in markers:
+        ctx.fail(f"{fp}.marker", f"unknown marker {p['marker']!r} (markers: {', '.join(markers) or 'none'})")
+    if tracking == "camera" and "pose" not in p:
+        if "pose_image" not in p:
+            ctx.fail(fp, "expected 'pose_image' (a camera image of its marker) or 'pose' with tracking: camera")
+        if "marker" not in p:
+            ctx.fail(fp, "missing 'marker': a phantom located from 'pose_image' needs its board in 'markers'")
+    if tracking == "tracker" and "pose" not in p:
+        ctx.fail(fp, "missing 'pose': with tracking: tracker every phantom needs its 4x4 station_from_phantom")
+    return Phantom(
+        name=name,
+        marker=p.get("marker"),
+        pose_image=ctx.file_path(p.get("pose_image"), f"{fp}.pose_image"),
+        pose=ctx.rigid(p.get("pose"), f"{fp}.pose"),
+        planes=_planes(ctx, p["planes"], f"{fp}.planes") if "planes" in p else None,
+        wires=_wires(ctx, p["wires"], f"{fp}.wires") if "wires" in p else None,
+    )
+
+
+def _phantoms(ctx: _Ctx, raw: dict, markers: dict[str, Board]) -> dict[str, Phantom]:
+    """The ``phantoms`` section."""
+    return {name: _phantom(ctx, name, p, markers, raw["tracking"]) for name, p in raw["phantoms"].items()}
+
+
+def _sequence(ctx: _Ctx, name: str, s: dict, phantoms: dict[str, Phantom], tracking: str) -> Sequence:
+    """One entry of the ``sequences`` section: listed frames or a PLUS source."""
+    fp = f"sequences.{name}"
+    ph = s["phantom"]
+    if ph not in phantoms:
+        ctx.fail(f"{fp}.phantom", f"unknown phantom {ph!r} (phantoms: {', '.join(phantoms)})")
+    if phantoms[ph].planes is None:
+        ctx.fail(f"{fp}.phantom", f"phantom {ph!r} has no 'planes': a calibration sequence needs a plane phantom")
+    has_f, has_p = "frames" in s, "plus" in s
+    if has_f == has_p:
+        ctx.fail(fp, f"expected exactly one of 'frames' or 'plus', got {'both' if has_f else 'neither'}")
+    plus = None
+    frames: list[Frame] = []
+    if has_p:
+        if tracking != "tracker":
+            ctx.fail(f"{fp}.plus", "a PLUS source gives tracker poses: it needs tracking: tracker")
+        pl = s["plus"]
+        sel = pl.get("frames", "all")
+        plus = PlusSource(ctx.file_path(pl["file"], f"{fp}.plus.file"), pl["transform"],
+                          "all" if sel == "all" else [int(i) for i in sel])
+    else:
+        frames = _frames(ctx, s["frames"], f"{fp}.frames", tracking)
+    return Sequence(name, ph, frames, plus)
+
+
+def _sequences(ctx: _Ctx, raw: dict, phantoms: dict[str, Phantom]) -> dict[str, Sequence]:
+    """The ``sequences`` section."""
+    return {name: _sequence(ctx, name, s, phantoms, raw["tracking"]) for name, s in raw["sequences"].items()}
+
+
+def _validation(ctx: _Ctx, raw: dict, phantoms: dict[str, Phantom]) -> Validation | None:
+    """The ``validation`` section (None when absent): wire-phantom frames."""
+    if "validation" not in raw:
+        return None
+    v = raw["validation"]
+    ph = v["phantom"]
+    if ph not in phantoms:
+        ctx.fail("validation.phantom", f"unknown phantom {ph!r} (phantoms: {', '.join(phantoms)})")
+    if phantoms[ph].wires is None:
+        ctx.fail("validation.phantom", f"phantom {ph!r} has no 'wires': the validation phantom must be a wire phantom")
+    return Validation(ph, _frames(ctx, v["frames"], "validation.frames", raw["tracking"]))
+
+
 def load(path) -> Dataset:
     """Load and validate a dataset.
 
@@ -150,143 +309,18 @@ def load(path) -> Dataset:
         raise DatasetError(f"{file}: (top level): expected a mapping of fields, got {_got(raw)}")
     _validate_schema(raw, file)
     ctx = _Ctx(file)
-    tracking = raw["tracking"]
-
-    # markers
-    markers = {k: _board(ctx, b, f"markers.{k}") for k, b in (raw.get("markers") or {}).items()}
-
-    # camera
-    camera = None
-    if tracking == "camera":
-        if "camera" not in raw:
-            ctx.fail("camera", "missing: with tracking: camera the dataset needs a 'camera' section")
-        if "probe" not in markers:
-            ctx.fail("markers", "missing 'probe': with tracking: camera the probe's checkerboard must be given "
-                                f"(have: {', '.join(markers) or 'none'})")
-    if "camera" in raw:
-        c = raw["camera"]
-        has_i, has_c = "intrinsics" in c, "calibration" in c
-        if has_i == has_c:
-            ctx.fail("camera", "expected exactly one of 'intrinsics' (matrix + distortion) or 'calibration' "
-                               f"(board + images), got {'both' if has_i else 'neither'}")
-        matrix = dist = board = None
-        images: list[Path] = []
-        if has_i:
-            matrix = np.array(c["intrinsics"]["matrix"], dtype=float)
-            dist = np.array(c["intrinsics"]["distortion"], dtype=float)
-            if len(dist) not in (4, 5, 8, 12, 14):
-                ctx.fail("camera.intrinsics.distortion", f"expected 4, 5, 8, 12 or 14 coefficients (OpenCV order), got {len(dist)}")
-            if not (matrix[0, 0] > 0 and matrix[1, 1] > 0 and np.allclose(matrix[2], [0, 0, 1])):
-                ctx.fail("camera.intrinsics.matrix", "expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
-            matrix.setflags(write=False)
-            dist.setflags(write=False)
-        else:
-            board = _board(ctx, c["calibration"]["board"], "camera.calibration.board")
-            images = [ctx.file_path(p, f"camera.calibration.images[{k}]") for k, p in enumerate(c["calibration"]["images"])]
-        camera = CameraSpec(tuple(c["image_size"]), matrix, dist, board, images)
-
-    # ultrasound
-    u = raw["ultrasound"]
-    spacing = np.array(u["nominal_spacing_mm"], dtype=float)
-    spacing.setflags(write=False)
-    ultrasound = UltrasoundSpec(tuple(u["image_size"]), spacing, float(u["depth_mm"]),
-                                ctx.file_path(u.get("mask"), "ultrasound.mask"))
-
-    sos = raw["speed_of_sound_m_s"]
-    if "validation" in raw and "validation_medium" not in sos:
-        ctx.fail("speed_of_sound_m_s", "missing 'validation_medium': needed because the dataset has validation frames")
-    speed = SpeedOfSound(float(sos["scanner"]), float(sos["calibration_medium"]),
-                         float(sos["validation_medium"]) if "validation_medium" in sos else None)
-
-    # phantoms
-    phantoms: dict[str, Phantom] = {}
-    for name, p in raw["phantoms"].items():
-        fp = f"phantoms.{name}"
-        if "planes" in p and "wires" in p:
-            ctx.fail(fp, "expected either 'planes' (a plane phantom) or 'wires' (a wire phantom), got both")
-        if "marker" in p and p["marker"] not in markers:
-            ctx.fail(f"{fp}.marker", f"unknown marker {p['marker']!r} (markers: {', '.join(markers) or 'none'})")
-        if tracking == "camera" and "pose" not in p:
-            if "pose_image" not in p:
-                ctx.fail(fp, "expected 'pose_image' (a camera image of its marker) or 'pose' with tracking: camera")
-            if "marker" not in p:
-                ctx.fail(fp, "missing 'marker': a phantom located from 'pose_image' needs its board in 'markers'")
-        if tracking == "tracker" and "pose" not in p:
-            ctx.fail(fp, "missing 'pose': with tracking: tracker every phantom needs its 4x4 station_from_phantom")
-        planes = None
-        if "planes" in p:
-            P = np.array(p["planes"], dtype=float)
-            norms = np.linalg.norm(P[:, :3], axis=1)
-            for k, nrm in enumerate(norms):
-                if not np.isfinite(P[k]).all() or nrm < 1e-9:
-                    ctx.fail(f"{fp}.planes[{k}]", f"expected a plane [nx, ny, nz, d] with a non-zero normal, got {P[k].tolist()}")
-            planes = normalize_planes(P)
-            planes.setflags(write=False)
-        wires = None
-        if "wires" in p:
-            wires, ids = [], set()
-            for k, w in enumerate(p["wires"]):
-                d = np.array(w["direction"], dtype=float)
-                pt = np.array(w["point"], dtype=float)
-                if not np.isfinite(d).all() or np.linalg.norm(d) < 1e-9:
-                    ctx.fail(f"{fp}.wires[{k}].direction", f"expected a non-zero direction, got {d.tolist()}")
-                wid = str(w["id"])
-                if wid in ids:
-                    ctx.fail(f"{fp}.wires[{k}].id", f"duplicate wire id {wid!r}")
-                ids.add(wid)
-                d = d / np.linalg.norm(d)
-                d.setflags(write=False)
-                pt.setflags(write=False)
-                wires.append(Wire(wid, pt, d))
-        phantoms[name] = Phantom(
-            name=name,
-            marker=p.get("marker"),
-            pose_image=ctx.file_path(p.get("pose_image"), f"{fp}.pose_image"),
-            pose=ctx.rigid(p.get("pose"), f"{fp}.pose"),
-            planes=planes,
-            wires=wires,
-        )
-
-    # sequences
-    sequences: dict[str, Sequence] = {}
-    for name, s in raw["sequences"].items():
-        fp = f"sequences.{name}"
-        ph = s["phantom"]
-        if ph not in phantoms:
-            ctx.fail(f"{fp}.phantom", f"unknown phantom {ph!r} (phantoms: {', '.join(phantoms)})")
-        if phantoms[ph].planes is None:
-            ctx.fail(f"{fp}.phantom", f"phantom {ph!r} has no 'planes': a calibration sequence needs a plane phantom")
-        has_f, has_p = "frames" in s, "plus" in s
-        if has_f == has_p:
-            ctx.fail(fp, f"expected exactly one of 'frames' or 'plus', got {'both' if has_f else 'neither'}")
-        plus = None
-        frames: list[Frame] = []
-        if has_p:
-            if tracking != "tracker":
-                ctx.fail(f"{fp}.plus", "a PLUS source gives tracker poses: it needs tracking: tracker")
-            pl = s["plus"]
-            sel = pl.get("frames", "all")
-            plus = PlusSource(ctx.file_path(pl["file"], f"{fp}.plus.file"), pl["transform"],
-                              "all" if sel == "all" else [int(i) for i in sel])
-        else:
-            frames = _frames(ctx, s["frames"], f"{fp}.frames", tracking)
-        sequences[name] = Sequence(name, ph, frames, plus)
-
-    validation = None
-    if "validation" in raw:
-        v = raw["validation"]
-        ph = v["phantom"]
-        if ph not in phantoms:
-            ctx.fail("validation.phantom", f"unknown phantom {ph!r} (phantoms: {', '.join(phantoms)})")
-        if phantoms[ph].wires is None:
-            ctx.fail("validation.phantom", f"phantom {ph!r} has no 'wires': the validation phantom must be a wire phantom")
-        validation = Validation(ph, _frames(ctx, v["frames"], "validation.frames", tracking))
-
+    markers = _markers(ctx, raw)
+    camera = _camera(ctx, raw, markers)
+    ultrasound = _ultrasound(ctx, raw)
+    speed = _speed_of_sound(ctx, raw)
+    phantoms = _phantoms(ctx, raw, markers)
+    sequences = _sequences(ctx, raw, phantoms)
+    validation = _validation(ctx, raw, phantoms)
     return Dataset(
         root=ctx.root,
         name=raw.get("name", ctx.root.name),
         description=raw.get("description", ""),
-        tracking=tracking,
+        tracking=raw["tracking"],
         camera=camera,
         markers=markers,
         ultrasound=ultrasound,
