@@ -16,7 +16,7 @@ from planecal.errors import DatasetError
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _png(path: Path, w=8, h=6):
+def _png(path: Path, w=24, h=16):
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), np.zeros((h, w), np.uint8))
 
@@ -39,7 +39,7 @@ def _valid_doc() -> dict:
             "wedge": {"rows": 5, "columns": 8, "square_mm": 12.0},
             "wires": {"rows": 4, "columns": 5, "square_mm": 10.0},
         },
-        "ultrasound": {"image_size": [8, 6], "nominal_spacing_mm": [0.25, 0.27], "depth_mm": 130, "mask": "us_mask.png"},
+        "ultrasound": {"image_size": [24, 16], "nominal_spacing_mm": [0.25, 0.27], "depth_mm": 130, "mask": "us_mask.png"},
         "speed_of_sound_m_s": {"scanner": 1540, "calibration_medium": 1482, "validation_medium": 1527},
         "phantoms": {
             "floor": {"marker": "floor", "pose_image": "camera/floor_marker.png", "planes": [[0, 0, 2.0, -4.0]]},
@@ -70,7 +70,7 @@ def _referenced_files(doc: dict) -> list[str]:
 def write_dataset(root: Path, doc: dict, files_from: dict | None = None) -> Path:
     root.mkdir(parents=True, exist_ok=True)
     for rel in _referenced_files(files_from or doc):
-        _png(root / rel)
+        _png(root / rel, *((64, 48) if rel.startswith("camera/") else (24, 16)))
     (root / "dataset.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
     return root
 
@@ -109,7 +109,7 @@ def test_load_valid_dataset_gives_typed_objects(mini):
     assert cam.calibration_board == pds.Board(7, 10, 20.0)
     assert len(cam.calibration_images) == 3 and all(p.is_file() for p in cam.calibration_images)
     assert set(ds.markers) == {"probe", "floor", "wedge", "wires"}
-    assert ds.ultrasound.image_size == (8, 6) and ds.ultrasound.depth_mm == 130.0
+    assert ds.ultrasound.image_size == (24, 16) and ds.ultrasound.depth_mm == 130.0
     np.testing.assert_allclose(ds.ultrasound.nominal_spacing_mm, [0.25, 0.27])
     assert ds.ultrasound.mask == mini / "us_mask.png"
     assert ds.speed_of_sound == pds.SpeedOfSound(1540.0, 1482.0, 1527.0)

@@ -40,7 +40,9 @@ from planecal.dataset.model import (
     Validation,
     Wire,
 )
-from planecal.dataset.yaml_schema import _got, _validate_schema, load_yaml
+from planecal.dataset.names import plain_name_problem
+from planecal.dataset.ranges import range_problem
+from planecal.dataset.yaml_schema import _got, _validate_schema, load_yaml, non_finite_numbers
 from planecal.errors import DatasetError
 from planecal.geometry import normalize_planes
 
@@ -87,9 +89,16 @@ class _Ctx:
         T.setflags(write=False)
         return T
 
+    def plausible(self, value, field_path: str, quantity: str) -> None:
+        """Refuse a physical quantity outside its plausible range (see :mod:`planecal.dataset.ranges`)."""
+        why = range_problem(value, quantity)
+        if why:
+            self.fail(field_path, why)
+
 
 def _board(ctx: _Ctx, b: dict, fp: str) -> Board:
     rows, cols, s = int(b["rows"]), int(b["columns"]), float(b["square_mm"])
+    ctx.plausible(s, f"{fp}.square_mm", "square")
     if (rows % 2) == (cols % 2):
         ctx.fail(fp, f"expected one inner-corner count even and the other odd, got rows={rows}, columns={cols}: "
                      "with both even or both odd the board looks the same after a 180-degree turn, so its "
@@ -143,6 +152,8 @@ def _camera(ctx: _Ctx, raw: dict, markers: dict[str, Board]) -> CameraSpec | Non
     if "camera" not in raw:
         return None
     c = raw["camera"]
+    for k, n in enumerate(c["image_size"]):
+        ctx.plausible(n, f"camera.image_size[{k}]", "image_size")
     has_i, has_c = "intrinsics" in c, "calibration" in c
     if has_i == has_c:
         ctx.fail("camera", "expected exactly one of 'intrinsics' (matrix + distortion) or 'calibration' "
@@ -167,6 +178,11 @@ def _camera(ctx: _Ctx, raw: dict, markers: dict[str, Board]) -> CameraSpec | Non
 def _ultrasound(ctx: _Ctx, raw: dict) -> UltrasoundSpec:
     """The ``ultrasound`` section: image geometry and the optional fan mask."""
     u = raw["ultrasound"]
+    for k, n in enumerate(u["image_size"]):
+        ctx.plausible(n, f"ultrasound.image_size[{k}]", "image_size")
+    for k, a in enumerate(u["nominal_spacing_mm"]):
+        ctx.plausible(a, f"ultrasound.nominal_spacing_mm[{k}]", "spacing")
+    ctx.plausible(u["depth_mm"], "ultrasound.depth_mm", "depth")
     spacing = np.array(u["nominal_spacing_mm"], dtype=float)
     spacing.setflags(write=False)
     return UltrasoundSpec(tuple(u["image_size"]), spacing, float(u["depth_mm"]),
@@ -178,6 +194,8 @@ def _speed_of_sound(ctx: _Ctx, raw: dict) -> SpeedOfSound:
     sos = raw["speed_of_sound_m_s"]
     if "validation" in raw and "validation_medium" not in sos:
         ctx.fail("speed_of_sound_m_s", "missing 'validation_medium': needed because the dataset has validation frames")
+    for key, v in sos.items():
+        ctx.plausible(v, f"speed_of_sound_m_s.{key}", "speed_of_sound")
     return SpeedOfSound(float(sos["scanner"]), float(sos["calibration_medium"]),
                         float(sos["validation_medium"]) if "validation_medium" in sos else None)
 
@@ -285,6 +303,18 @@ def _validation(ctx: _Ctx, raw: dict, phantoms: dict[str, Phantom]) -> Validatio
     return Validation(ph, _frames(ctx, v["frames"], "validation.frames", raw["tracking"]))
 
 
+def _check_numbers_and_name(ctx: _Ctx, raw: dict) -> None:
+    """Every number finite; ``name`` a plain name (output file names are built from it)."""
+    bad = non_finite_numbers(raw)
+    if bad:
+        ctx.fail(bad[0][0], f"expected a finite number, got {bad[0][1]}"
+                            + (f" (also non-finite: {', '.join(f for f, _ in bad[1:4])})" if len(bad) > 1 else ""))
+    if "name" in raw:
+        why = plain_name_problem(raw["name"])
+        if why:
+            ctx.fail("name", why + ": planecal builds output file names from it")
+
+
 def load(path) -> Dataset:
     """Load and validate a dataset.
 
@@ -309,6 +339,7 @@ def load(path) -> Dataset:
         raise DatasetError(f"{file}: (top level): expected a mapping of fields, got {_got(raw)}")
     _validate_schema(raw, file)
     ctx = _Ctx(file)
+    _check_numbers_and_name(ctx, raw)
     markers = _markers(ctx, raw)
     camera = _camera(ctx, raw, markers)
     ultrasound = _ultrasound(ctx, raw)

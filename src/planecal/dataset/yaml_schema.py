@@ -35,18 +35,53 @@ _Loader.add_implicit_resolver(
 )
 
 
-def load_yaml(path: Path) -> Any:
-    """Parse a YAML file; a syntax error or a missing file raises :class:`DatasetError`."""
+def _construct_mapping_once(loader, node, deep=False):
+    """A mapping whose keys are unique: PyYAML would silently keep the last of two equal keys."""
+    seen = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        line = key_node.start_mark.line + 1
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r} on lines {seen[key]} and {line} (a key may appear once per mapping)",
+                key_node.start_mark)
+        seen[key] = line
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_Loader.construct_mapping = _construct_mapping_once
+
+
+def load_yaml(path: Path, error=DatasetError) -> Any:
+    """Parse a YAML file; a syntax error, a duplicate key or a missing file raises ``error``
+    (:class:`DatasetError` by default)."""
     path = Path(path)
     if not path.is_file():
-        raise DatasetError(f"{path}: file not found")
+        raise error(f"{path}: file not found")
     try:
         with open(path, encoding="utf-8") as fh:
             return yaml.load(fh, Loader=_Loader)
     except yaml.YAMLError as exc:
-        raise DatasetError(f"{path}: not valid YAML: {exc}") from None
+        raise error(f"{path}: not valid YAML: {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: cannot read: {exc}") from None
+        raise error(f"{path}: cannot read: {exc}") from None
+
+
+def non_finite_numbers(value: Any, parts: tuple = ()) -> list[tuple[str, float]]:
+    """Every NaN or infinite number in a parsed YAML document, as ``(field path, value)``.
+
+    YAML reads ``.nan`` and ``.inf`` as floats, and JSON-schema bounds do not exclude them
+    (every comparison with NaN is false), so they are looked for here.
+    """
+    import math
+
+    if isinstance(value, dict):
+        return [hit for k, v in value.items() for hit in non_finite_numbers(v, (*parts, k))]
+    if isinstance(value, list):
+        return [hit for k, v in enumerate(value) for hit in non_finite_numbers(v, (*parts, k))]
+    if isinstance(value, float) and not math.isfinite(value):
+        return [(_field_path(parts), value)]
+    return []
 
 
 # --------------------------------------------------------------------------- schema

@@ -1,0 +1,58 @@
+"""Plausible ranges of the physical quantities of a dataset, and the unit slips they catch.
+
+A number can be finite and positive and still be wrong by a factor of 1000: a scanner speed
+of sound of 1.54 (km/s, not m/s), a depth of 0.13 (m, not mm), a spacing of 0.0002 (m/px).
+Each quantity has a range wide enough for every real acquisition; a value outside it is
+refused with the range and, when multiplying by a usual unit factor lands inside it, the slip
+that likely happened.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["QUANTITIES", "Quantity", "range_problem"]
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """A physical quantity: its unit, plausible range [lo, hi] and the usual unit slips as
+    (factor to this unit, unit name)."""
+
+    unit: str
+    lo: float
+    hi: float
+    slips: tuple = ()
+    why: str = ""
+
+
+QUANTITIES = {
+    # water 0-100 C: 1402-1555 m/s; gels and tissue-mimicking media 1400-1600; glycerol ~1900
+    "speed_of_sound": Quantity("m/s", 1000.0, 2500.0, ((1000.0, "km/s"), (0.001, "mm/s"), (0.01, "cm/s")),
+                               "speeds of sound in water, gels and tissue are 1400-1600 m/s"),
+    "spacing": Quantity("mm/px", 0.005, 5.0, ((1000.0, "m/px"), (10.0, "cm/px"), (0.001, "um/px")),
+                        "B-mode pixels are 0.02-1 mm"),
+    "depth": Quantity("mm", 5.0, 500.0, ((1000.0, "m"), (10.0, "cm")), "imaging depths are 1-30 cm"),
+    "square": Quantity("mm", 1.0, 500.0, ((1000.0, "m"), (10.0, "cm")), "printed checkerboard squares are 2-100 mm"),
+    "image_size": Quantity("px", 16, 20000, (), "images are 16-20000 px wide and high"),
+}
+
+
+def range_problem(value: float, quantity: str) -> str:
+    """Why ``value`` is implausible for ``quantity`` (a key of :data:`QUANTITIES`), or ``""``.
+
+    >>> range_problem(1540, "speed_of_sound")
+    ''
+    >>> range_problem(1.54, "speed_of_sound")
+    '1.54 m/s is outside the plausible range 1000-2500 m/s (speeds of sound in water, gels and tissue are 1400-1600 m/s); given in km/s? 1.54 km/s = 1540 m/s'
+    """
+    q = QUANTITIES[quantity]
+    v = float(value)
+    if q.lo <= v <= q.hi:
+        return ""
+    msg = f"{v:g} {q.unit} is outside the plausible range {q.lo:g}-{q.hi:g} {q.unit}" + (f" ({q.why})" if q.why else "")
+    hits = [(f, name) for f, name in q.slips if q.lo <= v * f <= q.hi]
+    if hits:
+        msg += ("; given in " + " or ".join(name for _, name in hits) + "? "
+                + ", ".join(f"{v:g} {name} = {v * f:g} {q.unit}" for f, name in hits))
+    return msg
