@@ -26,3 +26,7 @@ class CalibrationFailedError(PlanecalError, RuntimeError):
 
 class DatasetError(PlanecalError, ValueError):
     """A dataset folder or file is invalid; the message names the file and the field."""
+
+
+class ConfigError(PlanecalError, ValueError):
+    """The pipeline's configuration file is invalid; the message names the file and the key."""

@@ -5,7 +5,15 @@ import os
 from snakemake.exceptions import WorkflowError
 
 from planecal.dataset import load as load_dataset
-from planecal.errors import DatasetError
+from planecal.errors import ConfigError, DatasetError
+from planecal.pipeline_config import check_config_file
+
+# Snakemake keeps the last of two equal keys and lets .nan pass the schema: check each file.
+for _f in workflow.configfiles:
+    try:
+        check_config_file(_f)
+    except ConfigError as _exc:
+        raise WorkflowError(f"config refused: {_exc}") from None
 
 SIMULATED = {s["name"]: s for s in config["simulate"]}
 

@@ -29,7 +29,7 @@ properties:
     type: object
     additionalProperties: false
     properties:
-      max_rms_px: {type: number, exclusiveMinimum: 0}
+      max_rms_px: {type: number, exclusiveMinimum: 0, maximum: 100}
   segmentation:
     type: object
     default: {}
@@ -38,7 +38,7 @@ properties:
     additionalProperties: false
     required: [threshold_px]
     properties:
-      threshold_px: {type: number, exclusiveMinimum: 0}
+      threshold_px: {type: number, exclusiveMinimum: 0, maximum: 100}
       confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
       min_iterations: {type: integer, minimum: 1}
       max_iterations: {type: integer, minimum: 1}
@@ -71,7 +71,7 @@ properties:
           type: array
           minItems: 2
           maxItems: 2
-          items: {type: number, minimum: 0}
+          items: {type: number, minimum: 0, maximum: 1000}
       speed_of_sound_correction: {enum: [scanline, scale, none]}
       speed_of_sound_axes: {enum: [both, axial]}
   report:

@@ -4,9 +4,21 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
+import secrets
 from contextlib import contextmanager
 from pathlib import Path
+
+
+def _create_beside(target: Path, suffix: str) -> str:
+    """Create an empty, new file beside ``target`` with mode 0666 & ~umask; return its path."""
+    for _ in range(100):
+        tmp = target.parent / f".{target.name}.{secrets.token_hex(4)}{suffix}"
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        except FileExistsError:
+            continue
+        return str(tmp)
+    raise FileExistsError(f"{target.parent}: no free temporary name for {target.name}")
 
 
 @contextmanager
@@ -15,11 +27,12 @@ def atomic_path(path, suffix: str | None = None):
 
     On an exception the temporary file is removed and ``path`` is left untouched.
     ``suffix`` defaults to the target's own suffix (some writers infer the format from it).
+    The file gets the permissions of a plain ``open(path, "w")``: 0666 less the umask
+    (``tempfile.mkstemp`` would make it 0600 whatever the umask).
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix if suffix is not None else target.suffix, dir=target.parent)
-    os.close(fd)
+    tmp = _create_beside(target, suffix if suffix is not None else target.suffix)
     try:
         yield Path(tmp)
         os.replace(tmp, target)
