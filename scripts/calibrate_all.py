@@ -25,4 +25,4 @@ with job(snakemake, "calibrate_all") as log:
     primary = primary_sequence(meas)
     write_json(snakemake.output.all, {"format_version": 1, "primary": primary, "sequences": results})
     write_calibration(snakemake.output.json, outcomes[primary], dataset=ds.name, sequence=primary,
-                      kind=meas[primary].kind, xml_path=snakemake.output.xml)
+                      kind=meas[primary].kind, xml_path=snakemake.output.xml, dropped=meas[primary].dropped)

@@ -155,9 +155,9 @@ def test_tracker_mode_with_poses_and_plus(tmp_path):
         del p["marker"], p["pose_image"]
         p["pose"] = T
     for s in list(doc["sequences"].values()) + [doc["validation"]]:
-        for f in s["frames"]:
+        for k, f in enumerate(s["frames"]):
             del f["camera"]
-            f["pose"] = T
+            f["pose"] = (np.eye(4) + np.pad([[float(k)]] * 3, ((0, 1), (3, 0)))).tolist()  # moved k mm along x
     doc["sequences"]["sweep"] = {"phantom": "floor", "plus": {"file": "rec.mha", "transform": "ProbeToReference"}}
     root = write_dataset(tmp_path / "trk", doc)
     (root / "rec.mha").write_text("ObjectType = Image\n")

@@ -7,6 +7,7 @@ import os
 import stat
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from test_dataset import _valid_doc, write_dataset
@@ -120,3 +121,115 @@ def test_duplicate_key_in_config_is_refused(tmp_path):
     assert yaml.safe_load(p.read_text())["ransac"]["threshold_px"] == 9.0  # what Snakemake would use
     with pytest.raises(ConfigError, match=r"duplicate key 'threshold_px' on lines \d+ and \d+"):
         check_config_file(p)
+
+
+# --------------------------------------------------------------------------- 5. a bad frame
+def _copy_session(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def test_bad_ultrasound_and_camera_images_drop_their_frames(tiny_session, tmp_path, monkeypatch):
+    from planecal.cli import main
+
+    root = _copy_session(tiny_session, tmp_path / "sess")
+    ds0 = pds.load(root)
+    f_us, f_cam = ds0.sequences["single_plane"].frames[1], ds0.sequences["single_plane"].frames[3]
+    _truncate(f_us.ultrasound)
+    _truncate(f_cam.camera)
+    ds = pds.load(root)  # checked before any job runs, not refused: two frames are bad
+    frames = {f.id: f for f in ds.sequences["single_plane"].frames}
+    assert "ultrasound" in frames[f_us.id].problem and "corrupt" in frames[f_us.id].problem
+    assert "camera" in frames[f_cam.id].problem and "corrupt" in frames[f_cam.id].problem
+    assert sum(bool(f.problem) for f in frames.values()) == 2
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["calibrate", str(root), "--out", str(tmp_path / "cal.json")]) == 0
+    import json
+
+    doc = json.loads((tmp_path / "cal.json").read_text())
+    dropped = dict((i, why) for i, why in doc["dropped_frames"])
+    assert {f_us.id, f_cam.id} <= set(dropped), dropped
+    assert "corrupt" in dropped[f_us.id] and f_us.id not in doc["frames_used"] and f_cam.id not in doc["frames_used"]
+
+
+def test_wrong_image_size_drops_the_frame_and_all_bad_is_refused(tmp_path):
+    import cv2
+
+    doc = _valid_doc()
+    root = write_dataset(tmp_path / "sz", doc)
+    cv2.imwrite(str(root / "us/single_plane/0002.png"), np.zeros((10, 10), np.uint8))
+    f = pds.load(root).sequences["single_plane"].frames[2]
+    assert "frames[2].ultrasound" in f.problem and "expected 24x16 px" in f.problem and "got 10x10" in f.problem
+    for k in range(4):
+        cv2.imwrite(str(root / f"us/single_plane/{k:04d}.png"), np.zeros((10, 10), np.uint8))
+    with pytest.raises(DatasetError, match=r"sequences\.single_plane\.frames: every one of the 4 frames is unusable"):
+        pds.load(root)
+
+
+def _tracker_doc(poses) -> dict:
+    doc = _valid_doc()
+    doc["tracking"] = "tracker"
+    del doc["camera"], doc["markers"]
+    for p in doc["phantoms"].values():
+        del p["marker"], p["pose_image"]
+        p["pose"] = np.eye(4).tolist()
+    for s in list(doc["sequences"].values()) + [doc["validation"]]:
+        for k, f in enumerate(s["frames"]):
+            del f["camera"]
+            T = np.eye(4)
+            T[:3, 3] = [10.0 * k, 2.0 * k, 100.0]
+            f["pose"] = T.tolist()
+    for k, T in poses.items():
+        doc["sequences"]["single_plane"]["frames"][k]["pose"] = T
+    return doc
+
+
+def test_non_rigid_yaml_pose_drops_its_frame_like_a_plus_pose(tmp_path):
+    from planecal.tracking import track_dataset
+
+    T = np.eye(4)
+    T[1, 1] = 2.0  # a scaled axis: not a rotation
+    root = write_dataset(tmp_path / "trk", _tracker_doc({2: T.tolist()}))
+    ds = pds.load(root)  # today: refused for the whole dataset
+    assert "frames[2].pose" in ds.sequences["single_plane"].frames[2].problem
+    res = track_dataset(ds)
+    dropped = dict(res.sequences["single_plane"].dropped)
+    assert 2 in dropped and "rotation element 2 outside [-1, 1]" in dropped[2]
+    assert [f.id for f in res.sequences["single_plane"].frames] == [0, 1, 3]
+
+
+# --------------------------------------------------------------------------- 6. overflow
+@pytest.mark.parametrize("where, value, fragment", [
+    ((0, 3), 1e300, "translation 1e+300 mm beyond"),
+    ((0, 0), 1e300, "rotation element 1e+300 outside [-1, 1]"),
+])
+def test_overflowing_pose_is_refused_with_a_short_message(tmp_path, where, value, fragment):
+    import warnings
+
+    from planecal.tracking import track_dataset
+
+    T = np.eye(4)
+    T[where] = value
+    root = write_dataset(tmp_path / "ovf", _tracker_doc({1: T.tolist()}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no numpy overflow warning on the way
+        ds = pds.load(root)
+        res = track_dataset(ds)
+    why = dict(res.sequences["single_plane"].dropped)[1]
+    assert fragment in why and len(why) < 200, why
+
+
+def test_same_pose_in_every_frame_is_refused(tmp_path):
+    T = np.eye(4)
+    T[:3, 3] = [1.0, 2.0, 3.0]
+    root = write_dataset(tmp_path / "frozen", _tracker_doc({k: T.tolist() for k in range(4)}))
+    with pytest.raises(DatasetError, match=r"sequences\.single_plane\.frames: all 4 frames have the same pose"):
+        pds.load(root)

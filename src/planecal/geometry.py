@@ -147,3 +147,30 @@ def clip_line_to_image(line: np.ndarray, size=(640, 480), margin: float = 0.0) -
     dmat = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
     i, j = np.unravel_index(np.argmax(dmat), dmat.shape)
     return np.array([pts[i], pts[j]])
+
+
+def pose_problem(T, *, rigid_tol: float = 1e-4, max_translation_mm: float = 1e6, last_row_tol: float = 1e-9) -> str:
+    """Why ``T`` is not a usable rigid 4x4 pose, in a short sentence, or ``""``.
+
+    Checks in an order that never overflows: shape and finiteness, the size of the entries
+    (a rotation element outside [-1, 1], a translation beyond ``max_translation_mm``, 1 km by
+    default), the last row, then orthonormality (max |R^T R - I| <= ``rigid_tol``) and det +1.
+    """
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4):
+        return f"expected a 4x4 matrix, got shape {T.shape}"
+    if not np.all(np.isfinite(T)):
+        return "non-finite values in the pose"
+    R, t = T[:3, :3], T[:3, 3]
+    big = float(np.abs(R).max())
+    if big > 1.0 + rigid_tol:
+        return f"rotation element {big:.3g} outside [-1, 1]: not a rotation"
+    if float(np.abs(t).max()) > max_translation_mm:
+        return f"translation {float(np.abs(t).max()):.3g} mm beyond {max_translation_mm:g} mm: implausible (units?)"
+    if not np.allclose(T[3], [0, 0, 0, 1], atol=last_row_tol):
+        return f"last row {np.round(T[3], 6).tolist()} is not [0, 0, 0, 1]"
+    err = float(np.abs(R.T @ R - np.eye(3)).max())
+    det = float(np.linalg.det(R))
+    if err > rigid_tol or det < 0:
+        return f"not a rigid transform: max |R^T R - I| = {err:.2e}, det = {det:.4f}"
+    return ""

@@ -69,6 +69,6 @@ def main_calibrate(args) -> int:
     target = Path(args.out) if args.out else Path(f"{ds.name}_calibration.json")
     if not args.out and target.name != str(target):  # only --out chooses a folder
         raise DatasetError(f"{ds.file}: name: {ds.name!r} would write outside the current folder; give --out")
-    write_calibration(target, out, dataset=ds.name, sequence=name, kind=meas[name].kind)
+    write_calibration(target, out, dataset=ds.name, sequence=name, kind=meas[name].kind, dropped=meas[name].dropped)
     print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
     return 0

@@ -22,8 +22,9 @@ def ultrasound_frames(ds: Dataset, sequence: str) -> Iterator[tuple[int, np.ndar
     """Yield ``(frame id, image (H, W) uint8)`` for a calibration sequence or ``"validation"``.
 
     Image files are read one at a time; a PLUS source is read once and its frames (all, or
-    the listed indices) are yielded with their index in the file as id. A missing or corrupt
-    image raises :class:`~planecal.errors.DatasetError` naming the file and the frame.
+    the listed indices) are yielded with their index in the file as id. A frame the loader
+    found unusable (:attr:`Frame.problem`) is skipped: the tracking stage drops it with its
+    reason. A missing or corrupt image raises :class:`~planecal.errors.DatasetError` naming the file and the frame.
     """
     size = tuple(ds.ultrasound.image_size)
     if sequence == "validation":
@@ -46,4 +47,6 @@ def ultrasound_frames(ds: Dataset, sequence: str) -> Iterator[tuple[int, np.ndar
             yield int(i), rec.images[i]
         return
     for f in frames:
+        if f.problem:  # dropped by the tracking stage, with this reason
+            continue
         yield f.id, read_image(f.ultrasound, expected_size=size, what=f"sequence {sequence} frame {f.id} ultrasound image")

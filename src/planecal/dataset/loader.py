@@ -44,7 +44,8 @@ from planecal.dataset.names import plain_name_problem
 from planecal.dataset.ranges import range_problem
 from planecal.dataset.yaml_schema import _got, _validate_schema, load_yaml, non_finite_numbers
 from planecal.errors import DatasetError
-from planecal.geometry import normalize_planes
+from planecal.geometry import normalize_planes, pose_problem
+from planecal.io.images import image_problem
 
 __all__ = ["load", "load_ground_truth"]
 
@@ -58,6 +59,7 @@ class _Ctx:
     def __init__(self, file: Path):
         self.file = file
         self.root = file.parent
+        self.image_sizes: dict[str, tuple[int, int] | None] = {}  # "ultrasound", "camera": (w, h)
 
     def fail(self, field_path: str, what: str):
         raise DatasetError(f"{self.file}: {field_path}: {what}")
@@ -74,20 +76,28 @@ class _Ctx:
         return p
 
     def rigid(self, m, field_path: str) -> np.ndarray | None:
-        if m is None:
-            return None
-        T = np.array(m, dtype=float)
-        if not np.all(np.isfinite(T)):
-            self.fail(field_path, "expected finite numbers in the 4x4 transform")
-        if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-9):
-            self.fail(field_path, f"expected a rigid 4x4 transform with last row [0, 0, 0, 1], got {T[3].tolist()}")
-        R = T[:3, :3]
-        err = np.abs(R.T @ R - np.eye(3)).max()
-        if err > _RIGID_TOL or np.linalg.det(R) < 0:
-            self.fail(field_path, f"expected a rigid transform (rotation part orthonormal, det +1); "
-                                  f"max |R^T R - I| = {err:.2e}, det = {np.linalg.det(R):.4f}")
-        T.setflags(write=False)
+        """A given 4x4 pose, refused unless rigid."""
+        T, why = self.pose(m)
+        if why:
+            self.fail(field_path, f"expected a rigid 4x4 transform (rotation part orthonormal, det +1): {why}")
         return T
+
+    @staticmethod
+    def pose(m) -> tuple[np.ndarray | None, str]:
+        """A given 4x4 pose (read-only) and why it is unusable ("" if it is rigid)."""
+        if m is None:
+            return None, ""
+        T = np.array(m, dtype=float)
+        why = pose_problem(T, rigid_tol=_RIGID_TOL)
+        T.setflags(write=False)
+        return T, why
+
+    def image(self, path: Path | None, kind: str, field_path: str) -> str:
+        """Why the image of a frame is unusable (corrupt, wrong size), or ""."""
+        if path is None:
+            return ""
+        why = image_problem(path, self.image_sizes.get(kind))
+        return f"{field_path}: {path.relative_to(self.root) if path.is_relative_to(self.root) else path}: {why}" if why else ""
 
     def plausible(self, value, field_path: str, quantity: str) -> None:
         """Refuse a physical quantity outside its plausible range (see :mod:`planecal.dataset.ranges`)."""
@@ -119,13 +129,27 @@ def _frames(ctx: _Ctx, frames: list, fp: str, tracking: str) -> list[Frame]:
         if tracking == "tracker" and "pose" not in f:
             ctx.fail(ffp, "missing field 'pose': with tracking: tracker every listed frame needs a 4x4 pose "
                           "(or give the sequence a 'plus' source)")
-        out.append(Frame(
-            id=fid,
-            ultrasound=ctx.file_path(f.get("ultrasound"), f"{ffp}.ultrasound"),
-            camera=ctx.file_path(f.get("camera"), f"{ffp}.camera"),
-            pose=ctx.rigid(f.get("pose"), f"{ffp}.pose"),
-        ))
+        us = ctx.file_path(f.get("ultrasound"), f"{ffp}.ultrasound")
+        cam = ctx.file_path(f.get("camera"), f"{ffp}.camera")
+        pose, why = ctx.pose(f.get("pose"))
+        # A bad frame is dropped downstream with its reason, not refused (see _usable_frames).
+        problem = (ctx.image(us, "ultrasound", f"{ffp}.ultrasound") or ctx.image(cam, "camera", f"{ffp}.camera")
+                   or (f"{ffp}.pose: {why}" if why else ""))
+        out.append(Frame(id=fid, ultrasound=us, camera=cam, pose=pose, problem=problem))
+    _usable_frames(ctx, out, fp)
     return out
+
+
+def _usable_frames(ctx: _Ctx, frames: list[Frame], fp: str) -> None:
+    """Refuse a list of frames that leaves nothing to calibrate with: every frame bad, or
+    every given pose the same (a tracker that did not update)."""
+    bad = [f for f in frames if f.problem]
+    if frames and len(bad) == len(frames):
+        ctx.fail(fp, f"every one of the {len(frames)} frames is unusable (first: {bad[0].problem})")
+    poses = [f.pose for f in frames if f.pose is not None and not f.problem]
+    if len(poses) > 1 and all(np.array_equal(p, poses[0]) for p in poses[1:]):
+        ctx.fail(fp, f"all {len(poses)} frames have the same pose: the tracker did not update (a frozen or "
+                     "disconnected tool?); a calibration needs the probe moved between frames")
 
 
 def _resolve_file(path) -> Path:
@@ -187,6 +211,13 @@ def _ultrasound(ctx: _Ctx, raw: dict) -> UltrasoundSpec:
     spacing.setflags(write=False)
     return UltrasoundSpec(tuple(u["image_size"]), spacing, float(u["depth_mm"]),
                           ctx.file_path(u.get("mask"), "ultrasound.mask"))
+
+
+def _refuse_bad_image(ctx: _Ctx, path: Path | None, kind: str, field_path: str) -> None:
+    """An image that is not a frame (the fan mask, a phantom's pose image) must be usable."""
+    why = ctx.image(path, kind, field_path)
+    if why:
+        ctx.fail(field_path, why.split(": ", 1)[1])
 
 
 def _speed_of_sound(ctx: _Ctx, raw: dict) -> SpeedOfSound:
@@ -257,7 +288,10 @@ def _phantom(ctx: _Ctx, name: str, p: dict, markers: dict[str, Board], tracking:
 
 def _phantoms(ctx: _Ctx, raw: dict, markers: dict[str, Board]) -> dict[str, Phantom]:
     """The ``phantoms`` section."""
-    return {name: _phantom(ctx, name, p, markers, raw["tracking"]) for name, p in raw["phantoms"].items()}
+    phantoms = {name: _phantom(ctx, name, p, markers, raw["tracking"]) for name, p in raw["phantoms"].items()}
+    for name, ph in phantoms.items():
+        _refuse_bad_image(ctx, ph.pose_image, "camera", f"phantoms.{name}.pose_image")
+    return phantoms
 
 
 def _sequence(ctx: _Ctx, name: str, s: dict, phantoms: dict[str, Phantom], tracking: str) -> Sequence:
@@ -343,6 +377,8 @@ def load(path) -> Dataset:
     markers = _markers(ctx, raw)
     camera = _camera(ctx, raw, markers)
     ultrasound = _ultrasound(ctx, raw)
+    ctx.image_sizes = {"ultrasound": ultrasound.image_size, "camera": camera.image_size if camera else None}
+    _refuse_bad_image(ctx, ultrasound.mask, "ultrasound", "ultrasound.mask")
     speed = _speed_of_sound(ctx, raw)
     phantoms = _phantoms(ctx, raw, markers)
     sequences = _sequences(ctx, raw, phantoms)

@@ -126,13 +126,16 @@ class Phantom:
 class Frame:
     """One acquisition: ``ultrasound`` image, ``camera`` image (camera mode), ``pose``
     (4, 4) ``station_from_marker`` (tracker mode), or ``plus_index`` into a PLUS file (set by
-    the tracking stage when it expands a :class:`PlusSource`)."""
+    the tracking stage when it expands a :class:`PlusSource`). ``problem`` is why the frame
+    is unusable (an unreadable or wrongly sized image, an invalid pose), found by the loader;
+    the tracking stage drops such a frame with this reason."""
 
     id: int
     ultrasound: Path | None
     camera: Path | None
     pose: np.ndarray | None
     plus_index: int | None = None
+    problem: str = ""
 
 
 @dataclass(frozen=True)

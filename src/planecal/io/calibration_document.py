@@ -24,7 +24,8 @@ UNITS = {"translation": "mm", "scale": "mm/px", "rotation": "marker_from_probe",
 CONVENTION = "X_marker = R @ (ax*u, ay*v, 0) + t; matrix = marker_from_image (PLUS ImageToProbe)"
 
 
-def calibration_document(outcome, *, dataset: str, sequence: str, kind: str | None = None, extra: dict | None = None) -> dict:
+def calibration_document(outcome, *, dataset: str, sequence: str, kind: str | None = None, extra: dict | None = None,
+                         dropped=None) -> dict:
     """The JSON-ready calibration document of one calibration.
 
     Parameters
@@ -39,6 +40,9 @@ def calibration_document(outcome, *, dataset: str, sequence: str, kind: str | No
     extra : dict, optional
         Further top-level keys (for example the estimated plane of an unknown-plane
         calibration); they must not overwrite the standard ones.
+    dropped : list of (frame id, reason), optional
+        The sequence's frames left out before the calibration (unreadable image, invalid
+        pose, board not found, ...), written as ``dropped_frames``.
 
     Returns
     -------
@@ -46,7 +50,7 @@ def calibration_document(outcome, *, dataset: str, sequence: str, kind: str | No
         ``dataset``, ``sequence``, ``kind``, ``version``, ``units``, ``convention``, then the
         keys of :meth:`CalibrationOutcome.to_dict` (``rotation``, ``translation``, ``scale``,
         ``matrix``, ``covariance``, ``std``, ``rms_px``, ``inlier_frames``, ``threshold_px``,
-        ``warnings``, ...), then ``extra``.
+        ``warnings``, ...), ``dropped_frames`` (``[[frame id, reason], ...]``), then ``extra``.
     """
     from planecal import __version__
 
@@ -57,6 +61,7 @@ def calibration_document(outcome, *, dataset: str, sequence: str, kind: str | No
     if clash:
         raise ValueError(f"calibration document: outcome keys {sorted(clash)} clash with the header keys")
     doc.update(body)
+    doc["dropped_frames"] = [[int(i), str(why)] for i, why in (dropped or [])]
     for k, v in (extra or {}).items():
         if k in doc:
             raise ValueError(f"calibration document: extra key {k!r} would overwrite a standard key")
@@ -72,14 +77,14 @@ def plus_xml_path(json_path) -> Path:
 
 
 def write_calibration(json_path, outcome, *, dataset: str, sequence: str, kind: str | None = None,
-                      extra: dict | None = None, xml_path=None) -> dict:
+                      extra: dict | None = None, xml_path=None, dropped=None) -> dict:
     """Write the calibration document (atomically) and the same transform as PLUS XML.
 
     Parameters
     ----------
     json_path : path
         The document.
-    outcome, dataset, sequence, kind, extra
+    outcome, dataset, sequence, kind, extra, dropped
         As for :func:`calibration_document`.
     xml_path : path, optional
         The PLUS ``ImageToProbe`` transform (default :func:`plus_xml_path` of ``json_path``).
@@ -89,7 +94,7 @@ def write_calibration(json_path, outcome, *, dataset: str, sequence: str, kind: 
     dict
         The document written.
     """
-    doc = calibration_document(outcome, dataset=dataset, sequence=sequence, kind=kind, extra=extra)
+    doc = calibration_document(outcome, dataset=dataset, sequence=sequence, kind=kind, extra=extra, dropped=dropped)
     write_json(json_path, doc)
     write_text(xml_path if xml_path is not None else plus_xml_path(json_path),
                plus_transform_xml(outcome.calibration, error_px=outcome.rms_px))

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from planecal.errors import DatasetError, InsufficientMeasurementsError
-from planecal.geometry import invert_rigid, transform_planes
+from planecal.geometry import invert_rigid, pose_problem, transform_planes
 from planecal.io.images import read_image
 from planecal.tracking.board import find_board
 from planecal.tracking.intrinsics import Intrinsics, calibrate_intrinsics
@@ -133,6 +133,8 @@ def _phantom_pose_camera(ds, name: str, intr: Intrinsics, max_rms_px: float) -> 
 
 def _track_camera_frame(ds, frame, board, intr, max_rms_px):
     """((pose, corners), "") or (None, reason)."""
+    if frame.problem:  # found by the loader: an unreadable or wrongly sized image
+        return None, frame.problem
     try:
         img = read_image(frame.camera, expected_size=ds.camera.image_size, what=f"camera frame {frame.id}")
     except DatasetError as exc:
@@ -197,13 +199,8 @@ def _log_summary(key, kept, dropped):
 # --------------------------------------------------------------------------- tracker mode
 def _pose_problem(T: np.ndarray) -> str:
     """Why a tracker pose (4, 4) is unusable, or ''."""
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        return "pose has non-finite values"
-    R = T[:3, :3]
-    err = float(np.abs(R.T @ R - np.eye(3)).max())
-    if err > 1e-3 or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1], atol=1e-6):
-        return f"pose is not a rigid transform (max |R^T R - I| = {err:.1e}): is it the probe marker's pose?"
-    return ""
+    why = pose_problem(T, rigid_tol=1e-3, last_row_tol=1e-6)
+    return f"pose unusable: {why}: is it the probe marker's pose?" if why else ""
 
 
 def _track_frames_given(ds, key, label, phantom, frames, geometry, cam_from_ph, prog):
@@ -211,6 +208,9 @@ def _track_frames_given(ds, key, label, phantom, frames, geometry, cam_from_ph, 
     kept, dropped = [], []
     for frame in frames:
         prog.step(f"{key}: reading poses")
+        if frame.problem:  # found by the loader: an unreadable image or an invalid pose
+            dropped.append((frame.id, frame.problem))
+            continue
         if frame.pose is None:
             dropped.append((frame.id, "no pose given"))
             continue
@@ -267,6 +267,11 @@ def _track_plus(ds, key, seq, geometry, cam_from_ph, prog, cache):
         raise DatasetError(
             f"{path}: sequences.{key}: every selected frame's {src.transform} is invalid "
             f"(first: {dropped[0][1]}); check plus.transform and the tracker's recording"
+        )
+    if len(kept) > 1 and all(np.array_equal(f.camera_from_marker, kept[0].camera_from_marker) for f in kept[1:]):
+        raise DatasetError(
+            f"{path}: sequences.{key}: all {len(kept)} frames have the same {src.transform}: the tracker did "
+            "not update (a frozen or disconnected tool?); a calibration needs the probe moved between frames"
         )
     _log_summary(key, kept, dropped)
     return SequenceTrack(key, seq.phantom, kept, dropped, wire_ids, _rel(ds, path))
