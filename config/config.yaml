@@ -44,3 +44,4 @@ report:
 
 rerun:
   max_frames: 30          # frames per sequence logged with their images
+  analytics: false        # true: let `rerun rrd merge` write/send Rerun's usage analytics

@@ -233,3 +233,44 @@ def test_same_pose_in_every_frame_is_refused(tmp_path):
     root = write_dataset(tmp_path / "frozen", _tracker_doc({k: T.tolist() for k in range(4)}))
     with pytest.raises(DatasetError, match=r"sequences\.single_plane\.frames: all 4 frames have the same pose"):
         pds.load(root)
+
+
+# --------------------------------------------------------------------------- 7. the pipeline
+def test_unplain_data_folders_are_named_and_skipped(tmp_path):
+    from test_pipeline import snakemake, tiny_config, write_config
+
+    write_config(tmp_path, tiny_config(tmp_path))
+    for bad in ("my data", "donn\u00e9es"):
+        (tmp_path / "data" / bad).mkdir(parents=True)
+        (tmp_path / "data" / bad / "dataset.yaml").write_text("format_version: 1\n")
+    r = snakemake(tmp_path, "-n", check=False)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for bad in ("my data", "donn\u00e9es"):
+        assert f"data/{bad}/ skipped" in r.stderr and "[A-Za-z0-9._-]+" in r.stderr
+    assert "reports/sim_tiny/calibration.json" in r.stdout  # the other dataset still runs
+
+
+def test_rerun_merge_writes_no_analytics(tmp_path, monkeypatch):
+    import rerun as rr
+
+    from planecal.rerun_debug import merge_recordings
+
+    home = tmp_path / "home"
+    home.mkdir()
+    for var in ("CI", "FORCE_RERUN_ANALYTICS", "XDG_CONFIG_HOME", "XDG_DATA_HOME"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("HOME", str(home))
+    parts = []
+    for k in range(2):
+        rec = rr.RecordingStream("planecal", recording_id="test")
+        rec.save(str(tmp_path / f"p{k}.rrd"))
+        rec.log(f"x{k}", rr.Points3D([[0.0, 0.0, float(k)]]))
+        rec.flush()
+        parts.append(tmp_path / f"p{k}.rrd")
+    del rec
+    merge_recordings(parts, tmp_path / "merged.rrd")
+    assert (tmp_path / "merged.rrd").stat().st_size > 0
+    # Without CI=1 the same command writes ~/.config/rerun/analytics.json and
+    # ~/.local/share/rerun/analytics/<id>.json (checked by hand; not repeated here so that
+    # the test sends nothing).
+    assert [p.relative_to(home) for p in home.rglob("*")] == []

@@ -17,10 +17,19 @@ Entity layout (the station/camera frame is ``world``; OpenCV camera axes, x righ
     ultrasound/validation              validation frames, blobs, matched wires
     world/validation                   reconstructed wire points vs wire crossings
     study/<sequence>/...               trial errors as scalars over N (timeline "n_frames")
+
+Usage analytics. The ``rerun`` command (``rerun rrd merge``) writes usage analytics under the
+user's home (``~/.config/rerun/analytics.json``, ``~/.local/share/rerun/analytics/``) and
+sends them to Rerun; the SDK's ``RecordingStream.save`` writes none (both checked with
+rerun-sdk 0.41 and an empty ``HOME``). :func:`merge_recordings` runs the command with
+``CI=1``, which rerun's analytics treat as "disabled on CI": nothing is written or sent.
+``analytics=True`` (the pipeline's ``rerun.analytics: true``) leaves the user's choice.
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
 import uuid
 
 import numpy as np
@@ -40,6 +49,29 @@ def recording(dataset: str, path):
     rec = rr.RecordingStream(APP_ID, recording_id=str(rid))
     rec.save(str(path))
     return rec
+
+
+def rerun_command_env(analytics: bool = False) -> dict:
+    """The environment for a ``rerun`` command: the current one, with analytics off unless
+    ``analytics`` (rerun 0.41 turns them off when ``CI`` is set, unless
+    ``FORCE_RERUN_ANALYTICS`` is)."""
+    env = dict(os.environ)
+    if not analytics:
+        env["CI"] = "1"
+        env.pop("FORCE_RERUN_ANALYTICS", None)
+    return env
+
+
+def merge_recordings(inputs, output, *, analytics: bool = False) -> str:
+    """Merge ``.rrd`` files into one with ``rerun rrd merge`` (atomically), analytics off by
+    default (see the module docstring). Returns the command's output; raises
+    ``subprocess.CalledProcessError`` (with that output) if it fails."""
+    from planecal.io.atomic import atomic_path
+
+    with atomic_path(output) as tmp:
+        r = subprocess.run(["rerun", "rrd", "merge", *map(str, inputs), "-o", str(tmp)], check=True, text=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=rerun_command_env(analytics))
+    return r.stdout
 
 
 def blueprint(sequences: list[str]):

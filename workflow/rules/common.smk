@@ -1,10 +1,12 @@
 # Dataset discovery and validation, before any job runs.
 import glob
 import os
+import sys
 
 from snakemake.exceptions import WorkflowError
 
 from planecal.dataset import load as load_dataset
+from planecal.dataset.names import plain_name_problem
 from planecal.errors import ConfigError, DatasetError
 from planecal.pipeline_config import check_config_file
 
@@ -20,6 +22,12 @@ SIMULATED = {s["name"]: s for s in config["simulate"]}
 
 def _discover():
     found = sorted(os.path.basename(os.path.dirname(p)) for p in glob.glob("data/*/dataset.yaml"))
+    # A folder name becomes part of every output path: refuse the ones that are not plain
+    # names (spaces, non-ASCII letters, ...) by name, and run the others.
+    for n in [n for n in found if plain_name_problem(n)]:
+        print(f"planecal: data/{n}/ skipped: folder name {plain_name_problem(n)}; rename the folder to process it",
+              file=sys.stderr)
+    found = [n for n in found if not plain_name_problem(n)]
     if config["datasets"] == "auto":
         names = sorted(set(found) | set(SIMULATED))
     else:

@@ -105,11 +105,13 @@ rule debug_recording:
         expand("results/{{dataset}}/rerun/{stage}.rrd", stage=["tracking", "segmentation", "calibration", "evaluation"]),
     output:
         "reports/{dataset}/debug.rrd",
+    params:
+        analytics=config["rerun"].get("analytics", False),
     log:
         "logs/{dataset}/debug_recording.log",
     threads: 1
     resources:
         mem_mb=1000,
         runtime=5,
-    shell:
-        "rerun rrd merge {input} -o {output} > {log} 2>&1"
+    script:
+        "../../scripts/debug_recording.py"

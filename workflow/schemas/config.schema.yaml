@@ -86,3 +86,7 @@ properties:
     additionalProperties: false
     properties:
       max_frames: {type: integer, minimum: 0}
+      analytics:
+        type: boolean
+        default: false
+        description: let the rerun command write and send Rerun's usage analytics (off by default)
