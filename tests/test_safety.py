@@ -274,3 +274,37 @@ def test_rerun_merge_writes_no_analytics(tmp_path, monkeypatch):
     # ~/.local/share/rerun/analytics/<id>.json (checked by hand; not repeated here so that
     # the test sends nothing).
     assert [p.relative_to(home) for p in home.rglob("*")] == []
+
+
+# --------------------------------------------------------------------------- 8. the marker frame
+def test_transposed_probe_board_is_refused_with_the_convention(tiny_session, tmp_path):
+    from planecal.dataset import Board
+    from planecal.io.images import read_image
+    from planecal.tracking.board import find_board
+
+    ds = pds.load(tiny_session)
+    b = ds.markers["probe"]
+    assert (b.rows, b.columns) == (5, 6)
+    # Why it must be refused at the declaration: the detector accepts the swapped counts and
+    # returns a grid whose x axis is the true y axis (the marker frame turned 90 degrees).
+    img = read_image(ds.sequences["single_plane"].frames[0].camera)
+    good, _ = find_board(img, b)
+    swapped, _ = find_board(img, Board(b.columns, b.rows, b.square_mm))
+    assert good is not None and swapped is not None
+    x_good = good.reshape(5, 6, 2)[0, 1] - good.reshape(5, 6, 2)[0, 0]
+    x_swapped = swapped.reshape(6, 5, 2)[0, 1] - swapped.reshape(6, 5, 2)[0, 0]
+    cos = abs(x_good @ x_swapped) / np.linalg.norm(x_good) / np.linalg.norm(x_swapped)
+    assert cos < 0.2, cos  # ~perpendicular on screen
+
+    text = (tiny_session / "dataset.yaml").read_text()
+    root = tmp_path / "swapped"
+    root.mkdir()
+    for p in tiny_session.iterdir():
+        if p.name != "dataset.yaml":
+            (root / p.name).symlink_to(p)
+    (root / "dataset.yaml").write_text(text.replace("  probe:\n    rows: 5\n    columns: 6\n", "  probe:\n    rows: 6\n    columns: 5\n"))
+    with pytest.raises(DatasetError) as exc:
+        pds.load(root)
+    msg = str(exc.value)
+    assert "markers.probe" in msg and "rows < columns" in msg and "declare this board as rows: 5, columns: 6" in msg, msg
+    assert "x runs along the board's longer side" in msg

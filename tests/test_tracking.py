@@ -289,7 +289,7 @@ def test_track_camera_dataset_drops_with_reasons_and_maps_planes(tmp_path):
     reasons = dict(seq.dropped)
     assert set(reasons) == {2, 3}
     assert "not found" in reasons[2] and "p2.png" in reasons[2]
-    assert "not a readable image" in reasons[3]
+    assert "corrupt image" in reasons[3] and "p3.png" in reasons[3]  # found by the loader
     ph = res.phantoms["floor"]
     assert ph.source == "pose_image" and ph.rms_px < 0.2
     rot, trans = pose_errors(ph.camera_from_phantom, T_FLOOR)
@@ -396,7 +396,7 @@ def test_tracker_mode_plus_sequence_drops_invalid_frames(tmp_path):
     reasons = dict(seq.dropped)
     assert sorted(reasons) == [1, 3, 4]
     assert all("ProbeToReference" in reasons[i] and "INVALID" in reasons[i].upper() for i in (1, 4))
-    assert "not a rigid transform" in reasons[3]
+    assert "pose unusable" in reasons[3] and "not a rotation" in reasons[3]
     assert [f.plus_index for f in seq.frames] == [0, 2] and seq.plus_file == "rec.igs.mha"
     np.testing.assert_allclose(seq.frames[1].camera_from_marker, T[2])
     # a wrong transform name is a clear error

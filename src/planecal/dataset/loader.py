@@ -113,6 +113,13 @@ def _board(ctx: _Ctx, b: dict, fp: str) -> Board:
         ctx.fail(fp, f"expected one inner-corner count even and the other odd, got rows={rows}, columns={cols}: "
                      "with both even or both odd the board looks the same after a 180-degree turn, so its "
                      "corner order, and hence the marker frame, would be ambiguous")
+    if rows > cols:
+        # A rows x columns board is a columns x rows board turned 90 degrees: no image can tell
+        # the two declarations apart, so the convention fixes one (x along the longer side).
+        ctx.fail(fp, f"expected rows < columns, got rows={rows}, columns={cols}: rows and columns count inner "
+                     "corners along the marker's y and x axes, and x runs along the board's longer side "
+                     f"(the larger count is 'columns'); declare this board as rows: {cols}, columns: {rows}. "
+                     "Swapped counts would be accepted by the detector and turn the marker frame by 90 degrees")
     return Board(rows, cols, s)
 
 

@@ -155,7 +155,8 @@ def find_board(image, board, *, exhaustive: bool = True, refine: bool = True) ->
             break
         found = False
     if not found:
-        return None, f"board {rows}x{cols} (rows x columns) not found"
+        return None, (f"board {rows}x{cols} (rows x columns of inner corners: {cols} along the marker's x axis, "
+                      f"{rows} along y) not found")
     corners = raw.reshape(-1, 2).astype(float)
     if not np.all(np.isfinite(corners)):
         return None, f"board {rows}x{cols}: non-finite corners"

@@ -59,7 +59,7 @@ class _Progress:
 
 def _board_text(ds, marker: str) -> str:
     b = ds.markers[marker]
-    return f"board {b.rows}x{b.columns} (rows x columns, markers.{marker})"
+    return f"board {b.rows}x{b.columns} (rows x columns of inner corners, {b.columns} along the marker's x axis, markers.{marker})"
 
 
 def _phantom_geometry(ds, phantom_name: str):
