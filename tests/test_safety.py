@@ -308,3 +308,14 @@ def test_transposed_probe_board_is_refused_with_the_convention(tiny_session, tmp
     msg = str(exc.value)
     assert "markers.probe" in msg and "rows < columns" in msg and "declare this board as rows: 5, columns: 6" in msg, msg
     assert "x runs along the board's longer side" in msg
+
+
+def test_config_dataset_names_cannot_leave_the_working_folder(tmp_path):
+    from test_pipeline import snakemake, tiny_config, write_config
+
+    cfg = tiny_config(tmp_path)
+    cfg["simulate"][0]["name"] = ".."  # would write data/../dataset.yaml and results/../
+    write_config(tmp_path, cfg)
+    r = snakemake(tmp_path, "-n", check=False)
+    out = r.stdout + r.stderr
+    assert r.returncode != 0 and "'..' is not a plain name" in out, out[-2000:]
