@@ -13,7 +13,7 @@ import yaml
 from test_dataset import _valid_doc, write_dataset
 
 from planecal import dataset as pds
-from planecal.errors import ConfigError, DatasetError
+from planecal.errors import DatasetError
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -90,6 +90,7 @@ def _config(tmp_path, text_edit):
 
 
 def test_config_numbers_must_be_finite(tmp_path):
+    from planecal.errors import ConfigError
     from planecal.pipeline_config import check_config_file
 
     assert check_config_file(REPO / "config" / "config.yaml")["ransac"]["threshold_px"] == 4.0
@@ -115,6 +116,7 @@ def test_duplicate_key_in_dataset_is_refused(tmp_path):
 
 
 def test_duplicate_key_in_config_is_refused(tmp_path):
+    from planecal.errors import ConfigError
     from planecal.pipeline_config import check_config_file
 
     p = _config(tmp_path, lambda t: t.replace("  confidence: 0.999\n", "  confidence: 0.999\n  threshold_px: 9.0\n", 1))

@@ -58,8 +58,8 @@ def read_image(path, *, expected_size: tuple[int, int] | None = None, what: str 
 def image_problem(path, expected_size: tuple[int, int] | None = None) -> str:
     """Why an image file cannot be used, from its header and chunk checksums, or ``""``.
 
-    Much faster than decoding (on the default simulated session 1 ms per file against 33 ms
-    for ``cv2.imread``), so the loader can check every image before any job runs: Pillow reads
+    Much faster than decoding (on the default simulated session about 1 ms per file against
+    33 ms for ``cv2.imread``), so the loader can check every image before any job runs: Pillow reads
     the size from the header and ``verify()`` checks the file's structure (PNG chunk CRCs,
     truncation) without decompressing it. A file Pillow does not know is decoded with OpenCV.
 
