@@ -208,6 +208,20 @@ def test_non_rigid_yaml_pose_drops_its_frame_like_a_plus_pose(tmp_path):
     assert [f.id for f in res.sequences["single_plane"].frames] == [0, 1, 3]
 
 
+def test_plus_frames_of_the_wrong_size_are_refused_before_segmentation(tmp_path):
+    from planecal.io.plus import write_sequence
+    from planecal.tracking import track_dataset
+
+    doc = _tracker_doc({})
+    doc["sequences"]["sweep"] = {"phantom": "floor", "plus": {"file": "rec.igs.mha", "transform": "ProbeToReference"}}
+    root = write_dataset(tmp_path / "plus", doc)
+    T = np.repeat(np.eye(4)[None], 3, axis=0)
+    T[:, 0, 3] = [0.0, 5.0, 10.0]
+    write_sequence(root / "rec.igs.mha", np.zeros((3, 20, 30), np.uint8), {"ProbeToReference": T})
+    with pytest.raises(DatasetError, match=r"sequences\.sweep\.plus\.file: frames are 30x20 px, expected 24x16 px"):
+        track_dataset(pds.load(root))
+
+
 # --------------------------------------------------------------------------- 6. overflow
 @pytest.mark.parametrize("where, value, fragment", [
     ((0, 3), 1e300, "translation 1e+300 mm beyond"),

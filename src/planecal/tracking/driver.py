@@ -235,6 +235,10 @@ def _track_plus(ds, key, seq, geometry, cam_from_ph, prog, cache):
     if path not in cache:
         cache[path] = read_sequence(path)
     ps = cache[path]
+    w, h = ds.ultrasound.image_size
+    if ps.images.shape[1:] != (h, w):
+        raise DatasetError(f"{path}: sequences.{key}.plus.file: frames are {ps.images.shape[2]}x{ps.images.shape[1]} px, "
+                           f"expected {w}x{h} px (width x height, ultrasound.image_size)")
     if src.transform not in ps.transforms:
         raise DatasetError(
             f"{path}: sequences.{key}.plus.transform: no transform {src.transform!r} in the file "
