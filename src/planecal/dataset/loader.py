@@ -3,8 +3,11 @@
 The format is fixed by ``docs/dataset_format.md``; its JSON schema ships as
 ``planecal/schemas/dataset.schema.json`` (a byte-identical copy is in ``workflow/schemas/``).
 :func:`load` validates the file against the schema, then enforces the rules the schema cannot
-express (files exist, references resolve, board parity, ...), and returns a frozen, typed
-:class:`Dataset`. Every problem raises :class:`planecal.errors.DatasetError` with a message
+express (files exist, references resolve, board parity, finite numbers in plausible ranges,
+...), and returns a frozen, typed :class:`Dataset`. A bad *frame* (a corrupt or wrongly sized
+image, checked from the file's header; an invalid pose) is not refused: it is loaded with
+:attr:`Frame.problem` set and the tracking stage drops it with that reason; the dataset is
+refused only when a sequence has no usable frame left or every pose is the same. Every problem raises :class:`planecal.errors.DatasetError` with a message
 naming the file, the field (as a path such as ``sequences.single_plane.frames[3].ultrasound``)
 and what was expected.
 
@@ -92,12 +95,12 @@ class _Ctx:
         T.setflags(write=False)
         return T, why
 
-    def image(self, path: Path | None, kind: str, field_path: str) -> str:
-        """Why the image of a frame is unusable (corrupt, wrong size), or ""."""
+    def image(self, path: Path | None, kind: str) -> str:
+        """Why an ``"ultrasound"`` or ``"camera"`` image is unusable (corrupt, wrong size), or ""."""
         if path is None:
             return ""
         why = image_problem(path, self.image_sizes.get(kind))
-        return f"{field_path}: {path.relative_to(self.root) if path.is_relative_to(self.root) else path}: {why}" if why else ""
+        return f"{path.relative_to(self.root) if path.is_relative_to(self.root) else path}: {why}" if why else ""
 
     def plausible(self, value, field_path: str, quantity: str) -> None:
         """Refuse a physical quantity outside its plausible range (see :mod:`planecal.dataset.ranges`)."""
@@ -106,14 +109,15 @@ class _Ctx:
             self.fail(field_path, why)
 
 
-def _board(ctx: _Ctx, b: dict, fp: str) -> Board:
+def _board(ctx: _Ctx, b: dict, fp: str, *, marker: bool = True) -> Board:
+    """A checkerboard; ``marker``: its frame is a marker frame (not only an intrinsics target)."""
     rows, cols, s = int(b["rows"]), int(b["columns"]), float(b["square_mm"])
     ctx.plausible(s, f"{fp}.square_mm", "square")
     if (rows % 2) == (cols % 2):
         ctx.fail(fp, f"expected one inner-corner count even and the other odd, got rows={rows}, columns={cols}: "
                      "with both even or both odd the board looks the same after a 180-degree turn, so its "
                      "corner order, and hence the marker frame, would be ambiguous")
-    if rows > cols:
+    if marker and rows > cols:
         # A rows x columns board is a columns x rows board turned 90 degrees: no image can tell
         # the two declarations apart, so the convention fixes one (x along the longer side).
         ctx.fail(fp, f"expected rows < columns, got rows={rows}, columns={cols}: rows and columns count inner "
@@ -140,8 +144,9 @@ def _frames(ctx: _Ctx, frames: list, fp: str, tracking: str) -> list[Frame]:
         cam = ctx.file_path(f.get("camera"), f"{ffp}.camera")
         pose, why = ctx.pose(f.get("pose"))
         # A bad frame is dropped downstream with its reason, not refused (see _usable_frames).
-        problem = (ctx.image(us, "ultrasound", f"{ffp}.ultrasound") or ctx.image(cam, "camera", f"{ffp}.camera")
-                   or (f"{ffp}.pose: {why}" if why else ""))
+        problems = [(f"{ffp}.ultrasound", ctx.image(us, "ultrasound")), (f"{ffp}.camera", ctx.image(cam, "camera")),
+                    (f"{ffp}.pose", why)]
+        problem = next((f"{where}: {what}" for where, what in problems if what), "")
         out.append(Frame(id=fid, ultrasound=us, camera=cam, pose=pose, problem=problem))
     _usable_frames(ctx, out, fp)
     return out
@@ -201,7 +206,7 @@ def _camera(ctx: _Ctx, raw: dict, markers: dict[str, Board]) -> CameraSpec | Non
         matrix.setflags(write=False)
         dist.setflags(write=False)
     else:
-        board = _board(ctx, c["calibration"]["board"], "camera.calibration.board")
+        board = _board(ctx, c["calibration"]["board"], "camera.calibration.board", marker=False)
         images = [ctx.file_path(p, f"camera.calibration.images[{k}]") for k, p in enumerate(c["calibration"]["images"])]
     return CameraSpec(tuple(c["image_size"]), matrix, dist, board, images)
 
@@ -222,9 +227,9 @@ def _ultrasound(ctx: _Ctx, raw: dict) -> UltrasoundSpec:
 
 def _refuse_bad_image(ctx: _Ctx, path: Path | None, kind: str, field_path: str) -> None:
     """An image that is not a frame (the fan mask, a phantom's pose image) must be usable."""
-    why = ctx.image(path, kind, field_path)
+    why = ctx.image(path, kind)
     if why:
-        ctx.fail(field_path, why.split(": ", 1)[1])
+        ctx.fail(field_path, why)
 
 
 def _speed_of_sound(ctx: _Ctx, raw: dict) -> SpeedOfSound:
