@@ -128,6 +128,8 @@ def wire_figures(ds, gt) -> dict:
     truth = {f["id"]: {str(w["id"]): np.asarray(w["uv"], float) for w in f["wires"]} for f in gt["validation"]["frames"]}
     errs, depth, n_true, wrong, ambiguous_frames, t_det = [], [], 0, 0, 0, 0.0
     for frame in ds.validation.frames:
+        if frame.problem:  # an unusable frame, dropped by the tracking stage
+            continue
         img = read_image(frame.ultrasound, expected_size=ds.ultrasound.image_size)
         t0 = time.perf_counter()
         reg = register_wires(detect_blobs(img, mask), wires, spacing)
