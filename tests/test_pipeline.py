@@ -211,6 +211,21 @@ def test_invalid_config_is_refused(run, tmp_path):
     assert "count" in (r.stdout + r.stderr)
 
 
+def _undecodable_png(png: bytes) -> bytes:
+    import struct
+    import zlib
+
+    out, pos = [png[:8]], 8
+    while pos < len(png):
+        (n,) = struct.unpack(">I", png[pos : pos + 4])
+        kind, body = png[pos + 4 : pos + 8], png[pos + 8 : pos + 8 + n]
+        if kind == b"IDAT":
+            body = bytes(len(body))
+        out.append(struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body)))
+        pos += 12 + n
+    return b"".join(out)
+
+
 def test_failing_job_names_dataset_frame_and_step_and_leaves_nothing(run, tmp_path):
     wd, _ = run
     wd5 = tmp_path / "corrupt"
@@ -222,7 +237,9 @@ def test_failing_job_names_dataset_frame_and_step_and_leaves_nothing(run, tmp_pa
     write_config(wd5, cfg)
     frames = yaml.safe_load((ds / "dataset.yaml").read_text())["sequences"]["single_plane"]["frames"]
     victim = ds / frames[2]["ultrasound"]
-    victim.write_bytes(b"this is not a PNG")
+    # Header and chunk checksums right, pixel data not a zlib stream: the loader's header check
+    # passes it (a file it sees as broken is dropped as a bad frame), the decoder does not.
+    victim.write_bytes(_undecodable_png(victim.read_bytes()))
     r = snakemake(wd5, "results/corrupt_ds/segments.json", check=False)
     assert r.returncode != 0
     msg = r.stdout + r.stderr
