@@ -35,6 +35,7 @@ QUANTITIES = {
     "depth": Quantity("mm", 5.0, 500.0, ((1000.0, "m"), (10.0, "cm")), "imaging depths are 1-30 cm"),
     "square": Quantity("mm", 1.0, 500.0, ((1000.0, "m"), (10.0, "cm")), "printed checkerboard squares are 2-100 mm"),
     "image_size": Quantity("px", 16, 20000, (), "images are 16-20000 px wide and high"),
+    "lag": Quantity("s", -2.0, 2.0, ((0.001, "ms"),), "tracker lags are tens to hundreds of ms"),
 }
 
 
