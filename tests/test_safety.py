@@ -67,12 +67,12 @@ def test_atomic_writes_respect_the_umask(tmp_path, umask, mode):
     (lambda d: d["speed_of_sound_m_s"].update(scanner=float("inf")), ["speed_of_sound_m_s.scanner", "finite", "inf"]),
     (lambda d: d["speed_of_sound_m_s"].update(validation_medium=float("inf")), ["speed_of_sound_m_s.validation_medium", "finite"]),
     (lambda d: d["phantoms"]["wires"]["wires"][0].update(point=[0, float("nan"), 0]), ["phantoms.wires.wires[0].point[1]", "finite"]),
-    (lambda d: d["speed_of_sound_m_s"].update(scanner=1.54), ["speed_of_sound_m_s.scanner", "1.54", "1000-2500 m/s", "km/s", "1540"]),
+    (lambda d: d["speed_of_sound_m_s"].update(scanner=1.54), ["speed_of_sound_m_s.scanner", "1.54", "[1000, 2500] m/s", "km/s", "1540"]),
     (lambda d: d["speed_of_sound_m_s"].update(calibration_medium=1.482), ["speed_of_sound_m_s.calibration_medium", "km/s", "1482"]),
-    (lambda d: d["ultrasound"].update(depth_mm=0.13), ["ultrasound.depth_mm", "0.13", "5-500 mm", "in m?", "130 mm"]),
+    (lambda d: d["ultrasound"].update(depth_mm=0.13), ["ultrasound.depth_mm", "0.13", "[5, 500] mm", "in m?", "130 mm"]),
     (lambda d: d["ultrasound"].update(nominal_spacing_mm=[0.0003, 0.0003]), ["ultrasound.nominal_spacing_mm[0]", "m/px", "0.3 mm/px"]),
     (lambda d: d["markers"]["probe"].update(square_mm=0.01), ["markers.probe.square_mm", "in m?", "10 mm"]),
-    (lambda d: d["ultrasound"].update(image_size=[24, 100000]), ["ultrasound.image_size[1]", "100000 px", "16-20000 px"]),
+    (lambda d: d["ultrasound"].update(image_size=[24, 100000]), ["ultrasound.image_size[1]", "100000 px", "[16, 20000] px"]),
 ])
 def test_implausible_numbers_are_refused(tmp_path, mutate, fragments):
     root, load = _load_mutated(tmp_path, mutate)

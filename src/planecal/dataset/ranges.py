@@ -45,13 +45,13 @@ def range_problem(value: float, quantity: str) -> str:
     >>> range_problem(1540, "speed_of_sound")
     ''
     >>> range_problem(1.54, "speed_of_sound")
-    '1.54 m/s is outside the plausible range 1000-2500 m/s (speeds of sound in water, gels and tissue are 1400-1600 m/s); given in km/s? 1.54 km/s = 1540 m/s'
+    '1.54 m/s is outside the plausible range [1000, 2500] m/s (speeds of sound in water, gels and tissue are 1400-1600 m/s); given in km/s? 1.54 km/s = 1540 m/s'
     """
     q = QUANTITIES[quantity]
     v = float(value)
     if q.lo <= v <= q.hi:
         return ""
-    msg = f"{v:g} {q.unit} is outside the plausible range {q.lo:g}-{q.hi:g} {q.unit}" + (f" ({q.why})" if q.why else "")
+    msg = f"{v:g} {q.unit} is outside the plausible range [{q.lo:g}, {q.hi:g}] {q.unit}" + (f" ({q.why})" if q.why else "")
     hits = [(f, name) for f, name in q.slips if q.lo <= v * f <= q.hi]
     if hits:
         msg += ("; given in " + " or ".join(name for _, name in hits) + "? "
