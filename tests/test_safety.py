@@ -326,11 +326,16 @@ def test_transposed_probe_board_is_refused_with_the_convention(tiny_session, tmp
     assert "x runs along the board's longer side" in msg
 
 
-def test_config_dataset_names_cannot_leave_the_working_folder(tmp_path):
+@pytest.mark.parametrize("section", ["simulate", "temporal"])
+def test_config_dataset_names_cannot_leave_the_working_folder(tmp_path, section):
     from test_pipeline import snakemake, tiny_config, write_config
 
     cfg = tiny_config(tmp_path)
-    cfg["simulate"][0]["name"] = ".."  # would write data/../dataset.yaml and results/../
+    # '..' would write data/../dataset.yaml and results/../ (simulate), reports/../lag.json (temporal)
+    if section == "temporal":
+        cfg["temporal"] = [{"name": "..", "video": "v.mha", "tracker": "t.mha"}]
+    else:
+        cfg["simulate"][0]["name"] = ".."
     write_config(tmp_path, cfg)
     r = snakemake(tmp_path, "-n", check=False)
     out = r.stdout + r.stderr

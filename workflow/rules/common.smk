@@ -18,7 +18,8 @@ for _f in workflow.configfiles:
         raise WorkflowError(f"config refused: {_exc}") from None
 
 SIMULATED = {s["name"]: s for s in config["simulate"]}
-for _n in list(SIMULATED) + ([] if config["datasets"] == "auto" else list(config["datasets"])):
+_names = list(SIMULATED) + ([] if config["datasets"] == "auto" else list(config["datasets"]))
+for _n in _names + [t["name"] for t in config.get("temporal", [])]:
     if plain_name_problem(_n):  # the schema's pattern lets '.' and '..' through
         raise WorkflowError(f"config: dataset name {plain_name_problem(_n)}")
 
