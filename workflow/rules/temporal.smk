@@ -2,7 +2,7 @@
 
 import re
 
-TEMPORAL = {t["name"]: t for t in config.get("temporal", [])}
+TEMPORAL = {t["name"]: t for t in config["temporal"]}
 
 
 def temporal_outputs():
@@ -18,8 +18,8 @@ rule temporal:
         png=report("reports/{name}/lag.png", caption="../report/temporal.rst", category="{name}",
                    labels={"figure": "tracker lag"}),
     params:
-        transform=lambda wc: TEMPORAL[wc.name].get("transform"),
-        max_lag_s=lambda wc: TEMPORAL[wc.name].get("max_lag_s", 0.5),
+        transform=lambda wc: TEMPORAL[wc.name]["transform"],
+        max_lag_s=lambda wc: TEMPORAL[wc.name]["max_lag_s"],
     wildcard_constraints:
         name="|".join(re.escape(n) for n in TEMPORAL) or "(?!)",
     log:
