@@ -8,6 +8,8 @@ Subcommands
     Calibrate one dataset from all its frames and write ``calibration.json``.
 ``planecal calibrate RECORDING.mha [--transform ProbeToReference]``
     Calibrate a PLUS recording of a plane whose pose is unknown (plane estimated jointly).
+``planecal temporal VIDEO.mha TRACKER.mha [--transform ProbeToReference] --out lag.json``
+    Estimate the tracker's time lag behind the video from a plane moved up and down.
 """
 
 from __future__ import annotations
@@ -39,6 +41,10 @@ def _build_parser() -> argparse.ArgumentParser:
                         "and ReferenceToTracker when the file has only those)")
     c.add_argument("--nominal-spacing", type=float, nargs=2, metavar=("AX", "AY"), default=None,
                    help="PLUS recording: nominal mm/px, for a plausibility warning only (the scales are estimated)")
+
+    from planecal.cli.temporal import add_parser as add_temporal
+
+    add_temporal(sub)
     return p
 
 
@@ -57,6 +63,10 @@ def main(argv: list[str] | None = None) -> int:
                 return int(main_calibrate_plus(args) or 0)
 
             return int(main_calibrate(args) or 0)
+        if args.command == "temporal":
+            from planecal.cli.temporal import main_temporal
+
+            return int(main_temporal(args) or 0)
     except PlanecalError as exc:
         print(f"planecal {args.command}: error: {exc}", file=sys.stderr)
         return 2

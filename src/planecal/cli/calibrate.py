@@ -2,8 +2,8 @@
 
 Runs tracking, segmentation and the calibration procedure (RANSAC over all candidates, then
 LM) in-process, prints the calibration with its uncertainty, and writes
-``<name>_calibration.json`` in the current folder (or ``--out``; the keys of DESIGN.md
-section 6) and the same transform in PLUS XML beside it.
+``<name>_calibration.json`` in the current folder (or ``--out``; its keys are described in
+docs/calibration_document.md) and the same transform in PLUS XML beside it.
 """
 
 from __future__ import annotations
@@ -67,6 +67,8 @@ def main_calibrate(args) -> int:
     for w in out.warnings:
         print(f"  WARNING: {w}")
     target = Path(args.out) if args.out else Path(f"{ds.name}_calibration.json")
-    write_calibration(target, out, dataset=ds.name, sequence=name, kind=meas[name].kind)
+    if not args.out and target.name != str(target):  # only --out chooses a folder
+        raise DatasetError(f"{ds.file}: name: {ds.name!r} would write outside the current folder; give --out")
+    write_calibration(target, out, dataset=ds.name, sequence=name, kind=meas[name].kind, dropped=meas[name].dropped)
     print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
     return 0
