@@ -29,7 +29,7 @@ with job(snakemake, "calibrate_unknown_plane") as log:
     extra = up.extra()
     extra["frame_residuals"] = up.frame_residuals
     write_calibration(snakemake.output.json, out, dataset=ds.name, sequence=name, kind="unknown_plane",
-                      extra=extra, xml_path=snakemake.output.xml)
+                      extra=extra, dropped=up.dropped, xml_path=snakemake.output.xml)
     rows = ["frame,candidate,points,rms_px,rms_mm"] + [
         f"{r['frame']},{r['candidate']},{r['points']},{r['rms_px']:.4f},{r['rms_mm']:.4f}" for r in up.frame_residuals]
     write_text(snakemake.output.residuals, "\n".join(rows) + "\n")

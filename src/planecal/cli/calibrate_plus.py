@@ -71,6 +71,7 @@ def main_calibrate_plus(args) -> int:
     target = Path(args.out) if args.out else Path(f"{path.name.split('.')[0]}_calibration.json")
     extra = up.extra()
     extra["source"] = {"file": path.name, "transform": used, "frames": seq.n_frames}
-    write_calibration(target, out, dataset=path.name, sequence=used.split(" ")[0], kind="unknown_plane", extra=extra)
+    write_calibration(target, out, dataset=path.name, sequence=used.split(" ")[0], kind="unknown_plane", extra=extra,
+                      dropped=up.dropped)
     print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
     return 0

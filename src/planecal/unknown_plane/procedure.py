@@ -79,12 +79,12 @@ class UnknownPlaneOutcome:
         return d
 
     def extra(self) -> dict:
-        """Top-level keys for the calibration document (``write_calibration(extra=...)``)."""
+        """Top-level keys for the calibration document (``write_calibration(extra=...)``; pass
+        :attr:`dropped` as its ``dropped=``)."""
         return {
             "method": "unknown_plane",
             "plane": self.plane_dict(),
             "residuals": {"rms_px": float(self.outcome.rms_px), "rms_mm": float(self.rms_mm)},
-            "dropped_frames": [[int(i), str(r)] for i, r in self.dropped],
         }
 
 
