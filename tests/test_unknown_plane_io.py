@@ -53,3 +53,27 @@ def test_dataset_pose_unknown(tmp_path):
     (tmp_path / "dataset.yaml").write_text(yaml.safe_dump(doc))
     with pytest.raises(DatasetError, match="pose: unknown"):
         load(tmp_path)
+
+
+def test_pipeline_gives_an_unknown_plane_dataset_its_own_outputs(tmp_path):
+    """Dry run: the vendored recording is calibrated with the plane unknown, and the known-plane
+    study (Table 1, trials, ...) is not asked of it."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    shutil.copytree(ROOT / "data" / "plus-single-wall", tmp_path / "data" / "plus-single-wall")
+    cfg = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())
+    cfg.update(datasets=["plus-single-wall"], simulate=[], temporal=[])
+    (tmp_path / "config").mkdir()
+    (tmp_path / "config" / "config.yaml").write_text(yaml.safe_dump(cfg))
+    r = subprocess.run([sys.executable, "-m", "snakemake", "--snakefile", str(ROOT / "Snakefile"), "--directory",
+                        str(tmp_path), "--cores", "1", "-n", "--quiet", "rules"], capture_output=True, text=True,
+                       env=dict(os.environ), timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = r.stdout + r.stderr
+    for rule in ("calibrate_unknown_plane", "unknown_plane_repeatability", "unknown_plane_report", "track", "segment"):
+        assert rule in out, out
+    for rule in ("calibrate_all", "trials", "report ", "wires"):
+        assert rule not in out.replace("unknown_plane_report", ""), out

@@ -61,6 +61,11 @@ def main(argv: list[str] | None = None) -> int:
 
             if is_plus_file(args.dataset):
                 return int(main_calibrate_plus(args) or 0)
+            if args.transform or args.nominal_spacing:
+                from planecal.errors import DatasetError
+
+                raise DatasetError(f"{args.dataset}: --transform and --nominal-spacing are for a PLUS recording "
+                                   "(.mha, .igs.mha, .nrrd); a dataset folder names them in its dataset.yaml")
 
             return int(main_calibrate(args) or 0)
         if args.command == "temporal":

@@ -61,6 +61,7 @@ def main_calibrate_plus(args) -> int:
     print(f"  residual RMS {out.rms_px:.3f} px, {up.rms_mm:.3f} mm (echo points to the plane)")
     if out.uncertainty:
         u = out.uncertainty
+        print("  (the ± above are formal; they count every echo point as independent and are too small)")
         print("  jackknife std: " + ", ".join(f"{k} {v:.4g}" for k, v in u["std"].items())
               + f"; mapped points {u['mapped_point_std_mm']['rms_mm']:.3f} mm RMS over the image")
     print(f"  frames: {len(out.inlier_frames)} used, {len(up.dropped)} dropped")

@@ -179,9 +179,7 @@ def calibrate_unknown_plane(
     obs = observability(ref.information)
     require_determined(obs, f"{name} (unknown plane)")
 
-    P, uv = stack_points(poses, pts)
-    owner = np.concatenate([np.full(len(np.asarray(p).reshape(-1, 2)[np.all(np.isfinite(np.asarray(p).reshape(-1, 2)), axis=1)]), k)
-                            for k, p in enumerate(pts)])
+    P, uv, owner = stack_points(poses, pts, with_owner=True)
     X = to_reference(ref.calibration, P, uv)
     dist_mm = X @ ref.plane[:3] + ref.plane[3]
     rms_mm = float(np.sqrt(np.mean(dist_mm**2)))

@@ -69,17 +69,20 @@ class PlaneRefineResult:
         return np.sqrt(np.clip(np.diag(self.covariance), 0, None))
 
 
-def stack_points(poses, points):
-    """Per-point poses (m, 4, 4) and points (m, 2) from per-measurement poses and point arrays."""
-    P, U = [], []
-    for T, pts in zip(poses, points):
+def stack_points(poses, points, *, with_owner: bool = False):
+    """Per-point poses (m, 4, 4) and points (m, 2) from per-measurement poses and point arrays
+    (non-finite points left out); with ``with_owner`` also each point's measurement index (m,)."""
+    P, U, K = [], [], []
+    for k, (T, pts) in enumerate(zip(poses, points)):
         pts = np.asarray(pts, float).reshape(-1, 2)
         pts = pts[np.all(np.isfinite(pts), axis=1)]
         P.append(np.repeat(np.asarray(T, float)[None], len(pts), axis=0))
         U.append(pts)
+        K.append(np.full(len(pts), k))
     if not U:
         raise InsufficientMeasurementsError("unknown-plane refinement: no measurements")
-    return np.concatenate(P), np.concatenate(U)
+    out = np.concatenate(P), np.concatenate(U)
+    return out + (np.concatenate(K),) if with_owner else out
 
 
 def residuals_jacobian(R, t, s, n, d, poses, uv):
