@@ -21,13 +21,17 @@ def _poses(rng, n):
                      for _ in range(n)])
 
 
-def test_probe_to_reference_composed_from_tracker_transforms(tmp_path):
+@pytest.mark.parametrize("name", ["rec.igs.mha", "rec.seq.nrrd"])
+def test_probe_to_reference_composed_from_tracker_transforms(tmp_path, name):
+    from planecal.cli.calibrate_plus import is_plus_file
+
     rng = np.random.default_rng(0)
     probe_to_tracker, ref_to_tracker = _poses(rng, 4), _poses(rng, 4)
     valid_ref = np.array([True, True, False, True])
-    path = write_sequence(tmp_path / "rec.igs.mha", np.zeros((4, 8, 10), np.uint8),
+    path = write_sequence(tmp_path / name, np.zeros((4, 8, 10), np.uint8),
                           {"ProbeToTracker": probe_to_tracker, "ReferenceToTracker": ref_to_tracker},
                           {"ReferenceToTracker": valid_ref}, image_valid=np.array([True, False, True, True]))
+    assert is_plus_file(path)
     seq = read_sequence(path)
     poses, valid, reasons, desc = select_transform(seq)
     assert desc == "ProbeToReference = inv(ReferenceToTracker) @ ProbeToTracker (composed)"
