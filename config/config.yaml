@@ -49,6 +49,7 @@ report:
 
 rerun:
   max_frames: 30          # frames per sequence logged with their images
+  analytics: false        # true: let `rerun rrd merge` write/send Rerun's usage analytics
 
 # Temporal calibrations (tracker lag behind the video) by the `temporal` rule: one entry per
 # pair of PLUS streams of a plane recorded while the probe moves up and down; writes
@@ -59,3 +60,10 @@ temporal:
     tracker: data/plus-water-tank/WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha
     transform: null       # null: ProbeToReference (composed from ProbeToTracker and ReferenceToTracker)
     max_lag_s: 0.5        # lags searched: +-max_lag_s (keep below half the motion's period)
+
+unknown_plane:            # datasets whose plane phantom has 'pose: unknown' (docs/unknown_plane.md)
+  sample_frames: 10       # frames per RANSAC hypothesis (normal search; >= 6)
+  repeatability_halves: 50          # random halves calibrated from scratch (split-half repeatability)
+  repeatability_points_per_line: 32 # echo points per line kept in each half's refinement
+  repeatability_min_iterations: 10  # RANSAC's minimum samples per half
+  max_point_std_mm: 10.0  # refuse when the frame jackknife puts reconstructed points' std above this

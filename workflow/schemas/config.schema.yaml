@@ -36,7 +36,7 @@ properties:
     default: {}
     additionalProperties: false
     properties:
-      max_rms_px: {type: number, exclusiveMinimum: 0, default: 1.0, description: drop a frame whose board reprojection RMS (px) exceeds this}
+      max_rms_px: {type: number, exclusiveMinimum: 0, maximum: 100, default: 1.0, description: drop a frame whose board reprojection RMS (px) exceeds this}
   segmentation:
     description: overrides of planecal.segmentation.SegmentationParams (field name -> value)
     type: object
@@ -47,7 +47,7 @@ properties:
     default: {}
     additionalProperties: false
     properties:
-      threshold_px: {type: number, exclusiveMinimum: 0, default: 4.0, description: largest end-point distance (px) of an inlier to its re-projected line}
+      threshold_px: {type: number, exclusiveMinimum: 0, maximum: 100, default: 4.0, description: largest end-point distance (px) of an inlier to its re-projected line}
       confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.999, description: stopping rule's probability of having drawn an all-inlier sample}
       min_iterations: {type: integer, minimum: 1, default: 50, description: iterations run whatever the stopping rule says}
       max_iterations: {type: integer, minimum: 1, default: 100000, description: a safety bound (the stopping rule ends earlier)}
@@ -109,7 +109,7 @@ properties:
           type: array
           minItems: 2
           maxItems: 2
-          items: {type: number, minimum: 0}
+          items: {type: number, minimum: 0, maximum: 1000}
       speed_of_sound_correction:
         enum: [scanline, scale, none]
         default: scanline
@@ -133,6 +133,7 @@ properties:
     additionalProperties: false
     properties:
       max_frames: {type: integer, minimum: 0, default: 30, description: frames per sequence logged with their images}
+      analytics: {type: boolean, default: false, description: "let the rerun command write and send Rerun's usage analytics (off by default)"}
   temporal:
     description: pairs of PLUS streams (video, tracker) whose tracker lag the `temporal` rule estimates into reports/<name>/lag.json
     type: array
@@ -147,3 +148,34 @@ properties:
         tracker: {type: string, description: "PLUS file with the poses (may be the video file)"}
         transform: {type: ["string", "null"], default: null, description: "the probe's pose; null: ProbeToReference"}
         max_lag_s: {type: number, exclusiveMinimum: 0, default: 0.5, description: "lags searched, +-s"}
+  unknown_plane:
+    description: calibration of datasets whose plane phantom has 'pose unknown' (the plane is estimated jointly)
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      sample_frames:
+        type: integer
+        minimum: 6
+        default: 10
+        description: frames per RANSAC hypothesis (the normal search needs at least 6)
+      repeatability_halves:
+        type: integer
+        minimum: 2
+        default: 50
+        description: random halves of the frames calibrated from scratch for the split-half repeatability
+      repeatability_points_per_line:
+        type: integer
+        minimum: 2
+        default: 32
+        description: evenly spaced echo points per line kept in each half's refinement (bounds the cost)
+      repeatability_min_iterations:
+        type: integer
+        minimum: 1
+        default: 10
+        description: RANSAC's minimum samples in each half (the adaptive stopping rule ends earlier than the all-frame 30 when every frame's first candidate is right)
+      max_point_std_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 10.0
+        description: refuse the calibration when the frame jackknife puts the reconstructed points' standard deviation (RMS over the image) above this, mm
