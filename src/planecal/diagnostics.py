@@ -666,18 +666,18 @@ def diagnostics_markdown(sequences: dict, dataset: str) -> str:
             continue
         obs, c, g = dg.get("observability", {}), dg.get("section_4_3", {}), dg.get("goodness_of_fit", {})
         L.append(f"- confident: **{'yes' if dg.get('confident') else 'no'}**")
-        if obs:
+        if obs.get("directions"):
             w = obs["directions"][0]
             L.append(f"- worst direction (noise-only): {w.get('text', '')}: {w['std_mm']:.3g} mm "
                      f"(tolerance {obs['tolerance_mm']:g} mm; condition {obs.get('condition') or float('nan'):.3g})")
             md = obs.get("misfit_directions")
             if md:
                 L.append(f"- worst direction (jackknife): {md[0].get('text', '')}: {md[0]['std_mm']:.3g} mm")
-        if u:
+        if u and "point_error_mm" in u:
             pe = u["point_error_mm"]
             L.append(f"- misfit-aware mapped-point std: p50 {pe['p50']:.3f} mm, p95 {pe['p95']:.3f} mm "
                      f"({u['n_replicates']} replicates; trustworthy: {'yes' if u.get('trustworthy') else 'no'})")
-        if c:
+        if c.get("line_angle_spread_deg") is not None:
             cp = c.get("common_point_angle_deg")
             L.append(f"- section 4.3: image-line directions spread {c['line_angle_spread_deg']:.2f} deg; normals out of a "
                      f"common plane {c['normal_out_of_plane_deg']:.2f} deg; planes from a common point "

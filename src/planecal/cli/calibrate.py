@@ -47,13 +47,13 @@ def format_diagnostics(out) -> list[str]:
     """The diagnostics and the misfit-aware uncertainty of an outcome, as text lines."""
     d, u = out.diagnostics or {}, out.uncertainty
     lines = []
-    if u is not None:
+    if u is not None and "point_error_mm" in u:
         pe = u["point_error_mm"]
         lines.append(f"  misfit-aware uncertainty ({u['method']}): mapped points p50 {pe['p50']:.3f} mm, "
                      f"p95 {pe['p95']:.3f} mm over the image"
                      + ("" if u.get("trustworthy", True) else " (NOT trustworthy: too few frames)"))
     obs = d.get("observability")
-    if obs:
+    if obs and obs.get("directions"):
         worst = obs["directions"][0]
         lines.append(f"  observability: worst direction {worst.get('text', '')}: noise-only std {worst['std_mm']:.3g} mm"
                      + (f", condition {obs['condition']:.3g}" if obs.get("condition") else ""))
@@ -62,7 +62,7 @@ def format_diagnostics(out) -> list[str]:
             lines.append(f"    misfit-aware: worst direction std {md[0]['std_mm']:.3g} mm ({md[0].get('text', '')}); "
                          f"tolerance {obs['tolerance_mm']:g} mm")
     c = d.get("section_4_3")
-    if c:
+    if c and c.get("line_angle_spread_deg") is not None:
         cp = "n/a" if c.get("common_point_angle_deg") is None else f"{c['common_point_angle_deg']:.2f} deg"
         lines.append(f"  section 4.3: line directions spread {c['line_angle_spread_deg']:.2f} deg, normals out of a "
                      f"common plane {c['normal_out_of_plane_deg']:.2f} deg, planes from a common point {cp} (0 = degenerate)")
