@@ -126,11 +126,13 @@ def test_few_frames_say_the_uncertainty_is_not_trustworthy():
     assert out.diagnostics["confident"] is False
 
 
-def test_jackknife_gauss_newton_matches_lm_refits():
+@pytest.mark.parametrize("n", [8, 15])
+def test_jackknife_gauss_newton_matches_lm_refits(n):
+    """From the redundancy at which the uncertainty is called trustworthy (8 frames) on."""
     from planecal.diagnostics import image_grid
     from planecal.uncertainty import jackknife
 
-    meas, _ = motion_session("freehand", 15, seed=6)
+    meas, _ = motion_session("freehand", n, seed=6)
     out = calibrate_sequence(meas, image_size=(640, 480), uncertainty=False)
     fr = {f.id: f for f in meas.frames}
     planes = np.array([fr[f].planes[q] for f, c, q in out.inliers])

@@ -595,7 +595,11 @@ def assess(cal: Calibration, planes, points, frames, *, where: str, image_size=N
     redundancy = 2 * n_lines - 8
     trust = {"n_inlier_frames": checks["n_frames"], "n_measurements": n_lines, "redundancy": int(redundancy),
              "min_redundancy": MIN_REDUNDANCY, "trustworthy": bool(redundancy >= MIN_REDUNDANCY)}
-    unc = jackknife(cal, planes, points, frames, grid) if uncertainty else None
+    # one Gauss-Newton step per replicate agrees with full LM refits to ~2 % from 8 redundant
+    # constraints on; below, a replicate is (nearly) exactly determined and far from the
+    # solution, where only LM is right (and cheap: few frames)
+    refit = "gauss_newton" if trust["trustworthy"] else "lm"
+    unc = jackknife(cal, planes, points, frames, grid, refit=refit) if uncertainty else None
     if unc is not None:
         obs_j = observability(cal, JtJ / max(sigma2, 1e-300), grid, checks, planes, tolerance_mm=tolerance_mm,
                               jackknife_cov_local=np.asarray(unc["cov_local"]))

@@ -97,7 +97,8 @@ def jackknife(cal: Calibration, planes, points, frames, grid, *, refit: str = "g
         first from per-frame blocks of the normal equations, no new Jacobian); ``lm``: a full
         :func:`planecal.refine.refine` per replicate (``REFIT_ITERATIONS``). Both start one
         frame away from the solution, where Gauss-Newton converges quadratically; the test
-        suite checks that they agree.
+        suite checks that they agree. With few frames (a replicate nearly exactly determined)
+        they do not: :func:`planecal.diagnostics.assess` uses ``lm`` there.
 
     Returns
     -------

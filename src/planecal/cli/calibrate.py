@@ -26,7 +26,8 @@ log = logging.getLogger("planecal")
 
 
 def format_calibration(out, name: str) -> str:
-    """Human-readable calibration with 1-sigma uncertainties."""
+    """Human-readable calibration with 1-sigma uncertainties (the noise-only ones on the value
+    lines, the misfit-aware jackknife ones below them when computed)."""
     cal, std = out.calibration, out.std
     rv = np.degrees(matrix_to_rotvec(cal.rotation))
     lines = [
@@ -34,6 +35,7 @@ def format_calibration(out, name: str) -> str:
         "  rotation vector (deg): " + ", ".join(f"{v:9.4f} ± {np.degrees(s):.4f}" for v, s in zip(rv, std[:3])),
         "  translation (mm):      " + ", ".join(f"{v:9.4f} ± {s:.4f}" for v, s in zip(cal.translation, std[3:6])),
         f"  scale (mm/px):         ax {cal.scale[0]:.6f} ± {std[6]:.6f}, ay {cal.scale[1]:.6f} ± {std[7]:.6f}",
+        "  (± above: noise-only, from the point scatter; it leaves out what moves whole lines)",
         f"  rms {out.rms_px:.3f} px over the inliers; inlier frames {len(out.inlier_frames)}/{len(out.frames_used)}; "
         f"{out.n_measurements} candidate measurements; {out.iterations} RANSAC samples",
         "  matrix (marker_from_image):",
@@ -47,6 +49,11 @@ def format_diagnostics(out) -> list[str]:
     """The diagnostics and the misfit-aware uncertainty of an outcome, as text lines."""
     d, u = out.diagnostics or {}, out.uncertainty
     lines = []
+    if u is not None and "std" in u and all(k in u["std"] for k in ("rx", "tx", "ax")):
+        js = u["std"]
+        lines.append("  misfit-aware 1-sigma (jackknife): rotation about the marker x, y, z "
+                     + ", ".join(f"{np.degrees(js[k]):.4f}" for k in ("rx", "ry", "rz")) + " deg; translation "
+                     + ", ".join(f"{js[k]:.4f}" for k in ("tx", "ty", "tz")) + f" mm; ax {js['ax']:.6f}, ay {js['ay']:.6f} mm/px")
     if u is not None and "point_error_mm" in u:
         pe = u["point_error_mm"]
         lines.append(f"  misfit-aware uncertainty ({u['method']}): mapped points p50 {pe['p50']:.3f} mm, "
