@@ -141,6 +141,7 @@ def test_debug_recording_holds_the_expected_entities(run):
         "/world/validation/reconstructed",
         "/world/validation/wire_crossings",
         "/study/single_plane/pra_mm/median",
+        "/calibration/single_plane/diagnostics",
     ]
     missing = [p for p in expected if p not in paths]
     assert not missing, f"missing {missing}; have {sorted(paths)[:60]}"
