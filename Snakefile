@@ -19,6 +19,8 @@ include: "workflow/rules/segment.smk"
 include: "workflow/rules/calibrate.smk"
 include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/report.smk"
+include: "workflow/rules/limit.smk"
+include: "workflow/rules/error_budget.smk"
 
 
 rule all:

@@ -44,3 +44,18 @@ report:
 
 rerun:
   max_frames: 30          # frames per sequence logged with their images
+
+# The error budget (reports/<dataset>/error_budget.csv, simulated datasets): one error source
+# at a time moved from planecal's conditions towards the paper's (docs: study-limit).
+error_budget:
+  full: false             # true: the paper-like tracking rendered as its own session, full_count trials
+  n_frames: [10, 20, 30]
+  count: 3                # trials per N and source (full: full_count)
+  full_count: 50
+  click_px: 1.5           # hand-picked wire points: per-axis std at the top of the image, px
+  click_growth: 1.0       # ... growing to click_px * (1 + click_growth) at the bottom
+  outlier_fractions: [0.0, 0.3, 0.6]
+  line_noise_px: [1.0]
+  all_outlier_fraction: 0.3   # the paper: 9 of 30 detections off
+  all_line_noise_px: 1.0
+  paper_tracking: config/error_budget/paper_tracking.yaml

@@ -49,6 +49,8 @@ class CalibrationOutcome:
     uncertainty : dict or None
         JSON-ready misfit-aware uncertainty (method, per-parameter std, mapped-point error),
         written as ``uncertainty`` when computed.
+    initial : Calibration or None
+        RANSAC's model before the LM refinement (not written to the document).
     """
 
     calibration: Calibration
@@ -64,6 +66,7 @@ class CalibrationOutcome:
     warnings: tuple = ()
     diagnostics: dict = field(default_factory=dict)
     uncertainty: dict | None = None
+    initial: Calibration | None = None
 
     @property
     def std(self) -> np.ndarray:
@@ -216,6 +219,7 @@ def calibrate_sequence(
         iterations=res.iterations,
         n_measurements=len(arr.planes),
         confident=res.confident,
+        initial=res.calibration,
     )
     return replace(out, warnings=plausibility_warnings(out, nominal_spacing_mm))
 

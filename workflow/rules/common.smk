@@ -12,6 +12,7 @@ SIMULATED = {s["name"]: s for s in config["simulate"]}
 
 def _discover():
     found = sorted(os.path.basename(os.path.dirname(p)) for p in glob.glob("data/*/dataset.yaml"))
+    found = [n for n in found if "__" not in n]  # <dataset>__<variant>: inputs of the error budget
     if config["datasets"] == "auto":
         names = sorted(set(found) | set(SIMULATED))
     else:
@@ -63,5 +64,15 @@ REPORT_FILES = [
 ]
 
 
+# reports of datasets with ground truth (simulated) only
+GT_REPORT_FILES = ["limit.csv", "fig_limit.png", "error_budget.csv", "fig_error_budget.png"]
+
+
+def has_ground_truth(d):
+    return d in SIMULATED or os.path.exists(f"data/{d}/ground_truth.yaml")
+
+
 def all_outputs():
-    return [f"reports/{d}/{f}" for d in DATASETS for f in REPORT_FILES]
+    return [f"reports/{d}/{f}" for d in DATASETS for f in REPORT_FILES] + [
+        f"reports/{d}/{f}" for d in DATASETS if has_ground_truth(d) for f in GT_REPORT_FILES
+    ]

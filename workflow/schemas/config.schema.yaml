@@ -86,3 +86,33 @@ properties:
     additionalProperties: false
     properties:
       max_frames: {type: integer, minimum: 0}
+  error_budget:
+    description: the error budget of simulated datasets (one error source at a time towards the paper's)
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      full: {type: boolean, default: false, description: "render the paper-like tracking session and run full_count trials (heavy)"}
+      n_frames:
+        type: array
+        items: {type: integer, minimum: 5}
+        minItems: 1
+        default: [10, 20, 30]
+        description: N of the budget's trials
+      count: {type: integer, minimum: 2, default: 3, description: trials per N and source (small mode)}
+      full_count: {type: integer, minimum: 2, default: 50, description: trials per N and source with full}
+      click_px: {type: number, minimum: 0, default: 1.5, description: "click error std per axis at the top row, px"}
+      click_growth: {type: number, minimum: 0, default: 1.0, description: "relative growth of the click std to the bottom row"}
+      outlier_fractions:
+        type: array
+        items: {type: number, minimum: 0, maximum: 1}
+        default: [0.0, 0.3, 0.6]
+        description: fractions of frames whose single line is a brighter wrong one
+      line_noise_px:
+        type: array
+        items: {type: number, exclusiveMinimum: 0}
+        default: [1.0]
+        description: Gaussian noise (px per axis) added to every candidate's points
+      all_outlier_fraction: {type: number, minimum: 0, maximum: 1, default: 0.3, description: outlier fraction of the all-sources session}
+      all_line_noise_px: {type: number, minimum: 0, default: 1.0, description: line noise of the all-sources session}
+      paper_tracking: {type: string, default: config/error_budget/paper_tracking.yaml, description: "simulation overrides of the paper-like tracking"}

@@ -33,12 +33,17 @@ class Session:
     seed : int
     config : dict, path or None
         Overrides of ``defaults.yaml``.
+    pose_config : dict, path or None
+        The configuration whose setup draws the probe poses (default: ``config``). With the
+        same seed, a session whose camera or boards differ but whose ``pose_config`` is the
+        other's has the same probe motion and ultrasound images: only the tracking changes.
     """
 
-    def __init__(self, seed: int = 0, config=None):
+    def __init__(self, seed: int = 0, config=None, pose_config=None):
         self.seed = int(seed)
         self.cfg = load_config(config)
         self.setup: Setup = build_setup(self.cfg)
+        pose_setup = self.setup if pose_config is None else build_setup(load_config(pose_config))
         self.model = ProbeModel.from_config(self.cfg)
         sos = self.cfg["speed_of_sound"]
         self.c_water = float(sos["water"])
@@ -56,9 +61,9 @@ class Session:
         ses = self.cfg["session"]
         self.intrinsics_poses = self._intrinsics_poses(ses["n_intrinsics_images"], stream(0, 0))
         self.poses = {
-            "single_plane": calibration_poses(self.setup, "single_plane", ses["n_single_plane"], stream(0, 1)),
-            "multi_plane": calibration_poses(self.setup, "multi_plane", ses["n_multi_plane"], stream(0, 2)),
-            "validation": validation_poses(self.setup, ses["n_validation"], stream(0, 3)),
+            "single_plane": calibration_poses(pose_setup, "single_plane", ses["n_single_plane"], stream(0, 1)),
+            "multi_plane": calibration_poses(pose_setup, "multi_plane", ses["n_multi_plane"], stream(0, 2)),
+            "validation": validation_poses(pose_setup, ses["n_validation"], stream(0, 3)),
         }
         self.background_seed = np.random.SeedSequence(ent, spawn_key=(1,))
         self.jobs = [("intrinsics", i) for i in range(len(self.intrinsics_poses))]
@@ -284,7 +289,8 @@ def _ground_truth_doc(session: Session, extras: list[dict]) -> dict:
     }
 
 
-def simulate_session(out, seed: int = 0, config=None, force: bool = False, workers: int | None = None) -> Path:
+def simulate_session(out, seed: int = 0, config=None, force: bool = False, workers: int | None = None,
+                     pose_config=None) -> Path:
     """Simulate a complete session into the dataset folder ``out``.
 
     Parameters
@@ -300,6 +306,8 @@ def simulate_session(out, seed: int = 0, config=None, force: bool = False, worke
         Replace an existing ``out``.
     workers : int, optional
         Rendering processes (default ``session.workers``); does not change the result.
+    pose_config : dict, str, Path or None
+        Draw the probe poses with this configuration's setup (see :class:`Session`).
 
     Returns
     -------
@@ -308,7 +316,7 @@ def simulate_session(out, seed: int = 0, config=None, force: bool = False, worke
     """
 
     out = Path(out)
-    session = Session(seed, config)
+    session = Session(seed, config, pose_config)
     name = session.cfg["session"]["name"] or out.name
     workers = int(session.cfg["session"]["workers"] if workers is None else workers)
     with atomic_dir(out, force) as tmp:

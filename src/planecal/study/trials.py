@@ -30,7 +30,7 @@ TRIAL_COLUMNS = (
     "ransac_iterations",
     "ransac_confident",
     "rms_px",
-) + PARAM_NAMES
+) + PARAM_NAMES + tuple(f"init_{k}" for k in PARAM_NAMES)  # init_*: RANSAC's model before LM
 
 
 def trial_seed(seed: int, dataset: str, sequence: str, n: int, trial: int) -> np.random.SeedSequence:
@@ -101,6 +101,8 @@ def run_trials(
             rms_px=out.rms_px,
         )
         row.update(dict(zip(PARAM_NAMES, out.calibration.params().tolist())))
+        if out.initial is not None:
+            row.update({f"init_{k}": v for k, v in zip(PARAM_NAMES, out.initial.params().tolist())})
         rows.append(row)
         if progress:
             progress()

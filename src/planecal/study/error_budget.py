@@ -1,0 +1,170 @@
+"""The error budget: which of the paper's conditions give its Table 1.
+
+Each source moves one condition of a simulated session from planecal's towards the paper's
+(section 6.1), changing only what it names:
+
+* ``click``: wire points picked by hand. The paper's blobs were "manually selected" and
+  are "difficult to detect with a very high pixel accuracy" (reprojection ~3 px). A person
+  clicks the centre of the displayed blob with an error that grows with the blob: Gaussian,
+  per axis ``click_px`` at the top of the image, growing linearly to ``click_px *
+  (1 + click_growth)`` at the bottom (the blob widens with depth, paper Fig. 10(b)). Applied
+  to the wire detections in the evaluation (seeded); nothing else changes.
+* ``sos_scale``: the paper's speed-of-sound correction (ax, ay scaled by 1.03) instead of
+  planecal's scan-line remap: the evaluation's correction only.
+* ``outliers_<p>``: one line per frame, as the paper's detector gave (30 detections, 9 off),
+  wrong in ``p`` % of the frames: a chosen frame's candidates are replaced by one wrong line
+  (brighter than the plane: 25-150 px off, or random), the other frames keep their
+  candidate on the true echo. The measurements only.
+* ``line_noise_<s>``: every candidate's end points and echo points moved by Gaussian noise
+  of ``s`` px (per axis): the measurements only.
+* ``paper_tracking``: the paper's camera set-up rendered by the simulator (a session of the
+  same seed whose camera/boards differ and whose probe poses are drawn with the base
+  configuration, so its ultrasound images are the base session's).
+* ``all``: every source together.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import replace
+
+import numpy as np
+
+from planecal.bench.problems import _wrong_line
+from planecal.measurements import FrameMeasurements, SequenceMeasurements
+
+DEFAULTS = {"full": False, "n_frames": [10, 20, 30], "count": 3, "full_count": 50, "click_px": 1.5, "click_growth": 1.0,
+            "outlier_fractions": [0.0, 0.3, 0.6], "line_noise_px": [1.0], "all_outlier_fraction": 0.3,
+            "all_line_noise_px": 1.0}  # as config.schema.yaml's defaults
+
+BUDGET_COLUMNS = ("source", "N", "pra_mean_mm", "pra_std_mm", "trials", "description")
+
+
+def _rng(seed: int, *names) -> np.random.Generator:
+    return np.random.default_rng([int(seed)] + [zlib.crc32(str(n).encode()) for n in names])
+
+
+def click_points(uv, image_height: int, click_px: float, click_growth: float, seed: int) -> np.ndarray:
+    """Wire points (V, 2) as a person would click them: ``uv`` plus a seeded Gaussian error
+    whose per-axis std grows from ``click_px`` (row 0) to ``click_px (1 + click_growth)``
+    (last row)."""
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    sd = click_px * (1.0 + click_growth * np.clip(uv[:, 1] / max(image_height - 1, 1), 0, 1))
+    return uv + _rng(seed, "click").normal(size=uv.shape) * sd[:, None]
+
+
+def with_line_noise(meas: SequenceMeasurements, sigma_px: float, seed: int) -> SequenceMeasurements:
+    """The measurements with every candidate's end points and echo points moved by
+    Gaussian noise (per axis ``sigma_px``); the planes are untouched."""
+    rng = _rng(seed, "line_noise", meas.name)
+    frames = []
+    for f in meas.frames:
+        segs = f.segments + rng.normal(scale=sigma_px, size=f.segments.shape)
+        pts = [p + rng.normal(scale=sigma_px, size=p.shape) for p in f.points]
+        frames.append(replace(f, segments=segs, points=pts))
+    return replace(meas, frames=frames)
+
+
+def with_outliers(meas: SequenceMeasurements, true_candidate: dict, true_lines: dict, fraction: float, seed: int,
+                  image_size=(640, 480)) -> SequenceMeasurements:
+    """One candidate per frame; in ``round(fraction * frames)`` frames (seeded) a wrong one.
+
+    Parameters
+    ----------
+    true_candidate : dict frame id -> candidate index on the true echo (frames without one
+        keep their best-scored candidate, which is wrong)
+    true_lines : dict frame id -> (3,) the true image line (for placing the wrong line)
+    """
+    rng = _rng(seed, "outliers", meas.name, fraction)
+    ids = [f.id for f in meas.frames]
+    n_out = int(round(fraction * len(ids)))
+    wrong = set(rng.choice(ids, size=n_out, replace=False).tolist()) if n_out else set()
+    frames = []
+    for f in meas.frames:
+        if not len(f.segments):
+            frames.append(f)
+            continue
+        if f.id in wrong and f.id in true_lines:
+            seg = _wrong_line(rng, np.asarray(true_lines[f.id], float), image_size)
+            pts = seg[0] + np.linspace(0, 1, 50)[:, None] * (seg[1] - seg[0])
+            frames.append(FrameMeasurements(f.id, f.planes, seg[None], np.ones(1), [pts]))
+            continue
+        k = true_candidate.get(f.id, 0)
+        frames.append(FrameMeasurements(f.id, f.planes, f.segments[k:k + 1], f.scores[k:k + 1], [f.points[k]]))
+    return replace(meas, frames=frames)
+
+
+def summarize(source: str, description: str, trial_pra: dict) -> list[dict]:
+    """Rows (source, N, mean, std, trials) from ``{N: [mean PRA of each trial]}``."""
+    out = []
+    for n in sorted(trial_pra):
+        x = np.asarray(trial_pra[n], float)
+        x = x[np.isfinite(x)]
+        out.append({"source": source, "N": int(n), "pra_mean_mm": float(np.mean(x)) if len(x) else float("nan"),
+                    "pra_std_mm": float(np.std(x, ddof=1)) if len(x) > 1 else float("nan"), "trials": int(len(x)),
+                    "description": description})
+    return out
+
+
+def plot_budget(rows: list[dict], path, paper=None, title: str = "") -> None:
+    """Mean PRA (+- std) per N, one line per source; the paper's Table 1 totals as stars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from planecal.io.atomic import atomic_path
+
+    fig, ax = plt.subplots(figsize=(9, 5), constrained_layout=True)
+    sources = list(dict.fromkeys(r["source"] for r in rows))
+    for i, s in enumerate(sources):
+        rr = sorted((r for r in rows if r["source"] == s), key=lambda r: int(r["N"]))
+        n = np.array([int(r["N"]) for r in rr]) + 0.25 * (i - len(sources) / 2)
+        m = np.array([float(r["pra_mean_mm"]) for r in rr])
+        sd = np.array([float(r["pra_std_mm"]) for r in rr])
+        ax.errorbar(n, m, yerr=np.nan_to_num(sd), marker="o", ms=4, capsize=2, label=s, lw=2.2 if s in ("ours", "all") else 1.2)
+    if paper:
+        ax.plot(list(paper), list(paper.values()), "k*", ms=12, label="paper, Table 1 (total)")
+    ax.set_yscale("log")
+    ax.set_xlabel("N (frames)")
+    ax.set_ylabel("PRA, mean over trials (mm)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    if title:
+        ax.set_title(title)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def trial_pra(cals_by_n: dict, pts, correction) -> dict:
+    """``{N: [mean PRA of each calibration]}`` for ``{N: [Calibration]}``."""
+    from planecal.study.evaluate import evaluate_calibration
+
+    return {n: [float(np.mean(evaluate_calibration(c, pts, correction)["pra_mm"])) for c in cals] for n, cals in cals_by_n.items()}
+
+
+def calibrations_by_n(rows: list[dict], sequence: str, n_frames, count: int | None = None) -> dict:
+    """The ok trial calibrations of ``sequence`` per N (the first ``count`` trials)."""
+    from planecal.study.evaluate import calibration_from_row
+
+    out = {}
+    for n in n_frames:
+        rr = [r for r in rows if r.get("sequence") == sequence and str(r.get("n_frames")) == str(n) and r.get("status") == "ok"]
+        rr = sorted(rr, key=lambda r: int(r["trial"]))
+        if count is not None:
+            rr = [r for r in rr if int(r["trial"]) < count]
+        out[int(n)] = [calibration_from_row(r) for r in rr]
+    return out
+
+
+def run_source(meas: SequenceMeasurements, dataset: str, n_frames, count: int, study_seed: int, options: dict) -> dict:
+    """Trials of a modified sequence: ``{N: [Calibration]}`` (failed trials left out)."""
+    from planecal.study.evaluate import calibration_from_row
+    from planecal.study.trials import run_trials
+
+    out = {}
+    for n in n_frames:
+        rows = run_trials(meas, dataset, int(n), count, study_seed, **options)
+        out[int(n)] = [calibration_from_row(r) for r in rows if r["status"] == "ok"]
+    return out

@@ -1,0 +1,205 @@
+"""The accuracy limit of a simulated session: its noise measured against ground truth, the
+Cramer-Rao bound (:mod:`planecal.evaluation.limit`) for the frames of every trial, and the
+trials' errors against the truth beside it.
+
+Noise measured on the session (evaluation code: it reads ``ground_truth.yaml``):
+
+* line: the end points of each frame's candidate on the plane echo (the candidate within
+  :data:`planecal.evaluation.quality.LINE_TOL_PX` RMS of the true echo), their distances to
+  the true image line under the true calibration; ``line_px`` is their RMS (so model misfit
+  and the segmentation's own bias count as noise). The echo points' RMS is reported too;
+  the bound uses the two end points per frame, as RANSAC does, because the echo points'
+  errors are correlated along a line and would make an independent-point bound too low.
+* probe tracking: the second moment of the pose errors ``T_true^-1 T_tracked`` over the
+  sequence's tracked frames;
+* phantom tracking: one pose per session cannot give a covariance, so the probe's is used
+  for it (the phantom boards are larger than the probe's: a conservative proxy).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planecal.calibration import Calibration
+from planecal.evaluation.accuracy import calibration_error
+from planecal.evaluation.limit import (
+    NoiseModel,
+    crlb,
+    mapped_rms_mm,
+    pose_error_covariance,
+    rotation_rms_deg,
+    translation_rms_mm,
+)
+from planecal.evaluation.quality import LINE_TOL_PX, _segment_rms_to_echo
+from planecal.geometry import invert_rigid, transform_planes
+from planecal.procedure import PARAM_NAMES
+
+LIMIT_COLUMNS = ("sequence", "n_frames", "trials", "metric", "bound", "bound_line_only", "refined_rms", "initial_rms")
+
+
+def session_frames(ds, gt: dict, tracking, segments: dict, sequence: str) -> dict:
+    """Per frame of ``sequence`` with a candidate on the plane echo: its true marker-frame
+    plane, the measurement points (the candidate's end points projected on the true line),
+    ``marker_from_phantom`` (true), and the end-point and echo-point residuals against the
+    true line (px).
+
+    Returns
+    -------
+    dict of frame id -> dict(candidate (index), line (true, normalised), plane, points,
+    marker_from_phantom, end_residuals, echo_residuals)
+    """
+    seq = ds.sequences[sequence]
+    ph = ds.phantoms[seq.phantom]
+    if ph.planes is None or len(ph.planes) != 1:
+        raise ValueError(f"session_frames: sequence {sequence} is not a single-plane sequence")
+    T_ph = np.asarray(gt["phantoms"][seq.phantom]["camera_from_phantom"], float)
+    cands_by_frame = segments.get("sequences", {}).get(sequence, {})
+    tracked = set(tracking.sequences[sequence].ids) if sequence in tracking.sequences else set()
+    out = {}
+    for f in gt["sequences"][sequence]["frames"]:
+        fid = int(f["id"])
+        line = (f.get("lines") or [None])[0]
+        echo = (f.get("echo") or [None])[0]
+        cands = cands_by_frame.get(str(fid))
+        if fid not in tracked or line is None or echo is None or not cands:
+            continue
+        line = np.asarray(line, float)
+        line = line / np.linalg.norm(line[:2])
+        rms = [_segment_rms_to_echo(c["segment"], echo)[0] for c in cands]
+        k = int(np.argmin(rms))
+        if not rms[k] <= LINE_TOL_PX:
+            continue
+        seg = np.asarray(cands[k]["segment"], float)
+        d_end = seg @ line[:2] + line[2]
+        on_line = seg - d_end[:, None] * line[None, :2]
+        pts = np.asarray(cands[k].get("points") or [], float).reshape(-1, 2)
+        M = invert_rigid(np.asarray(f["camera_from_marker"], float)) @ T_ph
+        out[fid] = {
+            "candidate": k,
+            "line": line,
+            "plane": transform_planes(M, ph.planes[0]),
+            "points": on_line,
+            "marker_from_phantom": M,
+            "end_residuals": d_end,
+            "echo_residuals": pts @ line[:2] + line[2] if len(pts) else np.zeros(0),
+        }
+    return out
+
+
+def session_noise(gt: dict, tracking, frames: dict, sequence: str) -> tuple[NoiseModel, dict]:
+    """The noise model measured on the session, and its figures (JSON-ready)."""
+    end = np.concatenate([f["end_residuals"] for f in frames.values()]) if frames else np.zeros(0)
+    echo = np.concatenate([f["echo_residuals"] for f in frames.values()]) if frames else np.zeros(0)
+    if len(end) < 2:
+        raise ValueError(f"session_noise: sequence {sequence} has no candidate on the plane echo")
+    st = tracking.sequences[sequence]
+    truth = {int(f["id"]): np.asarray(f["camera_from_marker"], float) for f in gt["sequences"][sequence]["frames"]}
+    ids = [i for i in st.ids if i in truth]
+    S = pose_error_covariance(np.array([st.frame(i).camera_from_marker for i in ids]), np.array([truth[i] for i in ids]))
+    line_px = float(np.sqrt(np.mean(end**2)))
+    noise = NoiseModel(line_px, S, S.copy())
+    info = {
+        "line_endpoint_rms_px": line_px,
+        "line_endpoint_mean_px": float(np.mean(end)),
+        "echo_point_rms_px": float(np.sqrt(np.mean(echo**2))) if len(echo) else float("nan"),
+        "frames_with_true_candidate": len(frames),
+        "pose_rotation_rms_deg": float(np.degrees(np.sqrt(np.trace(S[:3, :3])))),
+        "pose_translation_rms_mm": float(np.sqrt(np.trace(S[3:, 3:]))),
+        "pose_frames": len(ids),
+        "phantom_pose_cov": "the probe's (proxy)",
+    }
+    return noise, info
+
+
+def _rms(x):
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x**2))) if len(x) else float("nan")
+
+
+def limit_rows(trial_rows: list[dict], frames: dict, noise: NoiseModel, truth: Calibration, sequence: str,
+               image_size=(640, 480)) -> list[dict]:
+    """Per N and metric: the bound (RMS over the trials of the bound for each trial's frames
+    that have a candidate on the echo), the bound with line noise only, and the RMS error
+    against the truth of the refined and of the initial (RANSAC) calibrations.
+
+    Metrics: ``mapping_mm`` (RMS over the 9 x 9 image grid of the mapped-point error),
+    ``rotation_deg``, ``translation_mm``.
+    """
+    line_only = NoiseModel(noise.line_px)
+    by_n: dict[int, list] = {}
+    for r in trial_rows:
+        if r.get("sequence") == sequence and r.get("status") == "ok":
+            by_n.setdefault(int(r["n_frames"]), []).append(r)
+    out = []
+    for n in sorted(by_n):
+        b = {"mapping_mm": [], "rotation_deg": [], "translation_mm": []}
+        b0 = {k: [] for k in b}
+        e = {k: [] for k in b}
+        e0 = {k: [] for k in b}
+        for r in by_n[n]:
+            ids = [int(i) for i in str(r["frames"]).split() if int(i) in frames]
+            fr = [frames[i] for i in ids]
+            planes = np.array([f["plane"] for f in fr]).reshape(-1, 4)
+            pts = [f["points"] for f in fr]
+            M = np.array([f["marker_from_phantom"] for f in fr]).reshape(-1, 4, 4)
+            try:
+                C = crlb(truth, planes, pts, noise, M)
+                C0 = crlb(truth, planes, pts, line_only)
+            except np.linalg.LinAlgError:
+                continue
+            for dst, cov in ((b, C), (b0, C0)):
+                dst["mapping_mm"].append(mapped_rms_mm(truth, cov, image_size))
+                dst["rotation_deg"].append(rotation_rms_deg(truth, cov))
+                dst["translation_mm"].append(translation_rms_mm(cov))
+            cal = Calibration.from_params([float(r[k]) for k in PARAM_NAMES])
+            for dst, c in ((e, cal), (e0, _initial(r))):
+                if c is None:
+                    continue
+                err = calibration_error(c, truth, image_size)
+                dst["mapping_mm"].append(err.mapping_rms_mm)
+                dst["rotation_deg"].append(err.rotation_deg)
+                dst["translation_mm"].append(err.translation_mm)
+        for m in b:
+            out.append({"sequence": sequence, "n_frames": n, "trials": len(b[m]), "metric": m, "bound": _rms(b[m]),
+                        "bound_line_only": _rms(b0[m]), "refined_rms": _rms(e[m]), "initial_rms": _rms(e0[m])})
+    return out
+
+
+def _initial(row: dict) -> Calibration | None:
+    try:
+        return Calibration.from_params([float(row[f"init_{k}"]) for k in PARAM_NAMES])
+    except (KeyError, ValueError, TypeError):
+        return None
+
+
+def plot_limit(rows: list[dict], path, title: str = "") -> None:
+    """RMS error against the truth per N (refined, initial) and the bound, one panel per metric."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from planecal.io.atomic import atomic_path
+
+    metrics = [("mapping_mm", "mapped points over the image (mm)"), ("rotation_deg", "rotation (deg)"),
+               ("translation_mm", "translation (mm)")]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2), constrained_layout=True)
+    for ax, (m, label) in zip(axes, metrics):
+        rr = [r for r in rows if r["metric"] == m]
+        n = [int(r["n_frames"]) for r in rr]
+        for key, style, lab in (("refined_rms", "o-", "minimal + RANSAC + LM"), ("initial_rms", "s--", "minimal + RANSAC (before LM)"),
+                                ("bound", "k-", "CRLB (line + tracking noise)"), ("bound_line_only", "k:", "CRLB (line noise only)")):
+            y = [float(r[key]) for r in rr]
+            if np.isfinite(y).any():
+                ax.plot(n, y, style, label=lab, ms=4)
+        ax.set_yscale("log")
+        ax.set_xlabel("N (frames)")
+        ax.set_ylabel(f"RMS error vs truth: {label}")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
