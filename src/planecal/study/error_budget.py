@@ -126,6 +126,11 @@ def plot_budget(rows: list[dict], path, paper=None, title: str = "") -> None:
     if paper:
         ax.plot(list(paper), list(paper.values()), "k*", ms=12, label="paper, Table 1 (total)")
     ax.set_yscale("log")
+    top = 30.0  # a blown-up calibration (hundreds of mm) would flatten every other line
+    ax.set_ylim(0.03, top)
+    off = [f"{r['source']} N={r['N']}: {float(r['pra_mean_mm']):.0f} mm" for r in rows if float(r["pra_mean_mm"]) > top]
+    if off:
+        ax.text(0.01, 0.99, "off scale: " + "; ".join(off), transform=ax.transAxes, va="top", fontsize=7)
     ax.set_xlabel("N (frames)")
     ax.set_ylabel("PRA, mean over trials (mm)")
     ax.grid(True, which="both", alpha=0.3)
