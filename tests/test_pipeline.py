@@ -32,6 +32,7 @@ def tiny_config(workdir: Path) -> dict:
     cfg["trials"] = {"n_frames": [8, 10], "count": 3, "seed": 1}
     cfg["report"] = {"table_rows": [8, 10]}
     cfg["rerun"] = {"max_frames": 3}
+    cfg["error_budget"] = {**cfg.get("error_budget", {}), "n_frames": [8, 10], "count": 2}
     return cfg
 
 
@@ -70,6 +71,10 @@ REPORT_FILES = [
     "trials.csv",
     "measurement_quality.md",
     "debug.rrd",
+    "limit.csv",            # datasets with ground truth only
+    "fig_limit.png",
+    "error_budget.csv",
+    "fig_error_budget.png",
 ]
 
 

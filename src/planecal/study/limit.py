@@ -34,7 +34,8 @@ from planecal.evaluation.quality import LINE_TOL_PX, _segment_rms_to_echo
 from planecal.geometry import invert_rigid, transform_planes
 from planecal.procedure import PARAM_NAMES
 
-LIMIT_COLUMNS = ("sequence", "n_frames", "trials", "metric", "bound", "bound_line_only", "refined_rms", "initial_rms")
+LIMIT_COLUMNS = ("sequence", "n_frames", "trials", "metric", "bound", "bound_line_only", "refined_rms", "initial_rms",
+                 "refined_median")
 
 
 def session_frames(ds, gt: dict, tracking, segments: dict, sequence: str) -> dict:
@@ -121,7 +122,8 @@ def limit_rows(trial_rows: list[dict], frames: dict, noise: NoiseModel, truth: C
                image_size=(640, 480)) -> list[dict]:
     """Per N and metric: the bound (RMS over the trials of the bound for each trial's frames
     that have a candidate on the echo), the bound with line noise only, and the RMS error
-    against the truth of the refined and of the initial (RANSAC) calibrations.
+    against the truth of the refined and of the initial (RANSAC) calibrations (and the
+    refined ones' median: the RMS is dominated by any trial RANSAC got wrong).
 
     Metrics: ``mapping_mm`` (RMS over the 9 x 9 image grid of the mapped-point error),
     ``rotation_deg``, ``translation_mm``.
@@ -162,8 +164,24 @@ def limit_rows(trial_rows: list[dict], frames: dict, noise: NoiseModel, truth: C
                 dst["translation_mm"].append(err.translation_mm)
         for m in b:
             out.append({"sequence": sequence, "n_frames": n, "trials": len(b[m]), "metric": m, "bound": _rms(b[m]),
-                        "bound_line_only": _rms(b0[m]), "refined_rms": _rms(e[m]), "initial_rms": _rms(e0[m])})
+                        "bound_line_only": _rms(b0[m]), "refined_rms": _rms(e[m]), "initial_rms": _rms(e0[m]),
+                        "refined_median": float(np.median(e[m])) if e[m] else float("nan")})
     return out
+
+
+def bound_map(frames: dict, noise: NoiseModel, truth: Calibration, image_size=(640, 480), step_px: int = 20):
+    """The bound's RMS mapped-point error (mm) per pixel (grid every ``step_px``) for all
+    the frames with a candidate on the echo: ``(u (U,), v (V,), rms (V, U))``."""
+    from planecal.evaluation.limit import mapped_point_covariance
+
+    fr = list(frames.values())
+    C = crlb(truth, np.array([f["plane"] for f in fr]), [f["points"] for f in fr], noise,
+             np.array([f["marker_from_phantom"] for f in fr]))
+    u = np.arange(0, image_size[0], step_px, dtype=float)
+    v = np.arange(0, image_size[1], step_px, dtype=float)
+    grid = np.stack(np.meshgrid(u, v), -1).reshape(-1, 2)
+    P = mapped_point_covariance(truth, C, grid)
+    return u, v, np.sqrt(np.trace(P, axis1=1, axis2=2)).reshape(len(v), len(u))
 
 
 def _initial(row: dict) -> Calibration | None:
@@ -173,8 +191,9 @@ def _initial(row: dict) -> Calibration | None:
         return None
 
 
-def plot_limit(rows: list[dict], path, title: str = "") -> None:
-    """RMS error against the truth per N (refined, initial) and the bound, one panel per metric."""
+def plot_limit(rows: list[dict], path, title: str = "", image_map=None) -> None:
+    """RMS error against the truth per N (refined, initial) and the bound, one panel per
+    metric; with ``image_map = (u, v, rms, label)`` a fourth panel maps the bound over the image."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -184,11 +203,12 @@ def plot_limit(rows: list[dict], path, title: str = "") -> None:
 
     metrics = [("mapping_mm", "mapped points over the image (mm)"), ("rotation_deg", "rotation (deg)"),
                ("translation_mm", "translation (mm)")]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2), constrained_layout=True)
+    fig, axes = plt.subplots(1, 4 if image_map else 3, figsize=(17.5 if image_map else 13, 4.2), constrained_layout=True)
     for ax, (m, label) in zip(axes, metrics):
         rr = [r for r in rows if r["metric"] == m]
         n = [int(r["n_frames"]) for r in rr]
         for key, style, lab in (("refined_rms", "o-", "minimal + RANSAC + LM"), ("initial_rms", "s--", "minimal + RANSAC (before LM)"),
+                                ("refined_median", "^", "minimal + RANSAC + LM, median"),
                                 ("bound", "k-", "CRLB (line + tracking noise)"), ("bound_line_only", "k:", "CRLB (line noise only)")):
             y = [float(r[key]) for r in rr]
             if np.isfinite(y).any():
@@ -198,6 +218,15 @@ def plot_limit(rows: list[dict], path, title: str = "") -> None:
         ax.set_ylabel(f"RMS error vs truth: {label}")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=8)
+    if image_map:
+        u, v, rms, lab = image_map
+        im = axes[3].imshow(rms, extent=(u[0], u[-1], v[-1], v[0]), cmap="viridis", aspect="equal")
+        cs = axes[3].contour(u, v, rms, colors="w", linewidths=0.6)
+        axes[3].clabel(cs, fontsize=7, fmt="%.2f")
+        fig.colorbar(im, ax=axes[3], shrink=0.8, label="bound: RMS mapped-point error (mm)")
+        axes[3].set_xlabel("u (px)")
+        axes[3].set_ylabel("v (px)")
+        axes[3].set_title(lab, fontsize=9)
     if title:
         fig.suptitle(title)
     with atomic_path(path) as tmp:
