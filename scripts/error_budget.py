@@ -43,6 +43,7 @@ with job(snakemake, "error_budget") as log:
     axes = ev.get("speed_of_sound_axes", "both")
     ours_corr = sound_speed_correction(ds, ev.get("speed_of_sound_correction", "scanline"), axes)
     scale_corr = sound_speed_correction(ds, "scale", axes)
+    scale_axial = sound_speed_correction(ds, "scale", "axial")
     h = int(ds.ultrasound.image_size[1])
     clicked = replace(pts, uv=eb.click_points(pts.uv, h, float(p["click_px"]), float(p["click_growth"]), seed))
     true_cand = {fid: f["candidate"] for fid, f in frames.items()}
@@ -56,6 +57,8 @@ with job(snakemake, "error_budget") as log:
                          eb.trial_pra(base, clicked, ours_corr))
     rows += eb.summarize("sos_scale", "speed of sound: ax, ay scaled by 1.03 (the paper's correction)",
                          eb.trial_pra(base, pts, scale_corr))
+    rows += eb.summarize("sos_scale_axial", "speed of sound: ay only scaled by 1.03 (a linear probe's correction)",
+                         eb.trial_pra(base, pts, scale_axial))
     for f in p["outlier_fractions"]:
         m = eb.with_outliers(meas, true_cand, true_lines, float(f), seed)
         cals = eb.run_source(m, name, ns, count, seed, options)

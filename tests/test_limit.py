@@ -124,3 +124,26 @@ def test_singular_geometry_is_refused():
     same = np.repeat(inst.planes[:1], len(inst.planes), axis=0)
     with pytest.raises(np.linalg.LinAlgError):
         crlb(inst.truth, same, list(inst.segments), NoiseModel(0.5))
+
+
+def test_endpoint_covariance_generalises_the_independent_model():
+    """``endpoint_cov = line_px^2 I`` is the independent-point model; a correlated one equals
+    the information of the end errors' sum and difference, which are independent with
+    variances 2 s^2 (1 + rho) and 2 s^2 (1 - rho)."""
+    rng = np.random.default_rng(5)
+    inst = realistic_instance(rng, n_frames=10)
+    segs = list(inst.segments)
+    F_iid = fisher_information(inst.truth, inst.planes, segs, NoiseModel(0.5, POSE_COV))
+    F_cov = fisher_information(inst.truth, inst.planes, segs, NoiseModel(0.0, POSE_COV, endpoint_cov=0.25 * np.eye(2)))
+    np.testing.assert_allclose(F_cov, F_iid, rtol=1e-10)
+    s2, rho = 0.25, 0.8
+    F_corr = fisher_information(inst.truth, inst.planes, segs,
+                                NoiseModel(0.0, endpoint_cov=s2 * np.array([[1.0, rho], [rho, 1.0]])))
+    J, _, _, idx = measurement_jacobians(inst.truth, inst.planes, segs)
+    F_ref = np.zeros((8, 8))
+    for i in np.unique(idx):
+        j0, j1 = J[idx == i]
+        F_ref += np.outer(j0 + j1, j0 + j1) / (2 * s2 * (1 + rho)) + np.outer(j0 - j1, j0 - j1) / (2 * s2 * (1 - rho))
+    np.testing.assert_allclose(F_corr, F_ref, rtol=1e-8)
+    with pytest.raises(ValueError):
+        fisher_information(inst.truth, inst.planes, [np.vstack([s, s]) for s in segs], NoiseModel(0.0, endpoint_cov=np.eye(2)))

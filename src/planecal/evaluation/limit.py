@@ -11,7 +11,9 @@ its image line:
 
     r_ik = dist(p_ik, line(theta, P_i(xi_i, zeta))) + e_ik
 
-* ``e_ik ~ N(0, line_px^2)``, independent: the line-point noise perpendicular to the line;
+* ``e_ik ~ N(0, line_px^2)``, independent: the line-point noise perpendicular to the line
+  (or, for frames measured by their two end points, a 2 x 2 ``endpoint_cov``: the errors of
+  a line fitted to many echo points are correlated at its two ends);
 * ``xi_i ~ N(0, pose_cov)``, independent per frame: the probe-marker pose error, as a right
   perturbation ``T_est = T_true @ [R(omega), tau]`` (``xi = (omega rad, tau mm)`` in the
   marker frame), which moves the marker-frame plane to ``[R(omega), tau]^-1 P_i``;
@@ -51,15 +53,28 @@ class NoiseModel:
         Covariance of the per-frame probe-marker pose error ``(omega rad, tau mm)``.
     phantom_pose_cov : ndarray, shape (6, 6)
         Covariance of the phantom-marker pose error, shared by all frames.
+    endpoint_cov : ndarray, shape (2, 2), optional
+        Covariance of the perpendicular errors at a frame's two measurement points, used
+        instead of ``line_px^2 I`` (every frame then has exactly two points).
     """
 
     line_px: float
     pose_cov: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
     phantom_pose_cov: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
+    endpoint_cov: np.ndarray | None = None
+
+    def line_cov(self, k: int) -> np.ndarray:
+        """The line-noise covariance (k, k) of a frame with k points."""
+        if self.endpoint_cov is None:
+            return self.line_px**2 * np.eye(k)
+        if k != 2:
+            raise ValueError(f"NoiseModel: endpoint_cov needs two points per frame, got {k}")
+        return np.asarray(self.endpoint_cov, float)
 
     def to_dict(self) -> dict:
         return {"line_px": float(self.line_px), "pose_cov": np.asarray(self.pose_cov).tolist(),
-                "phantom_pose_cov": np.asarray(self.phantom_pose_cov).tolist()}
+                "phantom_pose_cov": np.asarray(self.phantom_pose_cov).tolist(),
+                "endpoint_cov": None if self.endpoint_cov is None else np.asarray(self.endpoint_cov).tolist()}
 
 
 def pose_perturbation(xi) -> np.ndarray:
@@ -140,6 +155,43 @@ def measurement_jacobians(cal: Calibration, planes, points, marker_from_phantom=
     return J, K, G, idx
 
 
+def frame_information(cal: Calibration, planes, points, noise: NoiseModel, marker_from_phantom=None):
+    """Each frame's additive Fisher terms, so that any subset of frames is summed cheaply.
+
+    Returns
+    -------
+    A : (F, 8, 8) ``J_i^T B_i^-1 J_i``; U : (F, 8, 6) ``J_i^T B_i^-1 G_i``; W : (F, 6, 6)
+    ``G_i^T B_i^-1 G_i``, with ``B_i`` the frame's line and probe-pose noise covariance.
+    """
+    if not noise.line_px > 0 and noise.endpoint_cov is None:
+        raise ValueError(f"fisher_information: line_px must be > 0, got {noise.line_px}")
+    S_t = np.asarray(noise.pose_cov, float)
+    J, K, G, idx = measurement_jacobians(cal, planes, points, marker_from_phantom)
+    nf = len(np.asarray(planes).reshape(-1, 4))
+    A, U, W = np.zeros((nf, 8, 8)), np.zeros((nf, 8, 6)), np.zeros((nf, 6, 6))
+    for i in range(nf):
+        s = idx == i
+        if not s.any():
+            continue
+        B = noise.line_cov(int(s.sum())) + K[s] @ S_t @ K[s].T
+        Bi_J = np.linalg.solve(B, J[s])
+        A[i] = J[s].T @ Bi_J
+        U[i] = Bi_J.T @ G[s]
+        W[i] = G[s].T @ np.linalg.solve(B, G[s])
+    return A, U, W
+
+
+def combine_information(A, U, W, phantom_pose_cov=None) -> np.ndarray:
+    """The Fisher information (8, 8) of a set of frames from their terms (summed over the
+    first axis); the shared phantom error enters by Woodbury (it correlates all frames)."""
+    F = np.sum(A, axis=0)
+    S_p = None if phantom_pose_cov is None else np.asarray(phantom_pose_cov, float)
+    if S_p is not None and np.any(S_p):
+        Us, Ws = np.sum(U, axis=0), np.sum(W, axis=0)
+        F = F - Us @ S_p @ np.linalg.solve(np.eye(6) + Ws @ S_p, Us.T)
+    return 0.5 * (F + F.T)
+
+
 def fisher_information(cal: Calibration, planes, points, noise: NoiseModel, marker_from_phantom=None) -> np.ndarray:
     """Fisher information (8, 8) of theta at ``cal`` (the truth).
 
@@ -155,26 +207,23 @@ def fisher_information(cal: Calibration, planes, points, noise: NoiseModel, mark
     marker_from_phantom : (F, 4, 4), optional
         Needed for the phantom-pose term.
     """
-    if not noise.line_px > 0:
-        raise ValueError(f"fisher_information: line_px must be > 0, got {noise.line_px}")
-    S_t = np.asarray(noise.pose_cov, float)
-    S_p = np.asarray(noise.phantom_pose_cov, float)
-    shared = marker_from_phantom is not None and bool(np.any(S_p))
-    J, K, G, idx = measurement_jacobians(cal, planes, points, marker_from_phantom if shared else None)
-    A = np.zeros((8, 8))
-    U = np.zeros((8, 6))
-    W = np.zeros((6, 6))
-    for i in np.unique(idx):
-        s = idx == i
-        B = noise.line_px**2 * np.eye(int(s.sum())) + K[s] @ S_t @ K[s].T
-        Bi_J = np.linalg.solve(B, J[s])
-        A += J[s].T @ Bi_J
-        if shared:
-            U += Bi_J.T @ G[s]
-            W += G[s].T @ np.linalg.solve(B, G[s])
-    if shared:  # Woodbury: the shared phantom error correlates all frames
-        A -= U @ S_p @ np.linalg.solve(np.eye(6) + W @ S_p, U.T)
-    return 0.5 * (A + A.T)
+    shared = marker_from_phantom is not None and bool(np.any(noise.phantom_pose_cov))
+    A, U, W = frame_information(cal, planes, points, noise, marker_from_phantom if shared else None)
+    return combine_information(A, U, W, noise.phantom_pose_cov if shared else None)
+
+
+def covariance_from_information(F) -> np.ndarray:
+    """The inverse of a Fisher information (8, 8).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        The frames do not determine all 8 parameters (singular information).
+    """
+    d = np.sqrt(np.clip(np.diag(F), 0, None))
+    if not np.all(d > 0) or np.linalg.cond(F / np.outer(d, d)) > 1e12:
+        raise np.linalg.LinAlgError("crlb: the frames do not determine all 8 parameters")
+    return np.linalg.inv(F)
 
 
 def crlb(cal: Calibration, planes, points, noise: NoiseModel, marker_from_phantom=None) -> np.ndarray:
@@ -185,11 +234,7 @@ def crlb(cal: Calibration, planes, points, noise: NoiseModel, marker_from_phanto
     numpy.linalg.LinAlgError
         The frames do not determine all 8 parameters (singular information).
     """
-    F = fisher_information(cal, planes, points, noise, marker_from_phantom)
-    d = np.sqrt(np.diag(F))
-    if not np.all(d > 0) or np.linalg.cond(F / np.outer(d, d)) > 1e12:
-        raise np.linalg.LinAlgError("crlb: the frames do not determine all 8 parameters")
-    return np.linalg.inv(F)
+    return covariance_from_information(fisher_information(cal, planes, points, noise, marker_from_phantom))
 
 
 def image_grid(image_size=(640, 480), n: int = 9) -> np.ndarray:

@@ -10,7 +10,8 @@ Each source moves one condition of a simulated session from planecal's towards t
   (1 + click_growth)`` at the bottom (the blob widens with depth, paper Fig. 10(b)). Applied
   to the wire detections in the evaluation (seeded); nothing else changes.
 * ``sos_scale``: the paper's speed-of-sound correction (ax, ay scaled by 1.03) instead of
-  planecal's scan-line remap: the evaluation's correction only.
+  planecal's scan-line remap: the evaluation's correction only (``sos_scale_axial``: ay
+  only, as for a linear probe).
 * ``outliers_<p>``: one line per frame, as the paper's detector gave (30 detections, 9 off),
   wrong in ``p`` % of the frames: a chosen frame's candidates are replaced by one wrong line
   (brighter than the plane: 25-150 px off, or random), the other frames keep their
@@ -37,7 +38,7 @@ DEFAULTS = {"full": False, "n_frames": [10, 20, 30], "count": 3, "full_count": 5
             "outlier_fractions": [0.0, 0.3, 0.6], "line_noise_px": [1.0], "all_outlier_fraction": 0.3,
             "all_line_noise_px": 1.0}  # as config.schema.yaml's defaults
 
-BUDGET_COLUMNS = ("source", "N", "pra_mean_mm", "pra_std_mm", "trials", "description")
+BUDGET_COLUMNS = ("source", "N", "pra_mean_mm", "pra_std_mm", "reprojection_mean_px", "trials", "description")
 
 
 def _rng(seed: int, *names) -> np.random.Generator:
@@ -95,14 +96,16 @@ def with_outliers(meas: SequenceMeasurements, true_candidate: dict, true_lines: 
 
 
 def summarize(source: str, description: str, trial_pra: dict) -> list[dict]:
-    """Rows (source, N, mean, std, trials) from ``{N: [mean PRA of each trial]}``."""
+    """Rows (source, N, mean and std of the trials' PRA, mean reprojection error, trials)
+    from ``{N: [(mean PRA, mean reprojection) of each trial]}``."""
     out = []
     for n in sorted(trial_pra):
-        x = np.asarray(trial_pra[n], float)
-        x = x[np.isfinite(x)]
-        out.append({"source": source, "N": int(n), "pra_mean_mm": float(np.mean(x)) if len(x) else float("nan"),
-                    "pra_std_mm": float(np.std(x, ddof=1)) if len(x) > 1 else float("nan"), "trials": int(len(x)),
-                    "description": description})
+        x = np.asarray(trial_pra[n], float).reshape(-1, 2)
+        x = x[np.isfinite(x[:, 0])]
+        out.append({"source": source, "N": int(n), "pra_mean_mm": float(np.mean(x[:, 0])) if len(x) else float("nan"),
+                    "pra_std_mm": float(np.std(x[:, 0], ddof=1)) if len(x) > 1 else float("nan"),
+                    "reprojection_mean_px": float(np.mean(x[:, 1])) if len(x) else float("nan"),
+                    "trials": int(len(x)), "description": description})
     return out
 
 
@@ -143,10 +146,14 @@ def plot_budget(rows: list[dict], path, paper=None, title: str = "") -> None:
 
 
 def trial_pra(cals_by_n: dict, pts, correction) -> dict:
-    """``{N: [mean PRA of each calibration]}`` for ``{N: [Calibration]}``."""
+    """``{N: [(mean PRA, mean reprojection error) of each calibration]}`` for ``{N: [Calibration]}``."""
     from planecal.study.evaluate import evaluate_calibration
 
-    return {n: [float(np.mean(evaluate_calibration(c, pts, correction)["pra_mm"])) for c in cals] for n, cals in cals_by_n.items()}
+    out = {}
+    for n, cals in cals_by_n.items():
+        ev = [evaluate_calibration(c, pts, correction) for c in cals]
+        out[n] = [(float(np.mean(e["pra_mm"])), float(np.mean(e["reprojection_px"]))) for e in ev]
+    return out
 
 
 def calibrations_by_n(rows: list[dict], sequence: str, n_frames, count: int | None = None) -> dict:

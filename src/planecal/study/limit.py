@@ -4,12 +4,15 @@ trials' errors against the truth beside it.
 
 Noise measured on the session (evaluation code: it reads ``ground_truth.yaml``):
 
-* line: the end points of each frame's candidate on the plane echo (the candidate within
-  :data:`planecal.evaluation.quality.LINE_TOL_PX` RMS of the true echo), their distances to
-  the true image line under the true calibration; ``line_px`` is their RMS (so model misfit
-  and the segmentation's own bias count as noise). The echo points' RMS is reported too;
-  the bound uses the two end points per frame, as RANSAC does, because the echo points'
-  errors are correlated along a line and would make an independent-point bound too low.
+* line: each frame's candidate on the plane echo (the candidate within
+  :data:`planecal.evaluation.quality.LINE_TOL_PX` RMS of the true echo) is measured by the
+  line fitted (orthogonal least squares) to its sub-pixel echo points, as the refinement
+  sees it: the errors of that line against the true image line (under the true calibration)
+  at the two extremities of the echo points, pooled over frames into a 2 x 2 covariance
+  (``endpoint_cov``; model misfit and the segmentation's bias count as noise). The echo
+  points' own errors are correlated along a line, so treating them as independent would
+  make the bound too low; the candidate's segment end points (RANSAC's input) are noisier
+  than the fitted line and would make it too high. Both RMS figures are reported.
 * probe tracking: the second moment of the pose errors ``T_true^-1 T_tracked`` over the
   sequence's tracked frames;
 * phantom tracking: one pose per session cannot give a covariance, so the probe's is used
@@ -18,13 +21,18 @@ Noise measured on the session (evaluation code: it reads ``ground_truth.yaml``):
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.evaluation.accuracy import calibration_error
 from planecal.evaluation.limit import (
     NoiseModel,
+    combine_information,
+    covariance_from_information,
     crlb,
+    frame_information,
     mapped_rms_mm,
     pose_error_covariance,
     rotation_rms_deg,
@@ -34,8 +42,8 @@ from planecal.evaluation.quality import LINE_TOL_PX, _segment_rms_to_echo
 from planecal.geometry import invert_rigid, transform_planes
 from planecal.procedure import PARAM_NAMES
 
-LIMIT_COLUMNS = ("sequence", "n_frames", "trials", "metric", "bound", "bound_line_only", "refined_rms", "initial_rms",
-                 "refined_median")
+LIMIT_COLUMNS = ("sequence", "n_frames", "trials", "metric", "bound", "bound_with_phantom", "bound_line_only",
+                 "refined_rms", "initial_rms", "refined_median")
 
 
 def session_frames(ds, gt: dict, tracking, segments: dict, sequence: str) -> dict:
@@ -46,8 +54,9 @@ def session_frames(ds, gt: dict, tracking, segments: dict, sequence: str) -> dic
 
     Returns
     -------
-    dict of frame id -> dict(candidate (index), line (true, normalised), plane, points,
-    marker_from_phantom, end_residuals, echo_residuals)
+    dict of frame id -> dict(candidate (index), line (true, normalised), plane, points (the
+    echo points' extremities on the true line), marker_from_phantom, end_residuals (of the
+    fitted line there), segment_residuals (of the candidate's end points), echo_residuals)
     """
     seq = ds.sequences[sequence]
     ph = ds.phantoms[seq.phantom]
@@ -71,11 +80,15 @@ def session_frames(ds, gt: dict, tracking, segments: dict, sequence: str) -> dic
         if not rms[k] <= LINE_TOL_PX:
             continue
         seg = np.asarray(cands[k]["segment"], float)
-        d_end = seg @ line[:2] + line[2]
-        on_line = seg - d_end[:, None] * line[None, :2]
+        d_seg = seg @ line[:2] + line[2]
         pts = np.asarray(cands[k].get("points") or [], float).reshape(-1, 2)
+        if len(pts) < 3:
+            continue
+        ends, d_end = _fitted_line_ends(pts, line)
+        on_line = ends - (ends @ line[:2] + line[2])[:, None] * line[None, :2]
         M = invert_rigid(np.asarray(f["camera_from_marker"], float)) @ T_ph
         out[fid] = {
+            "segment_residuals": d_seg,
             "candidate": k,
             "line": line,
             "plane": transform_planes(M, ph.planes[0]),
@@ -87,21 +100,47 @@ def session_frames(ds, gt: dict, tracking, segments: dict, sequence: str) -> dic
     return out
 
 
+def _fitted_line_ends(pts, line):
+    """The orthogonal LS line through ``pts`` (k, 2): its points (2, 2) nearest the two
+    extremities of ``pts`` along the true ``line``, and their signed distances (2,) to it."""
+    c = pts.mean(0)
+    _, _, Vt = np.linalg.svd(pts - c, full_matrices=False)
+    d = Vt[0]
+    t_true = np.array([-line[1], line[0]])
+    s = (pts - c) @ t_true
+    ends_true = [pts[np.argmin(s)], pts[np.argmax(s)]]
+    out = []
+    for q in ends_true:
+        foot = q - (q @ line[:2] + line[2]) * line[:2]          # on the true line
+        # where the fitted line crosses the true line's normal at that foot
+        nrm = line[:2]
+        A = np.column_stack([d, -nrm])
+        lam = np.linalg.solve(A, foot - c)
+        out.append(c + lam[0] * d)
+    ends = np.array(out)
+    return ends, ends @ line[:2] + line[2]
+
+
 def session_noise(gt: dict, tracking, frames: dict, sequence: str) -> tuple[NoiseModel, dict]:
     """The noise model measured on the session, and its figures (JSON-ready)."""
-    end = np.concatenate([f["end_residuals"] for f in frames.values()]) if frames else np.zeros(0)
+    pairs = np.array([f["end_residuals"] for f in frames.values()]).reshape(-1, 2)
+    end = pairs.ravel()
+    seg = np.concatenate([f["segment_residuals"] for f in frames.values()]) if frames else np.zeros(0)
     echo = np.concatenate([f["echo_residuals"] for f in frames.values()]) if frames else np.zeros(0)
-    if len(end) < 2:
+    if len(pairs) < 3:
         raise ValueError(f"session_noise: sequence {sequence} has no candidate on the plane echo")
     st = tracking.sequences[sequence]
     truth = {int(f["id"]): np.asarray(f["camera_from_marker"], float) for f in gt["sequences"][sequence]["frames"]}
     ids = [i for i in st.ids if i in truth]
     S = pose_error_covariance(np.array([st.frame(i).camera_from_marker for i in ids]), np.array([truth[i] for i in ids]))
     line_px = float(np.sqrt(np.mean(end**2)))
-    noise = NoiseModel(line_px, S, S.copy())
+    E = pairs.T @ pairs / len(pairs)  # second moment: a bias counts as noise
+    noise = NoiseModel(line_px, S, S.copy(), endpoint_cov=E)
     info = {
-        "line_endpoint_rms_px": line_px,
-        "line_endpoint_mean_px": float(np.mean(end)),
+        "fitted_line_end_rms_px": line_px,
+        "fitted_line_end_mean_px": float(np.mean(end)),
+        "fitted_line_end_correlation": float(E[0, 1] / np.sqrt(E[0, 0] * E[1, 1])),
+        "segment_endpoint_rms_px": float(np.sqrt(np.mean(seg**2))) if len(seg) else float("nan"),
         "echo_point_rms_px": float(np.sqrt(np.mean(echo**2))) if len(echo) else float("nan"),
         "frames_with_true_candidate": len(frames),
         "pose_rotation_rms_deg": float(np.degrees(np.sqrt(np.trace(S[:3, :3])))),
@@ -121,62 +160,67 @@ def _rms(x):
 def limit_rows(trial_rows: list[dict], frames: dict, noise: NoiseModel, truth: Calibration, sequence: str,
                image_size=(640, 480)) -> list[dict]:
     """Per N and metric: the bound (RMS over the trials of the bound for each trial's frames
-    that have a candidate on the echo), the bound with line noise only, and the RMS error
-    against the truth of the refined and of the initial (RANSAC) calibrations (and the
-    refined ones' median: the RMS is dominated by any trial RANSAC got wrong).
+    that have a candidate on the echo) from line and probe-tracking noise (``bound``), with
+    the phantom-pose term too (``bound_with_phantom``), from line noise only
+    (``bound_line_only``); and the RMS error against the truth of the refined and of the
+    initial (RANSAC) calibrations (and the refined ones' median: the RMS is dominated by
+    any trial RANSAC got wrong).
 
     Metrics: ``mapping_mm`` (RMS over the 9 x 9 image grid of the mapped-point error),
     ``rotation_deg``, ``translation_mm``.
     """
-    line_only = NoiseModel(noise.line_px)
+    ids_all = list(frames)
+    pos = {fid: i for i, fid in enumerate(ids_all)}
+    planes = np.array([frames[i]["plane"] for i in ids_all]).reshape(-1, 4)
+    pts = [frames[i]["points"] for i in ids_all]
+    M = np.array([frames[i]["marker_from_phantom"] for i in ids_all]).reshape(-1, 4, 4)
+    A, U, W = frame_information(truth, planes, pts, noise, M)
+    A0, _, _ = frame_information(truth, planes, pts, replace(noise, pose_cov=np.zeros((6, 6))))
     by_n: dict[int, list] = {}
     for r in trial_rows:
         if r.get("sequence") == sequence and r.get("status") == "ok":
             by_n.setdefault(int(r["n_frames"]), []).append(r)
+    kinds = ("bound", "bound_with_phantom", "bound_line_only", "refined_rms", "initial_rms")
     out = []
     for n in sorted(by_n):
-        b = {"mapping_mm": [], "rotation_deg": [], "translation_mm": []}
-        b0 = {k: [] for k in b}
-        e = {k: [] for k in b}
-        e0 = {k: [] for k in b}
+        acc = {k: {"mapping_mm": [], "rotation_deg": [], "translation_mm": []} for k in kinds}
         for r in by_n[n]:
-            ids = [int(i) for i in str(r["frames"]).split() if int(i) in frames]
-            fr = [frames[i] for i in ids]
-            planes = np.array([f["plane"] for f in fr]).reshape(-1, 4)
-            pts = [f["points"] for f in fr]
-            M = np.array([f["marker_from_phantom"] for f in fr]).reshape(-1, 4, 4)
+            sel = [pos[int(i)] for i in str(r["frames"]).split() if int(i) in pos]
             try:
-                C = crlb(truth, planes, pts, noise, M)
-                C0 = crlb(truth, planes, pts, line_only)
+                covs = {"bound": covariance_from_information(combine_information(A[sel], U[sel], W[sel])),
+                        "bound_with_phantom": covariance_from_information(
+                            combine_information(A[sel], U[sel], W[sel], noise.phantom_pose_cov)),
+                        "bound_line_only": covariance_from_information(combine_information(A0[sel], U[sel], W[sel]))}
             except np.linalg.LinAlgError:
                 continue
-            for dst, cov in ((b, C), (b0, C0)):
-                dst["mapping_mm"].append(mapped_rms_mm(truth, cov, image_size))
-                dst["rotation_deg"].append(rotation_rms_deg(truth, cov))
-                dst["translation_mm"].append(translation_rms_mm(cov))
+            for k, cov in covs.items():
+                acc[k]["mapping_mm"].append(mapped_rms_mm(truth, cov, image_size))
+                acc[k]["rotation_deg"].append(rotation_rms_deg(truth, cov))
+                acc[k]["translation_mm"].append(translation_rms_mm(cov))
             cal = Calibration.from_params([float(r[k]) for k in PARAM_NAMES])
-            for dst, c in ((e, cal), (e0, _initial(r))):
+            for k, c in (("refined_rms", cal), ("initial_rms", _initial(r))):
                 if c is None:
                     continue
                 err = calibration_error(c, truth, image_size)
-                dst["mapping_mm"].append(err.mapping_rms_mm)
-                dst["rotation_deg"].append(err.rotation_deg)
-                dst["translation_mm"].append(err.translation_mm)
-        for m in b:
-            out.append({"sequence": sequence, "n_frames": n, "trials": len(b[m]), "metric": m, "bound": _rms(b[m]),
-                        "bound_line_only": _rms(b0[m]), "refined_rms": _rms(e[m]), "initial_rms": _rms(e0[m]),
-                        "refined_median": float(np.median(e[m])) if e[m] else float("nan")})
+                acc[k]["mapping_mm"].append(err.mapping_rms_mm)
+                acc[k]["rotation_deg"].append(err.rotation_deg)
+                acc[k]["translation_mm"].append(err.translation_mm)
+        for m in ("mapping_mm", "rotation_deg", "translation_mm"):
+            row = {"sequence": sequence, "n_frames": n, "trials": len(acc["bound"][m]), "metric": m}
+            row.update({k: _rms(acc[k][m]) for k in kinds})
+            row["refined_median"] = float(np.median(acc["refined_rms"][m])) if acc["refined_rms"][m] else float("nan")
+            out.append(row)
     return out
 
 
 def bound_map(frames: dict, noise: NoiseModel, truth: Calibration, image_size=(640, 480), step_px: int = 20):
-    """The bound's RMS mapped-point error (mm) per pixel (grid every ``step_px``) for all
-    the frames with a candidate on the echo: ``(u (U,), v (V,), rms (V, U))``."""
+    """The bound's (line and probe-tracking noise) RMS mapped-point error (mm) per pixel
+    (grid every ``step_px``) for all the frames with a candidate on the echo:
+    ``(u (U,), v (V,), rms (V, U))``."""
     from planecal.evaluation.limit import mapped_point_covariance
 
     fr = list(frames.values())
-    C = crlb(truth, np.array([f["plane"] for f in fr]), [f["points"] for f in fr], noise,
-             np.array([f["marker_from_phantom"] for f in fr]))
+    C = crlb(truth, np.array([f["plane"] for f in fr]), [f["points"] for f in fr], replace(noise, phantom_pose_cov=np.zeros((6, 6))))
     u = np.arange(0, image_size[0], step_px, dtype=float)
     v = np.arange(0, image_size[1], step_px, dtype=float)
     grid = np.stack(np.meshgrid(u, v), -1).reshape(-1, 2)
@@ -209,7 +253,8 @@ def plot_limit(rows: list[dict], path, title: str = "", image_map=None) -> None:
         n = [int(r["n_frames"]) for r in rr]
         for key, style, lab in (("refined_rms", "o-", "minimal + RANSAC + LM"), ("initial_rms", "s--", "minimal + RANSAC (before LM)"),
                                 ("refined_median", "^", "minimal + RANSAC + LM, median"),
-                                ("bound", "k-", "CRLB (line + tracking noise)"), ("bound_line_only", "k:", "CRLB (line noise only)")):
+                                ("bound", "k-", "CRLB (line + probe tracking noise)"),
+                                ("bound_with_phantom", "k--", "CRLB (+ phantom pose, proxy)"), ("bound_line_only", "k:", "CRLB (line noise only)")):
             y = [float(r[key]) for r in rr]
             if np.isfinite(y).any():
                 ax.plot(n, y, style, label=lab, ms=4)
