@@ -25,7 +25,7 @@ with job(snakemake, "limit") as log:
         rows += limit_rows(trials, frames, noise, gt["calibration_obj"], seq, tuple(ds.ultrasound.image_size))
         if image_map is None:
             u, v, rms = bound_map(frames, noise, gt["calibration_obj"], tuple(ds.ultrasound.image_size))
-            image_map = (u, v, rms, f"{seq}: bound over the image, all {len(frames)} frames on the echo")
+            image_map = (u, v, rms, f"bound, all {len(frames)} frames on the echo")
     write_rows(snakemake.output.csv, rows, LIMIT_COLUMNS)
     write_json(snakemake.output.noise, noise_info)
     plot_limit(rows, snakemake.output.fig, f"{snakemake.wildcards.dataset}: accuracy limit ({', '.join(seqs)})", image_map)

@@ -38,7 +38,7 @@ DEFAULTS = {"full": False, "n_frames": [10, 20, 30], "count": 3, "full_count": 5
             "outlier_fractions": [0.0, 0.3, 0.6], "line_noise_px": [1.0], "all_outlier_fraction": 0.3,
             "all_line_noise_px": 1.0}  # as config.schema.yaml's defaults
 
-BUDGET_COLUMNS = ("source", "N", "pra_mean_mm", "pra_std_mm", "reprojection_mean_px", "trials", "description")
+BUDGET_COLUMNS = ("source", "N", "pra_mean_mm", "pra_std_mm", "pra_median_mm", "reprojection_mean_px", "trials", "description")
 
 
 def _rng(seed: int, *names) -> np.random.Generator:
@@ -104,13 +104,15 @@ def summarize(source: str, description: str, trial_pra: dict) -> list[dict]:
         x = x[np.isfinite(x[:, 0])]
         out.append({"source": source, "N": int(n), "pra_mean_mm": float(np.mean(x[:, 0])) if len(x) else float("nan"),
                     "pra_std_mm": float(np.std(x[:, 0], ddof=1)) if len(x) > 1 else float("nan"),
+                    "pra_median_mm": float(np.median(x[:, 0])) if len(x) else float("nan"),
                     "reprojection_mean_px": float(np.mean(x[:, 1])) if len(x) else float("nan"),
                     "trials": int(len(x)), "description": description})
     return out
 
 
 def plot_budget(rows: list[dict], path, paper=None, title: str = "") -> None:
-    """Mean PRA (+- std) per N, one line per source; the paper's Table 1 totals as stars."""
+    """Per source (x) and N (colour): the trials' mean PRA (filled, +- std) and median
+    (open); the paper's Table 1 totals as dashed lines in the same colours."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -118,26 +120,34 @@ def plot_budget(rows: list[dict], path, paper=None, title: str = "") -> None:
 
     from planecal.io.atomic import atomic_path
 
-    fig, ax = plt.subplots(figsize=(9, 5), constrained_layout=True)
     sources = list(dict.fromkeys(r["source"] for r in rows))
-    for i, s in enumerate(sources):
-        rr = sorted((r for r in rows if r["source"] == s), key=lambda r: int(r["N"]))
-        n = np.array([int(r["N"]) for r in rr]) + 0.25 * (i - len(sources) / 2)
-        m = np.array([float(r["pra_mean_mm"]) for r in rr])
-        sd = np.array([float(r["pra_std_mm"]) for r in rr])
-        ax.errorbar(n, m, yerr=np.nan_to_num(sd), marker="o", ms=4, capsize=2, label=s, lw=2.2 if s in ("ours", "all") else 1.2)
-    if paper:
-        ax.plot(list(paper), list(paper.values()), "k*", ms=12, label="paper, Table 1 (total)")
+    ns = sorted({int(r["N"]) for r in rows})
+    colours = plt.cm.viridis(np.linspace(0.0, 0.8, len(ns)))
+    top, bottom = 30.0, 0.05  # a blown-up calibration (hundreds of mm) would flatten everything else
+    fig, ax = plt.subplots(figsize=(max(8, 0.9 * len(sources) + 2), 5), constrained_layout=True)
+    for j, (n, c) in enumerate(zip(ns, colours)):
+        dx = 0.22 * (j - (len(ns) - 1) / 2)
+        for i, s in enumerate(sources):
+            r = next((r for r in rows if r["source"] == s and int(r["N"]) == n), None)
+            if r is None or not np.isfinite(float(r["pra_mean_mm"])):
+                continue
+            m, sd, med = float(r["pra_mean_mm"]), float(r["pra_std_mm"]), float(r["pra_median_mm"])
+            if m > top:
+                ax.annotate(f"{m:.0f}", (i + dx, top), xytext=(i + dx, top * 0.55), ha="center", fontsize=7, color=c,
+                            arrowprops={"arrowstyle": "->", "color": c})
+            else:
+                ax.errorbar(i + dx, m, yerr=[[min(np.nan_to_num(sd), m - bottom)], [np.nan_to_num(sd)]], fmt="o", color=c,
+                            ms=5, capsize=2, label=f"N = {n}: mean +- std" if i == 0 else None)
+            ax.plot(i + dx, min(med, top), "o", mfc="none", mec=c, ms=8, label=f"N = {n}: median" if i == 0 else None)
+        if paper and n in paper:
+            ax.axhline(paper[n], color=c, ls="--", lw=1, label=f"paper, N = {n}: {paper[n]:.2f} mm")
+    ax.set_xticks(range(len(sources)))
+    ax.set_xticklabels(sources, rotation=30, ha="right")
     ax.set_yscale("log")
-    top = 30.0  # a blown-up calibration (hundreds of mm) would flatten every other line
-    ax.set_ylim(0.03, top)
-    off = [f"{r['source']} N={r['N']}: {float(r['pra_mean_mm']):.0f} mm" for r in rows if float(r["pra_mean_mm"]) > top]
-    if off:
-        ax.text(0.01, 0.99, "off scale: " + "; ".join(off), transform=ax.transAxes, va="top", fontsize=7)
-    ax.set_xlabel("N (frames)")
-    ax.set_ylabel("PRA, mean over trials (mm)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
+    ax.set_ylim(bottom, top)
+    ax.set_ylabel("PRA over the trials (mm)")
+    ax.grid(True, which="both", axis="y", alpha=0.3)
+    ax.legend(fontsize=7, ncol=3, loc="upper left")
     if title:
         ax.set_title(title)
     with atomic_path(path) as tmp:

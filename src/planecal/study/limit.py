@@ -33,7 +33,8 @@ from planecal.evaluation.limit import (
     covariance_from_information,
     crlb,
     frame_information,
-    mapped_rms_mm,
+    image_grid,
+    mapped_point_jacobian,
     pose_error_covariance,
     rotation_rms_deg,
     translation_rms_mm,
@@ -181,6 +182,9 @@ def limit_rows(trial_rows: list[dict], frames: dict, noise: NoiseModel, truth: C
         if r.get("sequence") == sequence and r.get("status") == "ok":
             by_n.setdefault(int(r["n_frames"]), []).append(r)
     kinds = ("bound", "bound_with_phantom", "bound_line_only", "refined_rms", "initial_rms")
+    # the metrics are quadratic forms of the covariance with Jacobians fixed at the truth
+    Jm = mapped_point_jacobian(truth, image_grid(image_size))
+    A_map = np.einsum("pki,pkj->ij", Jm, Jm) / len(Jm)
     out = []
     for n in sorted(by_n):
         acc = {k: {"mapping_mm": [], "rotation_deg": [], "translation_mm": []} for k in kinds}
@@ -194,7 +198,7 @@ def limit_rows(trial_rows: list[dict], frames: dict, noise: NoiseModel, truth: C
             except np.linalg.LinAlgError:
                 continue
             for k, cov in covs.items():
-                acc[k]["mapping_mm"].append(mapped_rms_mm(truth, cov, image_size))
+                acc[k]["mapping_mm"].append(float(np.sqrt(np.trace(A_map @ cov))))
                 acc[k]["rotation_deg"].append(rotation_rms_deg(truth, cov))
                 acc[k]["translation_mm"].append(translation_rms_mm(cov))
             cal = Calibration.from_params([float(r[k]) for k in PARAM_NAMES])
@@ -247,7 +251,7 @@ def plot_limit(rows: list[dict], path, title: str = "", image_map=None) -> None:
 
     metrics = [("mapping_mm", "mapped points over the image (mm)"), ("rotation_deg", "rotation (deg)"),
                ("translation_mm", "translation (mm)")]
-    fig, axes = plt.subplots(1, 4 if image_map else 3, figsize=(17.5 if image_map else 13, 4.2), constrained_layout=True)
+    fig, axes = plt.subplots(1, 4 if image_map else 3, figsize=(17.5 if image_map else 13, 4.8), layout="constrained")
     for ax, (m, label) in zip(axes, metrics):
         rr = [r for r in rows if r["metric"] == m]
         n = [int(r["n_frames"]) for r in rr]
@@ -262,7 +266,8 @@ def plot_limit(rows: list[dict], path, title: str = "", image_map=None) -> None:
         ax.set_xlabel("N (frames)")
         ax.set_ylabel(f"RMS error vs truth: {label}")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize=8)
     if image_map:
         u, v, rms, lab = image_map
         im = axes[3].imshow(rms, extent=(u[0], u[-1], v[-1], v[0]), cmap="viridis", aspect="equal")
