@@ -71,8 +71,11 @@ with job(snakemake, "error_budget") as log:
         log.info("line noise %g done", s)
     f30 = float(p["all_outlier_fraction"])
     m = eb.with_outliers(meas, true_cand, true_lines, f30, seed)
+    cals = eb.run_source(m, name, ns, count, seed, options)
     rows += eb.summarize(f"click+outliers_{round(100 * f30)}", "click and one line per frame with outliers, nothing else",
-                         eb.trial_pra(eb.run_source(m, name, ns, count, seed, options), clicked, ours_corr))
+                         eb.trial_pra(cals, clicked, ours_corr))
+    rows += eb.summarize(f"click+outliers_{round(100 * f30)}+sos_axial", "the same with the axial speed-of-sound scaling",
+                         eb.trial_pra(cals, clicked, scale_axial))
     all_meas, all_pts, all_frames, all_desc = meas, clicked, frames, "click + sos_scale + outliers + line noise"
     if full:
         _, _, pt_meas, pt_pts, pt_frames = session(inp.pt_dataset, inp.pt_tracking, inp.pt_wires, inp.pt_segments, inp.pt_measurements)
