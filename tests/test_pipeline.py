@@ -71,17 +71,14 @@ REPORT_FILES = [
     "trials.csv",
     "measurement_quality.md",
     "debug.rrd",
-    "limit.csv",            # datasets with ground truth only
-    "fig_limit.png",
-    "error_budget.csv",
-    "fig_error_budget.png",
 ]
+GT_REPORT_FILES = ["limit.csv", "fig_limit.png", "error_budget.csv", "fig_error_budget.png"]  # with ground truth only
 
 
 def test_full_run_writes_every_output(run):
     wd, dry = run
     assert "acquire" in dry.stdout and "trials" in dry.stdout
-    for f in REPORT_FILES:
+    for f in REPORT_FILES + GT_REPORT_FILES:
         p = wd / "reports" / "sim_tiny" / f
         assert p.is_file() and p.stat().st_size > 0, f
     import json
@@ -181,6 +178,8 @@ def test_rerun_is_deterministic_and_drop_in_is_processed(run, tmp_path):
         assert (wd2 / "reports" / "sim_tiny" / f).read_bytes() == a, f
     for f in REPORT_FILES:
         assert (wd2 / "reports" / "dropped_in" / f).is_file(), f
+    for f in GT_REPORT_FILES:  # no ground truth: no limit, no error budget
+        assert not (wd2 / "reports" / "dropped_in" / f).exists(), f
     assert "no validation" in (wd2 / "reports" / "dropped_in" / "table1_pra_by_depth.md").read_text()
     import json
 
