@@ -21,9 +21,11 @@ include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/report.smk"
 include: "workflow/rules/limit.smk"
 include: "workflow/rules/error_budget.smk"
+include: "workflow/rules/temporal.smk"
 
 
 rule all:
     input:
         all_outputs(),
+        temporal_outputs(),
     default_target: True
