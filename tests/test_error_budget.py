@@ -127,3 +127,11 @@ def test_paper_tracking_renders_the_same_ultrasound_frame():
     fa = a.ultrasound_frame(UltrasoundSimulator(a.model, a.cfg), "single_plane", 2)
     fb = b.ultrasound_frame(UltrasoundSimulator(b.model, b.cfg), "single_plane", 2)
     np.testing.assert_array_equal(fa.bmode, fb.bmode)
+
+
+def test_library_defaults_are_the_schema_defaults():
+    from planecal.study.error_budget import DEFAULTS
+
+    props = yaml.safe_load((REPO / "workflow" / "schemas" / "config.schema.yaml").read_text())["properties"]["error_budget"]["properties"]
+    for key, value in DEFAULTS.items():
+        assert props[key]["default"] == value, key
