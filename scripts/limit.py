@@ -19,7 +19,11 @@ with job(snakemake, "limit") as log:
     trials = read_rows(snakemake.input.trials)
     for seq in seqs:
         frames = session_frames(ds, gt, tracking, segments, seq)
-        noise, info = session_noise(gt, tracking, frames, seq)
+        try:
+            noise, info = session_noise(gt, tracking, frames, seq)
+        except ValueError as exc:  # no candidate on the echo: nothing to measure the noise on
+            log.warning("%s: no bound: %s", seq, exc)
+            continue
         log.info("%s noise: %s", seq, info)
         noise_info[seq] = {**info, "model": noise.to_dict()}
         rows += limit_rows(trials, frames, noise, gt["calibration_obj"], seq, tuple(ds.ultrasound.image_size))
