@@ -21,6 +21,7 @@ include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/report.smk"
 include: "workflow/rules/limit.smk"
 include: "workflow/rules/error_budget.smk"
+include: "workflow/rules/unknown_plane.smk"
 include: "workflow/rules/temporal.smk"
 
 

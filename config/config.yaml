@@ -70,3 +70,10 @@ error_budget:
   all_outlier_fraction: 0.3   # the paper: 9 of 30 detections off
   all_line_noise_px: 1.0
   paper_tracking: config/error_budget/paper_tracking.yaml
+
+unknown_plane:            # datasets whose plane phantom has 'pose: unknown' (docs/unknown_plane.md)
+  sample_frames: 10       # frames per RANSAC hypothesis (normal search; >= 6)
+  repeatability_halves: 50          # random halves calibrated from scratch (split-half repeatability)
+  repeatability_points_per_line: 32 # echo points per line kept in each half's refinement
+  repeatability_min_iterations: 10  # RANSAC's minimum samples per half
+  max_point_std_mm: 10.0  # refuse when the frame jackknife puts reconstructed points' std above this

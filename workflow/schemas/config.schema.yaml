@@ -158,3 +158,34 @@ properties:
       all_outlier_fraction: {type: number, minimum: 0, maximum: 1, default: 0.3, description: outlier fraction of the all-sources session}
       all_line_noise_px: {type: number, minimum: 0, default: 1.0, description: line noise of the all-sources session}
       paper_tracking: {type: string, default: config/error_budget/paper_tracking.yaml, description: "simulation overrides of the paper-like tracking"}
+  unknown_plane:
+    description: calibration of datasets whose plane phantom has 'pose unknown' (the plane is estimated jointly)
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      sample_frames:
+        type: integer
+        minimum: 6
+        default: 10
+        description: frames per RANSAC hypothesis (the normal search needs at least 6)
+      repeatability_halves:
+        type: integer
+        minimum: 2
+        default: 50
+        description: random halves of the frames calibrated from scratch for the split-half repeatability
+      repeatability_points_per_line:
+        type: integer
+        minimum: 2
+        default: 32
+        description: evenly spaced echo points per line kept in each half's refinement (bounds the cost)
+      repeatability_min_iterations:
+        type: integer
+        minimum: 1
+        default: 10
+        description: RANSAC's minimum samples in each half (the adaptive stopping rule ends earlier than the all-frame 30 when every frame's first candidate is right)
+      max_point_std_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 10.0
+        description: refuse the calibration when the frame jackknife puts the reconstructed points' standard deviation (RMS over the image) above this, mm
