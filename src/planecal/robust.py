@@ -28,6 +28,12 @@ subset of 48 (at least 2 within 3 T), in the spirit of Matas & Chum's T(d,d) tes
 Local optimisation (LO-RANSAC, Chum, Matas & Kittler 2003): whenever the best score
 improves, the model is refined by Levenberg-Marquardt on the end points of its inliers at a
 threshold shrinking from 3 T to T, and kept if its score improves.
+
+The module follows its headings: input checks (``_check_inputs``), sampling (``_Sampler``),
+the estimator (``_Estimator``: generate hypotheses with the solver, score them, refine the
+best), and the loop (:func:`ransac`). The solver and the sample size are arguments, so that
+Algorithm 1 (known scale, 3 frames) runs in the same loop; ``sample_mask`` keeps demoted
+candidates (:mod:`planecal.candidate_prior`) out of the samples but not out of the score.
 """
 
 from __future__ import annotations
@@ -40,7 +46,8 @@ from planecal.calibration import Calibration
 from planecal.errors import CalibrationFailedError, DegenerateConfigurationError, InsufficientMeasurementsError
 from planecal.solvers import solve_minimal_batch
 
-SAMPLE_SIZE = 4
+SAMPLE_SIZE = 4  # Algorithm 2
+MIN_REFINE = 4  # measurements the 8-DOF refinement needs at least
 LO_THRESHOLD_SCHEDULE = (3.0, 2.0, 1.5, 1.0, 1.0)
 # Bail-out test for large measurement sets (multi-plane data pairs every line with every
 # plane, so most pairs are wrong and most hypotheses are garbage): a hypothesis is scored
@@ -145,14 +152,10 @@ class _Scorer:
         self.n = planes[:, :3]
         self.d = planes[:, 3]
         self.seg = segments
-        self.slot = slot
-        self.line = line
         self.T = float(threshold)
-        self.out_cost = 2.0 * self.T**2
         self.slot_order = np.argsort(slot, kind="stable")
         self.slot_starts = np.flatnonzero(np.r_[True, np.diff(slot[self.slot_order]) != 0])
         self.slot_sizes = np.diff(np.r_[self.slot_starts, len(slot)])
-        self.n_slots = len(self.slot_starts)
         pair = np.unique(np.stack([line, slot], axis=1), axis=0)
         self.shared_lines = bool(np.any(np.bincount(pair[:, 0]) > 1))
         self.line_order = np.argsort(line, kind="stable")
@@ -218,68 +221,41 @@ def _cal_arrays(cal: Calibration):
     return cal.rotation[None], cal.translation[None], cal.scale[None]
 
 
-def ransac(
-    planes,
-    segments,
-    threshold_px: float = 4.0,
-    seed: int = 0,
-    *,
-    frames=None,
-    line_ids=None,
-    plane_ids=None,
-    confidence: float = 0.999,
-    min_iterations: int = 20,
-    max_iterations: int = 100000,
-    batch_size: int = 32,
-    local_optimization: bool = True,
-    min_support: int = SAMPLE_SIZE + 1,
-) -> RansacResult:
-    """Robust calibration from all candidate plane-line measurements.
+def _minimal_nearest(planes, segments):
+    """The default solver: Algorithm 2 on (K, 4) samples, complex pairs as their nearest real
+    solution (looked up at call time, so that tests can substitute the module's solver)."""
+    return solve_minimal_batch(planes, segments, on_complex="nearest")
 
-    Parameters
-    ----------
-    planes : array_like, shape (N, 4)
-        Marker-frame plane of each measurement. N >= 4.
-    segments : array_like, shape (N, 2, 2)
-        Candidate segment end points, px.
-    threshold_px : float
-        Largest orthogonal distance (px) of an inlier's end points to its re-projected line.
-    seed : int
-        Seed of the sampler (``numpy.random.default_rng``); same inputs and seed, same result.
-    frames : array_like of int, shape (N,), optional
-        Frame id of each measurement. Samples use 4 distinct frames; candidates of one
-        frame compete for its plane. Default: each measurement is its own frame.
-    line_ids, plane_ids : array_like of int, shape (N,), optional
-        Identity of the physical line and plane of each measurement within its frame.
-        Default: measurements of a frame with identical segments (planes) share them.
-    confidence : float
-        Probability of having drawn an all-inlier sample when RANSAC stops.
-    min_iterations, max_iterations : int
-        Bounds on the number of minimal samples.
-    batch_size : int
-        Samples solved and scored per vectorised batch, at least (up to 16 times more once
-        the stopping rule asks for many). The batching changes neither the result nor its
-        iteration count, only the work wasted after the stopping sample.
-    local_optimization : bool
-        Refine by LM whenever the best score improves.
-    min_support : int
-        Distinct inlier frames the final model needs. A minimal sample fits its own 4
-        frames exactly, so the default (5) asks for at least one frame of support beyond it;
-        with only 4 frames there is none to ask for, and the result is the better of the
-        minimal solutions, reported with ``confident = False``.
 
-    Returns
-    -------
-    RansacResult
+# --- input checks -----------------------------------------------------------------------
 
-    Raises
-    ------
-    InsufficientMeasurementsError
-        Fewer than 4 usable measurements, or fewer than 4 distinct frames.
-    DegenerateConfigurationError
-        Every minimal sample was degenerate (section 4.3 of the paper).
-    CalibrationFailedError
-        No hypothesis has inliers in at least ``min_support`` distinct frames.
+
+@dataclass(frozen=True)
+class _Problem:
+    """The usable measurements, normalised, with their frame, slot and line ids.
+
+    ``idx`` indexes the caller's arrays; ``frame_idx`` (0..F-1), ``slot`` and ``line`` are
+    dense ids over the usable set; ``sampleable`` marks what minimal samples may draw.
+    """
+
+    n_input: int
+    idx: np.ndarray
+    planes: np.ndarray
+    segments: np.ndarray
+    frames: np.ndarray
+    frame_idx: np.ndarray
+    n_frames: int
+    slot: np.ndarray
+    line: np.ndarray
+    sampleable: np.ndarray
+
+
+def _check_inputs(planes, segments, threshold_px, confidence, frames, line_ids, plane_ids, sample_mask,
+                  sample_size) -> _Problem:
+    """Validate shapes and values, drop unusable measurements, build the ids.
+
+    Raises ValueError for malformed input and InsufficientMeasurementsError when fewer than
+    ``sample_size`` usable measurements or frames remain.
     """
     P = np.asarray(planes, dtype=float)
     S = np.asarray(segments, dtype=float)
@@ -295,6 +271,9 @@ def ransac(
     fr = np.arange(N) if frames is None else np.asarray(frames)
     if fr.shape != (N,):
         raise ValueError(f"ransac: frames must have shape ({N},), got {fr.shape}")
+    sm = np.ones(N, bool) if sample_mask is None else np.asarray(sample_mask, bool)
+    if sm.shape != (N,):
+        raise ValueError(f"ransac: sample_mask must have shape ({N},), got {sm.shape}")
 
     norms = np.linalg.norm(P[:, :3], axis=1) if N else np.zeros(0)
     usable = (
@@ -304,47 +283,112 @@ def ransac(
         & (np.linalg.norm(S[:, 1] - S[:, 0], axis=1) > 1e-9 if N else np.zeros(0, bool))
     )
     idx = np.flatnonzero(usable)
-    if len(idx) < SAMPLE_SIZE:
+    if len(idx) < sample_size:
         raise InsufficientMeasurementsError(
-            f"ransac: {len(idx)} usable measurements (of {N}); at least {SAMPLE_SIZE} are needed"
+            f"ransac: {len(idx)} usable measurements (of {N}); at least {sample_size} are needed"
         )
     Pu = P[idx] / norms[idx, None]
     Su = S[idx]
     fu = fr[idx]
     frame_vals, frame_idx = np.unique(fu, return_inverse=True)
     F = len(frame_vals)
-    if F < SAMPLE_SIZE:
+    if F < sample_size:
         raise InsufficientMeasurementsError(
-            f"ransac: measurements come from {F} distinct frames; at least {SAMPLE_SIZE} are needed"
+            f"ransac: measurements come from {F} distinct frames; at least {sample_size} are needed"
         )
     slot = _group_ids(frame_idx, Pu) if plane_ids is None else _group_ids(frame_idx, np.asarray(plane_ids)[idx, None])
     line = _group_ids(frame_idx, Su) if line_ids is None else _group_ids(frame_idx, np.asarray(line_ids)[idx, None])
-    scorer = _Scorer(Pu, Su, slot, line, threshold_px)
+    return _Problem(N, idx, Pu, Su, fu, frame_idx, F, slot, line, sm[idx])
 
-    order = np.argsort(frame_idx, kind="stable")
-    counts = np.bincount(frame_idx, minlength=F)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
 
-    rng = np.random.default_rng(seed)
-    pre = None
-    if len(idx) > PREEMPT_ABOVE:
-        sub = np.sort(rng.choice(len(idx), PREEMPT_SUBSET, replace=False))
-        pre = _Scorer(Pu[sub], Su[sub], slot[sub], line[sub], threshold_px)
-    best_cost = np.inf
-    best: Calibration | None = None
-    best_inl = None
-    k_required = np.inf
-    best_support = 0
-    promising_left = PROMISING_LO_BUDGET
-    iterations = 0
-    hypotheses = 0
+# --- sampling -----------------------------------------------------------------------------
 
-    def evaluate(cal: Calibration, T=None):
-        r, e = scorer.errors(*_cal_arrays(cal))
-        inl, cost = scorer.assign(r[0], e[0], T)
-        return inl, cost
 
-    def local_optimise(cal, inl, cost):
+class _Sampler:
+    """Minimal samples: ``sample_size`` distinct frames uniformly among the frames holding a
+    sampleable measurement, then one of that frame's sampleable measurements uniformly."""
+
+    def __init__(self, prob: _Problem, sample_size: int, rng: np.random.Generator):
+        pool = np.flatnonzero(prob.sampleable)
+        fvals, fidx = np.unique(prob.frame_idx[pool], return_inverse=True)
+        self.frame_of = np.full(prob.n_frames, -1)
+        self.frame_of[fvals] = np.arange(len(fvals))
+        self.n_frames = len(fvals)
+        self.order = pool[np.argsort(fidx, kind="stable")]
+        self.counts = np.bincount(fidx, minlength=self.n_frames)
+        self.starts = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
+        self.m = sample_size
+        self.rng = rng
+
+    def draw(self, B: int) -> np.ndarray:
+        """(B, m) indices into the usable set."""
+        keys = self.rng.random((B, self.n_frames))
+        chosen = np.argpartition(keys, self.m - 1, axis=1)[:, :self.m]
+        within = np.floor(self.rng.random((B, self.m)) * self.counts[chosen]).astype(int)
+        return self.order[self.starts[chosen] + within]
+
+    def required(self, inl: np.ndarray, frame_idx: np.ndarray, confidence: float) -> float:
+        """Samples needed for the inlier set ``inl`` (over the usable set)."""
+        hit = inl & (self.frame_of[frame_idx] >= 0)
+        hit = hit[self.order]
+        q = np.bincount(self.frame_of[frame_idx[self.order]][hit], minlength=self.n_frames) / self.counts
+        return required_iterations(q, confidence, self.m)
+
+
+# --- the estimator: generate, score, refine --------------------------------------------
+
+
+class _Estimator:
+    """Hypotheses from minimal samples, their MSAC scores, and local optimisation."""
+
+    def __init__(self, prob: _Problem, threshold_px: float, solver, rng: np.random.Generator):
+        self.prob = prob
+        self.T = float(threshold_px)
+        self.solver = solver
+        self.scorer = _Scorer(prob.planes, prob.segments, prob.slot, prob.line, threshold_px)
+        self.pre = None
+        if len(prob.idx) > PREEMPT_ABOVE:
+            sub = np.sort(rng.choice(len(prob.idx), PREEMPT_SUBSET, replace=False))
+            self.pre = _Scorer(prob.planes[sub], prob.segments[sub], prob.slot[sub], prob.line[sub], threshold_px)
+
+    def generate(self, pick: np.ndarray):
+        """Solutions of the (B, m) samples: rotation (B, J, 3, 3), translation (B, J, 3),
+        scale (B, J, 2), valid (B, J)."""
+        return self.solver(self.prob.planes[pick], self.prob.segments[pick])
+
+    def score(self, sols):
+        """MSAC cost (B, J) (inf where invalid or bailed out), slots filled at the wide LO
+        threshold (B, J), and the number of hypotheses scored."""
+        B, J = sols.valid.shape
+        valid = sols.valid.reshape(-1)
+        R = sols.rotation.reshape(-1, 3, 3)
+        t = sols.translation.reshape(-1, 3)
+        s = sols.scale.reshape(-1, 2)
+        cost = np.full(B * J, np.inf)
+        wide = np.zeros(B * J, int)
+        n = 0
+        wide_T = LO_THRESHOLD_SCHEDULE[0] * self.T
+        if self.pre is not None and valid.any():
+            # bail-out test on a fixed random subset before scoring on all measurements
+            v_idx = np.flatnonzero(valid)
+            _, e_pre = self.pre.errors(R[v_idx], t[v_idx], s[v_idx])
+            passed = (e_pre <= wide_T).sum(axis=1) >= PREEMPT_MIN_HITS
+            n += int(len(v_idx) - passed.sum())
+            valid = np.zeros_like(valid)
+            valid[v_idx[passed]] = True
+        if valid.any():
+            r, e = self.scorer.errors(R[valid], t[valid], s[valid])
+            cost[valid] = self.scorer.scores(r, e)
+            wide[valid] = self.scorer.support(r, e, wide_T)
+            n += int(valid.sum())
+        return cost.reshape(B, J), wide.reshape(B, J), n
+
+    def evaluate(self, cal: Calibration, T=None):
+        """Inlier mask (over the usable set) and MSAC cost of one model at threshold T."""
+        r, e = self.scorer.errors(*_cal_arrays(cal))
+        return self.scorer.assign(r[0], e[0], T)
+
+    def refine(self, cal, inl, cost):
         """Iterated least squares with a threshold shrinking from 3 T to T (Chum, Matas &
         Kittler's LO-RANSAC): the wider first passes let a model pulled off by a noisy
         minimal sample recover the inliers it lost. Kept only if the MSAC cost at T falls."""
@@ -353,49 +397,125 @@ def ransac(
         best = (cal, inl, cost)
         cur = cal
         for mult in LO_THRESHOLD_SCHEDULE:
-            cur_inl, _ = evaluate(cur, mult * threshold_px)
-            if cur_inl.sum() < SAMPLE_SIZE:
+            cur_inl, _ = self.evaluate(cur, mult * self.T)
+            if cur_inl.sum() < MIN_REFINE:
                 break
             try:
-                cur = refine(cur, Pu[cur_inl], list(Su[cur_inl]), max_iterations=20).calibration
+                cur = refine(cur, self.prob.planes[cur_inl], list(self.prob.segments[cur_inl]), max_iterations=20).calibration
             except (DegenerateConfigurationError, InsufficientMeasurementsError, ValueError):
                 break
-            new_inl, new_cost = evaluate(cur)
+            new_inl, new_cost = self.evaluate(cur)
             if new_cost < best[2]:
                 best = (cur, new_inl, new_cost)
         return best
 
+
+# --- the loop -----------------------------------------------------------------------------
+
+
+def ransac(
+    planes,
+    segments,
+    threshold_px: float = 4.0,
+    seed: int = 0,
+    *,
+    frames=None,
+    line_ids=None,
+    plane_ids=None,
+    confidence: float = 0.999,
+    min_iterations: int = 20,
+    max_iterations: int = 100000,
+    batch_size: int = 32,
+    local_optimization: bool = True,
+    min_support: int | None = None,
+    solver=None,
+    sample_size: int = SAMPLE_SIZE,
+    sample_mask=None,
+) -> RansacResult:
+    """Robust calibration from all candidate plane-line measurements.
+
+    Parameters
+    ----------
+    planes : array_like, shape (N, 4)
+        Marker-frame plane of each measurement. N >= 4.
+    segments : array_like, shape (N, 2, 2)
+        Candidate segment end points, px.
+    threshold_px : float
+        Largest orthogonal distance (px) of an inlier's end points to its re-projected line.
+    seed : int
+        Seed of the sampler (``numpy.random.default_rng``); same inputs and seed, same result.
+    frames : array_like of int, shape (N,), optional
+        Frame id of each measurement. Samples use distinct frames; candidates of one
+        frame compete for its plane. Default: each measurement is its own frame.
+    line_ids, plane_ids : array_like of int, shape (N,), optional
+        Identity of the physical line and plane of each measurement within its frame.
+        Default: measurements of a frame with identical segments (planes) share them.
+    confidence : float
+        Probability of having drawn an all-inlier sample when RANSAC stops.
+    min_iterations, max_iterations : int
+        Bounds on the number of minimal samples.
+    batch_size : int
+        Samples solved and scored per vectorised batch, at least (up to 16 times more once
+        the stopping rule asks for many). The batching changes neither the result nor its
+        iteration count, only the work wasted after the stopping sample.
+    local_optimization : bool
+        Refine by LM whenever the best score improves.
+    min_support : int, optional
+        Distinct inlier frames the final model needs (default ``sample_size + 1``). A minimal
+        sample fits its own frames exactly, so the default asks for at least one frame of
+        support beyond it; with only ``sample_size`` frames there is none to ask for, and the
+        result is the better of the minimal solutions, reported with ``confident = False``.
+    solver : callable, optional
+        Batch minimal solver ``solver(planes (K, m, 4), segments (K, m, 2, 2))`` returning
+        an object with ``rotation`` (K, J, 3, 3), ``translation`` (K, J, 3), ``scale`` (K, J, 2)
+        and ``valid`` (K, J), like :func:`~planecal.solvers.solve_minimal_batch` (the
+        default, with complex pairs replaced by their nearest real solution).
+    sample_size : int
+        Measurements (from distinct frames) per minimal sample: 4 for Algorithm 2.
+    sample_mask : array_like of bool, shape (N,), optional
+        Measurements that minimal samples may draw (default: all). The others are still
+        scored and can be inliers: a demoted candidate cannot seed a model but can support
+        one.
+
+    Returns
+    -------
+    RansacResult
+
+    Raises
+    ------
+    InsufficientMeasurementsError
+        Fewer than ``sample_size`` usable measurements or distinct frames.
+    DegenerateConfigurationError
+        Every minimal sample was degenerate (section 4.3 of the paper).
+    CalibrationFailedError
+        No hypothesis has inliers in at least ``min_support`` distinct frames.
+    """
+    prob = _check_inputs(planes, segments, threshold_px, confidence, frames, line_ids, plane_ids, sample_mask,
+                         sample_size)
+    N, F, frame_idx = prob.n_input, prob.n_frames, prob.frame_idx
+    min_support = sample_size + 1 if min_support is None else int(min_support)
+    rng = np.random.default_rng(seed)
+    est = _Estimator(prob, threshold_px, _minimal_nearest if solver is None else solver, rng)
+    sampler = _Sampler(prob, sample_size, rng)
+    if sampler.n_frames < sample_size:
+        raise InsufficientMeasurementsError(
+            f"ransac: sampleable measurements come from {sampler.n_frames} distinct frames; "
+            f"at least {sample_size} are needed"
+        )
+
+    best_cost, best, best_inl = np.inf, None, None
+    k_required = np.inf
+    best_support = 0
+    promising_left = PROMISING_LO_BUDGET
+    iterations = hypotheses = 0
     while iterations < max_iterations:
         # larger batches once many samples are known to be needed: less per-batch overhead
         remaining = max(min_iterations, k_required) - iterations
         B = batch_size if not np.isfinite(remaining) else int(np.clip(remaining, batch_size, 16 * batch_size))
         B = int(min(B, max_iterations - iterations))
-        keys = rng.random((B, F))
-        chosen = np.argpartition(keys, SAMPLE_SIZE - 1, axis=1)[:, :SAMPLE_SIZE]
-        within = np.floor(rng.random((B, SAMPLE_SIZE)) * counts[chosen]).astype(int)
-        pick = order[starts[chosen] + within]  # (B, 4) indices into the usable set
-        sols = solve_minimal_batch(Pu[pick], Su[pick], on_complex="nearest")
-        valid = sols.valid.reshape(-1)
-        hyp_cost = np.full(2 * B, np.inf)
-        hyp_wide = np.zeros(2 * B, int)
-        if pre is not None and valid.any():
-            # bail-out test on a fixed random subset before scoring on all measurements
-            v_idx = np.flatnonzero(valid)
-            _, e_pre = pre.errors(sols.rotation.reshape(-1, 3, 3)[v_idx], sols.translation.reshape(-1, 3)[v_idx], sols.scale.reshape(-1, 2)[v_idx])
-            passed = (e_pre <= LO_THRESHOLD_SCHEDULE[0] * threshold_px).sum(axis=1) >= PREEMPT_MIN_HITS
-            hypotheses += int(len(v_idx) - passed.sum())
-            valid = np.zeros_like(valid)
-            valid[v_idx[passed]] = True
-        if valid.any():
-            Rh = sols.rotation.reshape(-1, 3, 3)[valid]
-            th = sols.translation.reshape(-1, 3)[valid]
-            sh = sols.scale.reshape(-1, 2)[valid]
-            r, e = scorer.errors(Rh, th, sh)
-            hyp_cost[valid] = scorer.scores(r, e)
-            hyp_wide[valid] = scorer.support(r, e, LO_THRESHOLD_SCHEDULE[0] * threshold_px)
-            hypotheses += int(valid.sum())
-        hyp_cost = hyp_cost.reshape(B, 2)
-        hyp_wide = hyp_wide.reshape(B, 2)
+        sols = est.generate(sampler.draw(B))
+        hyp_cost, hyp_wide, n_scored = est.score(sols)
+        hypotheses += n_scored
         stop = False
         for k in range(B):
             iterations += 1
@@ -410,14 +530,13 @@ def ransac(
                     j = jw
                     promising_left -= 1
                 cal = Calibration(sols.rotation[k, j], sols.translation[k, j], sols.scale[k, j])
-                inl, cost = evaluate(cal)
+                inl, cost = est.evaluate(cal)
                 if local_optimization:
-                    cal, inl, cost = local_optimise(cal, inl, cost)
+                    cal, inl, cost = est.refine(cal, inl, cost)
                 if cost < best_cost:
                     best_cost, best, best_inl = cost, cal, inl
                     best_support = int(inl.sum())
-                    q = np.bincount(frame_idx[inl], minlength=F) / counts
-                    k_required = required_iterations(q, confidence)
+                    k_required = sampler.required(inl, frame_idx, confidence)
             if iterations >= max(min_iterations, k_required):
                 stop = True
                 break
@@ -438,11 +557,17 @@ def ransac(
             f"(best: {n_support}) after {iterations} samples ({N} measurements from {F} frames); "
             "check the plane poses, the line detections and the threshold"
         )
-    r, e = scorer.errors(*_cal_arrays(best))
-    inliers = np.zeros(N, bool)
-    inliers[idx] = best_inl
-    errors_px = np.full(N, np.inf)
-    errors_px[idx] = e[0]
+    return _result(prob, est, best, best_inl, best_cost, iterations, hypotheses,
+                   bool(iterations >= max(min_iterations, k_required)) and F > sample_size)
+
+
+def _result(prob: _Problem, est: _Estimator, best, best_inl, best_cost, iterations, hypotheses, confident):
+    """The RansacResult, with masks and errors over the caller's N measurements."""
+    _, e = est.scorer.errors(*_cal_arrays(best))
+    inliers = np.zeros(prob.n_input, bool)
+    inliers[prob.idx] = best_inl
+    errors_px = np.full(prob.n_input, np.inf)
+    errors_px[prob.idx] = e[0]
     return RansacResult(
         calibration=best,
         inliers=inliers,
@@ -450,6 +575,6 @@ def ransac(
         score=float(best_cost),
         errors_px=errors_px,
         hypotheses=hypotheses,
-        inlier_frames=np.unique(fr[inliers]),
-        confident=bool(iterations >= max(min_iterations, k_required)) and F > SAMPLE_SIZE,
+        inlier_frames=np.unique(prob.frames[best_inl]),
+        confident=confident,
     )
