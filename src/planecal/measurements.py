@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planecal.scan_geometry import ScanGeometry
+
 
 @dataclass(frozen=True, eq=False)
 class FrameMeasurements:
@@ -26,6 +28,10 @@ class FrameMeasurements:
     scores : ndarray, shape (C,)
     points : list of C arrays, shape (k, 2)
         Each candidate's sub-pixel echo points, px.
+    shadowed_by : ndarray of int, shape (C,), optional
+        The candidate that shadows each one under the physics prior
+        (:mod:`planecal.candidate_prior`), -1 if none; shadowed candidates are demoted (not
+        drawn into RANSAC's minimal samples). None: the prior was not applied.
     """
 
     id: int
@@ -33,16 +39,24 @@ class FrameMeasurements:
     segments: np.ndarray
     scores: np.ndarray
     points: list
+    shadowed_by: np.ndarray | None = None
+
+    @property
+    def demoted(self) -> np.ndarray:
+        """(C,) bool: candidates the prior demoted."""
+        if self.shadowed_by is None:
+            return np.zeros(len(self.segments), bool)
+        return np.asarray(self.shadowed_by) >= 0
 
     def to_dict(self) -> dict:
-        return {
-            "id": int(self.id),
-            "planes": self.planes.tolist(),
-            "candidates": [
-                {"segment": s.tolist(), "score": float(c), "points": np.round(p, 4).tolist()}
-                for s, c, p in zip(self.segments, self.scores, self.points)
-            ],
-        }
+        cands = [
+            {"segment": s.tolist(), "score": float(c), "points": np.round(p, 4).tolist()}
+            for s, c, p in zip(self.segments, self.scores, self.points)
+        ]
+        if self.shadowed_by is not None:
+            for c, k in zip(cands, self.shadowed_by):
+                c["shadowed_by"] = int(k)
+        return {"id": int(self.id), "planes": self.planes.tolist(), "candidates": cands}
 
     @classmethod
     def from_dict(cls, d: dict) -> FrameMeasurements:
@@ -53,6 +67,8 @@ class FrameMeasurements:
             segments=np.asarray([c["segment"] for c in cands], float).reshape(-1, 2, 2),
             scores=np.asarray([c["score"] for c in cands], float),
             points=[np.asarray(c["points"], float).reshape(-1, 2) for c in cands],
+            shadowed_by=(np.asarray([int(c["shadowed_by"]) for c in cands], int)
+                         if cands and all("shadowed_by" in c for c in cands) else None),
         )
 
 
@@ -70,6 +86,7 @@ class MeasurementArrays:
     line_ids: np.ndarray
     plane_ids: np.ndarray
     points: list
+    sampleable: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,12 +101,15 @@ class SequenceMeasurements:
         Frames that were tracked (in dataset order), with 0 or more candidates.
     dropped : list of (frame id, reason)
         Frames with no usable pose (from the tracking stage).
+    geometry : planecal.scan_geometry.ScanGeometry or None
+        The images' scan lines, when the physics prior was applied with them.
     """
 
     name: str
     kind: str
     frames: list
     dropped: list = field(default_factory=list)
+    geometry: object = None
 
     @property
     def frame_ids(self) -> list[int]:
@@ -98,8 +118,9 @@ class SequenceMeasurements:
     def arrays(self, frame_ids=None) -> MeasurementArrays:
         """All (candidate, plane) pairs of the chosen frames (default: all)."""
         chosen = self.frames if frame_ids is None else [f for f in self.frames if f.id in set(frame_ids)]
-        P, S, F, L, Q, pts = [], [], [], [], [], []
+        P, S, F, L, Q, pts, D = [], [], [], [], [], [], []
         for f in chosen:
+            demoted = f.demoted
             for c, seg in enumerate(f.segments):
                 for p, plane in enumerate(f.planes):
                     P.append(plane)
@@ -108,6 +129,7 @@ class SequenceMeasurements:
                     L.append(c)
                     Q.append(p)
                     pts.append(f.points[c])
+                    D.append(demoted[c])
         return MeasurementArrays(
             planes=np.asarray(P, float).reshape(-1, 4),
             segments=np.asarray(S, float).reshape(-1, 2, 2),
@@ -115,15 +137,19 @@ class SequenceMeasurements:
             line_ids=np.asarray(L, int),
             plane_ids=np.asarray(Q, int),
             points=pts,
+            sampleable=~np.asarray(D, bool),
         )
 
     def to_dict(self) -> dict:
-        return {
+        d = {
             "name": self.name,
             "kind": self.kind,
             "frames": [f.to_dict() for f in self.frames],
             "dropped": [[int(i), str(r)] for i, r in self.dropped],
         }
+        if self.geometry is not None:
+            d["scan_geometry"] = self.geometry.to_dict()
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> SequenceMeasurements:
@@ -132,11 +158,12 @@ class SequenceMeasurements:
             kind=d["kind"],
             frames=[FrameMeasurements.from_dict(f) for f in d["frames"]],
             dropped=[(int(i), r) for i, r in d.get("dropped", [])],
+            geometry=None if d.get("scan_geometry") is None else ScanGeometry.from_dict(d["scan_geometry"]),
         )
 
 
-def build_measurements(tracking, segments: dict, kinds: dict) -> dict[str, SequenceMeasurements]:
-    """Join the tracking result with the segmentation result.
+def build_measurements(tracking, segments: dict, kinds: dict, *, geometry=None, prior=None) -> dict[str, SequenceMeasurements]:
+    """Join the tracking result with the segmentation result, and apply the physics prior.
 
     Parameters
     ----------
@@ -146,11 +173,19 @@ def build_measurements(tracking, segments: dict, kinds: dict) -> dict[str, Seque
         as the segment stage writes it.
     kinds : dict
         ``{sequence: "single_plane" | "multi_plane"}``.
+    geometry : planecal.scan_geometry.ScanGeometry, optional
+        The images' scan lines. With it (and ``prior`` enabled), candidates behind a
+        near-parallel candidate are marked ``shadowed_by`` (:mod:`planecal.candidate_prior`).
+    prior : planecal.candidate_prior.PriorParams, optional
+        Default: the prior's defaults.
 
     Returns
     -------
     dict of SequenceMeasurements, by sequence name.
     """
+    from planecal.candidate_prior import PriorParams, shadowing
+
+    prior = PriorParams() if prior is None else prior
     out = {}
     for name, seq in tracking.sequences.items():
         frames_seg = segments.get(name, {})
@@ -161,16 +196,23 @@ def build_measurements(tracking, segments: dict, kinds: dict) -> dict[str, Seque
             if cands is None:
                 dropped.append((ft.id, "no segmentation result for this frame"))
                 continue
+            segs = np.asarray([c["segment"] for c in cands], float).reshape(-1, 2, 2)
+            scores = np.asarray([c["score"] for c in cands], float)
+            shadowed_by = None
+            if geometry is not None and prior.enabled:
+                shadowed_by, _ = shadowing(segs, scores, geometry, prior)
             frames.append(
                 FrameMeasurements(
                     id=ft.id,
                     planes=np.asarray(ft.planes_marker, float).reshape(-1, 4),
-                    segments=np.asarray([c["segment"] for c in cands], float).reshape(-1, 2, 2),
-                    scores=np.asarray([c["score"] for c in cands], float),
+                    segments=segs,
+                    scores=scores,
                     points=[np.asarray(c["points"], float).reshape(-1, 2) for c in cands],
+                    shadowed_by=shadowed_by,
                 )
             )
-        out[name] = SequenceMeasurements(name=name, kind=kinds[name], frames=frames, dropped=dropped)
+        out[name] = SequenceMeasurements(name=name, kind=kinds[name], frames=frames, dropped=dropped,
+                                         geometry=geometry if prior.enabled else None)
     return out
 
 

@@ -136,15 +136,19 @@ def plausibility_warnings(out: CalibrationOutcome, nominal_spacing_mm=None, *, m
     return tuple(w)
 
 
-def options_from_config(ransac: dict | None = None, refine: dict | None = None) -> dict:
-    """Keyword arguments of :func:`calibrate_sequence` from the pipeline config's ``ransac``
-    and ``refine`` sections (missing keys keep the function's defaults)."""
+def options_from_config(ransac: dict | None = None, refine: dict | None = None, competing: dict | None = None) -> dict:
+    """Keyword arguments of :func:`calibrate_sequence` from the pipeline config's ``ransac``,
+    ``refine`` and ``competing_models`` sections (missing keys keep the function's defaults)."""
     ransac, refine = dict(ransac or {}), dict(refine or {})
     keys = {"threshold_px": "threshold_px", "seed": "seed", "confidence": "confidence",
             "min_iterations": "min_iterations", "max_iterations": "max_iterations"}
     out = {dst: ransac[src] for src, dst in keys.items() if src in ransac}
     if "points" in refine:
         out["refine_points"] = refine["points"]
+    if competing is not None:
+        from planecal.competing import CompetingParams
+
+        out["competing"] = CompetingParams.from_config(competing)
     return out
 
 
@@ -159,6 +163,7 @@ def calibrate_sequence(
     min_iterations: int = 50,
     max_iterations: int = 100000,
     nominal_spacing_mm=None,
+    competing=None,
 ) -> CalibrationOutcome:
     """RANSAC + LM calibration from the candidates of the chosen frames.
 
@@ -174,6 +179,10 @@ def calibrate_sequence(
         What the final LM fits: each inlier's sub-pixel echo points, or its two end points.
     nominal_spacing_mm : (2,), optional
         The scanner's nominal spacing, for :func:`plausibility_warnings`.
+    competing : planecal.competing.CompetingParams, optional
+        The competing-model check after RANSAC (default: on, its defaults). Candidates the
+        physics prior demoted (``meas`` built with a scan geometry) are kept out of RANSAC's
+        minimal samples.
 
     Raises
     ------
@@ -194,17 +203,23 @@ def calibrate_sequence(
             confidence=confidence,
             min_iterations=min_iterations,
             max_iterations=max_iterations,
+            sample_mask=arr.sampleable,
         )
     except InsufficientMeasurementsError as exc:
         raise InsufficientMeasurementsError(f"sequence {meas.name}, frames {used}: {exc}") from exc
-    keep = np.flatnonzero(res.inliers)
+    from planecal.competing import check_competing
+
+    comp = check_competing(arr, res.calibration, res.inliers, threshold_px=threshold_px, seed=seed,
+                           confidence=confidence, min_iterations=min_iterations, geometry=meas.geometry,
+                           params=competing)
+    keep = np.flatnonzero(comp.inliers)
     if refine_points == "echo":
         pts = [arr.points[k] if len(arr.points[k]) >= 2 else arr.segments[k] for k in keep]
     elif refine_points == "endpoints":
         pts = [arr.segments[k] for k in keep]
     else:
         raise ValueError(f"refine_points must be 'echo' or 'endpoints', got {refine_points!r}")
-    ref = refine(res.calibration, arr.planes[keep], pts)
+    ref = refine(comp.calibration, arr.planes[keep], pts)
     out = CalibrationOutcome(
         calibration=ref.calibration,
         covariance=ref.covariance,
@@ -216,8 +231,10 @@ def calibrate_sequence(
         iterations=res.iterations,
         n_measurements=len(arr.planes),
         confident=res.confident,
+        diagnostics={"competing_models": comp.record},
     )
-    return replace(out, warnings=plausibility_warnings(out, nominal_spacing_mm))
+    warnings = plausibility_warnings(out, nominal_spacing_mm) + ((comp.warning,) if comp.warning else ())
+    return replace(out, warnings=warnings)
 
 
 def primary_sequence(meas: dict) -> str:

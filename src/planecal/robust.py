@@ -578,3 +578,19 @@ def _result(prob: _Problem, est: _Estimator, best, best_inl, best_cost, iteratio
         inlier_frames=np.unique(prob.frames[best_inl]),
         confident=confident,
     )
+
+
+def assign_inliers(calibration: Calibration, planes, segments, threshold_px: float = 4.0, *, frames=None,
+                   line_ids=None, plane_ids=None):
+    """Inliers and MSAC cost of a given model with :func:`ransac`'s slot assignment.
+
+    Same measurement arguments as :func:`ransac`. Returns ``(inliers (N,) bool, cost px^2)``,
+    so that two models can be compared on one measurement set.
+    """
+    prob = _check_inputs(planes, segments, threshold_px, 0.5, frames, line_ids, plane_ids, None, 1)
+    scorer = _Scorer(prob.planes, prob.segments, prob.slot, prob.line, threshold_px)
+    r, e = scorer.errors(*_cal_arrays(calibration))
+    inl, cost = scorer.assign(r[0], e[0])
+    inliers = np.zeros(prob.n_input, bool)
+    inliers[prob.idx] = inl
+    return inliers, cost

@@ -76,6 +76,16 @@ class ScanGeometry:
             "face_row": self.face_row,
         }
 
+    @classmethod
+    def from_dict(cls, d: dict) -> ScanGeometry:
+        return cls(
+            kind=d["kind"],
+            spacing_mm=np.asarray(d["spacing_mm"], float),
+            apex_px=None if d.get("apex_px") is None else np.asarray(d["apex_px"], float),
+            radius_mm=d.get("radius_mm"),
+            face_row=d.get("face_row"),
+        )
+
 
 def _consensus_line(points: np.ndarray, tol_px: float = 1.5):
     """Line (a, b, c) through the largest straight run of (n, 2) edge points.

@@ -1,0 +1,201 @@
+"""The physics prior on line candidates: the phantom's surface is the first strong echo.
+
+Along each scan line a plane phantom shows its surface first; what lies behind it on the
+same scan lines and nearly parallel to it is an echo of that surface: the back face of a
+plate (its thickness times ``c_scanner / c_plate`` below the front face, 8 mm of PMMA at
+2730 m/s shows at 4.5 mm) or a reverberation between the probe face and the surface (at 2x
+and 3x the face-to-surface range). Such echoes form a second, fully consistent 8-DOF model,
+often with a *lower* MSAC cost than the surface (a back face is a clean specular line), so
+RANSAC alone cannot tell them apart.
+
+A candidate ``b`` is **shadowed** by a candidate ``a`` of the same frame when
+
+- ``a`` and ``b`` are near-parallel (image angle at most ``max_angle_deg``),
+- ``a`` covers at least ``min_overlap`` of ``b``'s scan lines,
+- on those scan lines ``b`` lies behind ``a`` by a gap in the window
+  ``[min_gap_mm, max_gap_mm + (reverberation_order - 1) * depth_a]`` (median over the shared
+  scan lines; ``depth_a`` is ``a``'s range below the probe face), and
+- ``a`` is a strong echo: its score is at least ``min_strength_ratio`` times ``b``'s.
+
+Scan lines come from :func:`planecal.scan_geometry.estimate_scan_geometry` on the fan mask:
+rays from the virtual apex (curvilinear probe) or image columns (linear probe). Shadowed
+candidates are **demoted**, not deleted: minimal samples never draw them, but they are
+still scored, so a true surface wrongly shadowed in a few frames (by a spurious line above
+it) still supports the calibration there. The competing-model check
+(:mod:`planecal.competing`) looks at what the demotion left consistent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from planecal.scan_geometry import ScanGeometry
+
+_SAMPLES = 17  # points per candidate at which ranges along the scan lines are compared
+
+
+@dataclass(frozen=True)
+class PriorParams:
+    """Parameters of the prior (config section ``candidate_prior``).
+
+    Attributes
+    ----------
+    enabled : bool
+    max_angle_deg : float
+        Largest image angle between a candidate and the echo it shadows. A back face or a
+        reverberation is parallel to the surface up to the fan's refraction: < 3 deg in the
+        simulator's 60 deg fan; 8 deg leaves a margin and stays far below the 18-32 deg
+        between the facets of the multi-plane phantom.
+    min_overlap : float
+        Fraction of the shadowed candidate's scan lines the shadowing one must cover.
+    min_gap_mm : float
+        Smallest gap (displayed mm along the scan line): below it two candidates are one
+        echo (split or doubled detections, within the RANSAC threshold of 4 px = 1.2 mm).
+    max_gap_mm : float
+        Largest gap for a back face: 8 mm covers plates up to 14 mm of PMMA (4.5 mm shown
+        for the 8 mm plate of the simulator and of typical floor phantoms).
+    reverberation_order : int
+        Reverberations up to this multiple of the face-to-surface range are covered (the
+        simulator and real tanks show the 2x and 3x ones); 1 covers back faces only.
+    min_strength_ratio : float
+        The shadowing candidate's score at least this fraction of the shadowed one's: a
+        faint speckle line above a strong surface does not hide it. Back faces are often the
+        brighter, cleaner line, so the ratio is well below 1.
+    """
+
+    enabled: bool = True
+    max_angle_deg: float = 8.0
+    min_overlap: float = 0.5
+    min_gap_mm: float = 1.5
+    max_gap_mm: float = 8.0
+    reverberation_order: int = 3
+    min_strength_ratio: float = 0.3
+
+    @classmethod
+    def from_config(cls, d: dict | None) -> PriorParams:
+        """From the config section (unknown keys refused, naming them)."""
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        bad = sorted(set(d) - known)
+        if bad:
+            raise ValueError(f"candidate_prior: unknown keys {bad} (known: {sorted(known)})")
+        return cls(**d)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _scan_coordinates(uv: np.ndarray, geometry: ScanGeometry):
+    """(lateral, range) of pixels (..., 2): scan-line angle (rad) and range from the apex
+    (mm) for a curvilinear probe; column (mm) and depth (mm) for a linear one."""
+    s = np.asarray(geometry.spacing_mm, float)
+    if geometry.kind == "linear":
+        return uv[..., 0] * s[0], (uv[..., 1] - (geometry.face_row or 0.0)) * s[1]
+    x = (uv - geometry.apex_px) * s
+    return np.arctan2(x[..., 0], x[..., 1]), np.hypot(x[..., 0], x[..., 1])
+
+
+def _range_on_line(segment: np.ndarray, lateral: np.ndarray, geometry: ScanGeometry) -> np.ndarray:
+    """Range (mm) at which the scan lines ``lateral`` (K,) cross the infinite line through
+    ``segment`` (2, 2) px; NaN where a scan line runs parallel to it."""
+    s = np.asarray(geometry.spacing_mm, float)
+    if geometry.kind == "linear":
+        p = segment * s
+        p[:, 1] -= (geometry.face_row or 0.0) * s[1]
+        d = p[1] - p[0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (lateral - p[0, 0]) / d[0]
+        out = p[0, 1] + t * d[1]
+        return np.where(np.abs(d[0]) > 1e-9, out, np.nan)
+    p = (segment - geometry.apex_px) * s
+    n = np.array([-(p[1, 1] - p[0, 1]), p[1, 0] - p[0, 0]])
+    c = n @ p[0]
+    ray = np.stack([np.sin(lateral), np.cos(lateral)], axis=-1)
+    den = ray @ n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = c / den
+    return np.where((np.abs(den) > 1e-9 * np.linalg.norm(n)) & (rho > 0), rho, np.nan)
+
+
+def _face_range(geometry: ScanGeometry) -> float:
+    """Range (mm) of the probe face in :func:`_scan_coordinates`' units."""
+    return float(geometry.radius_mm) if geometry.kind == "curvilinear" else 0.0
+
+
+def shadowing(segments, scores, geometry: ScanGeometry, params: PriorParams | None = None):
+    """Which candidates of one frame lie behind a near-parallel, stronger-enough candidate.
+
+    Parameters
+    ----------
+    segments : array_like, shape (C, 2, 2)
+        Candidate end points, px.
+    scores : array_like, shape (C,)
+        Candidate strengths (the segmentation's scores).
+    geometry : ScanGeometry
+    params : PriorParams, optional
+
+    Returns
+    -------
+    shadow_of : ndarray of int, shape (C,)
+        Index of the candidate that shadows each one (the shallowest if several), -1 if none.
+    gap_mm : ndarray, shape (C,)
+        Median gap behind that candidate along the shared scan lines, mm (NaN if none).
+    """
+    p = params or PriorParams()
+    S = np.asarray(segments, float).reshape(-1, 2, 2)
+    w = np.asarray(scores, float).reshape(-1)
+    C = len(S)
+    shadow_of = np.full(C, -1)
+    gap = np.full(C, np.nan)
+    if C < 2 or not p.enabled:
+        return shadow_of, gap
+    t = np.linspace(0.0, 1.0, _SAMPLES)[:, None]
+    lat, rng_ = [], []
+    for seg in S:
+        la, ra = _scan_coordinates(seg[0] + t * (seg[1] - seg[0]), geometry)
+        lat.append(la)
+        rng_.append(ra)
+    d = S[:, 1] - S[:, 0]
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    face = _face_range(geometry)
+    best_depth = np.full(C, np.inf)
+    for b in range(C):
+        for a in range(C):
+            if a == b:
+                continue
+            dang = abs((ang[a] - ang[b] + np.pi / 2) % np.pi - np.pi / 2)
+            if np.degrees(dang) > p.max_angle_deg or w[a] < p.min_strength_ratio * w[b]:
+                continue
+            lo, hi = np.min(lat[a]), np.max(lat[a])
+            covered = (lat[b] >= lo) & (lat[b] <= hi)
+            if covered.mean() < p.min_overlap:
+                continue
+            ra = _range_on_line(S[a], lat[b][covered], geometry)
+            ok = np.isfinite(ra)
+            if not ok.any():
+                continue
+            g = float(np.median(rng_[b][covered][ok] - ra[ok]))
+            depth_a = float(np.median(ra[ok])) - face
+            upper = p.max_gap_mm + max(p.reverberation_order - 1, 0) * max(depth_a, 0.0)
+            if p.min_gap_mm <= g <= upper and depth_a < best_depth[b]:
+                shadow_of[b], gap[b], best_depth[b] = a, g, depth_a
+    return shadow_of, gap
+
+
+def sequence_geometry(ds, sequence: str) -> ScanGeometry:
+    """The scan geometry of a dataset's images: from its fan mask, or else from the pixels
+    that are nonzero in any frame of ``sequence``; a linear probe with its face at row 0
+    when neither outlines a fan (an image filled edge to edge)."""
+    from planecal.dataset.frames import ultrasound_frames, ultrasound_mask
+    from planecal.scan_geometry import estimate_scan_geometry
+
+    spacing = ds.ultrasound.nominal_spacing_mm
+    mask = ultrasound_mask(ds)
+    if mask is None:
+        for _, img in ultrasound_frames(ds, sequence):
+            mask = (img > 0) if mask is None else (mask | (img > 0))
+    if mask is None or not mask.any():
+        return ScanGeometry("linear", np.asarray(spacing, float), face_row=0.0)
+    return estimate_scan_geometry(mask, spacing)

@@ -1,0 +1,198 @@
+"""The competing-model check: is there a second consistent calibration in the candidates?
+
+A plate's back face, or a reverberation, is a line parallel to the surface in every frame
+where it shows; its lines form a second, fully consistent 8-DOF model, shifted along the
+probe's axial axis, that RANSAC may prefer (its MSAC cost can be lower than the surface's).
+After RANSAC, this check runs a second RANSAC on the candidates the first model did not use
+(all of them, including those the physics prior demoted). When the second model explains
+at least ``min_frame_fraction`` of the frames and maps the image at least ``min_offset_mm``
+away from the first, the data hold two surfaces: the one the physics favours is kept (the
+shallower along the scan lines: the phantom's surface is the first echo), a warning says
+so, and both are recorded.
+
+The second search is bounded: its sample budget is what the stopping rule asks to find, with
+the configured confidence, a model with one inlier in each of ``min_frame_fraction`` of the
+frames (spread evenly, one candidate in ``c_f`` right in frame f). A competitor explaining
+fewer frames is not what this check is for.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from planecal.calibration import Calibration
+from planecal.errors import CalibrationFailedError, DegenerateConfigurationError, InsufficientMeasurementsError
+from planecal.robust import SAMPLE_SIZE, assign_inliers, ransac, required_iterations
+
+
+@dataclass(frozen=True)
+class CompetingParams:
+    """Parameters of the check (config section ``competing_models``).
+
+    Attributes
+    ----------
+    enabled : bool
+    min_frame_fraction : float
+        "Explains most of the frames": inlier frames of the second model, as a fraction of
+        the frames given to RANSAC (0.5: half of them).
+    min_offset_mm : float
+        RMS distance of the points the two models map the inlier end points to, below which
+        they are one surface (detections split in two, within the RANSAC threshold).
+    """
+
+    enabled: bool = True
+    min_frame_fraction: float = 0.5
+    min_offset_mm: float = 1.0
+
+    @classmethod
+    def from_config(cls, d: dict | None) -> CompetingParams:
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        bad = sorted(set(d) - known)
+        if bad:
+            raise ValueError(f"competing_models: unknown keys {bad} (known: {sorted(known)})")
+        return cls(**d)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class CompetingResult:
+    """Outcome of :func:`check_competing`.
+
+    ``calibration`` and ``inliers`` (over the measurement arrays) are the model to refine:
+    RANSAC's, or the competitor when it is the shallower surface. ``record`` is the JSON-ready
+    ``diagnostics["competing_models"]``; ``warning`` is None when no competitor was found.
+    """
+
+    calibration: Calibration
+    inliers: np.ndarray
+    record: dict
+    warning: str | None = None
+
+
+def _depth_offset(arr, inl_a, inl_b, geometry) -> float:
+    """Median range (mm) by which model b's inlier lines lie behind model a's along the scan
+    lines, over the frames where both have one (NaN if none). Without a geometry, image rows
+    stand for scan lines (linear probe, nominal 1 px = 1 unit)."""
+    from planecal.candidate_prior import _range_on_line, _scan_coordinates
+    from planecal.scan_geometry import ScanGeometry
+
+    geo = geometry if geometry is not None else ScanGeometry("linear", np.ones(2), face_row=0.0)
+    fa = {int(arr.frames[k]): k for k in np.flatnonzero(inl_a)}
+    fb = {int(arr.frames[k]): k for k in np.flatnonzero(inl_b)}
+    gaps = []
+    t = np.linspace(0, 1, 9)[:, None]
+    for f in sorted(set(fa) & set(fb)):
+        sa = arr.segments[fa[f]]
+        lat, rho_a = _scan_coordinates(sa[0] + t * (sa[1] - sa[0]), geo)
+        rho_b = _range_on_line(arr.segments[fb[f]], lat, geo)
+        ok = np.isfinite(rho_b)
+        if ok.any():
+            gaps.append(float(np.median(rho_b[ok] - rho_a[ok])))
+    return float(np.median(gaps)) if gaps else float("nan")
+
+
+def _model_record(cal: Calibration, inl, cost, arr, role: str) -> dict:
+    d = cal.to_dict()
+    return {
+        "role": role,
+        "rotation": d["rotation"],
+        "translation": d["translation"],
+        "scale": d["scale"],
+        "inlier_frames": sorted({int(f) for f in arr.frames[inl]}),
+        "cost_px2": float(cost),
+    }
+
+
+def search_budget(arr, candidates: np.ndarray, n_frames: int, fraction: float, confidence: float) -> int:
+    """Samples that find, with ``confidence``, a model with one inlier in ``fraction`` of the
+    ``n_frames`` frames among the ``candidates`` (mask over the arrays), spread evenly."""
+    fr = arr.frames[candidates]
+    lines = np.unique(np.stack([fr, arr.line_ids[candidates]], 1), axis=0)
+    _, per_frame = np.unique(lines[:, 0], return_counts=True)
+    share = min(1.0, fraction * n_frames / max(len(per_frame), 1))
+    k = required_iterations(share / per_frame, confidence, SAMPLE_SIZE)
+    return int(min(k, 100000)) if np.isfinite(k) else 0
+
+
+def check_competing(arr, calibration: Calibration, inliers: np.ndarray, *, threshold_px: float, seed: int,
+                    confidence: float = 0.999, min_iterations: int = 50, geometry=None,
+                    params: CompetingParams | None = None) -> CompetingResult:
+    """Look for a second consistent model among the candidates RANSAC's model left unused.
+
+    Parameters
+    ----------
+    arr : planecal.measurements.MeasurementArrays
+        The measurements given to RANSAC.
+    calibration, inliers : Calibration, ndarray (M,) bool
+        RANSAC's model and its inliers over ``arr``.
+    threshold_px, seed, confidence, min_iterations
+        As for :func:`planecal.robust.ransac` (the second search uses ``seed + 1``).
+    geometry : planecal.scan_geometry.ScanGeometry, optional
+        The scan lines, to tell which model is shallower (default: image rows).
+    params : CompetingParams, optional
+
+    Returns
+    -------
+    CompetingResult
+    """
+    p = params or CompetingParams()
+    kw = dict(frames=arr.frames, line_ids=arr.line_ids, plane_ids=arr.plane_ids)
+    n_frames = len(np.unique(arr.frames))
+    record = {"searched": False, "found": False, "models": [], "params": p.to_dict()}
+    keep = CompetingResult(calibration, inliers, record)
+    if not p.enabled:
+        return keep
+    used = {(int(f), int(c)) for f, c in zip(arr.frames[inliers], arr.line_ids[inliers])}
+    free = np.array([(int(f), int(c)) not in used for f, c in zip(arr.frames, arr.line_ids)], bool)
+    need = max(SAMPLE_SIZE + 1, math.ceil(p.min_frame_fraction * n_frames))
+    record["candidates"] = int(len({(int(f), int(c)) for f, c in zip(arr.frames[free], arr.line_ids[free])}))
+    if len(np.unique(arr.frames[free])) < need:
+        return keep
+    budget = search_budget(arr, free, n_frames, p.min_frame_fraction, confidence)
+    record["searched"] = True
+    record["budget"] = budget
+    if budget == 0:
+        return keep
+    idx = np.flatnonzero(free)
+    try:
+        res2 = ransac(arr.planes[idx], arr.segments[idx], threshold_px=threshold_px, seed=seed + 1,
+                      frames=arr.frames[idx], line_ids=arr.line_ids[idx], plane_ids=arr.plane_ids[idx],
+                      confidence=confidence, min_iterations=min(min_iterations, budget),
+                      max_iterations=max(budget, 1), min_support=need)
+    except (CalibrationFailedError, InsufficientMeasurementsError, DegenerateConfigurationError):
+        return keep
+    if len(res2.inlier_frames) < need:
+        return keep
+    inl_a, cost_a = assign_inliers(calibration, arr.planes, arr.segments, threshold_px, **kw)
+    inl_b, cost_b = assign_inliers(res2.calibration, arr.planes, arr.segments, threshold_px, **kw)
+    ends = np.concatenate([arr.segments[inl_a].reshape(-1, 2), arr.segments[inl_b].reshape(-1, 2)])
+    offset = float(np.sqrt(np.mean(np.sum((calibration.image_to_marker(ends) - res2.calibration.image_to_marker(ends)) ** 2, axis=1))))
+    if offset < p.min_offset_mm:
+        return keep
+    depth = _depth_offset(arr, inl_a, inl_b, geometry)  # > 0: the competitor is deeper
+    swap = np.isfinite(depth) and depth < 0
+    first = _model_record(calibration, inl_a, cost_a, arr, "ransac")
+    second = _model_record(res2.calibration, inl_b, cost_b, arr, "competitor")
+    first["kept"], second["kept"] = not swap, bool(swap)
+    unit = "mm" if geometry is not None else "px"
+    record.update(found=True, models=[first, second], offset_mm=offset,
+                  depth_offset=abs(depth) if np.isfinite(depth) else None, depth_unit=unit)
+    k_frames, r_frames = (second, first) if swap else (first, second)
+    gap = f"{abs(depth):.1f} {unit}" if np.isfinite(depth) else "an unknown distance"
+    what = "RANSAC's best model was the deeper one and was replaced: " if swap else ""
+    warning = (
+        f"two consistent surfaces: {what}a second model explains {len(r_frames['inlier_frames'])} of {n_frames} frames "
+        f"with lines {gap} behind the kept one's along the scan lines ({offset:.1f} mm apart over the image); "
+        f"kept the shallower ({len(k_frames['inlier_frames'])} inlier frames), as the phantom's surface is the first echo. "
+        "The deeper lines are likely the plate's back face or a reverberation; if the phantom's surface really is the "
+        "deeper echo, check the phantom and its plane pose"
+    )
+    if swap:
+        return CompetingResult(res2.calibration, inl_b, record, warning)
+    return CompetingResult(calibration, inliers, record, warning)
