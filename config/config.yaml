@@ -23,6 +23,25 @@ ransac:
   max_iterations: 100000   # a safety bound: the stopping rule ends earlier
   seed: 0
 
+# Physics prior on line candidates (planecal.candidate_prior): the phantom's surface is the
+# first strong echo along each scan line; a near-parallel candidate behind another on the
+# same scan lines (a plate back face, a reverberation) is demoted: never drawn into RANSAC's
+# minimal samples, still scored. Values: docs/readme/trust-prior.md and the module docstring.
+candidate_prior:
+  enabled: true
+  max_angle_deg: 8.0      # back faces/reverberations: < 3 deg in a 60 deg fan; wedge facets: 18-32 deg
+  min_overlap: 0.5        # share of the deeper candidate's scan lines the shallower one covers
+  min_gap_mm: 1.5         # closer than this: one echo detected twice (RANSAC threshold 4 px = 1.2 mm)
+  max_gap_mm: 8.0         # back face: thickness x 1540 / c_plate (8 mm PMMA: 4.5 mm shown)
+  reverberation_order: 3  # reverberations at up to 3x the face-to-surface range
+  min_strength_ratio: 0.3 # the shallower line's score at least this share of the deeper one's
+
+# After RANSAC, a second RANSAC on the candidates the model left unused (planecal.competing).
+competing_models:
+  enabled: true
+  min_frame_fraction: 0.5 # a competitor counts when it explains at least this share of the frames
+  min_offset_mm: 1.0      # closer than this (RMS over the inlier end points): the same surface
+
 refine:
   points: echo            # echo: the segmentation's sub-pixel echo points; endpoints: the two end points
 

@@ -10,7 +10,7 @@ from planecal.measurements import load_measurements
 from planecal.procedure import calibrate_sequence, options_from_config, primary_sequence
 
 with job(snakemake, "calibrate_all") as log:
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine)
+    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing)
     ds = load(Path(snakemake.input.dataset).parent)
     options["nominal_spacing_mm"] = ds.ultrasound.nominal_spacing_mm
     meas = load_measurements(snakemake.input.measurements)

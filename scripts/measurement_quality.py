@@ -19,5 +19,6 @@ with job(snakemake, "measurement_quality"):
         json.loads(Path(inp.wires).read_text()),
         json.loads(Path(inp.calibration).read_text()),
         gt,
+        json.loads(Path(inp.measurements).read_text()),
     )
     write_text(snakemake.output[0], quality_markdown(q, ds.name))

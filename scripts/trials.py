@@ -7,7 +7,7 @@ from planecal.study.trials import run_trials, write_rows
 with job(snakemake, "trials") as log:
     n = int(snakemake.wildcards.n)
     p_t = snakemake.params.trials
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine)
+    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing)
     options["ransac_seed"] = options.pop("seed", 0)
     meas = load_measurements(snakemake.input.measurements)
     rows = []

@@ -12,6 +12,7 @@ rule calibrate_all:
     params:
         ransac=config["ransac"],
         refine=config["refine"],
+        competing=config.get("competing_models", {}),
     log:
         "logs/{dataset}/calibrate_all.log",
     benchmark:
@@ -32,6 +33,7 @@ rule trials:
     params:
         ransac=config["ransac"],
         refine=config["refine"],
+        competing=config.get("competing_models", {}),
         trials=config["trials"],
     log:
         "logs/{dataset}/trials_N{n}.log",

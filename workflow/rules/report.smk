@@ -51,6 +51,7 @@ rule measurement_quality:
         segments="results/{dataset}/segments.json",
         wires="results/{dataset}/wires.json",
         calibration="results/{dataset}/calibration_all.json",
+        measurements="results/{dataset}/measurements.json",
     output:
         report(
             "reports/{dataset}/measurement_quality.md",

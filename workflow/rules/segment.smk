@@ -44,6 +44,8 @@ rule measurements:
         segments="results/{dataset}/segments.json",
     output:
         "results/{dataset}/measurements.json",
+    params:
+        prior=config.get("candidate_prior", {}),
     log:
         "logs/{dataset}/measurements.log",
     threads: 1

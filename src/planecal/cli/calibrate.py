@@ -55,7 +55,10 @@ def main_calibrate(args) -> int:
         log.warning("dropped %s frame %s: %s", seq, fid, why)
     log.info("segmenting ...")
     segments = segment_dataset(ds)["sequences"]
-    meas = build_measurements(tracking, segments, {k: ds.sequence_kind(k) for k in ds.sequences})
+    from planecal.candidate_prior import sequence_geometry
+
+    geometry = sequence_geometry(ds, args.sequence or next(iter(ds.sequences)))
+    meas = build_measurements(tracking, segments, {k: ds.sequence_kind(k) for k in ds.sequences}, geometry=geometry)
     name = args.sequence or primary_sequence(meas)
     if name not in meas:
         raise DatasetError(f"{ds.file}: --sequence {name!r}: no such calibration sequence (have: {', '.join(meas)})")

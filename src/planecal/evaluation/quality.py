@@ -50,9 +50,10 @@ def _stats(x):
     return {"n": int(len(x)), "median": float(np.median(x)), "p95": float(np.percentile(x, 95)), "max": float(x.max())}
 
 
-def measurement_quality(tracking, segments: dict, wires: dict, calibration_all: dict | None, ground_truth: dict | None) -> dict:
-    """All figures as a nested dict (see :func:`quality_markdown` for their meaning)."""
-    out = {"tracking": {}, "segmentation": {}, "wires": {}}
+def tracking_quality(tracking, ground_truth: dict | None) -> dict:
+    """Per sequence: frames kept and dropped, board RMS, and pose errors against the truth;
+    ``"phantoms"``: the phantom pose errors."""
+    out = {}
     gt_seq = (ground_truth or {}).get("sequences", {})
     for name, st in tracking.sequences.items():
         row = {"kept": len(st.frames), "dropped": [[int(i), str(r)] for i, r in st.dropped],
@@ -64,7 +65,7 @@ def measurement_quality(tracking, segments: dict, wires: dict, calibration_all: 
                 rot, trans = pose_errors(np.array([st.frame(i).camera_from_marker for i in ids]), np.array([truth[i] for i in ids]))
                 row["pose_rotation_deg"] = _stats(rot)
                 row["pose_translation_mm"] = _stats(trans)
-        out["tracking"][name] = row
+        out[name] = row
     if ground_truth and "phantoms" in ground_truth:
         ph = {}
         for name, pp in tracking.phantoms.items():
@@ -72,8 +73,42 @@ def measurement_quality(tracking, segments: dict, wires: dict, calibration_all: 
             if g is not None:
                 rot, trans = pose_errors(pp.camera_from_phantom[None], np.asarray(g["camera_from_phantom"], float)[None])
                 ph[name] = {"rotation_deg": float(rot[0]), "translation_mm": float(trans[0])}
-        out["tracking"]["phantoms"] = ph
+        out["phantoms"] = ph
+    return out
 
+
+def _candidate_rms(cands, echoes) -> list:
+    """Per candidate: RMS distance (px) to the nearest true echo (inf if it covers none)."""
+    return [min((_segment_rms_to_echo(c["segment"], e) for e in echoes), default=(np.inf, 0.0), key=lambda x: x[0])[0]
+            for c in cands]
+
+
+def _prior_counts(meas_seq: dict, gt_frames: dict | None) -> dict:
+    """What the physics prior demoted in one sequence of measurements.json, and (with the
+    ground truth) how many of the demoted candidates were on the true echo."""
+    demoted = frames_hit = on_truth = 0
+    for f in meas_seq.get("frames", []):
+        flags = [c.get("shadowed_by", -1) >= 0 for c in f["candidates"]]
+        demoted += sum(flags)
+        frames_hit += any(flags)
+        if gt_frames is not None and any(flags):
+            g = gt_frames.get(int(f["id"]), {})
+            echoes = [np.asarray(e, float) for e in (g.get("echo") or []) if e is not None and len(e) >= 2]
+            rms = _candidate_rms(f["candidates"], echoes)
+            on_truth += sum(fl and r <= LINE_TOL_PX for fl, r in zip(flags, rms))
+    row = {"applied": "scan_geometry" in meas_seq, "demoted": demoted, "frames_with_demoted": frames_hit}
+    if gt_frames is not None:
+        row["demoted_on_true_echo"] = on_truth
+    return row
+
+
+def segmentation_quality(segments: dict, calibration_all: dict | None, ground_truth: dict | None,
+                         measurements: dict | None = None) -> dict:
+    """Per sequence: candidates per frame, RANSAC inlier frames, the physics prior's demotions
+    (from measurements.json), and recall / wrong candidates against the true echo."""
+    out = {}
+    gt_seq = (ground_truth or {}).get("sequences", {})
+    meas_seq = (measurements or {}).get("sequences", {})
     for name, frames in segments.get("sequences", {}).items():
         n_c = [len(c) for c in frames.values()]
         row = {"frames": len(frames), "candidates_per_frame": float(np.mean(n_c)) if n_c else 0.0,
@@ -82,6 +117,12 @@ def measurement_quality(tracking, segments: dict, wires: dict, calibration_all: 
             res = calibration_all["sequences"][name]
             row["ransac_inlier_frames"] = len(res["inlier_frames"])
             row["ransac_frames"] = len(res["frames_used"])
+            comp = res.get("diagnostics", {}).get("competing_models", {})
+            if comp.get("found"):
+                row["competing_model_frames"] = [len(m["inlier_frames"]) for m in comp["models"]]
+        if name in meas_seq:
+            gt_frames = {int(f["id"]): f for f in gt_seq[name]["frames"]} if name in gt_seq else None
+            row["prior"] = _prior_counts(meas_seq[name], gt_frames)
         if name in gt_seq:
             visible = found = wrong = brightest_wrong = 0
             for f in gt_seq[name]["frames"]:
@@ -89,10 +130,7 @@ def measurement_quality(tracking, segments: dict, wires: dict, calibration_all: 
                 if cands is None:
                     continue
                 echoes = [np.asarray(e, float) for e in (f.get("echo") or []) if e is not None and len(e) >= 2]
-                best_rms = []
-                for c in cands:
-                    r = min((_segment_rms_to_echo(c["segment"], e) for e in echoes), default=(np.inf, 0.0), key=lambda x: x[0])
-                    best_rms.append(r[0])
+                best_rms = _candidate_rms(cands, echoes)
                 on = [r <= LINE_TOL_PX for r in best_rms]
                 wrong += sum(r > 2.5 * LINE_TOL_PX for r in best_rms)
                 if echoes:
@@ -104,8 +142,12 @@ def measurement_quality(tracking, segments: dict, wires: dict, calibration_all: 
             row["recall"] = found / visible if visible else float("nan")
             row["wrong_candidates_per_frame"] = wrong / max(len(gt_seq[name]["frames"]), 1)
             row["best_candidate_wrong_fraction"] = brightest_wrong / visible if visible else float("nan")
-        out["segmentation"][name] = row
+        out[name] = row
+    return out
 
+
+def wire_quality(wires: dict, ground_truth: dict | None) -> dict:
+    """Blobs and wire matches; against the truth: centre errors, wrong assignments, recall."""
     frames = wires.get("frames", {})
     matched = sum(len(f["matches"]) for f in frames.values())
     row = {"frames": len(frames), "matched": matched, "blobs": sum(len(f["blobs"]) for f in frames.values())}
@@ -131,8 +173,18 @@ def measurement_quality(tracking, segments: dict, wires: dict, calibration_all: 
         row["wrong_assignments"] = wrong_id
         row["true_crossings"] = total_truth
         row["recall"] = len(err) / total_truth if total_truth else float("nan")
-    out["wires"] = row
-    return out
+    return row
+
+
+def measurement_quality(tracking, segments: dict, wires: dict, calibration_all: dict | None, ground_truth: dict | None,
+                        measurements: dict | None = None) -> dict:
+    """All figures as a nested dict (see :func:`quality_markdown` for their meaning);
+    ``measurements`` is measurements.json as loaded (for the physics prior's counts)."""
+    return {
+        "tracking": tracking_quality(tracking, ground_truth),
+        "segmentation": segmentation_quality(segments, calibration_all, ground_truth, measurements),
+        "wires": wire_quality(wires, ground_truth),
+    }
 
 
 def quality_markdown(q: dict, dataset: str) -> str:
@@ -169,6 +221,23 @@ def quality_markdown(q: dict, dataset: str) -> str:
             line += (f" {r['frames_plane_visible']} | {r['frames_with_candidate_on_plane']} ({100 * r['recall']:.0f} %) | "
                      f"{r['wrong_candidates_per_frame']:.2f} | {100 * r['best_candidate_wrong_fraction']:.0f} % |")
         L.append(line)
+    prior_rows = {k: r["prior"] for k, r in q["segmentation"].items() if "prior" in r}
+    if prior_rows:
+        L += ["", "Physics prior (candidates behind a near-parallel candidate on the same scan lines, demoted "
+              "from RANSAC's samples):", ""]
+        for name, pr in prior_rows.items():
+            if not pr["applied"]:
+                L.append(f"- {name}: not applied")
+                continue
+            txt = f"- {name}: {pr['demoted']} candidates demoted in {pr['frames_with_demoted']} frames"
+            if "demoted_on_true_echo" in pr:
+                txt += f"; {pr['demoted_on_true_echo']} of them on the true echo (within {LINE_TOL_PX:g} px)"
+            L.append(txt)
+    for name, r in q["segmentation"].items():
+        if "competing_model_frames" in r:
+            a, b = r["competing_model_frames"]
+            L.append(f"- {name}: a competing consistent model was found (inlier frames {a} and {b}); see the "
+                     "calibration's diagnostics.competing_models")
     w = q["wires"]
     L += ["", "## Wire points (validation)", "", f"{w['frames']} frames, {w['blobs']} blobs, {w['matched']} matched to wires."]
     if "centre_error_px" in w:
