@@ -98,9 +98,13 @@ def bench_known_scale(n: int, seed: int):
     return _summarise("solve_known_scale", n_sols, best, dt / n, "per solve")
 
 
-def bench_robust(runs: int, seed: int):
-    """Median time of ransac + refine on 60 candidates (24 wrong) from 40 frames."""
+def bench_robust(runs: int, seed: int, competing: bool = False):
+    """Median time of ransac + refine on 60 candidates (24 wrong) from 40 frames; with
+    ``competing``, the competing-model check (:mod:`planecal.competing`) runs between them,
+    as in :func:`planecal.procedure.calibrate_sequence`."""
+    from planecal.competing import check_competing
     from planecal.geometry import rotation_angle_deg
+    from planecal.measurements import MeasurementArrays
     from planecal.refine import refine
     from planecal.robust import ransac
 
@@ -111,12 +115,19 @@ def bench_robust(runs: int, seed: int):
         pts_all = [s[0] + np.linspace(0, 1, 20)[:, None] * (s[1] - s[0]) for s in inst.segments]
         t0 = time.perf_counter()
         res = ransac(inst.planes, inst.segments, threshold_px=3.0, seed=r, frames=inst.frames)
-        keep = np.flatnonzero(res.inliers)
-        ref = refine(res.calibration, inst.planes[keep], [pts_all[k] for k in keep])
+        cal, inliers = res.calibration, res.inliers
+        if competing:
+            n = len(inst.planes)
+            arr = MeasurementArrays(inst.planes, inst.segments, inst.frames, np.arange(n), np.zeros(n, int), pts_all,
+                                    np.ones(n, bool))
+            comp = check_competing(arr, cal, inliers, threshold_px=3.0, seed=r, min_iterations=20)
+            cal, inliers = comp.calibration, comp.inliers
+        keep = np.flatnonzero(inliers)
+        ref = refine(cal, inst.planes[keep], [pts_all[k] for k in keep])
         times.append(time.perf_counter() - t0)
         rot.append(rotation_angle_deg(ref.calibration.rotation, inst.truth.rotation))
         trans.append(np.linalg.norm(ref.calibration.translation - inst.truth.translation))
-        right.append(np.array_equal(res.inliers, inst.inlier))
+        right.append(np.array_equal(inliers, inst.inlier))
     return {
         "runs": runs,
         "candidates": len(inst.planes),
@@ -157,14 +168,15 @@ def main(argv=None) -> int:
         bench_known_scale(a.known_scale_instances, a.seed),
     ]
     print(format_table(rows))
-    rb = bench_robust(a.robust_runs, a.seed)
     print()
-    print(
-        f"robust calibration (ransac + refine), {rb['candidates']} candidates ({rb['wrong']} wrong) from 40 frames, "
-        f"{rb['runs']} runs: median {rb['median ms']:.1f} ms, p90 {rb['p90 ms']:.1f} ms; "
-        f"right inlier set in {rb['right inliers %']:.0f} % of runs; median error {rb['median rot err deg']:.3f} deg, "
-        f"{rb['median trans err mm']:.3f} mm"
-    )
+    for competing, what in ((False, "ransac + refine"), (True, "ransac + competing-model check + refine")):
+        rb = bench_robust(a.robust_runs, a.seed, competing=competing)
+        print(
+            f"robust calibration ({what}), {rb['candidates']} candidates ({rb['wrong']} wrong) from 40 frames, "
+            f"{rb['runs']} runs: median {rb['median ms']:.1f} ms, p90 {rb['p90 ms']:.1f} ms; "
+            f"right inlier set in {rb['right inliers %']:.0f} % of runs; median error {rb['median rot err deg']:.3f} deg, "
+            f"{rb['median trans err mm']:.3f} mm"
+        )
     return 0
 
 

@@ -1,0 +1,87 @@
+"""The competing-model check: two consistent surfaces, the shallower kept, both recorded.
+
+Truth: a bench instance (linear probe, scales = the true calibration's) whose every frame
+also shows a back face: the true line moved 4.5 mm deeper along the columns. Those lines are
+explained exactly by the calibration whose translation is shifted by 4.5 mm along the image's
+row axis, a second fully consistent model; noise-free, they cost less than the noisy true
+lines, so RANSAC alone prefers them (checked: that is how the check could fail).
+"""
+
+import numpy as np
+import pytest
+
+from planecal.bench.problems import realistic_instance
+from planecal.candidate_prior import shadowing
+from planecal.competing import CompetingParams
+from planecal.measurements import FrameMeasurements, SequenceMeasurements
+from planecal.procedure import calibrate_sequence
+from planecal.scan_geometry import ScanGeometry
+
+BACK_MM = 4.5
+
+
+def back_face_session(prior: bool, seed: int = 4, n_frames: int = 20):
+    rng = np.random.default_rng(seed)
+    inst = realistic_instance(rng, n_frames=n_frames, noise_px=0.0)
+    geo = ScanGeometry("linear", inst.truth.scale.copy(), face_row=0.0)
+    shift = np.array([0.0, BACK_MM / inst.truth.scale[1]])
+    frames = []
+    for i, (plane, seg) in enumerate(zip(inst.planes, inst.segments)):
+        front = seg + rng.normal(scale=0.6, size=(2, 2))  # the surface: a rougher echo
+        back = seg + shift  # the back face: a clean specular line, brighter
+        S, w = np.array([front, back]), np.array([1.0, 1.4])
+        pts = [s[0] + np.linspace(0, 1, 20)[:, None] * (s[1] - s[0]) for s in S]
+        frames.append(FrameMeasurements(i, plane[None], S, w, pts, shadowing(S, w, geo)[0] if prior else None))
+    return inst, SequenceMeasurements("s", "single_plane", frames, geometry=geo)
+
+
+def offset_along_rows(cal, truth):
+    """Signed shift (mm) of cal's image origin from the truth's along the truth's row axis."""
+    return float((cal.translation - truth.translation) @ truth.rotation[:, 1])
+
+
+def test_without_prior_and_check_ransac_takes_the_back_face():
+    inst, meas = back_face_session(prior=False)
+    out = calibrate_sequence(meas, refine_points="endpoints", threshold_px=3.0, competing=CompetingParams(enabled=False))
+    assert offset_along_rows(out.calibration, inst.truth) == pytest.approx(-BACK_MM, abs=0.3)
+    assert all(c == 1 for _, c, _ in out.inliers)
+
+
+@pytest.mark.parametrize("prior", [False, True])
+def test_check_keeps_the_shallower_surface_and_records_both(prior):
+    inst, meas = back_face_session(prior=prior)
+    out = calibrate_sequence(meas, refine_points="endpoints", threshold_px=3.0)
+    # the front face, within the noise of 20 frames
+    assert abs(offset_along_rows(out.calibration, inst.truth)) < 0.3
+    assert np.linalg.norm(out.calibration.translation - inst.truth.translation) < 1.0
+    assert all(c == 0 for _, c, _ in out.inliers)
+    rec = out.diagnostics["competing_models"]
+    assert rec["found"] and len(rec["models"]) == 2
+    kept = [m for m in rec["models"] if m["kept"]]
+    other = [m for m in rec["models"] if not m["kept"]]
+    assert len(kept) == 1 and len(other) == 1
+    # without the prior RANSAC's own model is the back face and the check replaces it
+    assert kept[0]["role"] == ("ransac" if prior else "competitor")
+    assert kept[0]["inlier_frames"] == other[0]["inlier_frames"] == list(range(20))
+    assert other[0]["cost_px2"] < kept[0]["cost_px2"]  # the back face is the cheaper model
+    assert rec["offset_mm"] == pytest.approx(BACK_MM, abs=0.3)  # a uniform shift of the image
+    assert rec["depth_offset"] == pytest.approx(BACK_MM, abs=0.3) and rec["depth_unit"] == "mm"
+    np.testing.assert_allclose(np.array(other[0]["translation"]) - np.array(kept[0]["translation"]),
+                               -BACK_MM * inst.truth.rotation[:, 1], atol=0.4)
+    assert any("two consistent surfaces" in w for w in out.warnings)
+
+
+def test_no_competitor_among_random_wrong_lines():
+    rng = np.random.default_rng(8)
+    inst = realistic_instance(rng, n_frames=20, noise_px=0.3, outlier_fraction=0.5)
+    frames = []
+    for f in np.unique(inst.frames):
+        k = np.flatnonzero(inst.frames == f)
+        S = inst.segments[k]
+        pts = [s[0] + np.linspace(0, 1, 20)[:, None] * (s[1] - s[0]) for s in S]
+        frames.append(FrameMeasurements(int(f), inst.planes[k[:1]], S, np.ones(len(k)), pts))
+    out = calibrate_sequence(SequenceMeasurements("s", "single_plane", frames), refine_points="endpoints", threshold_px=3.0)
+    rec = out.diagnostics["competing_models"]
+    assert rec["found"] is False and rec["models"] == []
+    assert not any("two consistent surfaces" in w for w in out.warnings)
+    np.testing.assert_array_equal(sorted(out.inlier_frames), np.unique(inst.frames[inst.inlier]))
