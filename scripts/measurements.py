@@ -13,7 +13,7 @@ with job(snakemake, "measurements") as log:
     tracking = TrackingResult.load(snakemake.input.tracking)
     segments = json.loads(Path(snakemake.input.segments).read_text())["sequences"]
     prior = PriorParams.from_config(snakemake.params.prior)
-    geometry = sequence_geometry(ds, next(iter(ds.sequences))) if prior.enabled else None
+    geometry = sequence_geometry(ds, next(iter(ds.sequences)))
     meas = build_measurements(tracking, segments, {k: ds.sequence_kind(k) for k in ds.sequences},
                               geometry=geometry, prior=prior)
     for m in meas.values():

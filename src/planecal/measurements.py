@@ -102,7 +102,7 @@ class SequenceMeasurements:
     dropped : list of (frame id, reason)
         Frames with no usable pose (from the tracking stage).
     geometry : planecal.scan_geometry.ScanGeometry or None
-        The images' scan lines, when the physics prior was applied with them.
+        The images' scan lines (for the physics prior and the competing-model check).
     """
 
     name: str
@@ -211,8 +211,7 @@ def build_measurements(tracking, segments: dict, kinds: dict, *, geometry=None, 
                     shadowed_by=shadowed_by,
                 )
             )
-        out[name] = SequenceMeasurements(name=name, kind=kinds[name], frames=frames, dropped=dropped,
-                                         geometry=geometry if prior.enabled else None)
+        out[name] = SequenceMeasurements(name=name, kind=kinds[name], frames=frames, dropped=dropped, geometry=geometry)
     return out
 
 

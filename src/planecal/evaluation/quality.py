@@ -96,7 +96,8 @@ def _prior_counts(meas_seq: dict, gt_frames: dict | None) -> dict:
             echoes = [np.asarray(e, float) for e in (g.get("echo") or []) if e is not None and len(e) >= 2]
             rms = _candidate_rms(f["candidates"], echoes)
             on_truth += sum(fl and r <= LINE_TOL_PX for fl, r in zip(flags, rms))
-    row = {"applied": "scan_geometry" in meas_seq, "demoted": demoted, "frames_with_demoted": frames_hit}
+    applied = any("shadowed_by" in c for f in meas_seq.get("frames", []) for c in f["candidates"])
+    row = {"applied": applied, "demoted": demoted, "frames_with_demoted": frames_hit}
     if gt_frames is not None:
         row["demoted_on_true_echo"] = on_truth
     return row
