@@ -24,8 +24,11 @@ def test_calibrate_command_writes_calibration(tiny_session, tmp_path, capsys):
     from planecal.segmentation.driver import segment_dataset
     from planecal.tracking import track_dataset
 
+    from planecal.candidate_prior import sequence_geometry
+
     dset = load(ds)
-    meas = build_measurements(track_dataset(dset), segment_dataset(dset)["sequences"], {k: dset.sequence_kind(k) for k in dset.sequences})
+    meas = build_measurements(track_dataset(dset), segment_dataset(dset)["sequences"], {k: dset.sequence_kind(k) for k in dset.sequences},
+                              geometry=sequence_geometry(dset, "single_plane"))
     ref = calibrate_sequence(meas["single_plane"], seed=0)
     np.testing.assert_allclose(d["matrix"], ref.calibration.matrix, rtol=1e-12, atol=1e-12)
     assert d["inlier_frames"] == ref.inlier_frames
