@@ -255,6 +255,7 @@ def test_measurement_quality_against_ground_truth(run):
         json.loads((res / "wires.json").read_text()),
         json.loads((res / "calibration_all.json").read_text()),
         load_ground_truth(wd / "data" / "sim_tiny"),
+        json.loads((res / "measurements.json").read_text()),
     )
     for name in ("single_plane", "multi_plane"):
         t = q["tracking"][name]
@@ -263,8 +264,11 @@ def test_measurement_quality_against_ground_truth(run):
     s = q["segmentation"]["single_plane"]
     assert s["recall"] >= 0.95, s
     assert s["wrong_candidates_per_frame"] < 4, s
+    # the physics prior ran and demoted no true echo (its counts are in the report)
+    assert s["prior"]["applied"] and s["prior"]["demoted_on_true_echo"] == 0, s
     w = q["wires"]
     assert w["wrong_assignments"] == 0, w
     assert w["recall"] >= 0.9 and w["centre_error_px"]["median"] < 0.5 and w["centre_error_px"]["p95"] < 1.0, w
     md = (wd / "reports" / "sim_tiny" / "measurement_quality.md").read_text()
     assert "candidate within 2 px of the true echo" in md
+    assert "Physics prior" in md and "on the true echo" in md
