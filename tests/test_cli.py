@@ -18,13 +18,12 @@ def test_calibrate_command_writes_calibration(tiny_session, tmp_path, capsys):
     for key in ("rotation", "translation", "scale", "matrix", "covariance", "rms_px", "inlier_frames", "threshold_px", "version"):
         assert key in d
     # the command is the library's procedure: the same result through the API
+    from planecal.candidate_prior import sequence_geometry
     from planecal.dataset import load
     from planecal.measurements import build_measurements
     from planecal.procedure import calibrate_sequence
     from planecal.segmentation.driver import segment_dataset
     from planecal.tracking import track_dataset
-
-    from planecal.candidate_prior import sequence_geometry
 
     dset = load(ds)
     meas = build_measurements(track_dataset(dset), segment_dataset(dset)["sequences"], {k: dset.sequence_kind(k) for k in dset.sequences},

@@ -85,3 +85,29 @@ def test_no_competitor_among_random_wrong_lines():
     assert rec["found"] is False and rec["models"] == []
     assert not any("two consistent surfaces" in w for w in out.warnings)
     np.testing.assert_array_equal(sorted(out.inlier_frames), np.unique(inst.frames[inst.inlier]))
+
+
+def test_a_consistent_echo_above_the_surface_is_taken_but_announced():
+    """The prior's known limit: a consistent, strong, parallel echo 3 mm *above* the true
+    surface in every frame (a membrane over the phantom) is taken for the surface. The user is
+    told (two consistent surfaces, both recorded), and the remedy the warning's documentation
+    gives, switching the prior and the check off, returns the true plane."""
+    rng = np.random.default_rng(5)
+    inst = realistic_instance(rng, n_frames=20, noise_px=0.0)
+    geo = ScanGeometry("linear", inst.truth.scale.copy(), face_row=0.0)
+    up = np.array([0.0, -3.0 / inst.truth.scale[1]])
+    frames = []
+    for i, (plane, seg) in enumerate(zip(inst.planes, inst.segments)):
+        S = np.array([seg, seg + up + rng.normal(scale=0.6, size=(2, 2))])
+        w = np.array([1.0, 1.2])
+        pts = [s[0] + np.linspace(0, 1, 20)[:, None] * (s[1] - s[0]) for s in S]
+        frames.append(FrameMeasurements(i, plane[None], S, w, pts, shadowing(S, w, geo)[0]))
+    meas = SequenceMeasurements("s", "single_plane", frames, geometry=geo)
+    out = calibrate_sequence(meas, refine_points="endpoints", threshold_px=3.0)
+    assert offset_along_rows(out.calibration, inst.truth) == pytest.approx(3.0, abs=0.3)  # the membrane
+    assert any("two consistent surfaces" in w for w in out.warnings)
+    assert out.diagnostics["competing_models"]["depth_offset"] == pytest.approx(3.0, abs=0.3)
+    plain = SequenceMeasurements("s", "single_plane", [
+        FrameMeasurements(f.id, f.planes, f.segments, f.scores, f.points) for f in frames], geometry=geo)
+    off = calibrate_sequence(plain, refine_points="endpoints", threshold_px=3.0, competing=CompetingParams(enabled=False))
+    assert abs(offset_along_rows(off.calibration, inst.truth)) < 0.2

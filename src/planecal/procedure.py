@@ -191,6 +191,8 @@ def calibrate_sequence(
     """
     arr = meas.arrays(frame_ids)
     used = sorted(set(arr.frames.tolist())) if frame_ids is None else sorted(int(i) for i in frame_ids)
+    # demoted candidates do not seed models, unless too few frames keep one that may
+    sample_mask = arr.sampleable if len(np.unique(arr.frames[arr.sampleable])) >= 4 else None
     try:
         res = ransac(
             arr.planes,
@@ -203,7 +205,7 @@ def calibrate_sequence(
             confidence=confidence,
             min_iterations=min_iterations,
             max_iterations=max_iterations,
-            sample_mask=arr.sampleable,
+            sample_mask=sample_mask,
         )
     except InsufficientMeasurementsError as exc:
         raise InsufficientMeasurementsError(f"sequence {meas.name}, frames {used}: {exc}") from exc
