@@ -26,7 +26,7 @@ ransac:
 # Physics prior on line candidates (planecal.candidate_prior): the phantom's surface is the
 # first strong echo along each scan line; a near-parallel candidate behind another on the
 # same scan lines (a plate back face, a reverberation) is demoted: never drawn into RANSAC's
-# minimal samples, still scored. Values: docs/readme/trust-prior.md and the module docstring.
+# minimal samples, still scored. Where each value comes from: planecal.candidate_prior.PriorParams.
 candidate_prior:
   enabled: true
   max_angle_deg: 8.0      # back faces/reverberations: < 3 deg in a 60 deg fan; wedge facets: 18-32 deg
