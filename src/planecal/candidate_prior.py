@@ -44,10 +44,10 @@ class PriorParams:
     ----------
     enabled : bool
     max_angle_deg : float
-        Largest image angle between a candidate and the echo it shadows. A back face or a
-        reverberation is parallel to the surface up to the fan's refraction: < 3 deg in the
-        simulator's 60 deg fan; 8 deg leaves a margin and stays far below the 18-32 deg
-        between the facets of the multi-plane phantom.
+        Largest image angle between a candidate and the echo it shadows. Measured on the
+        default simulated session: back faces within 0.3 deg of the surface, the (curved)
+        reverberations within 5.1 deg; 8 deg leaves a margin and stays far below the
+        18-32 deg between the facets of the multi-plane phantom.
     min_overlap : float
         Fraction of the shadowed candidate's scan lines the shadowing one must cover.
     min_gap_mm : float

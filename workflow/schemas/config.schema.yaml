@@ -50,7 +50,7 @@ properties:
     default: {}
     properties:
       enabled: {type: boolean, default: true, description: apply the prior}
-      max_angle_deg: {type: number, minimum: 0, default: 8.0, description: largest image angle between a candidate and the echo it shadows (back faces and reverberations are parallel to within 3 deg)}
+      max_angle_deg: {type: number, minimum: 0, default: 8.0, description: largest image angle between a candidate and the echo it shadows (measured on the default session: back faces < 0.3 deg, reverberations < 5.1 deg)}
       min_overlap: {type: number, minimum: 0, maximum: 1, default: 0.5, description: share of the deeper candidate's scan lines the shallower one must cover}
       min_gap_mm: {type: number, minimum: 0, default: 1.5, description: smallest gap along the scan lines (displayed mm); closer candidates are one echo}
       max_gap_mm: {type: number, minimum: 0, default: 8.0, description: largest gap for a plate back face (displayed mm; 8 mm PMMA shows at 4.5 mm)}
