@@ -49,22 +49,22 @@ properties:
     description: physics prior on line candidates (planecal.candidate_prior); shadowed candidates are demoted from RANSAC's samples
     default: {}
     properties:
-      enabled: {type: boolean, default: true, description: apply the prior}
-      max_angle_deg: {type: number, minimum: 0, default: 8.0, description: largest image angle between a candidate and the echo it shadows (measured on the default session: back faces < 0.3 deg, reverberations < 5.1 deg)}
-      min_overlap: {type: number, minimum: 0, maximum: 1, default: 0.5, description: share of the deeper candidate's scan lines the shallower one must cover}
-      min_gap_mm: {type: number, minimum: 0, default: 1.5, description: smallest gap along the scan lines (displayed mm); closer candidates are one echo}
-      max_gap_mm: {type: number, minimum: 0, default: 8.0, description: largest gap for a plate back face (displayed mm; 8 mm PMMA shows at 4.5 mm)}
-      reverberation_order: {type: integer, minimum: 1, default: 3, description: reverberations up to this multiple of the face-to-surface range are covered (1 = back faces only)}
-      min_strength_ratio: {type: number, minimum: 0, default: 0.3, description: the shallower candidate's score must be at least this share of the deeper one's}
+      enabled: {type: boolean, default: true, description: "apply the prior"}
+      max_angle_deg: {type: number, minimum: 0, default: 8.0, description: "largest image angle between a candidate and the echo it shadows (measured on the default session: back faces < 0.3 deg, reverberations < 5.1 deg)"}
+      min_overlap: {type: number, minimum: 0, maximum: 1, default: 0.5, description: "share of the deeper candidate's scan lines the shallower one must cover"}
+      min_gap_mm: {type: number, minimum: 0, default: 1.5, description: "smallest gap along the scan lines (displayed mm); closer candidates are one echo"}
+      max_gap_mm: {type: number, minimum: 0, default: 8.0, description: "largest gap for a plate back face (displayed mm; 8 mm PMMA shows at 4.5 mm)"}
+      reverberation_order: {type: integer, minimum: 1, default: 3, description: "reverberations up to this multiple of the face-to-surface range are covered (1 = back faces only)"}
+      min_strength_ratio: {type: number, minimum: 0, default: 0.3, description: "the shallower candidate's score must be at least this share of the deeper one's"}
   competing_models:
     type: object
     additionalProperties: false
     description: the check for a second consistent model after RANSAC (planecal.competing)
     default: {}
     properties:
-      enabled: {type: boolean, default: true, description: run the check}
-      min_frame_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: a competitor counts when it explains at least this share of the frames}
-      min_offset_mm: {type: number, minimum: 0, default: 1.0, description: RMS distance of the two models' mapped inlier end points below which they are one surface}
+      enabled: {type: boolean, default: true, description: "run the check"}
+      min_frame_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: "a competitor counts when it explains at least this share of the frames"}
+      min_offset_mm: {type: number, minimum: 0, default: 1.0, description: "RMS distance of the two models' mapped inlier end points below which they are one surface"}
   refine:
     type: object
     additionalProperties: false
