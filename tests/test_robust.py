@@ -175,3 +175,41 @@ def test_exactly_four_frames_gives_the_minimal_answer_flagged():
 
     sols = solve_minimal(inst.planes, inst.segments)
     assert any(np.allclose(res.calibration.matrix, s.matrix, atol=1e-6) for s in sols)
+
+
+def test_sample_mask_keeps_demoted_measurements_out_of_samples_but_scored():
+    """Masked measurements are never drawn (a recording solver sees every sample) and can
+    still be inliers; an all-True mask changes nothing."""
+    rng = np.random.default_rng(12)
+    inst = realistic_instance(rng, n_frames=20, noise_px=0.3, outlier_fraction=0.3)
+    mask = np.ones(len(inst.planes), bool)
+    mask[np.flatnonzero(inst.inlier)[:5]] = False  # five true lines demoted
+    seen = []
+
+    def recording(P, S):
+        seen.append(S.copy())
+        return robust.solve_minimal_batch(P, S, on_complex="nearest")
+
+    res = ransac(inst.planes, inst.segments, threshold_px=3.0, seed=2, frames=inst.frames, sample_mask=mask, solver=recording)
+    drawn = np.concatenate(seen).reshape(-1, 2, 2)
+    for k in np.flatnonzero(~mask):
+        assert not np.any(np.all(drawn == inst.segments[k], axis=(1, 2)))
+    np.testing.assert_array_equal(res.inliers, inst.inlier)  # the demoted true lines still count
+    a = ransac(inst.planes, inst.segments, threshold_px=3.0, seed=2, frames=inst.frames)
+    b = ransac(inst.planes, inst.segments, threshold_px=3.0, seed=2, frames=inst.frames, sample_mask=np.ones(len(mask), bool))
+    assert a.calibration == b.calibration and a.iterations == b.iterations
+
+
+def test_solver_and_sample_size_are_arguments():
+    """A 5-measurement solver (Algorithm 2 on the first 4, as a stand-in) runs in the same loop."""
+    rng = np.random.default_rng(13)
+    inst = realistic_instance(rng, n_frames=20, noise_px=0.3, outlier_fraction=0.2)
+    sizes = set()
+
+    def five(P, S):
+        sizes.add(P.shape[1])
+        return robust.solve_minimal_batch(P[:, :4], S[:, :4], on_complex="nearest")
+
+    res = ransac(inst.planes, inst.segments, threshold_px=3.0, seed=0, frames=inst.frames, solver=five, sample_size=5)
+    assert sizes == {5}
+    np.testing.assert_array_equal(res.inliers, inst.inlier)
