@@ -1,17 +1,37 @@
 # Dataset discovery and validation, before any job runs.
 import glob
 import os
+import sys
 
 from snakemake.exceptions import WorkflowError
 
 from planecal.dataset import load as load_dataset
-from planecal.errors import DatasetError
+from planecal.dataset.names import plain_name_problem
+from planecal.errors import ConfigError, DatasetError
+from planecal.pipeline_config import check_config_file
+
+# Snakemake keeps the last of two equal keys and lets .nan pass the schema: check each file.
+for _f in workflow.configfiles:
+    try:
+        check_config_file(_f)
+    except ConfigError as _exc:
+        raise WorkflowError(f"config refused: {_exc}") from None
 
 SIMULATED = {s["name"]: s for s in config["simulate"]}
+_names = list(SIMULATED) + ([] if config["datasets"] == "auto" else list(config["datasets"]))
+for _n in _names + [t["name"] for t in config.get("temporal", [])]:
+    if plain_name_problem(_n):  # the schema's pattern lets '.' and '..' through
+        raise WorkflowError(f"config: dataset name {plain_name_problem(_n)}")
 
 
 def _discover():
     found = sorted(os.path.basename(os.path.dirname(p)) for p in glob.glob("data/*/dataset.yaml"))
+    # A folder name becomes part of every output path: refuse the ones that are not plain
+    # names (spaces, non-ASCII letters, ...) by name, and run the others.
+    for n in [n for n in found if plain_name_problem(n)]:
+        print(f"planecal: data/{n}/ skipped: folder name {plain_name_problem(n)}; rename the folder to process it",
+              file=sys.stderr)
+    found = [n for n in found if not plain_name_problem(n)]
     if config["datasets"] == "auto":
         names = sorted(set(found) | set(SIMULATED))
     else:
@@ -21,7 +41,7 @@ def _discover():
                 raise WorkflowError(
                     f"config/config.yaml: datasets: '{n}' has no data/{n}/dataset.yaml and is not in 'simulate'"
                 )
-    return [n for n in names if n not in set(config.get("exclude", []))]
+    return [n for n in names if n not in set(config["exclude"])]
 
 
 DATASETS = _discover()

@@ -126,23 +126,31 @@ class Phantom:
 class Frame:
     """One acquisition: ``ultrasound`` image, ``camera`` image (camera mode), ``pose``
     (4, 4) ``station_from_marker`` (tracker mode), or ``plus_index`` into a PLUS file (set by
-    the tracking stage when it expands a :class:`PlusSource`)."""
+    the tracking stage when it expands a :class:`PlusSource`). ``problem`` is why the frame
+    is unusable (an unreadable or wrongly sized image, an invalid pose), found by the loader;
+    the tracking stage drops such a frame with this reason."""
 
     id: int
     ultrasound: Path | None
     camera: Path | None
     pose: np.ndarray | None
     plus_index: int | None = None
+    problem: str = ""
 
 
 @dataclass(frozen=True)
 class PlusSource:
     """Frames and poses from a PLUS sequence file: ``transform`` e.g. ``"ProbeToReference"``,
-    ``frames`` ``"all"`` or a list of frame indices."""
+    ``frames`` ``"all"`` or a list of frame indices. ``tracker``: a separate tracker stream whose
+    poses are interpolated at the frames' time stamps + ``tracker_lag_s`` (s, PLUS convention:
+    positive when the tracker lags the video; ``"estimate"``: computed by
+    :func:`planecal.temporal.temporal_calibration`)."""
 
     file: Path
     transform: str
     frames: Literal["all"] | list[int]
+    tracker: Path | None = None
+    tracker_lag_s: float | Literal["estimate"] | None = None
 
 
 @dataclass(frozen=True, eq=False)
