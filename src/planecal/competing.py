@@ -12,7 +12,7 @@ so, and both are recorded.
 
 The second search is bounded: its sample budget is what the stopping rule asks to find, with
 the configured confidence, a model with one inlier in each of ``min_frame_fraction`` of the
-frames (spread evenly, one candidate in ``c_f`` right in frame f). A competitor explaining
+frames (spread evenly, one of the ``c_f`` candidate-plane pairs of frame f right). A competitor explaining
 fewer frames is not what this check is for.
 """
 
@@ -111,10 +111,9 @@ def _model_record(cal: Calibration, inl, cost, arr, role: str) -> dict:
 
 def search_budget(arr, candidates: np.ndarray, n_frames: int, fraction: float, confidence: float) -> int:
     """Samples that find, with ``confidence``, a model with one inlier in ``fraction`` of the
-    ``n_frames`` frames among the ``candidates`` (mask over the arrays), spread evenly."""
-    fr = arr.frames[candidates]
-    lines = np.unique(np.stack([fr, arr.line_ids[candidates]], 1), axis=0)
-    _, per_frame = np.unique(lines[:, 0], return_counts=True)
+    ``n_frames`` frames among the ``candidates`` (mask over the arrays), spread evenly: in
+    frame f one of its ``c_f`` measurements (candidate x plane pairs) is right."""
+    _, per_frame = np.unique(arr.frames[candidates], return_counts=True)
     share = min(1.0, fraction * n_frames / max(len(per_frame), 1))
     k = required_iterations(share / per_frame, confidence, SAMPLE_SIZE)
     return int(min(k, 100000)) if np.isfinite(k) else 0
