@@ -204,7 +204,7 @@ def build_measurements(tracking, segments: dict, kinds: dict, *, geometry=None, 
             frames.append(
                 FrameMeasurements(
                     id=ft.id,
-                    planes=np.asarray(ft.planes_marker, float).reshape(-1, 4),
+                    planes=np.asarray(ft.planes_marker if ft.planes_marker is not None else [], float).reshape(-1, 4),
                     segments=segs,
                     scores=scores,
                     points=[np.asarray(c["points"], float).reshape(-1, 2) for c in cands],

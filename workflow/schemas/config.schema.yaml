@@ -150,3 +150,34 @@ properties:
         tracker: {type: string, description: "PLUS file with the poses (may be the video file)"}
         transform: {type: ["string", "null"], default: null, description: "the probe's pose; null: ProbeToReference"}
         max_lag_s: {type: number, exclusiveMinimum: 0, default: 0.5, description: "lags searched, +-s"}
+  unknown_plane:
+    description: calibration of datasets whose plane phantom has 'pose unknown' (the plane is estimated jointly)
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      sample_frames:
+        type: integer
+        minimum: 6
+        default: 10
+        description: frames per RANSAC hypothesis (the normal search needs at least 6)
+      repeatability_halves:
+        type: integer
+        minimum: 2
+        default: 50
+        description: random halves of the frames calibrated from scratch for the split-half repeatability
+      repeatability_points_per_line:
+        type: integer
+        minimum: 2
+        default: 32
+        description: evenly spaced echo points per line kept in each half's refinement (bounds the cost)
+      repeatability_min_iterations:
+        type: integer
+        minimum: 1
+        default: 10
+        description: RANSAC's minimum samples in each half (the adaptive stopping rule ends earlier than the all-frame 30 when every frame's first candidate is right)
+      max_point_std_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 10.0
+        description: refuse the calibration when the frame jackknife puts the reconstructed points' standard deviation (RMS over the image) above this, mm
