@@ -50,7 +50,8 @@ class CalibrationOutcome:
         JSON-ready misfit-aware uncertainty (method, per-parameter std, mapped-point error),
         written as ``uncertainty`` when computed.
     initial : Calibration or None
-        RANSAC's model before the LM refinement (not written to the document).
+        The model the LM refinement started from: RANSAC's, or the competing model the
+        physics favours (not written to the document).
     """
 
     calibration: Calibration
