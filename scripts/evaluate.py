@@ -21,8 +21,6 @@ with job(snakemake, "evaluate") as log:
     truth = Calibration.from_dict(gt["calibration"]) if gt else None
     own = {k: CalibrationOutcome.from_dict(v).calibration for k, v in cal_all["sequences"].items()}
     refs = {"own": own, "common": own[cal_all["primary"]]}
-    pts = validation_points(ds, tracking, wires, gt)
-    log.info("%d validation points from %d frames", len(pts), len(set(pts.frame.tolist())))
     rows = [r for f in snakemake.input.trials for r in read_rows(f)]
     ev = snakemake.params.evaluation
     bands = [tuple(b) for b in ev.get("depth_bands_mm", [[0, 40], [40, 80], [80, 120]])]
@@ -31,6 +29,9 @@ with job(snakemake, "evaluate") as log:
     correction = sound_speed_correction(ds, method, axes)
     if correction.geometry is not None:
         log.info("scan geometry from the fan mask: %s", correction.geometry.to_dict())
+    pts = validation_points(ds, tracking, wires, gt, geometry=correction.geometry)
+    log.info("%d validation points from %d frames; depth from the probe face %.1f-%.1f mm", len(pts),
+             len(set(pts.frame.tolist())), *((pts.depth_mm.min(), pts.depth_mm.max()) if len(pts) else (0, 0)))
     try:  # the other method, for comparison (pra_alt_mm), where it can be built
         alternative = sound_speed_correction(ds, "scale" if method != "scale" else "scanline", axes)
     except DatasetError as exc:
@@ -40,7 +41,7 @@ with job(snakemake, "evaluate") as log:
         rows, pts, correction, refs, truth, bands=bands, image_size=tuple(ds.ultrasound.image_size), alternative=alternative,
     )
     band_cols = [f"pra_{lo:g}_{hi:g}_mm" for lo, hi in bands]
-    extra = ["pra_mm", "reprojection_px", *band_cols, "pra_true_mm", "pra_alt_mm", "d_rx_deg", "d_ry_deg", "d_rz_deg", "d_tx_mm", "d_ty_mm",
+    extra = ["pra_mm", "reprojection_px", *band_cols, "pra_true_mm", "true_crossing_mm", "pra_alt_mm", "d_rx_deg", "d_ry_deg", "d_rz_deg", "d_tx_mm", "d_ty_mm",
              "d_tz_mm", "ref_rotation_deg", "ref_translation_mm", "ref_mapping_mm"]
     if truth is not None:
         extra += ["gt_rotation_deg", "gt_translation_mm", "gt_scale_x_pct", "gt_scale_y_pct", "gt_mapping_mm"]

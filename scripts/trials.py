@@ -2,7 +2,7 @@
 from planecal.jobs import Progress, job
 from planecal.measurements import load_measurements
 from planecal.procedure import options_from_config
-from planecal.study.trials import run_trials, write_rows
+from planecal.study.trials import TIME_COLUMNS, run_trials, write_rows
 
 with job(snakemake, "trials") as log:
     n = int(snakemake.wildcards.n)
@@ -30,3 +30,4 @@ with job(snakemake, "trials") as log:
         log.warning("trial %s N=%s #%s failed: %s", r["sequence"], n, r["trial"], r["reason"])
     log.info("%d trials, %d failed", len(rows), len(failed))
     write_rows(snakemake.output[0], rows)
+    write_rows(snakemake.output.time, [r for r in rows if r["status"] != "skipped"], TIME_COLUMNS)

@@ -159,6 +159,8 @@ def calibrate_sequence(
     min_iterations: int = 50,
     max_iterations: int = 100000,
     nominal_spacing_mm=None,
+    solver=None,
+    sample_size: int = 4,
 ) -> CalibrationOutcome:
     """RANSAC + LM calibration from the candidates of the chosen frames.
 
@@ -174,6 +176,9 @@ def calibrate_sequence(
         What the final LM fits: each inlier's sub-pixel echo points, or its two end points.
     nominal_spacing_mm : (2,), optional
         The scanner's nominal spacing, for :func:`plausibility_warnings`.
+    solver, sample_size
+        RANSAC's hypothesis generator and its sample size (default: the 4-frame minimal
+        solver; see :func:`planecal.robust.ransac`).
 
     Raises
     ------
@@ -194,6 +199,8 @@ def calibrate_sequence(
             confidence=confidence,
             min_iterations=min_iterations,
             max_iterations=max_iterations,
+            solver=solver,
+            sample_size=sample_size,
         )
     except InsufficientMeasurementsError as exc:
         raise InsufficientMeasurementsError(f"sequence {meas.name}, frames {used}: {exc}") from exc

@@ -233,6 +233,8 @@ def ransac(
     batch_size: int = 32,
     local_optimization: bool = True,
     min_support: int = SAMPLE_SIZE + 1,
+    solver=None,
+    sample_size: int = SAMPLE_SIZE,
 ) -> RansacResult:
     """Robust calibration from all candidate plane-line measurements.
 
@@ -267,6 +269,13 @@ def ransac(
         frames exactly, so the default (5) asks for at least one frame of support beyond it;
         with only 4 frames there is none to ask for, and the result is the better of the
         minimal solutions, reported with ``confident = False``.
+    solver : callable, optional
+        Hypothesis generator ``solver(planes (K, m, 4), segments (K, m, 2, 2))`` returning an
+        object with arrays ``rotation (K, S, 3, 3)``, ``translation (K, S, 3)``, ``scale
+        (K, S, 2)`` and ``valid (K, S)`` (as :func:`~planecal.solvers.solve_minimal_batch`,
+        the default, with ``on_complex="nearest"``), e.g. a known-scale solver.
+    sample_size : int
+        Measurements (from distinct frames) per sample, ``m``: 4 for the default solver.
 
     Returns
     -------
@@ -304,18 +313,18 @@ def ransac(
         & (np.linalg.norm(S[:, 1] - S[:, 0], axis=1) > 1e-9 if N else np.zeros(0, bool))
     )
     idx = np.flatnonzero(usable)
-    if len(idx) < SAMPLE_SIZE:
+    if len(idx) < sample_size:
         raise InsufficientMeasurementsError(
-            f"ransac: {len(idx)} usable measurements (of {N}); at least {SAMPLE_SIZE} are needed"
+            f"ransac: {len(idx)} usable measurements (of {N}); at least {sample_size} are needed"
         )
     Pu = P[idx] / norms[idx, None]
     Su = S[idx]
     fu = fr[idx]
     frame_vals, frame_idx = np.unique(fu, return_inverse=True)
     F = len(frame_vals)
-    if F < SAMPLE_SIZE:
+    if F < sample_size:
         raise InsufficientMeasurementsError(
-            f"ransac: measurements come from {F} distinct frames; at least {SAMPLE_SIZE} are needed"
+            f"ransac: measurements come from {F} distinct frames; at least {sample_size} are needed"
         )
     slot = _group_ids(frame_idx, Pu) if plane_ids is None else _group_ids(frame_idx, np.asarray(plane_ids)[idx, None])
     line = _group_ids(frame_idx, Su) if line_ids is None else _group_ids(frame_idx, np.asarray(line_ids)[idx, None])
@@ -324,6 +333,9 @@ def ransac(
     order = np.argsort(frame_idx, kind="stable")
     counts = np.bincount(frame_idx, minlength=F)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+
+    def solve(planes_, segments_):
+        return solve_minimal_batch(planes_, segments_, on_complex="nearest") if solver is None else solver(planes_, segments_)
 
     rng = np.random.default_rng(seed)
     pre = None
@@ -371,13 +383,14 @@ def ransac(
         B = batch_size if not np.isfinite(remaining) else int(np.clip(remaining, batch_size, 16 * batch_size))
         B = int(min(B, max_iterations - iterations))
         keys = rng.random((B, F))
-        chosen = np.argpartition(keys, SAMPLE_SIZE - 1, axis=1)[:, :SAMPLE_SIZE]
-        within = np.floor(rng.random((B, SAMPLE_SIZE)) * counts[chosen]).astype(int)
-        pick = order[starts[chosen] + within]  # (B, 4) indices into the usable set
-        sols = solve_minimal_batch(Pu[pick], Su[pick], on_complex="nearest")
+        chosen = np.argpartition(keys, sample_size - 1, axis=1)[:, :sample_size]
+        within = np.floor(rng.random((B, sample_size)) * counts[chosen]).astype(int)
+        pick = order[starts[chosen] + within]  # (B, m) indices into the usable set
+        sols = solve(Pu[pick], Su[pick])
+        n_sol = sols.valid.shape[1]
         valid = sols.valid.reshape(-1)
-        hyp_cost = np.full(2 * B, np.inf)
-        hyp_wide = np.zeros(2 * B, int)
+        hyp_cost = np.full(n_sol * B, np.inf)
+        hyp_wide = np.zeros(n_sol * B, int)
         if pre is not None and valid.any():
             # bail-out test on a fixed random subset before scoring on all measurements
             v_idx = np.flatnonzero(valid)
@@ -394,8 +407,8 @@ def ransac(
             hyp_cost[valid] = scorer.scores(r, e)
             hyp_wide[valid] = scorer.support(r, e, LO_THRESHOLD_SCHEDULE[0] * threshold_px)
             hypotheses += int(valid.sum())
-        hyp_cost = hyp_cost.reshape(B, 2)
-        hyp_wide = hyp_wide.reshape(B, 2)
+        hyp_cost = hyp_cost.reshape(B, n_sol)
+        hyp_wide = hyp_wide.reshape(B, n_sol)
         stop = False
         for k in range(B):
             iterations += 1
@@ -417,7 +430,7 @@ def ransac(
                     best_cost, best, best_inl = cost, cal, inl
                     best_support = int(inl.sum())
                     q = np.bincount(frame_idx[inl], minlength=F) / counts
-                    k_required = required_iterations(q, confidence)
+                    k_required = required_iterations(q, confidence, sample_size)
             if iterations >= max(min_iterations, k_required):
                 stop = True
                 break
@@ -451,5 +464,5 @@ def ransac(
         errors_px=errors_px,
         hypotheses=hypotheses,
         inlier_frames=np.unique(fr[inliers]),
-        confident=bool(iterations >= max(min_iterations, k_required)) and F > SAMPLE_SIZE,
+        confident=bool(iterations >= max(min_iterations, k_required)) and F > sample_size,
     )

@@ -67,6 +67,20 @@ class ScanGeometry:
             scale = np.where(rho > 0, (R + ratio * (rho - R)) / rho, 1.0)
         return self.apex_px + x * scale / s
 
+    def depth_mm(self, uv) -> np.ndarray:
+        """Displayed depth (...) of pixels (..., 2): distance from the transducer face along
+        each pixel's scan line, mm on the display's scale.
+
+        Curvilinear: range from the virtual apex minus the face radius; linear: row distance
+        from the face row times the row spacing. Negative above the face. This is the depth
+        of the paper's Table 1 bands (wires "at 20-120 mm" are depths below the face).
+        """
+        uv = np.asarray(uv, dtype=float)
+        s = np.asarray(self.spacing_mm, float)
+        if self.kind == "linear":
+            return (uv[..., 1] - float(self.face_row)) * s[1]
+        return np.linalg.norm((uv - self.apex_px) * s, axis=-1) - float(self.radius_mm)
+
     def to_dict(self) -> dict:
         return {
             "kind": self.kind,

@@ -29,6 +29,7 @@ rule trials:
         measurements="results/{dataset}/measurements.json",
     output:
         "results/{dataset}/trials/N{n}.csv",
+        time="results/{dataset}/trials/N{n}_time_ms.csv",
     params:
         ransac=config["ransac"],
         refine=config["refine"],

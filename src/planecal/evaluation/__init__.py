@@ -10,13 +10,15 @@
 """
 
 from planecal.evaluation.accuracy import CalibrationError, calibration_error, mean_std
-from planecal.evaluation.bands import DEFAULT_BANDS_MM, depth_band_labels
+from planecal.evaluation.bands import DEFAULT_BANDS_MM, band_label, beyond_label, depth_band_labels
 from planecal.evaluation.pra import PRAResult, point_errors, pra
 from planecal.evaluation.sound_speed import SoundSpeedCorrection, speed_of_sound_corrected
 
 __all__ = [
     "DEFAULT_BANDS_MM",
     "CalibrationError",
+    "band_label",
+    "beyond_label",
     "PRAResult",
     "SoundSpeedCorrection",
     "calibration_error",

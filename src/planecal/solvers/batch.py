@@ -46,7 +46,8 @@ from planecal.solvers._common import (
 
 @dataclass(frozen=True)
 class BatchSolutions:
-    """Up to two solutions for each of K samples.
+    """Up to S solutions for each of K samples (S = 2 for Algorithm 2, 8 for the known-scale
+    batch; the shapes below are for S = 2).
 
     Attributes
     ----------
@@ -79,7 +80,7 @@ class BatchSolutions:
 
         return [
             Calibration(self.rotation[k, j], self.translation[k, j], self.scale[k, j])
-            for j in range(2)
+            for j in range(self.valid.shape[1])
             if self.valid[k, j]
         ]
 

@@ -25,8 +25,9 @@ class ValidationPoints:
 
     ``station_from_marker`` (V, 4, 4) tracked pose of each point's frame; ``uv`` (V, 2) px;
     ``wire_point`` / ``wire_direction`` (V, 3) the matched wire in the station frame;
-    ``depth_mm`` (V,) ``v`` times the nominal row spacing (the scanner's displayed depth,
-    the same for every calibration evaluated); ``true_uv``, ``true_xyz``, ``true_pose``:
+    ``depth_mm`` (V,) the paper's depth: distance from the probe face along the point's scan
+    line on the scanner's display scale (:meth:`planecal.scan_geometry.ScanGeometry.depth_mm`),
+    the same for every calibration evaluated; ``true_uv``, ``true_xyz``, ``true_pose``:
     ground truth for the same wire crossing (NaN when unknown).
     """
 
@@ -45,11 +46,18 @@ class ValidationPoints:
         return len(self.frame)
 
 
-def validation_points(ds, tracking, wires: dict, ground_truth: dict | None = None) -> ValidationPoints:
+def validation_points(ds, tracking, wires: dict, ground_truth: dict | None = None, geometry=None) -> ValidationPoints:
     """Collect the matched wire points of the tracked validation frames.
 
     Frames dropped by tracking are skipped; wires come from the dataset in the phantom's
-    marker frame and are mapped to the station frame with the tracked phantom pose.
+    marker frame and are mapped to the station frame with the tracked phantom pose. The
+    depth of each point is measured with ``geometry`` (a
+    :class:`~planecal.scan_geometry.ScanGeometry`; default: :func:`dataset_scan_geometry`).
+
+    Raises
+    ------
+    DatasetError
+        No geometry given and none can be read off the dataset's images.
     """
     empty = ValidationPoints(*(np.zeros((0,) + s) for s in [(), (), (2,), (4, 4), (3,), (3,), (), (2,), (3,), (4, 4)]))
     if ds.validation is None or tracking.validation is None or not wires.get("frames"):
@@ -63,7 +71,6 @@ def validation_points(ds, tracking, wires: dict, ground_truth: dict | None = Non
             gt_frames[int(f["id"])] = f
     rows = []
     tracked = {f.id: f for f in tracking.validation.frames}
-    ay_nom = float(ds.ultrasound.nominal_spacing_mm[1])
     for fid_s, fr in wires["frames"].items():
         fid = int(fid_s)
         if fid not in tracked:
@@ -83,7 +90,6 @@ def validation_points(ds, tracking, wires: dict, ground_truth: dict | None = Non
                     T,
                     p,
                     d,
-                    uv[1] * ay_nom,
                     np.asarray(g["uv"], float) if g else np.full(2, np.nan),
                     np.asarray(g["camera_xyz"], float) if g else np.full(3, np.nan),
                     np.asarray(gt["camera_from_marker"], float) if g else np.full((4, 4), np.nan),
@@ -92,17 +98,19 @@ def validation_points(ds, tracking, wires: dict, ground_truth: dict | None = Non
     if not rows:
         return empty
     cols = list(zip(*rows))
+    geometry = dataset_scan_geometry(ds) if geometry is None else geometry
+    uv = np.array(cols[2])
     return ValidationPoints(
         frame=np.array(cols[0], int),
         wire=np.array(cols[1], dtype=object),
-        uv=np.array(cols[2]),
+        uv=uv,
         station_from_marker=np.array(cols[3]),
         wire_point=np.array(cols[4]),
         wire_direction=np.array(cols[5]),
-        depth_mm=np.array(cols[6]),
-        true_uv=np.array(cols[7]),
-        true_xyz=np.array(cols[8]),
-        true_pose=np.array(cols[9]),
+        depth_mm=geometry.depth_mm(uv),
+        true_uv=np.array(cols[6]),
+        true_xyz=np.array(cols[7]),
+        true_pose=np.array(cols[8]),
     )
 
 
@@ -112,21 +120,30 @@ def calibration_from_row(row: dict) -> Calibration:
 
 
 def evaluate_calibration(cal: Calibration, pts: ValidationPoints, correction: SoundSpeedCorrection) -> dict:
-    """Per-point arrays for one calibration: ``pra_mm``, ``reprojection_px``, ``pra_true_mm``.
+    """Per-point arrays (V,) for one calibration.
 
-    ``pra_true_mm`` reconstructs the true pixel of each wire crossing with the true pose and
-    compares it with its true position: the error due to the calibration (and the
-    speed-of-sound correction) alone; NaN without ground truth.
+    ``pra_mm``: the paper's PRA, the distance from the reconstructed wire point (detected
+    pixel, tracked pose) to where the tracked wire meets the *calibrated* scan plane; both
+    points lie in that plane, so an error normal to it does not count.
+    ``true_crossing_mm``: the distance from the same reconstructed point to the *true* wire
+    crossing (ground truth, 3-D: in-plane and out-of-plane error, detection and tracking
+    included).
+    ``pra_true_mm``: the true pixel reconstructed with the true pose against the true
+    crossing: the error due to the calibration (and the speed-of-sound correction) alone.
+    ``reprojection_px``: blob to re-projected intersection, px.
+    Ground-truth arrays are NaN where the point has no truth.
     """
     if len(pts) == 0:
         z = np.zeros(0)
-        return {"pra_mm": z, "reprojection_px": z, "pra_true_mm": z}
+        return {"pra_mm": z, "reprojection_px": z, "pra_true_mm": z, "true_crossing_mm": z}
     we = pra(cal, pts.station_from_marker, pts.uv, pts.wire_point, pts.wire_direction, correction)
     has_gt = np.all(np.isfinite(pts.true_uv), axis=1)
     pra_true = np.full(len(pts), np.nan)
+    crossing = np.full(len(pts), np.nan)
     if has_gt.any():
         pra_true[has_gt] = point_errors(cal, pts.true_pose[has_gt], pts.true_uv[has_gt], pts.true_xyz[has_gt], correction)
-    return {"pra_mm": we.pra_mm, "reprojection_px": we.reprojection_px, "pra_true_mm": pra_true}
+        crossing[has_gt] = point_errors(cal, pts.station_from_marker[has_gt], pts.uv[has_gt], pts.true_xyz[has_gt], correction)
+    return {"pra_mm": we.pra_mm, "reprojection_px": we.reprojection_px, "pra_true_mm": pra_true, "true_crossing_mm": crossing}
 
 
 def _band_means(values, labels, bands):
@@ -185,7 +202,8 @@ def evaluate_trials(
         t["reprojection_px"] = float(np.mean(ev["reprojection_px"])) if len(pts) else float("nan")
         for lab, v in _band_means(ev["pra_mm"], labels, bands).items():
             t[f"pra_{lab.replace(' mm', '').replace('-', '_')}_mm"] = v
-        t["pra_true_mm"] = float(np.nanmean(ev["pra_true_mm"])) if np.isfinite(ev["pra_true_mm"]).any() else float("nan")
+        for key in ("pra_true_mm", "true_crossing_mm"):
+            t[key] = float(np.nanmean(ev[key])) if np.isfinite(ev[key]).any() else float("nan")
         if alternative is not None and len(pts):
             alt = pra(cal, pts.station_from_marker, pts.uv, pts.wire_point, pts.wire_direction, alternative)
             t["pra_alt_mm"] = float(np.mean(alt.pra_mm))
@@ -224,6 +242,7 @@ def evaluate_trials(
                     "pra_mm": float(ev["pra_mm"][k]),
                     "reprojection_px": float(ev["reprojection_px"][k]),
                     "pra_true_mm": float(ev["pra_true_mm"][k]),
+                    "true_crossing_mm": float(ev["true_crossing_mm"][k]),
                 }
             )
     return trial_out, point_out
@@ -241,6 +260,7 @@ POINT_COLUMNS = (
     "pra_mm",
     "reprojection_px",
     "pra_true_mm",
+    "true_crossing_mm",
 )
 
 
@@ -256,25 +276,39 @@ def sound_speed_correction(ds, method: str = "scanline", axes: str = "both") -> 
     DatasetError
         ``scanline`` without a fan mask or validation images to read the geometry from.
     """
-    from planecal.dataset.frames import ultrasound_frames, ultrasound_mask
-    from planecal.errors import DatasetError
-    from planecal.scan_geometry import estimate_scan_geometry
-
     if ds.validation is None or ds.speed_of_sound.validation_medium is None:
         return SoundSpeedCorrection(ratio=1.0, method="none")
     ratio = float(ds.speed_of_sound.validation_medium) / float(ds.speed_of_sound.calibration_medium)
     geometry = None
     if method == "scanline":
-        mask = ultrasound_mask(ds)
-        if mask is None:
-            acc = None
-            for _, img in ultrasound_frames(ds, "validation"):
-                acc = (img > 0) if acc is None else (acc | (img > 0))
-            mask = acc
-        if mask is None or not mask.any():
-            raise DatasetError(
-                f"{ds.file}: ultrasound.mask: the scanline speed-of-sound correction needs a fan mask "
-                "(or validation images showing the fan); give one, or set evaluation.speed_of_sound_correction: scale"
-            )
-        geometry = estimate_scan_geometry(mask, ds.ultrasound.nominal_spacing_mm)
+        geometry = dataset_scan_geometry(
+            ds, "the scanline speed-of-sound correction", "or set evaluation.speed_of_sound_correction: scale")
     return SoundSpeedCorrection(ratio=ratio, method=method, geometry=geometry, axes=axes)
+
+
+def dataset_scan_geometry(ds, needed_for: str = "the depth of the validation points", remedy: str = ""):
+    """The scan geometry (apex, face) of a dataset's images.
+
+    Read off the dataset's fan mask, or, without one, off its validation frames (pixels
+    that are nonzero in any frame).
+
+    Raises
+    ------
+    DatasetError
+        Neither a fan mask nor validation images showing the fan; the message says what the
+        geometry was ``needed_for`` and the ``remedy``.
+    """
+    from planecal.dataset.frames import ultrasound_frames, ultrasound_mask
+    from planecal.errors import DatasetError
+    from planecal.scan_geometry import estimate_scan_geometry
+
+    mask = ultrasound_mask(ds)
+    if mask is None and ds.validation is not None:
+        for _, img in ultrasound_frames(ds, "validation"):
+            mask = (img > 0) if mask is None else (mask | (img > 0))
+    if mask is None or not mask.any():
+        raise DatasetError(
+            f"{ds.file}: ultrasound.mask: {needed_for} needs the scan geometry, read off a fan mask "
+            f"(or validation images showing the fan); give one{', ' + remedy if remedy else ''}"
+        )
+    return estimate_scan_geometry(mask, ds.ultrasound.nominal_spacing_mm)

@@ -108,12 +108,66 @@ def figure12(trials, single: str | None, multi: str | None, path, has_truth: boo
                 ax.set_yscale("log")
                 lo, hi = ax.get_ylim()
                 ax.set_ylim(max(lo, 1e-3), hi)
-            ax.set_title(f"{clab}, {rlab}")
+            ax.set_title(f"{clab}\n{rlab}")  # two lines: side by side they would run into each other
             ax.set_xlabel("number of frames N")
             if i == 0 and j == 0:
                 ax.legend(loc="upper right")
     note = "" if multi else " (this dataset has no multi-plane sequence)"
     fig.suptitle(title or f"Fig. 12: single plane (SP) vs multi plane (MP) calibrations{note}")
     fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+METHOD_STYLE = {
+    "minimal_ransac": ("C0", "-", "minimal + RANSAC (paper)"),
+    "known_scale_ransac": ("C1", "-", "known scale + RANSAC"),
+    "linear_all": ("C2", "--", "linear, all candidates"),
+    "lm_all": ("C3", "--", "LM from linear, all candidates"),
+    "linear_oracle": ("C4", ":", "linear, true candidates (oracle)"),
+    "lm_oracle": ("C5", ":", "LM, true candidates (oracle)"),
+}
+
+
+def figure_methods(rows, path, title=""):
+    """Error against ground truth (rotation, translation) and PRA per N for every method:
+    median over the trials and the 25-75 % band, log axes. Panels without data say so."""
+    plt = _plt()
+    panels = [("rotation_error_deg", "rotation error vs truth (deg)"), ("translation_error_mm", "translation error vs truth (mm)"),
+              ("pra_mm", "PRA on the wire phantom (mm)")]
+    fig, axs = plt.subplots(1, 3, figsize=(13, 4.2))
+    methods = [m for m in METHOD_STYLE if any(r["method"] == m for r in rows)]
+    ns = sorted({int(r["N"]) for r in rows})
+    for ax, (col, lab) in zip(axs, panels):
+        drawn = False
+        for m in methods:
+            color, ls, name = METHOD_STYLE[m]
+            q = []
+            for n in ns:
+                v = np.array([_f(r[col]) for r in rows if r["method"] == m and int(r["N"]) == n])
+                v = v[np.isfinite(v) & (v > 0)]
+                q.append(np.percentile(v, [25, 50, 75]) if len(v) else [np.nan] * 3)
+            q = np.array(q).reshape(-1, 3)
+            if np.isfinite(q[:, 1]).any():
+                ax.plot(ns, q[:, 1], ls, color=color, marker="o", markersize=3, label=name)
+                ax.fill_between(ns, q[:, 0], q[:, 2], color=color, alpha=0.15, linewidth=0)
+                drawn = True
+        if drawn:
+            ax.set_yscale("log")
+            ax.grid(True, which="both", alpha=0.3)
+        else:
+            ax.text(0.5, 0.5, "no ground truth" if col != "pra_mm" else "no validation frames", ha="center", va="center",
+                    transform=ax.transAxes)
+        ax.set_title(lab)
+        ax.set_xlabel("number of frames N")
+    handles, labels = [], []
+    for ax in axs:
+        h, lab_ = ax.get_legend_handles_labels()
+        if len(h) > len(handles):
+            handles, labels = h, lab_
+    if handles:
+        fig.legend(handles, labels, loc="lower center", ncol=min(len(handles), 6), frameon=False)
+    fig.suptitle(title or "Methods on the same trials")
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     fig.savefig(path)
     plt.close(fig)

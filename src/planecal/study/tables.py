@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from planecal.evaluation import mean_std
+from planecal.evaluation import band_label, beyond_label, mean_std
 
 # Table 1 of the seed paper: PRA (mm), mean +- std, real data (TITAN SONOSITE, 2-4 MHz).
 PAPER_TABLE1 = {
@@ -19,20 +19,33 @@ def _f(x):
         return float("nan")
 
 
-def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=((0, 40), (40, 80), (80, 120)), column="pra_mm", trials=None):
+# What Table 1 reports: the paper's in-plane PRA, and (simulated datasets) the distance of
+# the same reconstructed points to the true wire crossings.
+TABLE1_METRICS = (("pra_mm", ""), ("true_crossing_mm", "true "))
+
+
+def _labels(bands):
+    return [band_label(lo, hi) for lo, hi in bands] + [beyond_label(bands), "total"]
+
+
+def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=((0, 40), (40, 80), (80, 120)), trials=None):
     """PRA by depth band: pooled over all trials and validation points of each N.
 
-    ``trials`` (the trial rows) gives the number of successful trials per N; without it
-    the trials are counted from the points.
+    Bands are those of :mod:`planecal.evaluation.bands`; points deeper than the last band
+    have a column of their own (:func:`~planecal.evaluation.bands.beyond_label`), and the
+    total counts every point. ``trials`` (the trial rows) gives the number of successful
+    trials per N; without it the trials are counted from the points.
 
     Returns
     -------
     list of dict
-        One per N: ``n_frames``, ``trials``, ``points``, and per band and ``total`` the
-        ``mean``, ``std`` and ``n``; with the paper's values where it has them.
+        One per N: ``n_frames``, ``trials``, ``points``, and per band, beyond and ``total``
+        the ``(mean, std, n)`` of the paper's PRA (key: the label) and of the distance to
+        the true wire crossing (key: ``"true " + label``; n = 0 without ground truth);
+        with the paper's values (``"paper " + label``) where it has them.
     """
     out = []
-    labels = [f"{lo:g}-{hi:g} mm" for lo, hi in bands]
+    labels = _labels(bands)
     for n in rows:
         sel = [p for p in points if p["sequence"] == sequence and int(p["n_frames"]) == int(n)]
         if trials is not None:
@@ -40,59 +53,81 @@ def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=((0, 40),
         else:
             n_trials = len({p["trial"] for p in sel})
         row = {"n_frames": int(n), "trials": n_trials, "points": len(sel)}
-        for lab in labels + ["total"]:
-            in_band = (lambda p: bool(p["band"])) if lab == "total" else (lambda p, lab=lab: p["band"] == lab)
-            vals = [_f(p[column]) for p in sel if in_band(p)]
-            m, s, k = mean_std(vals)
-            row[lab] = (m, s, k)
-            paper = PAPER_TABLE1.get(int(n), {}).get(lab)
-            row[f"paper {lab}"] = paper
+        for lab in labels:
+            in_band = [p for p in sel if lab == "total" or p["band"] == lab]
+            for column, prefix in TABLE1_METRICS:
+                row[prefix + lab] = mean_std([_f(p.get(column)) for p in in_band])
+            row[f"paper {lab}"] = PAPER_TABLE1.get(int(n), {}).get(lab)
         out.append(row)
     return out
 
 
 def table1_csv(table, bands=((0, 40), (40, 80), (80, 120))) -> str:
-    labels = [f"{lo:g}-{hi:g} mm" for lo, hi in bands] + ["total"]
+    labels = _labels(bands)
     head = ["n_frames", "trials", "points"]
+    for _, prefix in TABLE1_METRICS:
+        for lab in labels:
+            head += [f"{prefix}{lab} mean", f"{prefix}{lab} std", f"{prefix}{lab} n"]
     for lab in labels:
-        head += [f"{lab} mean", f"{lab} std", f"{lab} n"]
-    for lab in labels:
-        head += [f"paper {lab} mean", f"paper {lab} std"]
-    lines = [",".join(f'"{h}"' if " " in h else h for h in head)]
+        if lab != beyond_label(bands):
+            head += [f"paper {lab} mean", f"paper {lab} std"]
+    lines = [",".join(f'"{h}"' if (" " in h or ">" in h) else h for h in head)]
     for r in table:
         vals = [str(r["n_frames"]), str(r["trials"]), str(r["points"])]
+        for _, prefix in TABLE1_METRICS:
+            for lab in labels:
+                m, s, k = r[prefix + lab]
+                vals += ["", "", "0"] if k == 0 else [f"{m:.4f}", f"{s:.4f}", str(k)]
         for lab in labels:
-            m, s, k = r[lab]
-            vals += [f"{m:.4f}", f"{s:.4f}", str(k)]
-        for lab in labels:
-            p = r[f"paper {lab}"]
-            vals += [f"{p[0]:.2f}", f"{p[1]:.2f}"] if p else ["", ""]
+            if lab != beyond_label(bands):
+                p = r[f"paper {lab}"]
+                vals += [f"{p[0]:.2f}", f"{p[1]:.2f}"] if p else ["", ""]
         lines.append(",".join(vals))
     return "\n".join(lines) + "\n"
 
 
+def _cell(v):
+    m, s, k = v
+    return "n/a" if k == 0 else f"{m:.2f} ± {s:.2f} ({k})"
+
+
 def table1_markdown(table, title: str, bands=((0, 40), (40, 80), (80, 120)), note: str = "") -> str:
-    labels = [f"{lo:g}-{hi:g} mm" for lo, hi in bands] + ["total"]
+    labels = _labels(bands)
+    beyond = beyond_label(bands)
+    # the beyond column only when some point lies there
+    shown = [lab for lab in labels if lab != beyond or any(r[beyond][2] for r in table)]
+    paper = [lab for lab in labels if lab != beyond]
     out = [f"# {title}", ""]
-    out.append("| N | " + " | ".join(f"{l} (ours)" for l in labels) + " | " + " | ".join(f"{l} (paper)" for l in labels) + " |")
-    out.append("|---" * (1 + 2 * len(labels)) + "|")
+    out.append("| N | " + " | ".join(f"{l} (ours)" for l in shown) + " | " + " | ".join(f"{l} (paper)" for l in paper) + " |")
+    out.append("|---" * (1 + len(shown) + len(paper)) + "|")
     for r in table:
-        ours = []
-        for lab in labels:
-            m, s, k = r[lab]
-            ours.append("n/a" if k == 0 else f"{m:.2f} ± {s:.2f}")
-        paper = []
-        for lab in labels:
-            p = r[f"paper {lab}"]
-            paper.append(f"{p[0]:.2f} ± {p[1]:.2f}" if p else "")
-        out.append(f"| {r['n_frames']} | " + " | ".join(ours) + " | " + " | ".join(paper) + " |")
+        ours = [_cell(r[lab]) for lab in shown]
+        pp = [f"{r[f'paper {lab}'][0]:.2f} ± {r[f'paper {lab}'][1]:.2f}" if r[f"paper {lab}"] else "" for lab in paper]
+        out.append(f"| {r['n_frames']} | " + " | ".join(ours) + " | " + " | ".join(pp) + " |")
     out.append("")
     out.append(
-        "Ours: PRA (mm), mean ± std over all trials and all validation points of each N "
-        f"({', '.join(str(r['trials']) for r in table)} successful trials). Depth = image row x the "
-        "scanner's nominal row spacing, from the top row of the image. Paper: Table 1 of "
-        "Vasconcelos et al. (real data), reproduced for reference."
+        "Ours: PRA (mm), the paper's in-plane metric (reconstructed wire point to the tracked wire's "
+        "intersection with the calibrated scan plane), mean ± std (number of points) over all trials and "
+        f"all validation points of each N ({', '.join(str(r['trials']) for r in table)} successful trials). "
+        "Depth as in the paper: distance from the probe face along the point's scan line (range from the "
+        "fan's virtual apex minus the face radius, on the scanner's display scale). Bands include their "
+        f"lower end; the last one also its upper end. Points deeper than {bands[-1][1]:g} mm are in no band of "
+        f"the paper's: they have their own column ({beyond}) when there are any, and the total counts every "
+        "point. Paper: Table 1 of Vasconcelos et al. (real data), reproduced for reference."
     )
+    if any(r["true total"][2] for r in table):
+        out += ["", "## Distance to the true wire crossing (ground truth)", ""]
+        out.append("| N | " + " | ".join(f"{l}" for l in shown) + " |")
+        out.append("|---" * (1 + len(shown)) + "|")
+        for r in table:
+            out.append(f"| {r['n_frames']} | " + " | ".join(_cell(r['true ' + lab]) for lab in shown) + " |")
+        out += [
+            "",
+            "The same reconstructed points (detected pixel, tracked pose, the trial's calibration) against "
+            "the simulation's true wire crossing, in 3-D: unlike the in-plane PRA above, this includes the "
+            "error normal to the scan plane (and the phantom tracking error the PRA shares with its reference). "
+            "Same bands and points.",
+        ]
     if note:
         out += ["", note]
     return "\n".join(out) + "\n"

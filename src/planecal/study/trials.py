@@ -8,6 +8,7 @@ calibration procedure runs on all their candidates.
 
 from __future__ import annotations
 
+import time
 import zlib
 
 import numpy as np
@@ -31,6 +32,10 @@ TRIAL_COLUMNS = (
     "ransac_confident",
     "rms_px",
 ) + PARAM_NAMES
+
+
+# The trials' timings, written beside the (deterministic) trial rows.
+TIME_COLUMNS = ("sequence", "n_frames", "trial", "time_ms")
 
 
 def trial_seed(seed: int, dataset: str, sequence: str, n: int, trial: int) -> np.random.SeedSequence:
@@ -63,7 +68,9 @@ def run_trials(
     reason, so the study reports failures instead of hiding them. N larger than the number
     of tracked frames gives one row with ``status = "skipped"`` and the reason. ``study_seed`` seeds the frame draws (with the names,
     N and the trial index); trial k's RANSAC uses ``ransac_seed + k``. ``calibrate_kwargs``
-    go to :func:`planecal.procedure.calibrate_sequence`.
+    go to :func:`planecal.procedure.calibrate_sequence`. Each row also carries
+    ``time_ms``, the calibration's wall time (not in :data:`TRIAL_COLUMNS`: it varies from
+    run to run; see :data:`TIME_COLUMNS`).
     """
     rows = []
     available = meas.frame_ids
@@ -83,15 +90,17 @@ def run_trials(
             "trial": k,
             "frames": " ".join(map(str, frames)),
         }
+        t0 = time.perf_counter()
         try:
             out = calibrate_sequence(meas, frames, seed=int(ransac_seed) + k, **calibrate_kwargs)
         except PlanecalError as exc:
-            row.update(status="failed", reason=str(exc))
+            row.update(status="failed", reason=str(exc), time_ms=1e3 * (time.perf_counter() - t0))
             rows.append(row)
             if progress:
                 progress()
             continue
         row.update(
+            time_ms=1e3 * (time.perf_counter() - t0),
             status="ok",
             reason="",
             n_measurements=out.n_measurements,

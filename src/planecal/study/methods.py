@@ -1,0 +1,205 @@
+"""Baselines side by side with the paper's method, on the same trials (beyond the paper).
+
+Every trial of the study (its N frames, drawn by :mod:`planecal.study.trials`) is
+calibrated by each method from the same candidates of the same frames, with the same
+RANSAC seed where there is a RANSAC:
+
+``minimal_ransac``      the paper's method: 4-frame minimal solver in RANSAC, then LM (the
+                        trial itself, as the trials rule computed it);
+``known_scale_ransac``  Algorithm 1 with the scanner's nominal spacing, 3-frame samples, in
+                        the same RANSAC (same scoring, local optimisation and final LM);
+``linear_all``          the non-minimal linear closed form on every candidate, no outlier
+                        rejection (:func:`planecal.baselines.linear_calibration`);
+``lm_all``              LM (:func:`planecal.refine.refine`) from ``linear_all`` on every
+                        candidate: the older single-plane practice;
+``linear_oracle``,      the same two on the true candidates only (simulated datasets: the
+``lm_oracle``           candidates on the true plane echo, which the evaluation code reads off
+                        the ground truth and passes in; estimators never see it).
+
+:func:`estimate_methods` computes the calibrations (with times); :func:`method_rows`
+evaluates them against ground truth and on the wire phantom.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from planecal.errors import PlanecalError
+from planecal.procedure import PARAM_NAMES, calibrate_sequence
+
+METHODS = ("minimal_ransac", "known_scale_ransac", "linear_all", "lm_all", "linear_oracle", "lm_oracle")
+METHOD_COLUMNS = ("method", "N", "trial", "rotation_error_deg", "translation_error_mm", "pra_mm", "time_ms")
+# What the estimation step writes per (method, trial): the calibration and its cost.
+ESTIMATE_COLUMNS = ("method", "N", "trial", "status", "reason", "time_ms") + PARAM_NAMES
+
+
+def true_candidates(meas, ground_truth_sequence: dict | None, tol_px: float | None = None) -> dict:
+    """Which (candidate, plane) pairs of a sequence lie on the true plane echo.
+
+    Parameters
+    ----------
+    meas : SequenceMeasurements
+    ground_truth_sequence : dict or None
+        The sequence's entry of ``ground_truth.yaml`` (``frames`` with ``id`` and ``echo``,
+        one (K, 2) pixel list or None per plane).
+    tol_px : float, optional
+        Largest RMS distance of the true echo to the candidate's line (default: the
+        measurement-quality tolerance, 2 px).
+
+    Returns
+    -------
+    dict
+        ``{(frame id, candidate index, plane index): bool}``; empty without ground truth.
+    """
+    from planecal.evaluation.quality import LINE_TOL_PX, _segment_rms_to_echo
+
+    tol = LINE_TOL_PX if tol_px is None else float(tol_px)
+    if not ground_truth_sequence:
+        return {}
+    echoes = {int(f["id"]): f.get("echo") or [] for f in ground_truth_sequence.get("frames", [])}
+    out = {}
+    for f in meas.frames:
+        ech = echoes.get(f.id, [])
+        for c, seg in enumerate(f.segments):
+            for p in range(len(f.planes)):
+                e = ech[p] if p < len(ech) else None
+                out[(f.id, c, p)] = e is not None and len(e) >= 2 and _segment_rms_to_echo(seg, e)[0] <= tol
+    return out
+
+
+def _timed(fn, *args, **kwargs):
+    """``(fn(*args, **kwargs).calibration or None, wall time in ms, failure reason)``."""
+    t0 = time.perf_counter()
+    try:
+        cal = fn(*args, **kwargs).calibration
+        reason = ""
+    except PlanecalError as exc:
+        cal, reason = None, str(exc)
+    return cal, 1e3 * (time.perf_counter() - t0), reason
+
+
+def _points(arr, keep, refine_points):
+    if refine_points == "endpoints":
+        return [arr.segments[k] for k in keep]
+    return [arr.points[k] if len(arr.points[k]) >= 2 else arr.segments[k] for k in keep]
+
+
+def estimate_methods(meas, trial_rows: list[dict], *, nominal_spacing_mm, oracle: dict | None = None,
+                     ransac_seed: int = 0, refine_points: str = "echo", times: dict | None = None, **ransac_options) -> list[dict]:
+    """The calibrations of every method on the given trials of one sequence.
+
+    Parameters
+    ----------
+    meas : SequenceMeasurements
+    trial_rows : list of dict
+        The sequence's trial rows (:data:`planecal.study.trials.TRIAL_COLUMNS`): ``frames``
+        gives each trial's frames; an ``ok`` row's parameters are ``minimal_ransac``'s
+        result (not recomputed).
+    nominal_spacing_mm : (2,)
+        The scanner's spacing, the known scale of ``known_scale_ransac``.
+    oracle : dict, optional
+        :func:`true_candidates` of the sequence; without it (no ground truth) the oracle
+        methods are left out.
+    ransac_seed : int
+        Trial k's RANSAC seed is ``ransac_seed + k``, as in the trials.
+    refine_points : {"echo", "endpoints"}
+        What the LM steps fit, as in the trials.
+    times : dict, optional
+        ``{trial: ms}`` of ``minimal_ransac`` as the trials measured it.
+    ransac_options
+        ``threshold_px``, ``confidence``, ``min_iterations``, ``max_iterations``.
+
+    Returns
+    -------
+    list of dict
+        Rows of :data:`ESTIMATE_COLUMNS`; ``status`` is ``ok`` or ``failed`` (with the reason).
+    """
+    from planecal.baselines import known_scale_solver, linear_calibration
+    from planecal.refine import refine
+
+    solver = known_scale_solver(nominal_spacing_mm)
+    out = []
+    for r in trial_rows:
+        if r.get("status") not in ("ok", "failed"):
+            continue  # a skipped N: no trial
+        k = int(r["trial"])
+        frames = [int(x) for x in str(r["frames"]).split()]
+        n = int(r["n_frames"])
+        arr = meas.arrays(frames)
+        base = {"N": n, "trial": k}
+        results = []  # (method, calibration or None, ms, reason)
+        ms = float((times or {}).get(k, float("nan")))
+        if r["status"] == "ok":
+            from planecal.study.evaluate import calibration_from_row
+
+            results.append(("minimal_ransac", calibration_from_row(r), ms, ""))
+        else:
+            results.append(("minimal_ransac", None, ms, r.get("reason", "")))
+        results.append(("known_scale_ransac", *_timed(
+            calibrate_sequence, meas, frames, seed=int(ransac_seed) + k, refine_points=refine_points, solver=solver,
+            sample_size=3, **ransac_options)))
+        selections = [("all", np.ones(len(arr.planes), bool))]
+        if oracle:
+            sel = np.array([bool(oracle.get((int(f), int(c), int(p)), False))
+                            for f, c, p in zip(arr.frames, arr.line_ids, arr.plane_ids)], bool)
+            selections.append(("oracle", sel))
+        for name, sel in selections:
+            keep = np.flatnonzero(sel)
+            lin, ms_lin, why = _timed(linear_calibration, arr.planes[keep], arr.segments[keep])
+            results.append((f"linear_{name}", lin, ms_lin, why))
+            if lin is None:
+                results.append((f"lm_{name}", None, ms_lin, why))
+                continue
+            cal, ms_lm, why = _timed(refine, lin, arr.planes[keep], _points(arr, keep, refine_points))
+            results.append((f"lm_{name}", cal, ms_lin + ms_lm, why))  # the time from the start of linear
+        for method, cal, ms, reason in results:
+            row = {**base, "method": method, "time_ms": ms, "status": "ok" if cal is not None else "failed", "reason": reason}
+            if cal is not None:
+                row.update(dict(zip(PARAM_NAMES, cal.params().tolist())))
+            out.append(row)
+    return out
+
+
+def method_rows(estimates: list[dict], pts, correction, truth, image_size=(640, 480)) -> list[dict]:
+    """Rows of :data:`METHOD_COLUMNS`: errors against the ground-truth calibration
+    (``truth``; empty without), mean PRA over the validation points ``pts`` (empty
+    without), and the time. A failed estimate has all three errors empty."""
+    from planecal.evaluation import calibration_error
+    from planecal.study.evaluate import calibration_from_row, evaluate_calibration
+
+    out = []
+    for e in estimates:
+        row = {k: e[k] for k in ("method", "N", "trial")}
+        row.update(rotation_error_deg="", translation_error_mm="", pra_mm="", time_ms=float(e["time_ms"]))
+        if e["status"] == "ok":
+            cal = calibration_from_row(e)
+            if truth is not None:
+                err = calibration_error(cal, truth, image_size)
+                row.update(rotation_error_deg=err.rotation_deg, translation_error_mm=err.translation_mm)
+            if len(pts):
+                row["pra_mm"] = float(np.mean(evaluate_calibration(cal, pts, correction)["pra_mm"]))
+        out.append(row)
+    return out
+
+
+def _median(rows, method, n, column):
+    from planecal.study.tables import _f
+
+    v = np.array([_f(r[column]) for r in rows if r["method"] == method and int(r["N"]) == n])
+    v = v[np.isfinite(v)]
+    return (float(np.median(v)) if len(v) else float("nan")), len(v)
+
+
+def summary_lines(rows: list[dict]) -> list[str]:
+    """One line per (method, N): medians of the errors and the time, and the trials counted."""
+    out = []
+    ns = sorted({int(r["N"]) for r in rows})
+    for m in [m for m in METHODS if any(r["method"] == m for r in rows)]:
+        for n in ns:
+            (rot, k), (tr, _), (p, _), (ms, total) = (_median(rows, m, n, c) for c in
+                                                     ("rotation_error_deg", "translation_error_mm", "pra_mm", "time_ms"))
+            out.append(f"{m:>18s} N={n:<3d} median rotation {rot:.3f} deg, translation {tr:.3f} mm, PRA {p:.3f} mm, "
+                       f"time {ms:.1f} ms ({k} of {total} trials with an error against truth)")
+    return out
