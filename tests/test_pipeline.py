@@ -70,6 +70,8 @@ REPORT_FILES = [
     "trials.csv",
     "measurement_quality.md",
     "debug.rrd",
+    "methods.csv",
+    "fig_methods.png",
 ]
 
 

@@ -149,7 +149,9 @@ def figure_methods(rows, path, title=""):
                 q.append(np.percentile(v, [25, 50, 75]) if len(v) else [np.nan] * 3)
             q = np.array(q).reshape(-1, 3)
             if np.isfinite(q[:, 1]).any():
-                ax.plot(ns, q[:, 1], ls, color=color, marker="o", markersize=3, label=name)
+                n_failed = sum(r.get("failed") is True for r in rows if r["method"] == m)
+                label = name + (f" ({n_failed} trials failed)" if n_failed else "")
+                ax.plot(ns, q[:, 1], ls, color=color, marker="o", markersize=3, label=label)
                 ax.fill_between(ns, q[:, 0], q[:, 2], color=color, alpha=0.15, linewidth=0)
                 drawn = True
         if drawn:
@@ -160,6 +162,8 @@ def figure_methods(rows, path, title=""):
                     transform=ax.transAxes)
         ax.set_title(lab)
         ax.set_xlabel("number of frames N")
+        if ns:
+            ax.set_xticks(ns)
     handles, labels = [], []
     for ax in axs:
         h, lab_ = ax.get_legend_handles_labels()

@@ -172,7 +172,8 @@ def method_rows(estimates: list[dict], pts, correction, truth, image_size=(640, 
     out = []
     for e in estimates:
         row = {k: e[k] for k in ("method", "N", "trial")}
-        row.update(rotation_error_deg="", translation_error_mm="", pra_mm="", time_ms=float(e["time_ms"]))
+        row.update(rotation_error_deg="", translation_error_mm="", pra_mm="", time_ms=float(e["time_ms"]),
+                   failed=e["status"] != "ok")  # "failed" is not a column of methods.csv
         if e["status"] == "ok":
             cal = calibration_from_row(e)
             if truth is not None:
