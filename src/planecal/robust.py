@@ -2,7 +2,8 @@
 
 Every detected candidate line of every frame, right or wrong, is a measurement ``(plane,
 segment)``. Hypotheses come from :func:`~planecal.solvers.solve_minimal_batch` on 4
-measurements drawn from 4 distinct frames. A hypothesis re-projects each measurement's
+measurements drawn from 4 distinct frames (or from another batch solver, ``solver=``, on
+``sample_size`` frames). A hypothesis re-projects each measurement's
 plane into the image; the residual of eq. (17) is the sum of the squared orthogonal
 distances of the segment's two end points to that line, and a measurement is an inlier
 when both distances are at most ``threshold_px``.

@@ -98,6 +98,24 @@ def bench_known_scale(n: int, seed: int):
     return _summarise("solve_known_scale", n_sols, best, dt / n, "per solve")
 
 
+def bench_known_scale_batch(n: int, seed: int):
+    """The vectorised Algorithm 1 (for RANSAC) on the same instances as bench_known_scale;
+    one call per distinct scale (random instances each have their own)."""
+    from planecal.solvers.known_scale import solve_known_scale_batch
+
+    rng = np.random.default_rng(seed)
+    insts = [random_instance(rng, n=3) for _ in range(n)]
+    results = [solve_known_scale_batch(i.planes[None], i.segments[None], i.truth.scale).calibrations(0) for i in insts]
+    # timed on one batch (RANSAC's case: one known scale for all samples)
+    ri = [realistic_instance(rng, n_frames=3) for _ in range(min(n, 2000))]
+    t1 = time.perf_counter()
+    solve_known_scale_batch(np.array([i.planes for i in ri]), np.array([i.segments for i in ri]), ri[0].truth.scale)
+    dt_batch = (time.perf_counter() - t1) / len(ri)
+    n_sols = [len(s) for s in results]
+    best = [min((_rel_error(s.matrix, i.truth.matrix) for s in sols), default=np.inf) for i, sols in zip(insts, results)]
+    return _summarise("solve_known_scale_batch", n_sols, best, dt_batch, "per sample in a batch")
+
+
 def bench_robust(runs: int, seed: int):
     """Median time of ransac + refine on 60 candidates (24 wrong) from 40 frames."""
     from planecal.geometry import rotation_angle_deg
@@ -155,6 +173,7 @@ def main(argv=None) -> int:
         bench_minimal(a.instances, a.seed),
         bench_batch(a.instances, a.seed),
         bench_known_scale(a.known_scale_instances, a.seed),
+        bench_known_scale_batch(a.known_scale_instances, a.seed),
     ]
     print(format_table(rows))
     rb = bench_robust(a.robust_runs, a.seed)
