@@ -118,6 +118,7 @@ def estimate_methods(meas, trial_rows: list[dict], *, nominal_spacing_mm, oracle
     """
     from planecal.baselines import known_scale_solver, linear_calibration
     from planecal.refine import refine
+    from planecal.study.evaluate import calibration_from_row
 
     solver = known_scale_solver(nominal_spacing_mm)
     out = []
@@ -132,8 +133,6 @@ def estimate_methods(meas, trial_rows: list[dict], *, nominal_spacing_mm, oracle
         results = []  # (method, calibration or None, ms, reason)
         ms = float((times or {}).get(k, float("nan")))
         if r["status"] == "ok":
-            from planecal.study.evaluate import calibration_from_row
-
             results.append(("minimal_ransac", calibration_from_row(r), ms, ""))
         else:
             results.append(("minimal_ransac", None, ms, r.get("reason", "")))
