@@ -165,8 +165,8 @@ def method_rows(estimates: list[dict], pts, correction, truth, image_size=(640, 
     """Rows of :data:`METHOD_COLUMNS`: errors against the ground-truth calibration
     (``truth``; empty without), mean PRA over the validation points ``pts`` (empty
     without), and the time. A failed estimate has all three errors empty."""
-    from planecal.evaluation import calibration_error
-    from planecal.study.evaluate import calibration_from_row, evaluate_calibration
+    from planecal.evaluation import calibration_error, pra
+    from planecal.study.evaluate import calibration_from_row
 
     out = []
     for e in estimates:
@@ -179,7 +179,8 @@ def method_rows(estimates: list[dict], pts, correction, truth, image_size=(640, 
                 err = calibration_error(cal, truth, image_size)
                 row.update(rotation_error_deg=err.rotation_deg, translation_error_mm=err.translation_mm)
             if len(pts):
-                row["pra_mm"] = float(np.mean(evaluate_calibration(cal, pts, correction)["pra_mm"]))
+                we = pra(cal, pts.station_from_marker, pts.uv, pts.wire_point, pts.wire_direction, correction)
+                row["pra_mm"] = float(np.mean(we.pra_mm))
         out.append(row)
     return out
 
