@@ -44,6 +44,7 @@ report:
 
 rerun:
   max_frames: 30          # frames per sequence logged with their images
+  analytics: false        # true: let `rerun rrd merge` write/send Rerun's usage analytics
 
 # Temporal calibrations (tracker lag behind the video) by the `temporal` rule: one entry per
 # pair of PLUS streams of a plane recorded while the probe moves up and down; writes

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from planecal.evaluation import band_label, beyond_label, mean_std
+from planecal.evaluation import mean_std
+from planecal.evaluation.bands import DEFAULT_BANDS_MM, TOTAL, band_labels, beyond_label
 
 # Table 1 of the seed paper: PRA (mm), mean +- std, real data (TITAN SONOSITE, 2-4 MHz).
 PAPER_TABLE1 = {
@@ -25,10 +26,10 @@ TABLE1_METRICS = (("pra_mm", ""), ("true_crossing_mm", "true "))
 
 
 def _labels(bands):
-    return [band_label(lo, hi) for lo, hi in bands] + [beyond_label(bands), "total"]
+    return band_labels(bands) + [beyond_label(bands), TOTAL]
 
 
-def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=((0, 40), (40, 80), (80, 120)), trials=None):
+def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=DEFAULT_BANDS_MM, trials=None):
     """PRA by depth band: pooled over all trials and validation points of each N.
 
     Bands are those of :mod:`planecal.evaluation.bands`; points deeper than the last band
@@ -54,7 +55,7 @@ def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=((0, 40),
             n_trials = len({p["trial"] for p in sel})
         row = {"n_frames": int(n), "trials": n_trials, "points": len(sel)}
         for lab in labels:
-            in_band = [p for p in sel if lab == "total" or p["band"] == lab]
+            in_band = [p for p in sel if lab == TOTAL or p["band"] == lab]
             for column, prefix in TABLE1_METRICS:
                 row[prefix + lab] = mean_std([_f(p.get(column)) for p in in_band])
             row[f"paper {lab}"] = PAPER_TABLE1.get(int(n), {}).get(lab)
@@ -62,7 +63,7 @@ def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=((0, 40),
     return out
 
 
-def table1_csv(table, bands=((0, 40), (40, 80), (80, 120))) -> str:
+def table1_csv(table, bands=DEFAULT_BANDS_MM) -> str:
     labels = _labels(bands)
     head = ["n_frames", "trials", "points"]
     for _, prefix in TABLE1_METRICS:
@@ -91,7 +92,7 @@ def _cell(v):
     return "n/a" if k == 0 else f"{m:.2f} ± {s:.2f} ({k})"
 
 
-def table1_markdown(table, title: str, bands=((0, 40), (40, 80), (80, 120)), note: str = "") -> str:
+def table1_markdown(table, title: str, bands=DEFAULT_BANDS_MM, note: str = "") -> str:
     labels = _labels(bands)
     beyond = beyond_label(bands)
     # the beyond column only when some point lies there
@@ -115,7 +116,7 @@ def table1_markdown(table, title: str, bands=((0, 40), (40, 80), (80, 120)), not
         f"the paper's: they have their own column ({beyond}) when there are any, and the total counts every "
         "point. Paper: Table 1 of Vasconcelos et al. (real data), reproduced for reference."
     )
-    if any(r["true total"][2] for r in table):
+    if any(r[f"true {TOTAL}"][2] for r in table):
         out += ["", "## Distance to the true wire crossing (ground truth)", ""]
         out.append("| N | " + " | ".join(f"{l}" for l in shown) + " |")
         out.append("|---" * (1 + len(shown)) + "|")
