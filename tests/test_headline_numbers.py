@@ -182,7 +182,7 @@ def _point(n, trial, band, pra_mm, sequence="single_plane"):
 def test_table1_from_hand_made_rows():
     pts = [
         _point(10, 0, "0-40 mm", 1.0), _point(10, 0, "0-40 mm", 3.0), _point(10, 1, "40-80 mm", 2.0),
-        _point(10, 1, "80-120 mm", 5.0), _point(10, 1, "", 100.0),  # outside every band: not counted
+        _point(10, 1, "80-120 mm", 5.0), _point(10, 1, "", 100.0),  # in no band: in the total only
         _point(20, 0, "40-80 mm", 1.5), _point(20, 0, "40-80 mm", 2.5),
         _point(10, 0, "0-40 mm", 50.0, sequence="multi_plane"),  # another sequence
     ]
@@ -194,15 +194,18 @@ def test_table1_from_hand_made_rows():
     np.testing.assert_allclose(r10["0-40 mm"], (2.0, np.sqrt(2.0), 2))
     assert r10["40-80 mm"] == (2.0, 0.0, 1)
     assert r10["80-120 mm"] == (5.0, 0.0, 1)
-    # total: {1, 3, 2, 5}: mean 11/4, sample variance (1.75^2 + 0.25^2 + 0.75^2 + 2.25^2) / 3 = 8.75 / 3
-    np.testing.assert_allclose(r10["total"], (2.75, np.sqrt(8.75 / 3.0), 4))
+    # total, every point: {1, 3, 2, 5, 100}: mean 22.2, sample variance
+    # (21.2^2 + 19.2^2 + 20.2^2 + 17.2^2 + 77.8^2) / 4 = 7574.8 / 4
+    np.testing.assert_allclose(r10["total"], (22.2, np.sqrt(7574.8 / 4.0), 5))
+    assert r10["> 120 mm"][2] == 0
     assert r10["paper 0-40 mm"] == (2.27, 2.02)
     assert r20["trials"] == 0  # no trial rows of N = 20 given
     np.testing.assert_allclose(r20["40-80 mm"], (2.0, np.sqrt(0.5), 2))
     assert r20["0-40 mm"][2] == 0 and np.isnan(r20["0-40 mm"][0])
     csv = table1_csv(tab).splitlines()
     assert csv[0].startswith('n_frames,trials,points,"0-40 mm mean","0-40 mm std","0-40 mm n","40-80 mm mean"')
-    assert csv[1].startswith("10,2,5,2.0000,1.4142,2,2.0000,0.0000,1,5.0000,0.0000,1,2.7500,1.7078,4,2.27,2.02")
+    assert csv[1].startswith("10,2,5,2.0000,1.4142,2,2.0000,0.0000,1,5.0000,0.0000,1,,,0,22.2000,43.5167,5,")
+    assert csv[1].endswith(",2.27,2.02,1.99,2.02,2.35,1.87,2.20,1.97")
 
 
 # --------------------------------------------------------------------------- trial seeds
