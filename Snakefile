@@ -20,6 +20,9 @@ include: "workflow/rules/calibrate.smk"
 include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/report.smk"
 include: "workflow/rules/methods.smk"
+include: "workflow/rules/limit.smk"
+include: "workflow/rules/error_budget.smk"
+include: "workflow/rules/unknown_plane.smk"
 include: "workflow/rules/temporal.smk"
 
 

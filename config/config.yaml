@@ -55,3 +55,25 @@ temporal:
     tracker: data/plus-water-tank/WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha
     transform: null       # null: ProbeToReference (composed from ProbeToTracker and ReferenceToTracker)
     max_lag_s: 0.5        # lags searched: +-max_lag_s (keep below half the motion's period)
+
+# The error budget (reports/<dataset>/error_budget.csv, simulated datasets): one error source
+# at a time moved from planecal's conditions towards the paper's (docs: study-limit).
+error_budget:
+  full: false             # true: the paper-like tracking rendered as its own session, full_count trials
+  n_frames: [10, 20, 30]
+  count: 3                # trials per N and source (full: full_count)
+  full_count: 50
+  click_px: 1.5           # hand-picked wire points: per-axis std at the top of the image, px
+  click_growth: 1.0       # ... growing to click_px * (1 + click_growth) at the bottom
+  outlier_fractions: [0.0, 0.3, 0.6]
+  line_noise_px: [1.0]
+  all_outlier_fraction: 0.3   # the paper: 9 of 30 detections off
+  all_line_noise_px: 1.0
+  paper_tracking: config/error_budget/paper_tracking.yaml
+
+unknown_plane:            # datasets whose plane phantom has 'pose: unknown' (docs/unknown_plane.md)
+  sample_frames: 10       # frames per RANSAC hypothesis (normal search; >= 6)
+  repeatability_halves: 50          # random halves calibrated from scratch (split-half repeatability)
+  repeatability_points_per_line: 32 # echo points per line kept in each half's refinement
+  repeatability_min_iterations: 10  # RANSAC's minimum samples per half
+  max_point_std_mm: 10.0  # refuse when the frame jackknife puts reconstructed points' std above this
