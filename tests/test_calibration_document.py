@@ -19,10 +19,14 @@ def _outcome(**kw):
 
 
 def test_every_written_key_is_documented():
-    documented = set(re.findall(r"^\| `([a-z_]+)` \|", DOC.read_text(), flags=re.M))
-    documented |= set(re.findall(r"^### `([a-z_]+)`", DOC.read_text(), flags=re.M))
+    text = DOC.read_text()
+    # top-level keys: the table rows before the sections that describe nested objects
+    top = text[: text.index("### `diagnostics`")]
+    documented = set(re.findall(r"^\| `([a-z_]+)` \|", top, flags=re.M))
+    documented |= set(re.findall(r"^### `([a-z_]+)`", text, flags=re.M))
+    unknown_plane = {"method": "unknown_plane", "plane": [0, 0, 1, 0], "residuals": {}, "source": {}, "frame_residuals": []}
     doc = calibration_document(_outcome(diagnostics={"x": 1}, uncertainty={"method": "m"}), dataset="d", sequence="s",
-                               kind="single_plane", extra={"plane": [0, 0, 1, 0]})
+                               kind="single_plane", extra=unknown_plane)
     missing = set(doc) - documented
     assert not missing, f"keys written but not described in {DOC.name}: {sorted(missing)}"
     stale = documented - set(doc)

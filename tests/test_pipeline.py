@@ -72,6 +72,8 @@ REPORT_FILES = [
     "trials.csv",
     "measurement_quality.md",
     "debug.rrd",
+    "methods.csv",
+    "fig_methods.png",
 ]
 GT_REPORT_FILES = ["limit.csv", "fig_limit.png", "error_budget.csv", "fig_error_budget.png"]  # with ground truth only
 

@@ -168,6 +168,8 @@ def calibrate_sequence(
     max_iterations: int = 100000,
     nominal_spacing_mm=None,
     competing=None,
+    solver=None,
+    sample_size: int = 4,
 ) -> CalibrationOutcome:
     """RANSAC + LM calibration from the candidates of the chosen frames.
 
@@ -187,6 +189,9 @@ def calibrate_sequence(
         The competing-model check after RANSAC (default: on, its defaults). Candidates the
         physics prior demoted (``meas`` built with a scan geometry) are kept out of RANSAC's
         minimal samples.
+    solver, sample_size
+        RANSAC's hypothesis generator and its sample size (default: the 4-frame minimal
+        solver; see :func:`planecal.robust.ransac`).
 
     Raises
     ------
@@ -210,6 +215,8 @@ def calibrate_sequence(
             min_iterations=min_iterations,
             max_iterations=max_iterations,
             sample_mask=sample_mask,
+            solver=solver,
+            sample_size=sample_size,
         )
     except InsufficientMeasurementsError as exc:
         raise InsufficientMeasurementsError(f"sequence {meas.name}, frames {used}: {exc}") from exc
