@@ -23,6 +23,25 @@ ransac:
   max_iterations: 100000   # a safety bound: the stopping rule ends earlier
   seed: 0
 
+# Physics prior on line candidates (planecal.candidate_prior): the phantom's surface is the
+# first strong echo along each scan line; a near-parallel candidate behind another on the
+# same scan lines (a plate back face, a reverberation) is demoted: never drawn into RANSAC's
+# minimal samples, still scored. Where each value comes from: planecal.candidate_prior.PriorParams.
+candidate_prior:
+  enabled: true
+  max_angle_deg: 8.0      # measured: back faces < 0.3 deg, reverberations < 5.1 deg; wedge facets 18-32 deg
+  min_overlap: 0.5        # share of the deeper candidate's scan lines the shallower one covers
+  min_gap_mm: 1.5         # closer than this: one echo detected twice (RANSAC threshold 4 px = 1.2 mm)
+  max_gap_mm: 8.0         # back face: thickness x 1540 / c_plate (8 mm PMMA: 4.5 mm shown)
+  reverberation_order: 3  # reverberations at up to 3x the face-to-surface range
+  min_strength_ratio: 0.3 # the shallower line's score at least this share of the deeper one's
+
+# After RANSAC, a second RANSAC on the candidates the model left unused (planecal.competing).
+competing_models:
+  enabled: true
+  min_frame_fraction: 0.5 # a competitor counts when it explains at least this share of the frames
+  min_offset_mm: 1.0      # closer than this (RMS over the inlier end points): the same surface
+
 refine:
   points: echo            # echo: the segmentation's sub-pixel echo points; endpoints: the two end points
 
@@ -60,6 +79,21 @@ temporal:
     tracker: data/plus-water-tank/WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha
     transform: null       # null: ProbeToReference (composed from ProbeToTracker and ReferenceToTracker)
     max_lag_s: 0.5        # lags searched: +-max_lag_s (keep below half the motion's period)
+
+# The error budget (reports/<dataset>/error_budget.csv, simulated datasets): one error source
+# at a time moved from planecal's conditions towards the paper's (docs: study-limit).
+error_budget:
+  full: false             # true: the paper-like tracking rendered as its own session, full_count trials
+  n_frames: [10, 20, 30]
+  count: 3                # trials per N and source (full: full_count)
+  full_count: 50
+  click_px: 1.5           # hand-picked wire points: per-axis std at the top of the image, px
+  click_growth: 1.0       # ... growing to click_px * (1 + click_growth) at the bottom
+  outlier_fractions: [0.0, 0.3, 0.6]
+  line_noise_px: [1.0]
+  all_outlier_fraction: 0.3   # the paper: 9 of 30 detections off
+  all_line_noise_px: 1.0
+  paper_tracking: config/error_budget/paper_tracking.yaml
 
 unknown_plane:            # datasets whose plane phantom has 'pose: unknown' (docs/unknown_plane.md)
   sample_frames: 10       # frames per RANSAC hypothesis (normal search; >= 6)

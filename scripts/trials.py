@@ -5,12 +5,13 @@ from planecal.dataset import load
 from planecal.jobs import Progress, job
 from planecal.measurements import load_measurements
 from planecal.procedure import options_from_config
-from planecal.study.trials import run_trials, write_rows
+from planecal.study.trials import TIME_COLUMNS, run_trials, write_rows
 
 with job(snakemake, "trials") as log:
     n = int(snakemake.wildcards.n)
     p_t = snakemake.params.trials
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.diagnostics)
+    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing,
+                                  snakemake.params.diagnostics)
     options["ransac_seed"] = options.pop("seed", 0)
     options["image_size"] = tuple(load(Path(snakemake.input.dataset).parent).ultrasound.image_size)
     meas = load_measurements(snakemake.input.measurements)
@@ -34,3 +35,4 @@ with job(snakemake, "trials") as log:
         log.warning("trial %s N=%s #%s failed: %s", r["sequence"], n, r["trial"], r["reason"])
     log.info("%d trials, %d failed", len(rows), len(failed))
     write_rows(snakemake.output[0], rows)
+    write_rows(snakemake.output.time, [r for r in rows if r["status"] != "skipped"], TIME_COLUMNS)

@@ -18,6 +18,7 @@ def test_calibrate_command_writes_calibration(tiny_session, tmp_path, capsys):
     for key in ("rotation", "translation", "scale", "matrix", "covariance", "rms_px", "inlier_frames", "threshold_px", "version"):
         assert key in d
     # the command is the library's procedure: the same result through the API
+    from planecal.candidate_prior import sequence_geometry
     from planecal.dataset import load
     from planecal.measurements import build_measurements
     from planecal.procedure import calibrate_sequence
@@ -25,7 +26,8 @@ def test_calibrate_command_writes_calibration(tiny_session, tmp_path, capsys):
     from planecal.tracking import track_dataset
 
     dset = load(ds)
-    meas = build_measurements(track_dataset(dset), segment_dataset(dset)["sequences"], {k: dset.sequence_kind(k) for k in dset.sequences})
+    meas = build_measurements(track_dataset(dset), segment_dataset(dset)["sequences"], {k: dset.sequence_kind(k) for k in dset.sequences},
+                              geometry=sequence_geometry(dset, "single_plane"))
     ref = calibrate_sequence(meas["single_plane"], seed=0)
     np.testing.assert_allclose(d["matrix"], ref.calibration.matrix, rtol=1e-12, atol=1e-12)
     assert d["inlier_frames"] == ref.inlier_frames

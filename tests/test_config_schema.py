@@ -87,3 +87,15 @@ def test_invalid_value_is_refused():
 
     with pytest.raises(WorkflowError, match="count"):
         validate({"trials": {"count": 0}}, str(SCHEMA))
+
+
+def test_prior_and_competing_defaults_are_the_schema_defaults():
+    """The physics prior and the competing-model check: the library's defaults (CLI) are
+    the schema's (pipeline)."""
+    from planecal.candidate_prior import PriorParams
+    from planecal.competing import CompetingParams
+
+    props = yaml.safe_load(SCHEMA.read_text())["properties"]
+    for section, cls in (("candidate_prior", PriorParams), ("competing_models", CompetingParams)):
+        schema_defaults = {k: v["default"] for k, v in props[section]["properties"].items()}
+        assert schema_defaults == cls().to_dict(), section

@@ -32,6 +32,7 @@ def tiny_config(workdir: Path) -> dict:
     cfg["trials"] = {"n_frames": [8, 10], "count": 3, "seed": 1}
     cfg["report"] = {"table_rows": [8, 10]}
     cfg["rerun"] = {"max_frames": 3}
+    cfg["error_budget"] = {**cfg.get("error_budget", {}), "n_frames": [8, 10], "count": 2}
     cfg["temporal"] = []  # the water-tank lag is not part of the tiny run (its data are not in workdir)
     return cfg
 
@@ -74,13 +75,16 @@ REPORT_FILES = [
     "uncertainty_coverage.md",
     "uncertainty_coverage.csv",
     "debug.rrd",
+    "methods.csv",
+    "fig_methods.png",
 ]
+GT_REPORT_FILES = ["limit.csv", "fig_limit.png", "error_budget.csv", "fig_error_budget.png"]  # with ground truth only
 
 
 def test_full_run_writes_every_output(run):
     wd, dry = run
     assert "acquire" in dry.stdout and "trials" in dry.stdout
-    for f in REPORT_FILES:
+    for f in REPORT_FILES + GT_REPORT_FILES:
         p = wd / "reports" / "sim_tiny" / f
         assert p.is_file() and p.stat().st_size > 0, f
     import json
@@ -181,6 +185,8 @@ def test_rerun_is_deterministic_and_drop_in_is_processed(run, tmp_path):
         assert (wd2 / "reports" / "sim_tiny" / f).read_bytes() == a, f
     for f in REPORT_FILES:
         assert (wd2 / "reports" / "dropped_in" / f).is_file(), f
+    for f in GT_REPORT_FILES:  # no ground truth: no limit, no error budget
+        assert not (wd2 / "reports" / "dropped_in" / f).exists(), f
     assert "no validation" in (wd2 / "reports" / "dropped_in" / "table1_pra_by_depth.md").read_text()
     import json
 
@@ -277,6 +283,7 @@ def test_measurement_quality_against_ground_truth(run):
         json.loads((res / "wires.json").read_text()),
         json.loads((res / "calibration_all.json").read_text()),
         load_ground_truth(wd / "data" / "sim_tiny"),
+        json.loads((res / "measurements.json").read_text()),
     )
     for name in ("single_plane", "multi_plane"):
         t = q["tracking"][name]
@@ -285,11 +292,14 @@ def test_measurement_quality_against_ground_truth(run):
     s = q["segmentation"]["single_plane"]
     assert s["recall"] >= 0.95, s
     assert s["wrong_candidates_per_frame"] < 4, s
+    # the physics prior ran and demoted no true echo (its counts are in the report)
+    assert s["prior"]["applied"] and s["prior"]["demoted_on_true_echo"] == 0, s
     w = q["wires"]
     assert w["wrong_assignments"] == 0, w
     assert w["recall"] >= 0.9 and w["centre_error_px"]["median"] < 0.5 and w["centre_error_px"]["p95"] < 1.0, w
     md = (wd / "reports" / "sim_tiny" / "measurement_quality.md").read_text()
     assert "candidate within 2 px of the true echo" in md
+    assert "Physics prior" in md and "on the true echo" in md
 
 
 def test_trust_report_and_per_trial_uncertainty(run):

@@ -49,6 +49,9 @@ class CalibrationOutcome:
     uncertainty : dict or None
         JSON-ready misfit-aware uncertainty (method, per-parameter std, mapped-point error),
         written as ``uncertainty`` when computed.
+    initial : Calibration or None
+        The model the LM refinement started from: RANSAC's, or the competing model the
+        physics favours (not written to the document).
     """
 
     calibration: Calibration
@@ -64,6 +67,7 @@ class CalibrationOutcome:
     warnings: tuple = ()
     diagnostics: dict = field(default_factory=dict)
     uncertainty: dict | None = None
+    initial: Calibration | None = None
 
     @property
     def std(self) -> np.ndarray:
@@ -150,15 +154,21 @@ def plausibility_warnings(out: CalibrationOutcome, nominal_spacing_mm=None, *, m
     return tuple(w)
 
 
-def options_from_config(ransac: dict | None = None, refine: dict | None = None, diagnostics: dict | None = None) -> dict:
+def options_from_config(ransac: dict | None = None, refine: dict | None = None, competing: dict | None = None,
+                        diagnostics: dict | None = None) -> dict:
     """Keyword arguments of :func:`calibrate_sequence` from the pipeline config's ``ransac``,
-    ``refine`` and ``diagnostics`` sections (missing keys keep the function's defaults)."""
+    ``refine``, ``competing_models`` and ``diagnostics`` sections (missing keys keep the
+    function's defaults)."""
     ransac, refine = dict(ransac or {}), dict(refine or {})
     keys = {"threshold_px": "threshold_px", "seed": "seed", "confidence": "confidence",
             "min_iterations": "min_iterations", "max_iterations": "max_iterations"}
     out = {dst: ransac[src] for src, dst in keys.items() if src in ransac}
     if "points" in refine:
         out["refine_points"] = refine["points"]
+    if competing is not None:
+        from planecal.competing import CompetingParams
+
+        out["competing"] = CompetingParams.from_config(competing)
     out.update({k: v for k, v in dict(diagnostics or {}).items() if k in ("tolerance_mm", "tracking_noise_mm", "uncertainty")})
     return out
 
@@ -174,6 +184,9 @@ def calibrate_sequence(
     min_iterations: int = 50,
     max_iterations: int = 100000,
     nominal_spacing_mm=None,
+    competing=None,
+    solver=None,
+    sample_size: int = 4,
     image_size=None,
     tolerance_mm: float = 1.0,
     tracking_noise_mm: float = 0.15,
@@ -193,6 +206,13 @@ def calibrate_sequence(
         What the final LM fits: each inlier's sub-pixel echo points, or its two end points.
     nominal_spacing_mm : (2,), optional
         The scanner's nominal spacing, for :func:`plausibility_warnings`.
+    competing : planecal.competing.CompetingParams, optional
+        The competing-model check after RANSAC (default: on, its defaults). Candidates the
+        physics prior demoted (``meas`` built with a scan geometry) are kept out of RANSAC's
+        minimal samples.
+    solver, sample_size
+        RANSAC's hypothesis generator and its sample size (default: the 4-frame minimal
+        solver; see :func:`planecal.robust.ransac`).
     image_size : (w, h), optional
         The image over which mapped-point errors are judged (default: the points' extent).
     tolerance_mm, tracking_noise_mm : float
@@ -208,6 +228,8 @@ def calibrate_sequence(
     """
     arr = meas.arrays(frame_ids)
     used = sorted(set(arr.frames.tolist())) if frame_ids is None else sorted(int(i) for i in frame_ids)
+    # demoted candidates do not seed models, unless too few frames keep one that may
+    sample_mask = arr.sampleable if len(np.unique(arr.frames[arr.sampleable])) >= 4 else None
     try:
         res = ransac(
             arr.planes,
@@ -220,6 +242,9 @@ def calibrate_sequence(
             confidence=confidence,
             min_iterations=min_iterations,
             max_iterations=max_iterations,
+            sample_mask=sample_mask,
+            solver=solver,
+            sample_size=sample_size,
         )
     except InsufficientMeasurementsError as exc:
         raise InsufficientMeasurementsError(f"sequence {meas.name}, frames {used}: {exc}") from exc
@@ -230,7 +255,12 @@ def calibrate_sequence(
         raise DegenerateConfigurationError(
             f"sequence {meas.name}, frames {used}: the measurements do not determine the calibration: {problem}. "
             f"Remedy: {remedy} ({exc})") from exc
-    keep = np.flatnonzero(res.inliers)
+    from planecal.competing import check_competing
+
+    comp = check_competing(arr, res.calibration, res.inliers, threshold_px=threshold_px, seed=seed,
+                           confidence=confidence, min_iterations=min_iterations, geometry=meas.geometry,
+                           params=competing)
+    keep = np.flatnonzero(comp.inliers)
     if refine_points == "echo":
         pts = [arr.points[k] if len(arr.points[k]) >= 2 else arr.segments[k] for k in keep]
     elif refine_points == "endpoints":
@@ -242,10 +272,10 @@ def calibrate_sequence(
     where = f"sequence {meas.name}, frames {used}"
     in_frames = arr.frames[keep]
     try:
-        ref = refine(res.calibration, arr.planes[keep], pts)
+        ref = refine(comp.calibration, arr.planes[keep], pts)
     except DegenerateConfigurationError:
         # singular normal equations: name the motion problem from the RANSAC model
-        assess(res.calibration, arr.planes[keep], pts, in_frames, where=where, image_size=image_size,
+        assess(comp.calibration, arr.planes[keep], pts, in_frames, where=where, image_size=image_size,
                tolerance_mm=tolerance_mm, uncertainty=False)
         raise
     diagnostics, unc, diag_warnings = assess(
@@ -262,12 +292,14 @@ def calibrate_sequence(
         iterations=res.iterations,
         n_measurements=len(arr.planes),
         confident=res.confident,
-        diagnostics=diagnostics,
+        initial=comp.calibration,
+        diagnostics={"competing_models": comp.record, **diagnostics},
         uncertainty=unc,
     )
-    warnings = plausibility_warnings(out, nominal_spacing_mm) + tuple(diag_warnings)
-    diagnostics["warnings"] = list(warnings)
-    diagnostics.update(verdict(res.confident, warnings))
+    warnings = (plausibility_warnings(out, nominal_spacing_mm) + ((comp.warning,) if comp.warning else ())
+                + tuple(diag_warnings))
+    out.diagnostics["warnings"] = list(warnings)
+    out.diagnostics.update(verdict(res.confident, warnings))
     return replace(out, warnings=warnings)
 
 

@@ -12,6 +12,7 @@ rule calibrate_all:
     params:
         ransac=config["ransac"],
         refine=config["refine"],
+        competing=config.get("competing_models", {}),
         diagnostics=config.get("diagnostics", {}),
     log:
         "logs/{dataset}/calibrate_all.log",
@@ -31,9 +32,11 @@ rule trials:
         measurements="results/{dataset}/measurements.json",
     output:
         "results/{dataset}/trials/N{n}.csv",
+        time="results/{dataset}/trials/N{n}_time_ms.csv",
     params:
         ransac=config["ransac"],
         refine=config["refine"],
+        competing=config.get("competing_models", {}),
         diagnostics=config.get("diagnostics", {}),
         trials=config["trials"],
     log:

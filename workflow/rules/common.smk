@@ -32,6 +32,7 @@ def _discover():
         print(f"planecal: data/{n}/ skipped: folder name {plain_name_problem(n)}; rename the folder to process it",
               file=sys.stderr)
     found = [n for n in found if not plain_name_problem(n)]
+    found = [n for n in found if "__" not in n]  # <dataset>__<variant>: inputs of the error budget
     if config["datasets"] == "auto":
         names = sorted(set(found) | set(SIMULATED))
     else:
@@ -86,6 +87,8 @@ REPORT_FILES = [
     "uncertainty_coverage.md",
     "uncertainty_coverage.csv",
     "debug.rrd",
+    "methods.csv",
+    "fig_methods.png",
 ]
 
 
@@ -99,7 +102,17 @@ UNKNOWN_PLANE_REPORT_FILES = [
     "summary.md",
 ]
 
+# reports of datasets with ground truth (simulated) only
+GT_REPORT_FILES = ["limit.csv", "fig_limit.png", "error_budget.csv", "fig_error_budget.png"]
+
+
+def has_ground_truth(d):
+    return d in SIMULATED or os.path.exists(f"data/{d}/ground_truth.yaml")
+
 
 def all_outputs():
     return [f"reports/{d}/{f}" for d in DATASETS
-            for f in (UNKNOWN_PLANE_REPORT_FILES if d in UNKNOWN_PLANE_DATASETS else REPORT_FILES)]
+            for f in (UNKNOWN_PLANE_REPORT_FILES if d in UNKNOWN_PLANE_DATASETS else REPORT_FILES)] + [
+        f"reports/{d}/{f}" for d in DATASETS if d not in UNKNOWN_PLANE_DATASETS and has_ground_truth(d)
+        for f in GT_REPORT_FILES
+    ]

@@ -52,6 +52,28 @@ properties:
       min_iterations: {type: integer, minimum: 1, default: 50, description: iterations run whatever the stopping rule says}
       max_iterations: {type: integer, minimum: 1, default: 100000, description: a safety bound (the stopping rule ends earlier)}
       seed: {type: integer, minimum: 0, default: 0, description: RANSAC's random seed}
+  candidate_prior:
+    description: "physics prior on line candidates (planecal.candidate_prior): shadowed candidates are demoted from RANSAC's samples"
+    type: object
+    default: {}
+    additionalProperties: false
+    properties:
+      enabled: {type: boolean, default: true, description: "apply the prior"}
+      max_angle_deg: {type: number, minimum: 0, default: 8.0, description: "largest image angle between a candidate and the echo it shadows (measured on the default session: back faces < 0.3 deg, reverberations < 5.1 deg)"}
+      min_overlap: {type: number, minimum: 0, maximum: 1, default: 0.5, description: "share of the deeper candidate's scan lines the shallower one must cover"}
+      min_gap_mm: {type: number, minimum: 0, default: 1.5, description: "smallest gap along the scan lines (displayed mm); closer candidates are one echo"}
+      max_gap_mm: {type: number, minimum: 0, default: 8.0, description: "largest gap for a plate back face (displayed mm; 8 mm PMMA shows at 4.5 mm)"}
+      reverberation_order: {type: integer, minimum: 1, default: 3, description: "reverberations up to this multiple of the face-to-surface range are covered (1 = back faces only)"}
+      min_strength_ratio: {type: number, minimum: 0, default: 0.3, description: "the shallower candidate's score must be at least this share of the deeper one's"}
+  competing_models:
+    description: the check for a second consistent model after RANSAC (planecal.competing)
+    type: object
+    default: {}
+    additionalProperties: false
+    properties:
+      enabled: {type: boolean, default: true, description: "run the check"}
+      min_frame_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: "a competitor counts when it explains at least this share of the frames"}
+      min_offset_mm: {type: number, minimum: 0, default: 1.0, description: "RMS distance of the two models' mapped inlier end points below which they are one surface"}
   refine:
     description: Levenberg-Marquardt refinement (planecal.refine.refine)
     type: object
@@ -148,6 +170,36 @@ properties:
         tracker: {type: string, description: "PLUS file with the poses (may be the video file)"}
         transform: {type: ["string", "null"], default: null, description: "the probe's pose; null: ProbeToReference"}
         max_lag_s: {type: number, exclusiveMinimum: 0, default: 0.5, description: "lags searched, +-s"}
+  error_budget:
+    description: the error budget of simulated datasets (one error source at a time towards the paper's)
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      full: {type: boolean, default: false, description: "render the paper-like tracking session and run full_count trials (heavy)"}
+      n_frames:
+        type: array
+        items: {type: integer, minimum: 5}
+        minItems: 1
+        default: [10, 20, 30]
+        description: N of the budget's trials
+      count: {type: integer, minimum: 2, default: 3, description: trials per N and source (small mode)}
+      full_count: {type: integer, minimum: 2, default: 50, description: trials per N and source with full}
+      click_px: {type: number, minimum: 0, default: 1.5, description: "click error std per axis at the top row, px"}
+      click_growth: {type: number, minimum: 0, default: 1.0, description: "relative growth of the click std to the bottom row"}
+      outlier_fractions:
+        type: array
+        items: {type: number, minimum: 0, maximum: 1}
+        default: [0.0, 0.3, 0.6]
+        description: fractions of frames whose single line is a brighter wrong one
+      line_noise_px:
+        type: array
+        items: {type: number, exclusiveMinimum: 0}
+        default: [1.0]
+        description: Gaussian noise (px per axis) added to every candidate's points
+      all_outlier_fraction: {type: number, minimum: 0, maximum: 1, default: 0.3, description: outlier fraction of the all-sources session}
+      all_line_noise_px: {type: number, minimum: 0, default: 1.0, description: line noise of the all-sources session}
+      paper_tracking: {type: string, default: config/error_budget/paper_tracking.yaml, description: "simulation overrides of the paper-like tracking"}
   unknown_plane:
     description: calibration of datasets whose plane phantom has 'pose unknown' (the plane is estimated jointly)
     type: object

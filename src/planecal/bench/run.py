@@ -105,9 +105,31 @@ def bench_known_scale(n: int, seed: int):
     return _summarise("solve_known_scale", n_sols, best, dt / n, "per solve")
 
 
-def bench_robust(runs: int, seed: int):
-    """Median time of ransac + refine on 60 candidates (24 wrong) from 40 frames."""
+def bench_known_scale_batch(n: int, seed: int):
+    """The vectorised Algorithm 1 (for RANSAC) on the same instances as bench_known_scale;
+    one call per distinct scale (random instances each have their own)."""
+    from planecal.solvers.known_scale import solve_known_scale_batch
+
+    rng = np.random.default_rng(seed)
+    insts = [random_instance(rng, n=3) for _ in range(n)]
+    results = [solve_known_scale_batch(i.planes[None], i.segments[None], i.truth.scale).calibrations(0) for i in insts]
+    # timed on one batch (RANSAC's case: one known scale for all samples)
+    ri = [realistic_instance(rng, n_frames=3) for _ in range(min(n, 2000))]
+    t1 = time.perf_counter()
+    solve_known_scale_batch(np.array([i.planes for i in ri]), np.array([i.segments for i in ri]), ri[0].truth.scale)
+    dt_batch = (time.perf_counter() - t1) / len(ri)
+    n_sols = [len(s) for s in results]
+    best = [min((_rel_error(s.matrix, i.truth.matrix) for s in sols), default=np.inf) for i, sols in zip(insts, results)]
+    return _summarise("solve_known_scale_batch", n_sols, best, dt_batch, "per sample in a batch")
+
+
+def bench_robust(runs: int, seed: int, competing: bool = False):
+    """Median time of ransac + refine on 60 candidates (24 wrong) from 40 frames; with
+    ``competing``, the competing-model check (:mod:`planecal.competing`) runs between them,
+    as in :func:`planecal.procedure.calibrate_sequence`."""
+    from planecal.competing import check_competing
     from planecal.geometry import rotation_angle_deg
+    from planecal.measurements import MeasurementArrays
     from planecal.refine import refine
     from planecal.robust import ransac
 
@@ -118,12 +140,19 @@ def bench_robust(runs: int, seed: int):
         pts_all = [s[0] + np.linspace(0, 1, 20)[:, None] * (s[1] - s[0]) for s in inst.segments]
         t0 = time.perf_counter()
         res = ransac(inst.planes, inst.segments, threshold_px=3.0, seed=r, frames=inst.frames)
-        keep = np.flatnonzero(res.inliers)
-        ref = refine(res.calibration, inst.planes[keep], [pts_all[k] for k in keep])
+        cal, inliers = res.calibration, res.inliers
+        if competing:
+            n = len(inst.planes)
+            arr = MeasurementArrays(inst.planes, inst.segments, inst.frames, np.arange(n), np.zeros(n, int), pts_all,
+                                    np.ones(n, bool))
+            comp = check_competing(arr, cal, inliers, threshold_px=3.0, seed=r, min_iterations=20)
+            cal, inliers = comp.calibration, comp.inliers
+        keep = np.flatnonzero(inliers)
+        ref = refine(cal, inst.planes[keep], [pts_all[k] for k in keep])
         times.append(time.perf_counter() - t0)
         rot.append(rotation_angle_deg(ref.calibration.rotation, inst.truth.rotation))
         trans.append(np.linalg.norm(ref.calibration.translation - inst.truth.translation))
-        right.append(np.array_equal(res.inliers, inst.inlier))
+        right.append(np.array_equal(inliers, inst.inlier))
     return {
         "runs": runs,
         "candidates": len(inst.planes),
@@ -231,16 +260,18 @@ def main(argv=None) -> int:
         bench_minimal(a.instances, a.seed),
         bench_batch(a.instances, a.seed),
         bench_known_scale(a.known_scale_instances, a.seed),
+        bench_known_scale_batch(a.known_scale_instances, a.seed),
     ]
     print(format_table(rows))
-    rb = bench_robust(a.robust_runs, a.seed)
     print()
-    print(
-        f"robust calibration (ransac + refine), {rb['candidates']} candidates ({rb['wrong']} wrong) from 40 frames, "
-        f"{rb['runs']} runs: median {rb['median ms']:.1f} ms, p90 {rb['p90 ms']:.1f} ms; "
-        f"right inlier set in {rb['right inliers %']:.0f} % of runs; median error {rb['median rot err deg']:.3f} deg, "
-        f"{rb['median trans err mm']:.3f} mm"
-    )
+    for competing, what in ((False, "ransac + refine"), (True, "ransac + competing-model check + refine")):
+        rb = bench_robust(a.robust_runs, a.seed, competing=competing)
+        print(
+            f"robust calibration ({what}), {rb['candidates']} candidates ({rb['wrong']} wrong) from 40 frames, "
+            f"{rb['runs']} runs: median {rb['median ms']:.1f} ms, p90 {rb['p90 ms']:.1f} ms; "
+            f"right inlier set in {rb['right inliers %']:.0f} % of runs; median error {rb['median rot err deg']:.3f} deg, "
+            f"{rb['median trans err mm']:.3f} mm"
+        )
     if a.check_instances > 0:
         print()
         print(format_checks(success_rates(a.check_instances, a.seed)))

@@ -8,6 +8,7 @@ calibration procedure runs on all their candidates.
 
 from __future__ import annotations
 
+import time
 import zlib
 
 import numpy as np
@@ -30,7 +31,7 @@ TRIAL_COLUMNS = (
     "ransac_iterations",
     "ransac_confident",
     "rms_px",
-) + PARAM_NAMES + (
+) + PARAM_NAMES + tuple(f"init_{k}" for k in PARAM_NAMES) + (  # init_*: RANSAC's model before LM
     "confident",
     "gof_ratio",
     "n_warnings",
@@ -67,6 +68,10 @@ def uncertainty_columns(out) -> dict:
     return row
 
 
+# The trials' timings, written beside the (deterministic) trial rows.
+TIME_COLUMNS = ("sequence", "n_frames", "trial", "time_ms")
+
+
 def trial_seed(seed: int, dataset: str, sequence: str, n: int, trial: int) -> np.random.SeedSequence:
     """The seed sequence of one trial (stable across processes and Python versions)."""
     return np.random.SeedSequence([int(seed), zlib.crc32(dataset.encode()), zlib.crc32(sequence.encode()), int(n), int(trial)])
@@ -99,7 +104,9 @@ def run_trials(
     reason ("degenerate draw: ..."). N larger than the number
     of tracked frames gives one row with ``status = "skipped"`` and the reason. ``study_seed`` seeds the frame draws (with the names,
     N and the trial index); trial k's RANSAC uses ``ransac_seed + k``. ``calibrate_kwargs``
-    go to :func:`planecal.procedure.calibrate_sequence`.
+    go to :func:`planecal.procedure.calibrate_sequence`. Each row also carries
+    ``time_ms``, the calibration's wall time (not in :data:`TRIAL_COLUMNS`: it varies from
+    run to run; see :data:`TIME_COLUMNS`).
     """
     rows = []
     available = meas.frame_ids
@@ -119,6 +126,7 @@ def run_trials(
             "trial": k,
             "frames": " ".join(map(str, frames)),
         }
+        t0 = time.perf_counter()
         try:
             out = calibrate_sequence(meas, frames, seed=int(ransac_seed) + k, **calibrate_kwargs)
         except DegenerateConfigurationError as exc:
@@ -129,12 +137,13 @@ def run_trials(
                 progress()
             continue
         except PlanecalError as exc:
-            row.update(status="failed", reason=str(exc))
+            row.update(status="failed", reason=str(exc), time_ms=1e3 * (time.perf_counter() - t0))
             rows.append(row)
             if progress:
                 progress()
             continue
         row.update(
+            time_ms=1e3 * (time.perf_counter() - t0),
             status="ok",
             reason="",
             n_measurements=out.n_measurements,
@@ -144,6 +153,8 @@ def run_trials(
             rms_px=out.rms_px,
         )
         row.update(dict(zip(PARAM_NAMES, out.calibration.params().tolist())))
+        if out.initial is not None:
+            row.update({f"init_{k}": v for k, v in zip(PARAM_NAMES, out.initial.params().tolist())})
         row.update(uncertainty_columns(out))
         rows.append(row)
         if progress:
