@@ -630,16 +630,17 @@ def assess(cal: Calibration, planes, points, frames, *, where: str, image_size=N
     return diag, unc, warnings
 
 
-def verdict(ransac_confident: bool, warnings) -> dict:
+def verdict(ransac_confident: bool, warnings, informational=()) -> dict:
     """``confident``: True when nothing is known to be wrong with the calibration.
 
     That is: RANSAC reached its confidence before its iteration bound, every direction of the
     calibration is determined to the tolerance by the misfit-aware uncertainty, the residuals
     pass the goodness-of-fit test, the redundancy suffices for the uncertainty to be
     trustworthy, and no plausibility check (inlier share, scales) failed. ``reasons`` lists
-    what failed.
+    what failed. ``informational`` warnings are reported but are not reasons (a second surface
+    that the first-echo rule resolved: the choice is made by the physics, not guessed).
     """
-    reasons = list(warnings)
+    reasons = [w for w in warnings if w not in set(informational)]
     if not ransac_confident and not any("iteration bound" in w for w in reasons):
         reasons.append("RANSAC stopped at its iteration bound")
     return {"confident": not reasons, "reasons": reasons}

@@ -299,7 +299,9 @@ def calibrate_sequence(
     warnings = (plausibility_warnings(out, nominal_spacing_mm) + ((comp.warning,) if comp.warning else ())
                 + tuple(diag_warnings))
     out.diagnostics["warnings"] = list(warnings)
-    out.diagnostics.update(verdict(res.confident, warnings))
+    # a second surface the first-echo rule resolved (its depth known) does not lower confidence
+    resolved = comp.warning is not None and (comp.record or {}).get("depth_offset") is not None
+    out.diagnostics.update(verdict(res.confident, warnings, informational=(comp.warning,) if resolved else ()))
     return replace(out, warnings=warnings)
 
 
