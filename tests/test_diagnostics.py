@@ -220,3 +220,12 @@ def test_degenerate_trial_draw_is_skipped_with_the_reason():
     assert [r["status"] for r in rows] == ["skipped", "skipped"]
     assert all(r["reason"].startswith("degenerate draw:") and "rotate the probe about a second axis" in r["reason"]
                for r in rows)
+
+
+def test_verdict_lists_every_reason_and_skips_informational_notes():
+    from planecal.diagnostics import verdict
+
+    assert verdict(True, []) == {"confident": True, "reasons": []}
+    v = verdict(False, ["a", "note"], informational=["note"])
+    assert v["confident"] is False and v["reasons"] == ["a", "RANSAC stopped at its iteration bound"]
+    assert verdict(True, ["note"], informational=["note"])["confident"] is True
