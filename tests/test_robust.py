@@ -164,6 +164,13 @@ def test_degenerate_motion_raises_a_named_error():
         segs.append(clip_line_to_image(cal.plane_to_image_line(pl)))
     with pytest.raises(DegenerateConfigurationError):
         ransac(np.array(planes), np.array(segs), threshold_px=3.0, max_iterations=200)
+    # with the default bound it refuses after the bail-out, not after 100 000 samples
+    from planecal.robust import DEGENERATE_BAIL_OUT
+
+    with pytest.raises(DegenerateConfigurationError, match=r"all (\d+) minimal samples") as exc:
+        ransac(np.array(planes), np.array(segs), threshold_px=3.0)
+    drawn = int(__import__("re").search(r"all (\d+) minimal samples", str(exc.value)).group(1))
+    assert DEGENERATE_BAIL_OUT <= drawn < 2 * DEGENERATE_BAIL_OUT
 
 
 def test_exactly_four_frames_gives_the_minimal_answer_flagged():

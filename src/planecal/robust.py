@@ -57,6 +57,10 @@ LO_THRESHOLD_SCHEDULE = (3.0, 2.0, 1.5, 1.0, 1.0)
 # At most this many local optimisations of models that are not better than the best but
 # would explain more slots at the wide threshold (see the sampling loop).
 PROMISING_LO_BUDGET = 12
+# When this many minimal samples in a row were all degenerate, refuse instead of drawing up to
+# max_iterations: had even 0.1 % of the samples been usable, 5000 degenerate draws in a row
+# would happen with probability 0.7 %, and data that poor is degenerate for practical purposes.
+DEGENERATE_BAIL_OUT = 5000
 PREEMPT_ABOVE = 200
 PREEMPT_SUBSET = 48
 PREEMPT_MIN_HITS = 2
@@ -540,7 +544,7 @@ def ransac(
             if iterations >= max(min_iterations, k_required):
                 stop = True
                 break
-        if stop:
+        if stop or (hypotheses == 0 and iterations >= DEGENERATE_BAIL_OUT):
             break
 
     if hypotheses == 0:
