@@ -229,3 +229,47 @@ def test_verdict_lists_every_reason_and_skips_informational_notes():
     v = verdict(False, ["a", "note"], informational=["note"])
     assert v["confident"] is False and v["reasons"] == ["a", "RANSAC stopped at its iteration bound"]
     assert verdict(True, ["note"], informational=["note"])["confident"] is True
+
+
+def _copied_lines(copies_of, seed=3):
+    """Four frames of distinct planes and lines (8 constraints on 8 parameters from 2 per line)
+    and repeated observations of some of them (same plane and line, fresh 0.2 px point scatter):
+    a frame without a copy is the only one giving its constraints."""
+    from planecal.bench.problems import realistic_instance
+
+    rng = np.random.default_rng(seed)
+    inst = realistic_instance(rng, n_frames=4, noise_px=0.0)
+    src = [0, 1, 2, 3] + list(copies_of) * 3
+    pts = [np.linspace(inst.segments[i][0], inst.segments[i][1], 12) + rng.normal(scale=0.2, size=(12, 2)) for i in src]
+    return inst.truth, inst.planes[src], pts, np.arange(len(src))
+
+
+@pytest.mark.parametrize("refit", ["gauss_newton", "lm"])
+def test_jackknife_names_the_essential_frame(refit):
+    """Frame 3 has no copy: without it the calibration is undetermined (the refit's normal
+    equations are singular), so its replicate fails and the frame is named; with copies of
+    every frame (the switch) none fails."""
+    from planecal.diagnostics import image_grid
+    from planecal.uncertainty import jackknife
+
+    g = image_grid((640, 480))
+    truth, planes, pts, frames = _copied_lines([0, 1, 2])
+    u = jackknife(truth, planes, pts, frames, g, refit=refit)
+    assert u["n_failed"] == 1 and u["failed_frames"] == [3]
+    truth, planes, pts, frames = _copied_lines([0, 1, 2, 3])
+    u = jackknife(truth, planes, pts, frames, g, refit=refit)
+    assert u["n_failed"] == 0 and u["failed_frames"] == []
+
+
+def test_essential_frames_are_a_reason_not_to_be_confident():
+    from planecal.diagnostics import assess, verdict
+
+    truth, planes, pts, frames = _copied_lines([0, 1, 2])
+    _, unc, warnings = assess(truth, planes, pts, frames, where="t", image_size=(640, 480))
+    assert unc["n_failed"] == 1
+    hit = [w for w in warnings if "are essential" in w]
+    assert len(hit) == 1 and hit[0].startswith("poorly determined: frames [3] are essential")
+    assert verdict(True, warnings)["confident"] is False
+    truth, planes, pts, frames = _copied_lines([0, 1, 2, 3])
+    _, unc, warnings = assess(truth, planes, pts, frames, where="t", image_size=(640, 480))
+    assert not any("are essential" in w for w in warnings)

@@ -611,6 +611,11 @@ def assess(cal: Calibration, planes, points, frames, *, where: str, image_size=N
                     f"{d['std_mm']:.2f} mm > {tolerance_mm:g} mm ({d['problem']}); {d['advice']}"
                 )
                 break
+    if unc is not None and unc.get("n_failed"):
+        warnings.append(
+            f"poorly determined: frames {unc['failed_frames']} are essential (removing one leaves the calibration "
+            "undetermined), so the jackknife could not assess them; add frames with more varied probe motion"
+        )
     if not trust["trustworthy"]:
         warnings.append(
             f"only {n_lines} inlier line measurements ({checks['n_frames']} frames) for 8 parameters: "

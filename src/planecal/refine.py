@@ -116,6 +116,16 @@ def _apply(R, t, scale, step):
     return rotvec_to_matrix(step[:3]) @ R, t + step[3:6], scale + step[6:8]
 
 
+def normal_equations_singular(JtJ, rcond: float = 1e-12) -> bool:
+    """Whether the normal equations ``JtJ`` (8, 8) leave a parameter combination undetermined
+    (scale-aware: the eigenvalues of the correlation matrix, smallest below ``rcond`` x the
+    largest)."""
+    JtJ = np.asarray(JtJ, float)
+    dsq = np.sqrt(np.maximum(np.diag(JtJ), 1e-300))
+    ev = np.linalg.eigvalsh(JtJ / np.outer(dsq, dsq))
+    return bool(not np.all(np.isfinite(ev)) or ev[0] < rcond * ev[-1])
+
+
 def refine(
     calibration: Calibration,
     planes,
@@ -191,11 +201,7 @@ def refine(
             converged = True
             break
     JtJ = J.T @ J
-    # the normal equations must determine all 8 parameters (scale-aware conditioning test)
-    dsq = np.sqrt(np.maximum(np.diag(JtJ), 1e-300))
-    corr = JtJ / np.outer(dsq, dsq)
-    ev = np.linalg.eigvalsh(corr)
-    if ev[0] < 1e-12 * ev[-1]:
+    if normal_equations_singular(JtJ):
         raise DegenerateConfigurationError(
             "refine: the measurements do not determine all 8 calibration parameters "
             "(normal equations singular); vary the probe's rotation about all three axes "

@@ -28,7 +28,7 @@ import numpy as np
 from planecal.calibration import Calibration
 from planecal.errors import PlanecalError
 from planecal.geometry import matrix_to_rotvec
-from planecal.refine import _apply, _stack, refine, residuals_and_jacobian
+from planecal.refine import _apply, _stack, normal_equations_singular, refine, residuals_and_jacobian
 
 #: Echo points kept per line in the refits (evenly spaced): the line's offset and direction,
 #: which is all a line constrains, are kept; the refits cost ~1/10.
@@ -64,6 +64,8 @@ def _gauss_newton_replicates(cal: Calibration, planes, points, frames, ids, step
     out = []
     for fid in ids:
         try:
+            if normal_equations_singular(H - H_f[fid]):
+                raise np.linalg.LinAlgError("singular without this frame")
             step = -np.linalg.solve(H - H_f[fid], g - g_f[fid])
             R, t, s = _apply(cal.rotation, cal.translation, cal.scale, step)
             rest = [data[k] for k in ids if k != fid]
@@ -103,7 +105,8 @@ def jackknife(cal: Calibration, planes, points, frames, grid, *, refit: str = "g
     Returns
     -------
     dict or None
-        ``method``, ``n_replicates``, ``n_failed``, ``std`` (per parameter, keys ``rx .. ay``:
+        ``method``, ``n_replicates``, ``n_failed``, ``failed_frames`` (the frames whose removal
+        left the refit undetermined: essential frames), ``std`` (per parameter, keys ``rx .. ay``:
         rotation in rad about the marker axes, t in mm, scales in mm/px),
         ``point_error_mm`` (``p50``, ``p95``, ``max`` over the grid of the RMS std of the
         mapped point), ``point_std_mm`` (G,), ``cov_local`` (8, 8) list. None with fewer
@@ -117,11 +120,11 @@ def jackknife(cal: Calibration, planes, points, frames, grid, *, refit: str = "g
         return None
     thin = [_thin(p) for p in points]
     planes = np.asarray(planes, float)
-    deltas, failed = [], 0
+    deltas, failed = [], []
     if refit == "gauss_newton":
-        for dlt in _gauss_newton_replicates(cal, planes, thin, frames, ids, steps):
+        for fid, dlt in zip(ids, _gauss_newton_replicates(cal, planes, thin, frames, ids, steps)):
             if dlt is None:
-                failed += 1  # leaving this frame out makes the problem degenerate: the frame is essential
+                failed.append(int(fid))  # leaving this frame out makes the problem degenerate: the frame is essential
             else:
                 deltas.append(dlt)
     elif refit == "lm":
@@ -130,7 +133,7 @@ def jackknife(cal: Calibration, planes, points, frames, grid, *, refit: str = "g
             try:
                 res = refine(cal, planes[keep], [thin[k] for k in keep], max_iterations=REFIT_ITERATIONS, tolerance=1e-10)
             except PlanecalError:
-                failed += 1
+                failed.append(int(fid))
                 continue
             deltas.append(local_difference(res.calibration, cal))
     else:
@@ -146,7 +149,8 @@ def jackknife(cal: Calibration, planes, points, frames, grid, *, refit: str = "g
     return {
         "method": f"jackknife over frames (delete one inlier frame, {refit} refit)",
         "n_replicates": n,
-        "n_failed": failed,
+        "n_failed": len(failed),
+        "failed_frames": failed,
         "std": {k: float(v) for k, v in zip(names, np.sqrt(np.diag(cov)))},
         "point_error_mm": {"p50": float(np.percentile(pstd, 50)), "p95": float(np.percentile(pstd, 95)),
                            "max": float(pstd.max())},
