@@ -20,7 +20,8 @@ from planecal.scan_geometry import ScanGeometry
 BACK_MM = 4.5
 
 
-def back_face_session(prior: bool, seed: int = 4, n_frames: int = 20):
+def back_face_session(prior: bool, seed: int = 4, n_frames: int = 20, back_frames=None):
+    """``back_frames``: the frames that show the back face (default: all)."""
     rng = np.random.default_rng(seed)
     inst = realistic_instance(rng, n_frames=n_frames, noise_px=0.0)
     geo = ScanGeometry("linear", inst.truth.scale.copy(), face_row=0.0)
@@ -30,6 +31,8 @@ def back_face_session(prior: bool, seed: int = 4, n_frames: int = 20):
         front = seg + rng.normal(scale=0.6, size=(2, 2))  # the surface: a rougher echo
         back = seg + shift  # the back face: a clean specular line, brighter
         S, w = np.array([front, back]), np.array([1.0, 1.4])
+        if back_frames is not None and i not in back_frames:
+            S, w = S[:1], w[:1]
         pts = [s[0] + np.linspace(0, 1, 20)[:, None] * (s[1] - s[0]) for s in S]
         frames.append(FrameMeasurements(i, plane[None], S, w, pts, shadowing(S, w, geo)[0] if prior else None))
     return inst, SequenceMeasurements("s", "single_plane", frames, geometry=geo)
@@ -111,3 +114,58 @@ def test_a_consistent_echo_above_the_surface_is_taken_but_announced():
         FrameMeasurements(f.id, f.planes, f.segments, f.scores, f.points) for f in frames], geometry=geo)
     off = calibrate_sequence(plain, refine_points="endpoints", threshold_px=3.0, competing=CompetingParams(enabled=False))
     assert abs(offset_along_rows(off.calibration, inst.truth)) < 0.2
+
+
+def test_a_competing_surface_lowers_confidence_unless_ransac_kept_the_better_supported_one():
+    """Three branches of :func:`planecal.procedure.competitor_resolved`: RANSAC's model replaced
+    by the shallower competitor (no prior: RANSAC takes the cheaper back face), RANSAC's front
+    face kept but the back face explains as many frames (prior, back face everywhere): the data
+    do not single out the surface, not confident; RANSAC's front face kept and the back face in
+    only 14 of 20 frames: the first-echo rule resolved it, informational only."""
+    kw = dict(refine_points="endpoints", threshold_px=3.0, uncertainty=False)
+    cases = {"swap": back_face_session(prior=False)[1], "tie": back_face_session(prior=True)[1],
+             "fewer": back_face_session(prior=True, back_frames=set(range(14)))[1]}
+    out = {k: calibrate_sequence(m, **kw) for k, m in cases.items()}
+    roles = {k: [(x["role"], x["kept"], len(x["inlier_frames"])) for x in o.diagnostics["competing_models"]["models"]]
+             for k, o in out.items()}
+    assert roles == {"swap": [("ransac", False, 20), ("competitor", True, 20)],
+                     "tie": [("ransac", True, 20), ("competitor", False, 20)],
+                     "fewer": [("ransac", True, 20), ("competitor", False, 14)]}
+    for k in ("swap", "tie"):
+        assert out[k].diagnostics["confident"] is False
+        assert any("two consistent surfaces" in r for r in out[k].diagnostics["reasons"])
+    assert any("two consistent surfaces" in w for w in out["fewer"].warnings)
+    assert out["fewer"].diagnostics["confident"] is True, out["fewer"].diagnostics["reasons"]
+
+
+def test_the_competing_search_uses_ransacs_solver():
+    """A known-scale RANSAC (3-frame solver) looks for its competitor with the same solver and
+    the 3-frame sample's budget, not with the 4-frame free-scale solver (switch: the check off,
+    the solver is called only by the first search)."""
+    from planecal.baselines import known_scale_solver
+    from planecal.competing import search_budget
+
+    inst, meas = back_face_session(prior=True)
+    base = known_scale_solver(inst.truth.scale * 1.01)  # a nominal scale 1 % off
+
+    def run(enabled):
+        calls = []
+
+        def solver(planes, segments):
+            calls.append(planes.shape[1])
+            return base(planes, segments)
+
+        out = calibrate_sequence(meas, refine_points="endpoints", threshold_px=3.0, uncertainty=False, solver=solver,
+                                 sample_size=3, competing=CompetingParams(enabled=enabled))
+        return out, calls
+
+    out, calls = run(True)
+    _, calls_off = run(False)
+    rec = out.diagnostics["competing_models"]
+    assert rec["found"] and set(calls) == {3}
+    assert len(calls) > len(calls_off)  # the second search drew its samples with this solver
+    arr = meas.arrays()
+    used = {(f, c) for f, c, _ in out.inliers}
+    free = np.array([(int(f), int(c)) not in used for f, c in zip(arr.frames, arr.line_ids)])
+    assert rec["budget"] == search_budget(arr, free, 20, 0.5, 0.999, sample_size=3)
+    assert rec["budget"] < search_budget(arr, free, 20, 0.5, 0.999)

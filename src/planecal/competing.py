@@ -109,19 +109,20 @@ def _model_record(cal: Calibration, inl, cost, arr, role: str) -> dict:
     }
 
 
-def search_budget(arr, candidates: np.ndarray, n_frames: int, fraction: float, confidence: float) -> int:
+def search_budget(arr, candidates: np.ndarray, n_frames: int, fraction: float, confidence: float,
+                  sample_size: int = SAMPLE_SIZE) -> int:
     """Samples that find, with ``confidence``, a model with one inlier in ``fraction`` of the
     ``n_frames`` frames among the ``candidates`` (mask over the arrays), spread evenly: in
     frame f one of its ``c_f`` measurements (candidate x plane pairs) is right."""
     _, per_frame = np.unique(arr.frames[candidates], return_counts=True)
     share = min(1.0, fraction * n_frames / max(len(per_frame), 1))
-    k = required_iterations(share / per_frame, confidence, SAMPLE_SIZE)
+    k = required_iterations(share / per_frame, confidence, sample_size)
     return int(min(k, 100000)) if np.isfinite(k) else 0
 
 
 def check_competing(arr, calibration: Calibration, inliers: np.ndarray, *, threshold_px: float, seed: int,
                     confidence: float = 0.999, min_iterations: int = 50, geometry=None,
-                    params: CompetingParams | None = None) -> CompetingResult:
+                    params: CompetingParams | None = None, solver=None, sample_size: int = SAMPLE_SIZE) -> CompetingResult:
     """Look for a second consistent model among the candidates RANSAC's model left unused.
 
     Parameters
@@ -135,6 +136,9 @@ def check_competing(arr, calibration: Calibration, inliers: np.ndarray, *, thres
     geometry : planecal.scan_geometry.ScanGeometry, optional
         The scan lines, to tell which model is shallower (default: image rows).
     params : CompetingParams, optional
+    solver, sample_size
+        RANSAC's hypothesis generator and sample size, used by the second search too (a
+        known-scale RANSAC's competitor is a known-scale model, not a free-scale one).
 
     Returns
     -------
@@ -149,11 +153,11 @@ def check_competing(arr, calibration: Calibration, inliers: np.ndarray, *, thres
         return keep
     used = {(int(f), int(c)) for f, c in zip(arr.frames[inliers], arr.line_ids[inliers])}
     free = np.array([(int(f), int(c)) not in used for f, c in zip(arr.frames, arr.line_ids)], bool)
-    need = max(SAMPLE_SIZE + 1, math.ceil(p.min_frame_fraction * n_frames))
+    need = max(sample_size + 1, math.ceil(p.min_frame_fraction * n_frames))
     record["candidates"] = int(len({(int(f), int(c)) for f, c in zip(arr.frames[free], arr.line_ids[free])}))
     if len(np.unique(arr.frames[free])) < need:
         return keep
-    budget = search_budget(arr, free, n_frames, p.min_frame_fraction, confidence)
+    budget = search_budget(arr, free, n_frames, p.min_frame_fraction, confidence, sample_size)
     record["searched"] = True
     record["budget"] = budget
     if budget == 0:
@@ -163,7 +167,8 @@ def check_competing(arr, calibration: Calibration, inliers: np.ndarray, *, thres
         res2 = ransac(arr.planes[idx], arr.segments[idx], threshold_px=threshold_px, seed=seed + 1,
                       frames=arr.frames[idx], line_ids=arr.line_ids[idx], plane_ids=arr.plane_ids[idx],
                       confidence=confidence, min_iterations=min(min_iterations, budget),
-                      max_iterations=max(budget, 1), min_support=need)
+                      max_iterations=max(budget, 1), min_support=need,
+                      solver=solver, sample_size=sample_size)
     except (CalibrationFailedError, InsufficientMeasurementsError, DegenerateConfigurationError):
         return keep
     if len(res2.inlier_frames) < need:

@@ -229,7 +229,7 @@ def calibrate_sequence(
     arr = meas.arrays(frame_ids)
     used = sorted(set(arr.frames.tolist())) if frame_ids is None else sorted(int(i) for i in frame_ids)
     # demoted candidates do not seed models, unless too few frames keep one that may
-    sample_mask = arr.sampleable if len(np.unique(arr.frames[arr.sampleable])) >= 4 else None
+    sample_mask = arr.sampleable if len(np.unique(arr.frames[arr.sampleable])) >= sample_size else None
     try:
         res = ransac(
             arr.planes,
@@ -259,7 +259,7 @@ def calibrate_sequence(
 
     comp = check_competing(arr, res.calibration, res.inliers, threshold_px=threshold_px, seed=seed,
                            confidence=confidence, min_iterations=min_iterations, geometry=meas.geometry,
-                           params=competing)
+                           params=competing, solver=solver, sample_size=sample_size)
     keep = np.flatnonzero(comp.inliers)
     if refine_points == "echo":
         pts = [arr.points[k] if len(arr.points[k]) >= 2 else arr.segments[k] for k in keep]
@@ -299,10 +299,24 @@ def calibrate_sequence(
     warnings = (plausibility_warnings(out, nominal_spacing_mm) + ((comp.warning,) if comp.warning else ())
                 + tuple(diag_warnings))
     out.diagnostics["warnings"] = list(warnings)
-    # a second surface the first-echo rule resolved (its depth known) does not lower confidence
-    resolved = comp.warning is not None and (comp.record or {}).get("depth_offset") is not None
+    resolved = comp.warning is not None and competitor_resolved(comp.record)
     out.diagnostics.update(verdict(res.confident, warnings, informational=(comp.warning,) if resolved else ()))
     return replace(out, warnings=warnings)
+
+
+def competitor_resolved(record: dict | None) -> bool:
+    """Whether a competing surface (``diagnostics["competing_models"]``) leaves the
+    calibration confident: only when RANSAC's own best model was kept as the shallower one,
+    the depth of the other is known, and the other explains fewer frames. When RANSAC's best
+    model was replaced (the swap), or the competitor is at least as well supported, the data
+    do not single out the surface and the competing surface is a reason not to be confident."""
+    rec = record or {}
+    models = rec.get("models") or []
+    kept = [m for m in models if m.get("kept")]
+    other = [m for m in models if not m.get("kept")]
+    if rec.get("depth_offset") is None or len(kept) != 1 or len(other) != 1:
+        return False
+    return kept[0].get("role") == "ransac" and len(other[0]["inlier_frames"]) < len(kept[0]["inlier_frames"])
 
 
 def primary_sequence(meas: dict) -> str:
