@@ -29,10 +29,10 @@ with job(snakemake, "trials") as log:
         )
     failed = [r for r in rows if r["status"] == "failed"]
     for r in rows:
-        if r["status"] == "skipped":
-            log.warning("%s N=%s #%s skipped: %s", r["sequence"], n, r["trial"], r["reason"])
+        if r["status"] in ("skipped", "refused"):
+            log.warning("%s N=%s #%s %s: %s", r["sequence"], n, r["trial"], r["status"], r["reason"])
     for r in failed:
         log.warning("trial %s N=%s #%s failed: %s", r["sequence"], n, r["trial"], r["reason"])
-    log.info("%d trials, %d failed", len(rows), len(failed))
+    log.info("%d trials, %d failed, %d refused", len(rows), len(failed), sum(r["status"] == "refused" for r in rows))
     write_rows(snakemake.output[0], rows)
     write_rows(snakemake.output.time, [r for r in rows if r["status"] != "skipped"], TIME_COLUMNS)

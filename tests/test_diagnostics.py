@@ -222,6 +222,22 @@ def test_degenerate_trial_draw_is_skipped_with_the_reason():
                for r in rows)
 
 
+def test_tolerance_refusal_is_refused_not_skipped():
+    """A draw the motion determines, refused only because a direction's noise-only std exceeds
+    the tolerance, is ``refused`` (switch: the default tolerance, the same draws are ``ok``);
+    exact degeneracy stays ``skipped`` (test above)."""
+    from planecal.errors import PoorlyDeterminedError
+    from planecal.study.trials import run_trials
+
+    meas, _ = motion_session("freehand", 12, seed=8)
+    rows = run_trials(meas, "motion", 10, 2, 1, uncertainty=False, tolerance_mm=1e-3)
+    assert [r["status"] for r in rows] == ["refused", "refused"]
+    assert all(r["reason"].startswith("refused: ") and "not determined to 0.001 mm" in r["reason"] for r in rows)
+    assert [r["status"] for r in run_trials(meas, "motion", 10, 2, 1, uncertainty=False)] == ["ok", "ok"]
+    with pytest.raises(PoorlyDeterminedError):
+        calibrate_sequence(meas, tolerance_mm=1e-3, uncertainty=False)
+
+
 def test_verdict_lists_every_reason_and_skips_informational_notes():
     from planecal.diagnostics import verdict
 

@@ -15,7 +15,7 @@ from planecal import Calibration
 from planecal.evaluation.pra import pra
 from planecal.evaluation.sound_speed import SoundSpeedCorrection
 from planecal.scan_geometry import ScanGeometry, estimate_scan_geometry
-from planecal.study.tables import table1, table1_csv
+from planecal.study.tables import table1, table1_csv, table1_markdown
 from planecal.study.trials import draw_frames, trial_seed
 
 AX, AY = 0.3, 0.25
@@ -206,6 +206,22 @@ def test_table1_from_hand_made_rows():
     assert csv[0].startswith('n_frames,trials,points,"0-40 mm mean","0-40 mm std","0-40 mm n","40-80 mm mean"')
     assert csv[1].startswith("10,2,5,2.0000,1.4142,2,2.0000,0.0000,1,5.0000,0.0000,1,,,0,22.2000,43.5167,5,")
     assert csv[1].endswith(",2.27,2.02,1.99,2.02,2.35,1.87,2.20,1.97")
+
+
+def test_table1_note_counts_the_trials_left_out():
+    """Refused, skipped and failed trials are counted per N in the note (the averages are over
+    the ``ok`` ones only); an N beyond the sequence (trial "") is no trial."""
+    pts = [_point(10, 0, "0-40 mm", 1.0), _point(20, 0, "0-40 mm", 2.0)]
+    st = {"10": ["ok", "refused", "refused", "skipped", "failed"], "20": ["ok", "ok", "refused"]}
+    trials = [{"sequence": "single_plane", "n_frames": n, "trial": str(k), "status": s}
+              for n, ss in st.items() for k, s in enumerate(ss)]
+    trials.append({"sequence": "single_plane", "n_frames": "30", "trial": "", "status": "skipped"})
+    tab = table1(pts, "single_plane", rows=(10, 20, 30), trials=trials)
+    assert [(r["trials"], r["refused"], r["skipped"], r["failed"]) for r in tab] == [(1, 2, 1, 1), (2, 1, 0, 0), (0, 0, 0, 0)]
+    md = table1_markdown(tab, "t")
+    assert "N = 10: 2 refused, 1 skipped, 1 failed; N = 20: 1 refused, 0 skipped, 0 failed; N = 30: 0 refused" in md
+    assert "(1, 2, 0 successful trials)" in md
+    assert "Trials left out" not in table1_markdown(table1(pts, "single_plane", rows=(10,)), "t")  # no trial rows
 
 
 # --------------------------------------------------------------------------- trial seeds

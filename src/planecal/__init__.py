@@ -17,6 +17,7 @@ from planecal.errors import (
     DegenerateConfigurationError,
     InsufficientMeasurementsError,
     PlanecalError,
+    PoorlyDeterminedError,
 )
 
 __version__ = "0.1.0"
@@ -28,5 +29,6 @@ __all__ = [
     "DegenerateConfigurationError",
     "InsufficientMeasurementsError",
     "PlanecalError",
+    "PoorlyDeterminedError",
     "__version__",
 ]

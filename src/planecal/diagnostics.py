@@ -33,7 +33,7 @@ import numpy as np
 from scipy.special import chdtrc, chdtri
 
 from planecal.calibration import Calibration
-from planecal.errors import DegenerateConfigurationError
+from planecal.errors import DegenerateConfigurationError, PoorlyDeterminedError
 from planecal.geometry import skew
 from planecal.refine import _stack, residuals_and_jacobian
 
@@ -524,7 +524,9 @@ def raise_if_degenerate(obs: dict, where: str) -> None:
     Raises
     ------
     DegenerateConfigurationError
-        Naming ``where`` (sequence and frames), the motion problem, the undetermined
+        :class:`~planecal.errors.PoorlyDeterminedError` when every such direction has a
+        bounded std (above the tolerance), the base class when one is unbounded. Naming
+        ``where`` (sequence and frames), the motion problem, the undetermined
         direction in words with its predicted std, and the motion that fixes it.
     """
     bad = [d for d in obs["directions"] if d["status"] == "not determined"]
@@ -532,7 +534,9 @@ def raise_if_degenerate(obs: dict, where: str) -> None:
         return
     d = bad[0]
     std = "unbounded" if d["std_mm"] is None else f"{d['std_mm']:.3g} mm"
-    raise DegenerateConfigurationError(
+    # a bounded std above the tolerance is a refusal by the tolerance, not an exact degeneracy
+    exact = any(b["std_mm"] is None for b in bad)
+    raise (DegenerateConfigurationError if exact else PoorlyDeterminedError)(
         f"{where}: the measurements do not determine the calibration: {d['problem']}. "
         f"{len(bad)} of 8 directions are not determined to {obs['tolerance_mm']:g} mm even by the noise-only "
         f"model; the worst, {d['text'] or 'a combination of parameters'}, has a mapped-point std of {std}. "

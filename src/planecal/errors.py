@@ -20,6 +20,11 @@ class DegenerateConfigurationError(PlanecalError, ValueError):
     """The measurements cannot determine the calibration (section 4.3 of the paper)."""
 
 
+class PoorlyDeterminedError(DegenerateConfigurationError):
+    """The measurements determine the calibration, but a direction's noise-only mapped-point
+    std exceeds the tolerance (``diagnostics.tolerance_mm``): refused, not exactly degenerate."""
+
+
 class CalibrationFailedError(PlanecalError, RuntimeError):
     """A robust estimation found no hypothesis consistent with the measurements."""
 

@@ -273,10 +273,13 @@ def calibrate_sequence(
     in_frames = arr.frames[keep]
     try:
         ref = refine(comp.calibration, arr.planes[keep], pts)
-    except DegenerateConfigurationError:
-        # singular normal equations: name the motion problem from the RANSAC model
-        assess(comp.calibration, arr.planes[keep], pts, in_frames, where=where, image_size=image_size,
-               tolerance_mm=tolerance_mm, uncertainty=False)
+    except DegenerateConfigurationError as exc:
+        # singular normal equations (exact degeneracy): name the motion problem from the RANSAC model
+        try:
+            assess(comp.calibration, arr.planes[keep], pts, in_frames, where=where, image_size=image_size,
+                   tolerance_mm=tolerance_mm, uncertainty=False)
+        except DegenerateConfigurationError as named:
+            raise DegenerateConfigurationError(str(named)) from exc
         raise
     diagnostics, unc, diag_warnings = assess(
         ref.calibration, arr.planes[keep], pts, in_frames, where=where, image_size=image_size, rms_px=ref.rms_px,

@@ -21,7 +21,7 @@ import numpy as np
 from planecal.calibration import Calibration
 from planecal.procedure import PARAM_NAMES
 
-COVERAGE_COLUMNS = ("sequence", "n_frames", "n_trials", "n_skipped", "n_failed", "param_coverage_95",
+COVERAGE_COLUMNS = ("sequence", "n_frames", "n_trials", "n_skipped", "n_refused", "n_failed", "param_coverage_95",
                     "rotation_coverage_95", "translation_coverage_95", "scale_coverage_95", "point_coverage_2sigma",
                     "ratio_true_to_stated_median", "ratio_true_to_stated_p90", "stated_point_p95_mm_median",
                     "true_mapping_rms_mm_median", "ratio_true_to_noise_only_median", "trustworthy_share",
@@ -78,6 +78,7 @@ def coverage_table(rows, truth: Calibration, image_size=(640, 480)) -> list[dict
         cov = [c for c in (trial_coverage(r, truth, grid) for r in sel) if c is not None]
         row = {"sequence": seq, "n_frames": n, "n_trials": len(cov),
                "n_skipped": sum(r["status"] == "skipped" for r in sel),
+               "n_refused": sum(r["status"] == "refused" for r in sel),
                "n_failed": sum(r["status"] == "failed" for r in sel)}
         if cov:
             ins = np.array([c["inside"] for c in cov])
@@ -114,16 +115,16 @@ def coverage_markdown(table: list[dict], dataset: str) -> str:
          "the stated uncertainty is too small). For comparison, the median true / stated ratio of the "
          "noise-only covariance (`covariance`). Last columns: the share of trials that call themselves "
          "`confident`, and the median true mapping error of the confident and the other trials.", "",
-         "| sequence | N | trials | skipped | failed | parameters | rotation | translation | scales | points (2 sigma) "
+         "| sequence | N | trials | skipped | refused | failed | parameters | rotation | translation | scales | points (2 sigma) "
          "| true/stated median | p90 | noise-only true/stated | stated p95 (mm) | true RMS (mm) | trustworthy "
          "| confident | true RMS confident (mm) | true RMS not confident (mm) |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def f(x, fmt="{:.2f}"):
         return "" if x is None or (isinstance(x, float) and not np.isfinite(x)) else fmt.format(x)
 
     for r in table:
-        L.append(f"| {r['sequence']} | {r['n_frames']} | {r['n_trials']} | {r['n_skipped']} | {r['n_failed']} | "
+        L.append(f"| {r['sequence']} | {r['n_frames']} | {r['n_trials']} | {r['n_skipped']} | {r.get('n_refused', 0)} | {r['n_failed']} | "
                  f"{f(r.get('param_coverage_95'))} | {f(r.get('rotation_coverage_95'))} | "
                  f"{f(r.get('translation_coverage_95'))} | {f(r.get('scale_coverage_95'))} | "
                  f"{f(r.get('point_coverage_2sigma'))} | {f(r.get('ratio_true_to_stated_median'))} | "

@@ -123,8 +123,8 @@ def estimate_methods(meas, trial_rows: list[dict], *, nominal_spacing_mm, oracle
     solver = known_scale_solver(nominal_spacing_mm)
     out = []
     for r in trial_rows:
-        if r.get("status") not in ("ok", "failed"):
-            continue  # a skipped N: no trial
+        if r.get("status") not in ("ok", "failed", "refused"):
+            continue  # a skipped N or degenerate draw: no trial
         k = int(r["trial"])
         frames = [int(x) for x in str(r["frames"]).split()]
         n = int(r["n_frames"])

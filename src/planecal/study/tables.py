@@ -35,7 +35,7 @@ def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=DEFAULT_B
     Bands are those of :mod:`planecal.evaluation.bands`; points deeper than the last band
     have a column of their own (:func:`~planecal.evaluation.bands.beyond_label`), and the
     total counts every point. ``trials`` (the trial rows) gives the number of successful
-    trials per N; without it the trials are counted from the points.
+    trials per N (and of ``refused``, ``skipped``, ``failed`` ones: keys of those names); without it the trials are counted from the points.
 
     Returns
     -------
@@ -49,11 +49,15 @@ def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=DEFAULT_B
     labels = _labels(bands)
     for n in rows:
         sel = [p for p in points if p["sequence"] == sequence and int(p["n_frames"]) == int(n)]
+        counts = {}
         if trials is not None:
-            n_trials = sum(1 for t in trials if t["sequence"] == sequence and str(t["n_frames"]) == str(n) and t["status"] == "ok")
+            status = [t["status"] for t in trials if t["sequence"] == sequence and str(t["n_frames"]) == str(n)
+                      and t.get("trial") != ""]  # trial "": an N beyond the sequence, no trial
+            n_trials = status.count("ok")
+            counts = {k: status.count(k) for k in ("refused", "skipped", "failed")}
         else:
             n_trials = len({p["trial"] for p in sel})
-        row = {"n_frames": int(n), "trials": n_trials, "points": len(sel)}
+        row = {"n_frames": int(n), "trials": n_trials, "points": len(sel), **counts}
         for lab in labels:
             in_band = [p for p in sel if lab == TOTAL or p["band"] == lab]
             for column, prefix in TABLE1_METRICS:
@@ -129,6 +133,13 @@ def table1_markdown(table, title: str, bands=DEFAULT_BANDS_MM, note: str = "") -
             "error normal to the scan plane (and the phantom tracking error the PRA shares with its reference). "
             "Same bands and points.",
         ]
+    if table and all("refused" in r for r in table):
+        out += ["", "Trials left out of the averages, per N: " + "; ".join(
+            f"N = {r['n_frames']}: {r['refused']} refused, {r['skipped']} skipped, {r['failed']} failed" for r in table)
+            + ". Refused: the draw determines the calibration but a direction's noise-only mapped-point std "
+            "exceeds the tolerance (diagnostics.tolerance_mm); skipped: the draw's motion does not determine it "
+            "at all (degenerate); failed: no consistent model. The averages are over the successful trials only, "
+            "so they describe the draws the method accepts."]
     if note:
         out += ["", note]
     return "\n".join(out) + "\n"

@@ -13,7 +13,7 @@ import zlib
 
 import numpy as np
 
-from planecal.errors import DegenerateConfigurationError, PlanecalError
+from planecal.errors import DegenerateConfigurationError, PlanecalError, PoorlyDeterminedError
 from planecal.measurements import SequenceMeasurements
 from planecal.procedure import PARAM_NAMES, calibrate_sequence
 
@@ -100,8 +100,11 @@ def run_trials(
     A trial whose calibration fails (too few usable frames among the drawn ones, no
     consistent hypothesis) gives a row with ``status = "failed"`` and the reason, so the
     study reports failures instead of hiding them; a draw whose motion does not determine the
-    calibration (:class:`DegenerateConfigurationError`) gives ``status = "skipped"`` and the
-    reason ("degenerate draw: ..."). N larger than the number
+    calibration exactly (:class:`DegenerateConfigurationError`: RANSAC's samples all
+    degenerate, a singular information matrix) gives ``status = "skipped"`` and the reason
+    ("degenerate draw: ..."); one the diagnostics refuse because a direction's noise-only std
+    exceeds ``tolerance_mm`` (:class:`~planecal.errors.PoorlyDeterminedError`) gives
+    ``status = "refused"`` and the reason ("refused: ..."). N larger than the number
     of tracked frames gives one row with ``status = "skipped"`` and the reason. ``study_seed`` seeds the frame draws (with the names,
     N and the trial index); trial k's RANSAC uses ``ransac_seed + k``. ``calibrate_kwargs``
     go to :func:`planecal.procedure.calibrate_sequence`. Each row also carries
@@ -129,8 +132,15 @@ def run_trials(
         t0 = time.perf_counter()
         try:
             out = calibrate_sequence(meas, frames, seed=int(ransac_seed) + k, **calibrate_kwargs)
+        except PoorlyDeterminedError as exc:
+            # determined, but not to the tolerance: the method refused this draw (counted, not hidden)
+            row.update(status="refused", reason=f"refused: {exc}", time_ms=1e3 * (time.perf_counter() - t0))
+            rows.append(row)
+            if progress:
+                progress()
+            continue
         except DegenerateConfigurationError as exc:
-            # the draw's motion does not determine the calibration: not a failure of the method
+            # the draw's motion does not determine the calibration (exactly): not a failure of the method
             row.update(status="skipped", reason=f"degenerate draw: {exc}")
             rows.append(row)
             if progress:
