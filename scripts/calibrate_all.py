@@ -11,11 +11,9 @@ from planecal.measurements import load_measurements
 from planecal.procedure import calibrate_sequence, options_from_config, primary_sequence
 
 with job(snakemake, "calibrate_all") as log:
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing,
-                                  snakemake.params.diagnostics)
     ds = load(Path(snakemake.input.dataset).parent)
-    options["nominal_spacing_mm"] = ds.ultrasound.nominal_spacing_mm
-    options["image_size"] = tuple(ds.ultrasound.image_size)
+    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing,
+                                  snakemake.params.diagnostics, dataset=ds)
     meas = load_measurements(snakemake.input.measurements)
     results, outcomes = {}, {}
     for name, m in meas.items():

@@ -21,7 +21,8 @@ with job(snakemake, "error_budget") as log:
     ns = [int(n) for n in p["n_frames"]]
     count = int(p["full_count"] if full else p["count"])
     seed = int(snakemake.params.trials["seed"])
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine)
+    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing,
+                                  snakemake.params.diagnostics, dataset=load(Path(snakemake.input.dataset).parent))
     options["ransac_seed"] = options.pop("seed", 0)
     name = snakemake.wildcards.dataset
 

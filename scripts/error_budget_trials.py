@@ -1,5 +1,8 @@
 """Rule error_budget_base_trials: the session's own trials at the budget's N (the main
 study's rows where it ran that N, the same trials otherwise)."""
+from pathlib import Path
+
+from planecal.dataset import load
 from planecal.jobs import job
 from planecal.measurements import load_measurements
 from planecal.procedure import options_from_config, primary_sequence
@@ -10,7 +13,8 @@ with job(snakemake, "error_budget_base_trials") as log:
     p = {**eb.DEFAULTS, **(snakemake.params.budget or {})}
     count = int(p["full_count"] if p.get("full") else p["count"])
     seed = int(snakemake.params.trials["seed"])
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine)
+    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing,
+                                  snakemake.params.diagnostics, dataset=load(Path(snakemake.input.dataset).parent))
     options["ransac_seed"] = options.pop("seed", 0)
     meas = load_measurements(snakemake.input.measurements)
     seq = primary_sequence(meas)

@@ -21,11 +21,12 @@ with job(snakemake, "methods") as log:
     oracle = true_candidates(meas[primary], gt.get("sequences", {}).get(primary)) if gt else None
     if oracle is not None:
         log.info("%s: %d of %d candidate-plane pairs on the true echo", primary, sum(oracle.values()), len(oracle))
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine)
+    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing,
+                                  snakemake.params.diagnostics, dataset=ds)
     seed = options.pop("seed", 0)
     refine_points = options.pop("refine_points", "echo")
-    est = estimate_methods(meas[primary], rows, nominal_spacing_mm=ds.ultrasound.nominal_spacing_mm, oracle=oracle,
-                           ransac_seed=seed, refine_points=refine_points, times=times, **options)
+    est = estimate_methods(meas[primary], rows, oracle=oracle, ransac_seed=seed, refine_points=refine_points,
+                           times=times, **options)
     failed = Counter(e["method"] for e in est if e["status"] != "ok")
     for m, k in sorted(failed.items()):
         log.warning("%s N=%s: %d trials failed, e.g. %s", m, snakemake.wildcards.n, k,

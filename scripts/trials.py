@@ -11,9 +11,8 @@ with job(snakemake, "trials") as log:
     n = int(snakemake.wildcards.n)
     p_t = snakemake.params.trials
     options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing,
-                                  snakemake.params.diagnostics)
+                                  snakemake.params.diagnostics, dataset=load(Path(snakemake.input.dataset).parent))
     options["ransac_seed"] = options.pop("seed", 0)
-    options["image_size"] = tuple(load(Path(snakemake.input.dataset).parent).ultrasound.image_size)
     meas = load_measurements(snakemake.input.measurements)
     rows = []
     for name, m in meas.items():

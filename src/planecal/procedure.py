@@ -155,10 +155,23 @@ def plausibility_warnings(out: CalibrationOutcome, nominal_spacing_mm=None, *, m
 
 
 def options_from_config(ransac: dict | None = None, refine: dict | None = None, competing: dict | None = None,
-                        diagnostics: dict | None = None) -> dict:
+                        diagnostics: dict | None = None, *, dataset=None) -> dict:
     """Keyword arguments of :func:`calibrate_sequence` from the pipeline config's ``ransac``,
     ``refine``, ``competing_models`` and ``diagnostics`` sections (missing keys keep the
-    function's defaults)."""
+    function's defaults) and the dataset.
+
+    The one place every caller (the pipeline's rule scripts, ``planecal calibrate``) gets its
+    options from, so that the all-frame calibration, the trials, the error budget and the
+    methods study calibrate alike.
+
+    Parameters
+    ----------
+    ransac, refine, competing, diagnostics : dict, optional
+        The validated config sections (``competing``: ``competing_models``).
+    dataset : planecal.dataset.Dataset, optional
+        Gives ``nominal_spacing_mm`` (the scale plausibility check) and ``image_size`` (the
+        image over which mapped-point errors are judged).
+    """
     ransac, refine = dict(ransac or {}), dict(refine or {})
     keys = {"threshold_px": "threshold_px", "seed": "seed", "confidence": "confidence",
             "min_iterations": "min_iterations", "max_iterations": "max_iterations"}
@@ -170,6 +183,9 @@ def options_from_config(ransac: dict | None = None, refine: dict | None = None, 
 
         out["competing"] = CompetingParams.from_config(competing)
     out.update({k: v for k, v in dict(diagnostics or {}).items() if k in ("tolerance_mm", "tracking_noise_mm", "uncertainty")})
+    if dataset is not None:
+        out["nominal_spacing_mm"] = dataset.ultrasound.nominal_spacing_mm
+        out["image_size"] = tuple(dataset.ultrasound.image_size)
     return out
 
 

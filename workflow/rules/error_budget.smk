@@ -52,6 +52,7 @@ def budget_main_trials(wildcards):
 
 rule error_budget_base_trials:
     input:
+        dataset="data/{dataset}/dataset.yaml",
         measurements="results/{dataset}/measurements.json",
         main=budget_main_trials,
     output:
@@ -59,6 +60,8 @@ rule error_budget_base_trials:
     params:
         ransac=config["ransac"],
         refine=config["refine"],
+        competing=config.get("competing_models", {}),
+        diagnostics=config.get("diagnostics", {}),
         trials=config["trials"],
         budget=EB,
     log:
@@ -87,6 +90,8 @@ rule error_budget:
         trials=config["trials"],
         ransac=config["ransac"],
         refine=config["refine"],
+        competing=config.get("competing_models", {}),
+        diagnostics=config.get("diagnostics", {}),
         evaluation=config["evaluation"],
     log:
         "logs/{dataset}/error_budget.log",

@@ -13,6 +13,8 @@ rule methods:
     params:
         ransac=config["ransac"],
         refine=config["refine"],
+        competing=config.get("competing_models", {}),
+        diagnostics=config.get("diagnostics", {}),
     log:
         "logs/{dataset}/methods_N{n}.log",
     benchmark:

@@ -19,7 +19,7 @@ from planecal.errors import DatasetError
 from planecal.geometry import matrix_to_rotvec
 from planecal.io.calibration_document import plus_xml_path, write_calibration
 from planecal.measurements import build_measurements
-from planecal.procedure import calibrate_sequence, primary_sequence
+from planecal.procedure import calibrate_sequence, options_from_config, primary_sequence
 from planecal.segmentation.driver import segment_dataset
 
 log = logging.getLogger("planecal")
@@ -103,8 +103,7 @@ def main_calibrate(args) -> int:
     name = args.sequence or primary_sequence(meas)
     if name not in meas:
         raise DatasetError(f"{ds.file}: --sequence {name!r}: no such calibration sequence (have: {', '.join(meas)})")
-    options = {"seed": args.seed, "nominal_spacing_mm": ds.ultrasound.nominal_spacing_mm,
-               "image_size": tuple(ds.ultrasound.image_size)}
+    options = {**options_from_config(dataset=ds), "seed": args.seed}  # the library's defaults, as the pipeline's
     if args.threshold_px is not None:
         options["threshold_px"] = args.threshold_px
     out = calibrate_sequence(meas[name], **options)

@@ -109,7 +109,11 @@ def estimate_methods(meas, trial_rows: list[dict], *, nominal_spacing_mm, oracle
     times : dict, optional
         ``{trial: ms}`` of ``minimal_ransac`` as the trials measured it.
     ransac_options
-        ``threshold_px``, ``confidence``, ``min_iterations``, ``max_iterations``.
+        The other :func:`~planecal.procedure.calibrate_sequence` options, as the trials had
+        them (:func:`planecal.procedure.options_from_config`: ``threshold_px``, ``confidence``,
+        ``min_iterations``, ``max_iterations``, ``competing``, ``image_size``, ...).
+        ``known_scale_ransac`` keeps the competing-model check: its second search uses the
+        same known-scale solver, so it compares known-scale hypotheses with known-scale ones.
 
     Returns
     -------
@@ -138,7 +142,7 @@ def estimate_methods(meas, trial_rows: list[dict], *, nominal_spacing_mm, oracle
             results.append(("minimal_ransac", None, ms, r.get("reason", "")))
         results.append(("known_scale_ransac", *_timed(
             calibrate_sequence, meas, frames, seed=int(ransac_seed) + k, refine_points=refine_points, solver=solver,
-            sample_size=3, **ransac_options)))
+            sample_size=3, nominal_spacing_mm=nominal_spacing_mm, **ransac_options)))
         selections = [("all", np.ones(len(arr.planes), bool))]
         if oracle:
             sel = np.array([bool(oracle.get((int(f), int(c), int(p)), False))
