@@ -314,6 +314,8 @@ def test_trust_report_and_per_trial_uncertainty(run):
     for r in rows:
         if r["status"] == "skipped" and r["trial"] != "":
             assert r["reason"].startswith("degenerate draw:")
+        if r["status"] == "refused":
+            assert r["reason"].startswith("refused: ")
     cov = list(csv.DictReader(open(wd / "reports/sim_tiny/uncertainty_coverage.csv")))
     assert {int(r["n_frames"]) for r in cov} >= {8, 10}
     for r in cov:
