@@ -229,3 +229,48 @@ def test_verdict_lists_every_reason_and_skips_informational_notes():
     v = verdict(False, ["a", "note"], informational=["note"])
     assert v["confident"] is False and v["reasons"] == ["a", "RANSAC stopped at its iteration bound"]
     assert verdict(True, ["note"], informational=["note"])["confident"] is True
+
+
+def _null_lines(rng, inst, *, point_noise_px, track_px, k=60):
+    """Echo points of each true line under the goodness-of-fit's stated noise model: point
+    scatter, a whole-line shift of ``track_px`` RMS and a tilt that moves the ends by
+    ``track_px`` RMS relative to the centre."""
+    pts_all = []
+    for seg in inst.segments:
+        t = np.linspace(0.0, 1.0, k)[:, None]
+        p = seg[0] + t * (seg[1] - seg[0])
+        d = (seg[1] - seg[0]) / np.linalg.norm(seg[1] - seg[0])
+        nrm = np.array([-d[1], d[0]])
+        h = 0.5 * np.linalg.norm(seg[1] - seg[0])
+        sp = (t[:, 0] - 0.5) * 2 * h
+        off = rng.normal(scale=track_px) + rng.normal(scale=track_px / h) * sp + rng.normal(scale=point_noise_px, size=k)
+        pts_all.append(p + off[:, None] * nrm)
+    return pts_all
+
+
+def test_goodness_of_fit_statistic_follows_its_chi_square_at_the_truth():
+    """At the true calibration nothing was fitted, so X is chi-square on 2 L degrees of freedom
+    when the noise is as the test states it: its mean over 200 sessions is 2 L within 4 %
+    (3 sampling sd of the mean, sqrt(2 / (2 L * 200)) = 1.3 % for L = 30), and the
+    test's false alarms stay near alpha. Told half the tracking noise, the statistic is far
+    above its distribution: the test can fail."""
+    from planecal.bench.problems import realistic_instance
+    from planecal.diagnostics import goodness_of_fit
+
+    rng = np.random.default_rng(0)
+    inst = realistic_instance(rng, n_frames=30)
+    cal = inst.truth
+    track_mm, noise = 0.15, 0.5
+    track_px = track_mm / cal.scale.mean()
+    xs, xs_wrong, alarms = [], [], 0
+    for _ in range(200):
+        pts = _null_lines(rng, inst, point_noise_px=noise, track_px=track_px)
+        g = goodness_of_fit(cal, inst.planes, pts, tracking_noise_mm=track_mm)
+        xs.append(g["chi2"])
+        alarms += not g["consistent"]
+        xs_wrong.append(goodness_of_fit(cal, inst.planes, pts, tracking_noise_mm=track_mm / 2)["chi2"])
+    L = len(inst.planes)
+    assert abs(np.mean(xs) / (2 * L) - 1) < 0.04, np.mean(xs) / (2 * L)
+    # the test uses nu = 2 L - 8 (fitted parameters), so at the truth it is slightly conservative
+    assert alarms <= 3
+    assert np.mean(xs_wrong) / (2 * L) > 2.0

@@ -383,48 +383,72 @@ def own_line_rms(points) -> float:
     return float(s[-1] / np.sqrt(len(p)))
 
 
+def _offset_tilt(r, pts):
+    """Least-squares offset ``a`` (px) and tilt ``b`` (px per px) of signed residuals ``r`` (k,)
+    along a line's points ``pts`` (k, 2): ``r ~ a + b s``, ``s`` the centred position along
+    the points' principal direction. Also ``k``, ``sum s^2`` and the half length (px)."""
+    c = pts - pts.mean(0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    sp = c @ vt[0]
+    ss = float(sp @ sp)
+    a = float(r.mean())
+    b = float((sp @ (r - a)) / ss) if ss > 0 else 0.0
+    return a, b, len(r), ss, float(0.5 * (sp.max() - sp.min()))
+
+
 def goodness_of_fit(cal: Calibration, planes, points, *, tracking_noise_mm: float = TRACKING_NOISE_MM,
                     alpha: float = GOF_ALPHA) -> dict:
     """Chi-square test of the residuals against the noise the measurements report.
 
-    Each inlier line ``i`` has ``k_i`` echo points with residuals ``r`` to the predicted line.
-    Under a consistent model the mean square residual of a line is
-    ``E_i = s_i^2 + (tracking_noise_mm / a)^2``: the candidate's scatter about its own line
-    ``s_i`` plus the tracking's offset of the whole line (``a`` the mean pixel spacing). The
-    statistic ``X = sum_i mean(r_i^2) / E_i`` is compared with chi-square on
-    ``nu = 2 L - 8`` degrees of freedom (each line gives two independent constraints, offset and
-    direction, on the 8 parameters); ``ratio = sqrt(X / nu)`` is about 1 when the model
-    explains the data.
+    Each inlier line ``i`` has ``k_i`` echo points with signed residuals ``r`` to the line the
+    calibration predicts. A consistent model leaves, per line, an offset ``a_i`` and a tilt
+    ``b_i`` of ``r`` along the line (its two constraints on the calibration), with variances
+
+    - ``Var a_i = s_i^2 / k_i + sigma_t^2`` and
+    - ``Var b_i = s_i^2 / sum_j s_ij^2 + (sigma_t / h_i)^2``,
+
+    where ``s_i`` is the candidate's scatter about its own line (the segmentation's
+    ``rms_px``), ``s_ij`` the points' positions along the line, ``h_i`` its half length (px)
+    and ``sigma_t = tracking_noise_mm / a`` (``a`` the mean pixel spacing) the tracking budget:
+    the pose error shifts the whole line by ``sigma_t`` RMS and tilts it so that its ends move by
+    ``sigma_t`` RMS relative to its centre. ``X = sum_i a_i^2 / Var a_i + b_i^2 / Var b_i`` is
+    chi-square on ``nu = 2 L - 8`` degrees of freedom (the 8 parameters were fitted to the same
+    residuals); ``ratio = sqrt(X / nu)`` is about 1 when the model explains the data, and the
+    test rejects at ``p < alpha``.
 
     Returns
     -------
     dict
-        ``ratio``, ``chi2``, ``dof``, ``p_value``, ``expected_rms_px``, ``rms_px``,
-        ``segmentation_rms_px`` (median), ``tracking_noise_px``, ``consistent`` (bool or None
-        when the points carry no scatter: end points only).
+        ``ratio``, ``critical_ratio``, ``chi2``, ``dof``, ``p_value``, ``rms_px``,
+        ``expected_rms_px``, ``segmentation_rms_px`` (median), ``tracking_noise_px``,
+        ``tracking_noise_mm``, ``consistent`` (bool, or None when the points carry no scatter:
+        end points only).
     """
     s_i = np.array([own_line_rms(p) for p in points])
     if not np.isfinite(s_i).any() or len(points) < 5:
         return {"consistent": None, "reason": "the measurements carry no point scatter (end points only)"}
-    ms = np.empty(len(points))
+    s_i = np.where(np.isfinite(s_i), s_i, np.nanmedian(s_i))
+    track_px = float(tracking_noise_mm / np.mean(cal.scale))
+    X, ms = 0.0, np.empty(len(points))
     for i, (pl, pts) in enumerate(zip(planes, points)):
         n, d, pp = _stack(np.asarray(pl)[None], [pts])
         r, _ = residuals_and_jacobian(cal.rotation, cal.translation, cal.scale, n, d, pp)
         ms[i] = float(np.mean(r ** 2))
-    s_i = np.where(np.isfinite(s_i), s_i, np.nanmedian(s_i))
-    track_px = float(tracking_noise_mm / np.mean(cal.scale))
-    E = s_i ** 2 + track_px ** 2
-    X = float(np.sum(ms / E))
+        a, b, k, ss, h = _offset_tilt(r, pp)
+        var = s_i[i] ** 2 * k / max(k - 2, 1)  # the own-line fit took 2 degrees of freedom
+        X += a * a / (var / k + track_px ** 2)
+        if ss > 0 and h > 0:
+            X += b * b / (var / ss + (track_px / h) ** 2)
     dof = max(2 * len(points) - 8, 1)
     p_value = float(chdtrc(dof, X))
     return {
         "ratio": round(float(np.sqrt(X / dof)), 4),
-        "chi2": round(X, 3),
+        "chi2": round(float(X), 3),
         "dof": int(dof),
         "p_value": p_value,
         "critical_ratio": round(float(np.sqrt(chdtri(dof, alpha) / dof)), 4),
         "rms_px": round(float(np.sqrt(np.mean(ms))), 4),
-        "expected_rms_px": round(float(np.sqrt(np.mean(E))), 4),
+        "expected_rms_px": round(float(np.sqrt(np.mean(s_i ** 2 + track_px ** 2))), 4),
         "segmentation_rms_px": round(float(np.median(s_i)), 4),
         "tracking_noise_px": round(track_px, 4),
         "tracking_noise_mm": float(tracking_noise_mm),
