@@ -81,7 +81,7 @@ temporal:
     max_lag_s: 0.5        # lags searched: +-max_lag_s (keep below half the motion's period)
 
 # The error budget (reports/<dataset>/error_budget.csv, simulated datasets): one error source
-# at a time moved from planecal's conditions towards the paper's (docs: study-limit).
+# at a time moved from planecal's conditions towards the paper's (docs/study.md).
 error_budget:
   full: false             # true: the paper-like tracking rendered as its own session, full_count trials
   n_frames: [10, 20, 30]

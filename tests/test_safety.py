@@ -1,5 +1,5 @@
-"""Bad input and safety (issue 9): refuse clearly, write only where asked, never a silent
-wrong value. One group of tests per item of the issue."""
+"""Bad input and safety (docs/bad_input.md): refuse clearly, write only where asked, never a
+silent wrong value. One group of tests per kind of bad input."""
 
 from __future__ import annotations
 
