@@ -265,7 +265,7 @@ def test_measurement_quality_against_ground_truth(run):
 
     Bounds: corner noise of ~0.06 px on a board 8-10 squares wide at 600-900 mm gives pose
     errors of a few hundredths of a degree and a few tenths of a mm, mostly along the line
-    of sight (intrinsics error); the issue's target for line candidates is a candidate within
+    of sight (intrinsics error); the target for line candidates is a candidate within
     2 px RMS of the true echo in >= 95 % of the frames where the plane is visible; wire blobs
     are found to a fraction of a pixel and must never be assigned to the wrong wire.
     """
