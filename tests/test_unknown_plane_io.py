@@ -11,7 +11,8 @@ import yaml
 from planecal.errors import DatasetError
 from planecal.geometry import invert_rigid, make_transform, rotvec_to_matrix
 from planecal.io.plus import read_sequence, write_sequence
-from planecal.unknown_plane.plus_recording import frames_from_plus, select_transform
+from planecal.io.plus_transforms import resolve_transform
+from planecal.unknown_plane.plus_recording import frames_from_plus
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -33,8 +34,8 @@ def test_probe_to_reference_composed_from_tracker_transforms(tmp_path, name):
                           {"ReferenceToTracker": valid_ref}, image_valid=np.array([True, False, True, True]))
     assert is_plus_file(path)
     seq = read_sequence(path)
-    poses, valid, reasons, desc = select_transform(seq)
-    assert desc == "ProbeToReference = inv(ReferenceToTracker) @ ProbeToTracker (composed)"
+    poses, valid, desc, reasons = resolve_transform(seq)
+    assert desc == "inv(ReferenceToTracker) @ ProbeToTracker"
     for i in (0, 1, 3):  # independent: the inverse of the rigid transform, composed by hand
         np.testing.assert_allclose(poses[i], invert_rigid(ref_to_tracker[i]) @ probe_to_tracker[i], atol=1e-9)
     assert valid.tolist() == [True, True, False, True] and "ReferenceToTracker" in reasons[2]
@@ -43,7 +44,26 @@ def test_probe_to_reference_composed_from_tracker_transforms(tmp_path, name):
     assert dropped[0][0] == 1 and "INVALID image status" in dropped[0][1]
     assert dropped[1][0] == 2 and "INVALID transform" in dropped[1][1]
     with pytest.raises(DatasetError, match="StylusToReference"):
-        select_transform(seq, "StylusToReference")
+        frames_from_plus(seq, "StylusToReference")
+
+
+def test_invalid_all_zero_reference_sample_is_dropped_not_a_crash(tmp_path):
+    """An INVALID sample may hold a finite singular matrix (all zeros): a batch matrix inverse
+    raised a bare "Singular matrix"; the frame must be dropped with its reason instead."""
+    rng = np.random.default_rng(1)
+    probe_to_tracker, ref_to_tracker = _poses(rng, 3), _poses(rng, 3)
+    ref_to_tracker[1] = 0.0
+    path = write_sequence(tmp_path / "rec.mha", np.zeros((3, 8, 10), np.uint8),
+                          {"ProbeToTracker": probe_to_tracker, "ReferenceToTracker": ref_to_tracker},
+                          {"ReferenceToTracker": np.array([True, False, True])})
+    seq = read_sequence(path)
+    assert not np.isnan(seq.transforms["ReferenceToTracker"][1]).any()  # the zeros survive the round trip
+    frames, dropped, used = frames_from_plus(seq)
+    assert used == "inv(ReferenceToTracker) @ ProbeToTracker"
+    assert [f.id for f in frames] == [0, 2]
+    assert dropped == [(1, "INVALID transform: ReferenceToTracker status INVALID")]
+    np.testing.assert_allclose(frames[1].reference_from_marker, invert_rigid(ref_to_tracker[2]) @ probe_to_tracker[2],
+                               atol=1e-9)
 
 
 def test_dataset_pose_unknown(tmp_path):

@@ -41,7 +41,7 @@ def test_real_recording_residual_and_repeatability(real_frames):
     from planecal.unknown_plane.repeatability import split_half
 
     frames, dropped, used = real_frames
-    assert used == "ProbeToReference (in the file)" and dropped == []
+    assert used == "ProbeToReference" and dropped == []
     out = calibrate_unknown_plane(frames, image_size=(488, 356))
     assert out.outcome.rms_px <= 0.5
     assert len(out.outcome.inlier_frames) >= 95

@@ -32,9 +32,10 @@ def is_plus_file(path) -> bool:
 def main_calibrate_plus(args) -> int:
     from planecal.cli.calibrate import format_calibration
     from planecal.io.plus import read_sequence
+    from planecal.io.plus_transforms import DEFAULT_TRANSFORM
     from planecal.jobs import Progress, setup_logging
     from planecal.unknown_plane import calibrate_unknown_plane
-    from planecal.unknown_plane.plus_recording import DEFAULT_TRANSFORM, frames_from_plus
+    from planecal.unknown_plane.plus_recording import frames_from_plus
 
     setup_logging(None)
     logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)
@@ -72,7 +73,7 @@ def main_calibrate_plus(args) -> int:
     target = Path(args.out) if args.out else Path(f"{path.name.split('.')[0]}_calibration.json")
     extra = up.extra()
     extra["source"] = {"file": path.name, "transform": used, "frames": seq.n_frames}
-    write_calibration(target, out, dataset=path.name, sequence=used.split(" ")[0], kind="unknown_plane", extra=extra,
+    write_calibration(target, out, dataset=path.name, sequence=args.transform or DEFAULT_TRANSFORM, kind="unknown_plane", extra=extra,
                       dropped=up.dropped)
     print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
     return 0
