@@ -101,3 +101,5 @@ unknown_plane:            # datasets whose plane phantom has 'pose: unknown' (do
   repeatability_points_per_line: 32 # echo points per line kept in each half's refinement
   repeatability_min_iterations: 10  # RANSAC's minimum samples per half
   max_point_std_mm: 10.0  # refuse when the frame jackknife puts reconstructed points' std above this
+  min_iterations: 30       # RANSAC hypotheses run whatever the stopping rule says (ransac.confidence)
+  max_iterations: 3000     # RANSAC's bound (each hypothesis is a normal search: far costlier than ransac's)

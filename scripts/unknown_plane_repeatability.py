@@ -15,14 +15,15 @@ with job(snakemake, "unknown_plane_repeatability") as log:
     segments = json.loads(Path(snakemake.input.segments).read_text())["sequences"]
     name = next(k for k in ds.sequences if ds.sequence_kind(k) == "unknown_plane")
     cfg, ransac = dict(snakemake.params.unknown_plane), dict(snakemake.params.ransac)
-    n = int(cfg.get("repeatability_halves", 50))
+    n = int(cfg["repeatability_halves"])  # the validated config holds the schema's defaults
     rep = split_half(frames_from_tracking(tracking.sequences[name], segments[name]), n_halves=n,
-                     seed=int(ransac.get("seed", 0)), image_size=ds.ultrasound.image_size,
+                     seed=int(ransac["seed"]), image_size=ds.ultrasound.image_size,
                      progress=Progress(n, f"split-half {ds.name}/{name}"),
-                     threshold_px=float(ransac.get("threshold_px", 4.0)),
-                     sample_frames=int(cfg.get("sample_frames", 10)),
-                     max_points_per_line=int(cfg.get("repeatability_points_per_line", 32)),
-                     min_iterations=int(cfg.get("repeatability_min_iterations", 10)))
+                     threshold_px=float(ransac["threshold_px"]),
+                     sample_frames=int(cfg["sample_frames"]),
+                     max_points_per_line=int(cfg["repeatability_points_per_line"]),
+                     min_iterations=int(cfg["repeatability_min_iterations"]),
+                     max_iterations=int(cfg["max_iterations"]), confidence=float(ransac["confidence"]))
     log.info("%d/%d halves; points %.3f mm RMS spread", rep["n_calibrated"], rep["n_halves"], rep["points"]["rms_mm"])
     for f in rep["failed"]:
         log.warning("%s", f)

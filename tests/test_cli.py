@@ -40,3 +40,28 @@ def test_calibrate_command_reports_bad_input(tmp_path, capsys):
     assert main(["calibrate", str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err
     assert "planecal calibrate: error" in err and "nope" in err
+
+
+def test_calibrate_command_routes_an_unknown_plane_folder(tmp_path, capsys):
+    """A dataset folder whose phantom has 'pose: unknown' gets the unknown-plane calibration
+    (it went to the known-plane path and failed with "ransac: 0 usable measurements")."""
+    from pathlib import Path
+
+    from planecal.dataset import load
+    from planecal.io.plus import read_sequence
+    from planecal.unknown_plane import calibrate_unknown_plane
+    from planecal.unknown_plane.plus_recording import frames_from_plus
+
+    folder = Path(__file__).resolve().parents[1] / "data" / "plus-single-wall"
+    assert main(["calibrate", str(folder), "--out", str(tmp_path / "cal.json")]) == 0
+    assert "plane in the reference frame" in capsys.readouterr().out
+    d = json.loads((tmp_path / "cal.json").read_text())
+    assert d["method"] == "unknown_plane" and d["sequence"] == "floor_sweep"
+    assert (tmp_path / "cal_plus.xml").exists()
+    # a second route to the same data: the .mha itself through frames_from_plus (same poses, same
+    # detector), so the two agree to the LM's convergence (seen: 1e-8 relative; tolerance 1e-5)
+    ds = load(folder)
+    up = calibrate_unknown_plane(frames_from_plus(read_sequence(folder / "SingleWallCalibrationTest.mha"))[0],
+                                 image_size=tuple(ds.ultrasound.image_size))
+    np.testing.assert_allclose(d["scale"], up.calibration.scale, rtol=1e-5)
+    np.testing.assert_allclose(d["plane"]["normal"], up.plane[:3], atol=1e-5)

@@ -1,7 +1,9 @@
 # Datasets whose plane phantom has 'pose: unknown' (a water-tank floor): the plane is estimated
 # with the calibration (docs/unknown_plane.md). They get these outputs instead of the study.
 
-UNKNOWN_PLANE_RE = "|".join(UNKNOWN_PLANE_DATASETS) or "(?!)"
+import re
+
+UNKNOWN_PLANE_RE = "|".join(re.escape(n) for n in UNKNOWN_PLANE_DATASETS) or "(?!)"
 
 
 # The document has the same keys as every dataset's; for these datasets it comes from here.
@@ -24,7 +26,7 @@ rule calibrate_unknown_plane:
         residuals="reports/{dataset}/residuals.csv",
     params:
         ransac=config["ransac"],
-        unknown_plane=config.get("unknown_plane", {}),
+        unknown_plane=config["unknown_plane"],
     wildcard_constraints:
         dataset=UNKNOWN_PLANE_RE,
     log:
@@ -48,7 +50,7 @@ rule unknown_plane_repeatability:
         "reports/{dataset}/repeatability.json",
     params:
         ransac=config["ransac"],
-        unknown_plane=config.get("unknown_plane", {}),
+        unknown_plane=config["unknown_plane"],
     wildcard_constraints:
         dataset=UNKNOWN_PLANE_RE,
     log:

@@ -231,3 +231,13 @@ properties:
         exclusiveMinimum: 0
         default: 10.0
         description: refuse the calibration when the frame jackknife puts the reconstructed points' standard deviation (RMS over the image) above this, mm
+      min_iterations:
+        type: integer
+        minimum: 1
+        default: 30
+        description: RANSAC hypotheses run whatever the adaptive stopping rule (ransac.confidence) says
+      max_iterations:
+        type: integer
+        minimum: 1
+        default: 3000
+        description: RANSAC's bound on hypotheses (each one is a normal search, far costlier than a known-plane sample; ransac.max_iterations does not apply); the calibration warns when it is reached before the confidence

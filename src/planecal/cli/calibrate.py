@@ -96,6 +96,10 @@ def main_calibrate(args) -> int:
         log.warning("dropped %s frame %s: %s", seq, fid, why)
     log.info("segmenting ...")
     segments = segment_dataset(ds)["sequences"]
+    kinds = {k: ds.sequence_kind(k) for k in ds.sequences}
+    if (kinds.get(args.sequence) if args.sequence else
+            ("unknown_plane" if set(kinds.values()) == {"unknown_plane"} else None)) == "unknown_plane":
+        return _calibrate_unknown_plane(args, ds, tracking, segments)
     from planecal.candidate_prior import sequence_geometry
 
     geometry = sequence_geometry(ds, args.sequence or next(iter(ds.sequences)))
@@ -111,9 +115,36 @@ def main_calibrate(args) -> int:
     print(format_calibration(out, f"{ds.name}/{name}"))
     for w in out.warnings:
         print(f"  WARNING: {w}")
-    target = Path(args.out) if args.out else Path(f"{ds.name}_calibration.json")
-    if not args.out and target.name != str(target):  # only --out chooses a folder
-        raise DatasetError(f"{ds.file}: name: {ds.name!r} would write outside the current folder; give --out")
+    target = _target(args, ds)
     write_calibration(target, out, dataset=ds.name, sequence=name, kind=meas[name].kind, dropped=meas[name].dropped)
     print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
     return 0
+
+
+def _calibrate_unknown_plane(args, ds, tracking, segments) -> int:
+    """The folder of a plane phantom with ``pose: unknown``: plane estimated with the calibration."""
+    from planecal.unknown_plane.dataset_run import calibrate_dataset_unknown_plane, write_unknown_plane_outputs
+
+    options = {"seed": args.seed}
+    if args.threshold_px is not None:
+        options["threshold_px"] = args.threshold_px
+    log.info("calibrating (plane unknown) ...")
+    name, up = calibrate_dataset_unknown_plane(ds, tracking, segments, sequence=args.sequence, **options)
+    out = up.outcome
+    print(format_calibration(out, f"{ds.name}/{name} (plane unknown)"))
+    pl = up.plane_dict()
+    print(f"  plane in the reference frame: n = {np.round(pl['normal'], 6).tolist()}, d = {pl['d_mm']:.3f} mm; "
+          f"residual RMS {out.rms_px:.3f} px, {up.rms_mm:.3f} mm")
+    for w in out.warnings:
+        print(f"  WARNING: {w}")
+    target = _target(args, ds)
+    write_unknown_plane_outputs(target, ds, name, up)
+    print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
+    return 0
+
+
+def _target(args, ds) -> Path:
+    target = Path(args.out) if args.out else Path(f"{ds.name}_calibration.json")
+    if not args.out and target.name != str(target):  # only --out chooses a folder
+        raise DatasetError(f"{ds.file}: name: {ds.name!r} would write outside the current folder; give --out")
+    return target

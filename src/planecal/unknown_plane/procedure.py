@@ -107,6 +107,7 @@ def calibrate_unknown_plane(
     dropped=(),
     jackknife: bool = True,
     sample_frames: int = 10,
+    confidence: float = 0.999,
     min_iterations: int = 30,
     max_iterations: int = 3000,
     max_point_std_mm: float = MAX_POINT_STD_MM,
@@ -131,6 +132,9 @@ def calibrate_unknown_plane(
         Frames the caller already left out (e.g. invalid tracker status), reported as such.
     jackknife : bool
         Compute the delete-one-frame jackknife uncertainty (and refuse on it, below).
+    confidence, min_iterations, max_iterations
+        RANSAC's stopping rule and bounds (config ``ransac.confidence``,
+        ``unknown_plane.min_iterations``, ``unknown_plane.max_iterations``).
     max_point_std_mm : float
         Refuse when the jackknife standard deviation of reconstructed points (RMS over the
         image) exceeds this.
@@ -153,7 +157,7 @@ def calibrate_unknown_plane(
             "for the plane and the calibration (11 unknowns)")
     spread = check_motion([f.reference_from_marker for f in with_lines], where=f"{name} (unknown plane)")
     res = ransac_unknown_plane(frames, threshold_px=threshold_px, seed=seed, sample_frames=sample_frames,
-                               min_iterations=min_iterations, max_iterations=max_iterations)
+                               confidence=confidence, min_iterations=min_iterations, max_iterations=max_iterations)
     used = [f.id for f in frames]
     drop = [(int(i), str(r)) for i, r in dropped]
     inl = []
@@ -233,7 +237,11 @@ def calibrate_unknown_plane(
         uncertainty=uncertainty,
     )
     weak = weak_warning(obs)
-    out = replace(out, warnings=plausibility_warnings(out, nominal_spacing_mm) + ((weak,) if weak else ()))
+    warnings = plausibility_warnings(replace(out, confident=True), nominal_spacing_mm)  # its RANSAC advice names ransac.*
+    if not res.confident:
+        warnings += (f"RANSAC stopped at its iteration bound ({max_iterations} hypotheses) before reaching its "
+                     f"confidence {confidence:g} (raise unknown_plane.max_iterations)",)
+    out = replace(out, warnings=warnings + ((weak,) if weak else ()))
     per_frame = []
     for k, (f, c) in enumerate(inl):
         sel = owner == k

@@ -1,0 +1,94 @@
+"""The unknown-plane calibration of a dataset folder: shared by ``planecal calibrate`` and the pipeline.
+
+A dataset whose plane phantom has ``pose: unknown`` (a water-tank floor) is tracked and
+segmented as any other; its unknown-plane sequence is then calibrated with
+:func:`planecal.unknown_plane.calibrate_unknown_plane` (plane estimated jointly) and written
+as the calibration document with its per-frame residuals.
+"""
+
+from __future__ import annotations
+
+from planecal.errors import DatasetError
+from planecal.io.atomic import write_text
+from planecal.io.calibration_document import write_calibration
+from planecal.unknown_plane.procedure import UnknownPlaneOutcome, calibrate_unknown_plane, frames_from_tracking
+
+__all__ = ["options_from_config", "unknown_plane_sequence", "calibrate_dataset_unknown_plane",
+           "write_unknown_plane_outputs"]
+
+
+def options_from_config(ransac: dict | None = None, unknown_plane: dict | None = None) -> dict:
+    """Keyword arguments of :func:`calibrate_unknown_plane` from the pipeline config's ``ransac``
+    and ``unknown_plane`` sections (missing keys keep the function's defaults, which are the
+    schema's).
+
+    ``ransac`` gives ``threshold_px``, ``seed`` and ``confidence``; the iteration bounds are
+    ``unknown_plane.min_iterations``/``max_iterations`` (a hypothesis here costs a normal
+    search, so the known-plane ``ransac`` bounds do not fit).
+    """
+    ransac, up = dict(ransac or {}), dict(unknown_plane or {})
+    out = {k: ransac[k] for k in ("threshold_px", "seed", "confidence") if k in ransac}
+    out.update({k: up[k] for k in ("sample_frames", "max_point_std_mm", "min_iterations", "max_iterations") if k in up})
+    return out
+
+
+def unknown_plane_sequence(ds, sequence: str | None = None) -> str | None:
+    """The dataset's unknown-plane sequence (``sequence`` if given and of that kind), or None."""
+    names = [k for k in ds.sequences if ds.sequence_kind(k) == "unknown_plane"]
+    if sequence is not None:
+        return sequence if sequence in names else None
+    return names[0] if names else None
+
+
+def calibrate_dataset_unknown_plane(ds, tracking, segments: dict, *, sequence: str | None = None,
+                                    **options) -> tuple[str, UnknownPlaneOutcome]:
+    """Calibrate the unknown-plane sequence of a tracked and segmented dataset.
+
+    Parameters
+    ----------
+    ds : planecal.dataset.Dataset
+    tracking : planecal.tracking.TrackingResult
+    segments : dict
+        ``segment_dataset(ds)["sequences"]``: ``{sequence: {str(frame id): [candidates]}}``.
+    sequence : str, optional
+        Default: the dataset's first sequence on a ``pose: unknown`` plane.
+    **options
+        For :func:`calibrate_unknown_plane` (e.g. from :func:`options_from_config`).
+
+    Returns
+    -------
+    name : str
+        The sequence calibrated.
+    outcome : UnknownPlaneOutcome
+
+    Raises
+    ------
+    DatasetError
+        If the dataset has no such sequence.
+    """
+    name = unknown_plane_sequence(ds, sequence)
+    if name is None:
+        what = f"sequence {sequence!r} is not" if sequence else "no sequence is"
+        raise DatasetError(f"{ds.file}: {what} on a plane with 'pose: unknown'")
+    track = tracking.sequences[name]
+    options.setdefault("nominal_spacing_mm", ds.ultrasound.nominal_spacing_mm)
+    options.setdefault("image_size", tuple(ds.ultrasound.image_size))
+    up = calibrate_unknown_plane(frames_from_tracking(track, segments[name]), dropped=track.dropped,
+                                 name=f"{ds.name}/{name}", **options)
+    return name, up
+
+
+def write_unknown_plane_outputs(path, ds, name: str, up: UnknownPlaneOutcome, *, xml_path=None, residuals_csv=None):
+    """Write the calibration document (and PLUS XML) and, if asked, the per-frame residuals CSV.
+
+    Returns the document (dict) as written.
+    """
+    extra = up.extra()
+    extra["frame_residuals"] = up.frame_residuals
+    out = write_calibration(path, up.outcome, dataset=ds.name, sequence=name, kind="unknown_plane",
+                            extra=extra, dropped=up.dropped, xml_path=xml_path)
+    if residuals_csv is not None:
+        rows = ["frame,candidate,points,rms_px,rms_mm"] + [
+            f"{r['frame']},{r['candidate']},{r['points']},{r['rms_px']:.4f},{r['rms_mm']:.4f}" for r in up.frame_residuals]
+        write_text(residuals_csv, "\n".join(rows) + "\n")
+    return out
