@@ -160,3 +160,22 @@ def test_turns_about_the_normal_do_not_hide_a_one_axis_motion():
     with pytest.raises(DegenerateConfigurationError, match="plane_d") as exc:
         calibrate_unknown_plane(turned)
     assert "jackknife" in str(exc.value)
+
+
+def test_iteration_bound_comes_from_the_config_and_its_warning_names_it():
+    from pathlib import Path
+
+    import yaml
+
+    from planecal.unknown_plane.dataset_run import options_from_config
+
+    cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / "config.yaml").read_text())
+    opts = options_from_config(cfg["ransac"], cfg["unknown_plane"])
+    assert opts["max_iterations"] == cfg["unknown_plane"]["max_iterations"]
+    assert opts["confidence"] == cfg["ransac"]["confidence"] and "ransac" not in str(opts)
+    frames, _, _ = unknown_plane_session(np.random.default_rng(1), 40, noise_px=0.3, outlier_fraction=0.25)
+    opts.update(max_iterations=10, min_iterations=1)  # a consistent model, but far below the stopping rule
+    out = calibrate_unknown_plane(frames, image_size=(640, 480), **opts).outcome
+    assert not out.confident and out.iterations == 10
+    bound = [w for w in out.warnings if "iteration bound" in w]
+    assert len(bound) == 1 and "unknown_plane.max_iterations" in bound[0] and "ransac.max_iterations" not in bound[0]
