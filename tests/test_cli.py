@@ -58,6 +58,11 @@ def test_calibrate_command_routes_an_unknown_plane_folder(tmp_path, capsys):
     d = json.loads((tmp_path / "cal.json").read_text())
     assert d["method"] == "unknown_plane" and d["sequence"] == "floor_sweep"
     assert (tmp_path / "cal_plus.xml").exists()
+    # the known-plane document's verdict keys: this sweep's tilts are small, so a weak direction
+    # is warned about and the calibration is not confident
+    dg = d["diagnostics"]
+    assert dg["confident"] is False and any("weakly determined" in r for r in dg["reasons"])
+    assert dg["warnings"] == d["warnings"] and set(d["uncertainty"]["point_error_mm"]) == {"p50", "p95", "max"}
     # a second route to the same data: the .mha itself through frames_from_plus (same poses, same
     # detector), so the two agree to the LM's convergence (seen: 1e-8 relative; tolerance 1e-5)
     ds = load(folder)

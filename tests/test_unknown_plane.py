@@ -54,6 +54,11 @@ def test_hidden_plane_and_calibration_recovered(seed):
     assert len(out.outcome.inlier_frames) == 40
     assert out.outcome.diagnostics["observability"]["determined"]
     assert not out.outcome.warnings
+    # the known-plane document's keys: confident with no reasons; mapped-point percentiles
+    d, u = out.outcome.diagnostics, out.outcome.uncertainty
+    assert d["confident"] is True and d["reasons"] == [] and d["warnings"] == []
+    pe = u["point_error_mm"]
+    assert pe["p50"] <= pe["p95"] <= pe["max"] and pe["max"] == pytest.approx(u["mapped_point_std_mm"]["max_mm"])
 
 
 @pytest.mark.parametrize("motion, words", [
@@ -179,3 +184,5 @@ def test_iteration_bound_comes_from_the_config_and_its_warning_names_it():
     assert not out.confident and out.iterations == 10
     bound = [w for w in out.warnings if "iteration bound" in w]
     assert len(bound) == 1 and "unknown_plane.max_iterations" in bound[0] and "ransac.max_iterations" not in bound[0]
+    d = out.diagnostics
+    assert d["confident"] is False and bound[0] in d["reasons"] and d["warnings"] == list(out.warnings)

@@ -53,7 +53,8 @@ def main_calibrate_plus(args) -> int:
     log.info("calibrating (plane unknown, %d frames) ...", len(frames))
     up = calibrate_unknown_plane(frames, **options)
     out = up.outcome
-    print(f"poses: {used}")
+    wanted = args.transform or DEFAULT_TRANSFORM
+    print(f"poses: {used} (in the file)" if used == wanted else f"poses: {wanted} = {used} (composed)")
     print(format_calibration(out, f"{path.name} (plane unknown)"))
     pl = up.plane_dict()
     print(f"  plane in the reference frame: n = {np.round(pl['normal'], 6).tolist()}, d = {pl['d_mm']:.3f} mm "

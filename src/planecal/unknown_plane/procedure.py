@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from planecal.diagnostics import verdict
 from planecal.errors import InsufficientMeasurementsError
 from planecal.procedure import PARAM_NAMES as CAL_NAMES
 from planecal.procedure import CalibrationOutcome, plausibility_warnings
@@ -209,13 +210,17 @@ def calibrate_unknown_plane(
         steps = jackknife_steps(ref, P, uv, owner)
         cj = jackknife_covariance(steps, ref.calibration.rotation)
         sj = np.sqrt(np.clip(np.diag(cj), 0, None))
+        spread_pts = jackknife_point_spread(ref.calibration, steps, grid)
         uncertainty = {
             "method": "delete-one-frame jackknife (one Gauss-Newton step per replicate)",
             "frames": len(inl),
             "std": {k: float(v) for k, v in zip(CAL_NAMES, sj[:8])},
             "plane": {"std_normal_deg": float(np.degrees(np.hypot(sj[8], sj[9]))), "std_d_mm": float(sj[10])},
-            "mapped_point_std_mm": {k: v for k, v in jackknife_point_spread(ref.calibration, steps, grid).items()
-                                    if k != "per_point_mm"},
+            "mapped_point_std_mm": {k: v for k, v in spread_pts.items() if k != "per_point_mm"},
+            # the known-plane document's key (planecal.uncertainty), over this grid's points
+            "point_error_mm": {"p50": float(np.percentile(spread_pts["per_point_mm"], 50)),
+                               "p95": float(np.percentile(spread_pts["per_point_mm"], 95)),
+                               "max": float(np.max(spread_pts["per_point_mm"]))},
             "ratio_to_formal": {k: float(a / b) if b > 0 else None for k, a, b in zip(PARAM_NAMES, sj, sd)},
             "covariance": cj.tolist(),
         }
@@ -241,7 +246,12 @@ def calibrate_unknown_plane(
     if not res.confident:
         warnings += (f"RANSAC stopped at its iteration bound ({max_iterations} hypotheses) before reaching its "
                      f"confidence {confidence:g} (raise unknown_plane.max_iterations)",)
-    out = replace(out, warnings=warnings + ((weak,) if weak else ()))
+    warnings += (weak,) if weak else ()
+    # the known-plane document's verdict keys: any warning (weak direction, RANSAC bound,
+    # implausible scales, few inliers) is a reason not to be confident
+    diagnostics["warnings"] = list(warnings)
+    diagnostics.update(verdict(res.confident, warnings))
+    out = replace(out, warnings=warnings)
     per_frame = []
     for k, (f, c) in enumerate(inl):
         sel = owner == k
