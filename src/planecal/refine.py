@@ -26,6 +26,7 @@ import numpy as np
 from planecal.calibration import Calibration
 from planecal.errors import DegenerateConfigurationError, InsufficientMeasurementsError
 from planecal.geometry import cross, left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
+from planecal.lm import lm_iteration
 
 
 @dataclass(frozen=True)
@@ -175,28 +176,18 @@ def refine(
     for it in range(1, max_iterations + 1):
         JtJ = J.T @ J
         g = J.T @ r
-        improved = False
-        for _ in range(20):
-            Aug = JtJ + lam * np.diag(np.maximum(np.diag(JtJ), 1e-12))
-            try:
-                step = -np.linalg.solve(Aug, g)
-            except np.linalg.LinAlgError:
-                lam *= 10
-                continue
+
+        def trial(step, R=R, t=t, s=s):
             R_n, t_n, s_n = _apply(R, t, s, step)
             if np.any(s_n <= 0):
-                lam *= 10
-                continue
+                return None
             r_n, J_n = residuals_and_jacobian(R_n, t_n, s_n, n, d, p)
-            cost_n = float(r_n @ r_n)
-            if np.isfinite(cost_n) and cost_n <= cost:
-                rel = (cost - cost_n) / max(cost, 1e-300)
-                R, t, s, r, J = R_n, t_n, s_n, r_n, J_n
-                cost = cost_n
-                lam = max(lam / 10, 1e-12)
-                improved = True
-                break
-            lam *= 10
+            return (R_n, t_n, s_n, r_n, J_n), float(r_n @ r_n)
+
+        new, cost, lam, rel = lm_iteration(JtJ, g, cost, lam, trial, diag_floor=1e-12, lam_floor=1e-12)
+        improved = new is not None
+        if improved:
+            R, t, s, r, J = new
         if not improved or rel < tolerance or cost == 0.0:
             converged = True
             break

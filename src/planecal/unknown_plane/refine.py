@@ -26,6 +26,7 @@ import numpy as np
 from planecal.calibration import Calibration
 from planecal.errors import InsufficientMeasurementsError
 from planecal.geometry import left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
+from planecal.lm import lm_iteration
 from planecal.refine import residuals_and_jacobian
 from planecal.unknown_plane.model import tangent_basis, unit_plane
 
@@ -178,28 +179,20 @@ def refine_unknown_plane(calibration: Calibration, plane, poses, points, *, max_
     lam, converged, it, rel = 1e-6, False, 0, np.inf
     for it in range(1, max_iterations + 1):
         JtJ, g = J.T @ J, J.T @ r
-        improved = False
-        for _ in range(20):
-            Aug = JtJ + lam * np.diag(np.maximum(np.diag(JtJ), 1e-12 * max(np.diag(JtJ).max(), 1e-300)))
-            try:
-                step = -np.linalg.solve(Aug, g)
-            except np.linalg.LinAlgError:
-                lam *= 10
-                continue
+
+        def trial(step, state=state):
             new = _apply(state, step)
             if np.any(new[2] <= 0):
-                lam *= 10
-                continue
+                return None
             new = best_offsets(new, P, uv)
             r_n, J_n = residuals_jacobian(*new, P, uv)
-            cost_n = float(r_n @ r_n)
-            if np.isfinite(cost_n) and cost_n <= cost:
-                rel = (cost - cost_n) / max(cost, 1e-300)
-                state, r, J, cost = new, r_n, J_n, cost_n
-                lam = max(lam / 10, 1e-15)
-                improved = True
-                break
-            lam *= 10
+            return (new, r_n, J_n), float(r_n @ r_n)
+
+        new, cost, lam, rel = lm_iteration(JtJ, g, cost, lam, trial,
+                                           diag_floor=1e-12 * max(np.diag(JtJ).max(), 1e-300), lam_floor=1e-15)
+        improved = new is not None
+        if improved:
+            state, r, J = new
         if not improved or rel < tolerance or cost == 0.0:
             converged = True
             break
