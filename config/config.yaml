@@ -23,10 +23,10 @@ ransac:
   max_iterations: 100000   # a safety bound: the stopping rule ends earlier
   seed: 0
 
-# Physics prior on line candidates (planecal.candidate_prior): the phantom's surface is the
+# Physics prior on line candidates (planecal.measurements.prior): the phantom's surface is the
 # first strong echo along each scan line; a near-parallel candidate behind another on the
 # same scan lines (a plate back face, a reverberation) is demoted: never drawn into RANSAC's
-# minimal samples, still scored. Where each value comes from: planecal.candidate_prior.PriorParams.
+# minimal samples, still scored. Where each value comes from: planecal.measurements.prior.PriorOptions.
 candidate_prior:
   enabled: true
   max_angle_deg: 8.0      # measured: back faces < 0.3 deg, reverberations < 5.1 deg; wedge facets 18-32 deg
@@ -36,7 +36,7 @@ candidate_prior:
   reverberation_order: 3  # reverberations at up to 3x the face-to-surface range
   min_strength_ratio: 0.3 # the shallower line's score at least this share of the deeper one's
 
-# After RANSAC, a second RANSAC on the candidates the model left unused (planecal.competing).
+# After RANSAC, a second RANSAC on the candidates the model left unused (planecal.estimation.competing).
 competing_models:
   enabled: true
   min_frame_fraction: 0.5 # a competitor counts when it explains at least this share of the frames

@@ -1,7 +1,7 @@
 """Rule acquire: simulate a session into data/<dataset>/ (the embedded default)."""
 from pathlib import Path
 
-from planecal.jobs import job
+from planecal.pipeline.jobs import job
 from planecal.simulate import simulate_session
 
 with job(snakemake, "acquire") as log:  # `snakemake` is injected by Snakemake

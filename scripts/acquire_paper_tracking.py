@@ -5,7 +5,7 @@ from pathlib import Path
 
 import yaml
 
-from planecal.jobs import job
+from planecal.pipeline.jobs import job
 from planecal.simulate import simulate_session
 from planecal.simulate.config import load_config, merge_config
 

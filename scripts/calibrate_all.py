@@ -4,21 +4,21 @@ from pathlib import Path
 
 from planecal.dataset import load
 from planecal.errors import PlanecalError
+from planecal.estimation.options import CalibrationOptions
+from planecal.estimation.procedure import calibrate_sequence, primary_sequence
 from planecal.io.atomic import write_json
 from planecal.io.calibration_document import write_calibration
-from planecal.jobs import job
-from planecal.measurements import load_measurements
-from planecal.procedure import calibrate_sequence, options_from_config, primary_sequence
+from planecal.measurements.plane_lines import load_measurements
+from planecal.pipeline.jobs import job
 
 with job(snakemake, "calibrate_all") as log:
     ds = load(Path(snakemake.input.dataset).parent)
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing,
-                                  snakemake.params.diagnostics, dataset=ds)
+    options = CalibrationOptions.from_config(snakemake.params.calibration)
     meas = load_measurements(snakemake.input.measurements)
     results, outcomes = {}, {}
     for name, m in meas.items():
         try:
-            out = calibrate_sequence(m, **options)
+            out = calibrate_sequence(m, options=options)
         except PlanecalError as exc:  # a refusal fails the job, naming dataset and sequence
             raise type(exc)(f"dataset {ds.name}: {exc}") from exc
         log.info("%s: %s; rms %.3f px; %d/%d frames inliers", name, out.calibration, out.rms_px, len(out.inlier_frames), len(out.frames_used))

@@ -4,9 +4,10 @@ from dataclasses import replace
 from pathlib import Path
 
 from planecal.dataset import load, load_ground_truth
-from planecal.jobs import job
-from planecal.measurements import load_measurements
-from planecal.procedure import options_from_config, primary_sequence
+from planecal.estimation.options import CalibrationOptions
+from planecal.estimation.procedure import primary_sequence
+from planecal.measurements.plane_lines import load_measurements
+from planecal.pipeline.jobs import job
 from planecal.study import error_budget as eb
 from planecal.study.evaluate import sound_speed_correction, validation_points
 from planecal.study.limit import session_frames
@@ -16,14 +17,12 @@ from planecal.tracking import TrackingResult
 PAPER_TOTALS = {10: 2.20, 20: 1.26, 30: 1.06}  # Table 1, "Total" column
 
 with job(snakemake, "error_budget") as log:
-    p = {**eb.DEFAULTS, **(snakemake.params.budget or {})}
-    full = bool(p.get("full", False))
-    ns = [int(n) for n in p["n_frames"]]
-    count = int(p["full_count"] if full else p["count"])
+    p = eb.ErrorBudgetOptions.from_config(snakemake.params.budget)
+    full = p.full
+    ns = [int(n) for n in p.n_frames]
+    count = p.trials
     seed = int(snakemake.params.trials["seed"])
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing,
-                                  snakemake.params.diagnostics, dataset=load(Path(snakemake.input.dataset).parent))
-    options["ransac_seed"] = options.pop("seed", 0)
+    options = CalibrationOptions.from_config(snakemake.params.calibration)
     name = snakemake.wildcards.dataset
 
     def session(ds_yaml, tracking, wires, segments, measurements):
@@ -46,7 +45,7 @@ with job(snakemake, "error_budget") as log:
     scale_corr = sound_speed_correction(ds, "scale", axes)
     scale_axial = sound_speed_correction(ds, "scale", "axial")
     h = int(ds.ultrasound.image_size[1])
-    clicked = replace(pts, uv=eb.click_points(pts.uv, h, float(p["click_px"]), float(p["click_growth"]), seed))
+    clicked = replace(pts, uv=eb.click_points(pts.uv, h, float(p.click_px), float(p.click_growth), seed))
     true_cand = {fid: f["candidate"] for fid, f in frames.items()}
     true_lines = {fid: f["line"] for fid, f in frames.items()}
     log.info("%d validation points; %d of %d frames with a candidate on the echo", len(pts), len(frames), len(meas.frames))
@@ -54,23 +53,23 @@ with job(snakemake, "error_budget") as log:
     rows = []
     base = eb.calibrations_by_n(read_rows(inp.trials), meas.name, ns, count)
     rows += eb.summarize("ours", "the session as simulated; planecal's evaluation", eb.trial_pra(base, pts, ours_corr))
-    rows += eb.summarize("click", f"wire points clicked by hand ({p['click_px']} px std, x{1 + p['click_growth']} at the bottom)",
+    rows += eb.summarize("click", f"wire points clicked by hand ({p.click_px} px std, x{1 + p.click_growth} at the bottom)",
                          eb.trial_pra(base, clicked, ours_corr))
     rows += eb.summarize("sos_scale", "speed of sound: ax, ay scaled by 1.03 (the paper's correction)",
                          eb.trial_pra(base, pts, scale_corr))
     rows += eb.summarize("sos_scale_axial", "speed of sound: ay only scaled by 1.03 (a linear probe's correction)",
                          eb.trial_pra(base, pts, scale_axial))
-    for f in p["outlier_fractions"]:
+    for f in p.outlier_fractions:
         m = eb.with_outliers(meas, true_cand, true_lines, float(f), seed)
         cals = eb.run_source(m, name, ns, count, seed, options)
         rows += eb.summarize(f"outliers_{round(100 * f)}", f"one line per frame, {round(100 * f)} % of frames a brighter wrong line",
                              eb.trial_pra(cals, pts, ours_corr))
         log.info("outliers %.2f done", f)
-    for s in p["line_noise_px"]:
+    for s in p.line_noise_px:
         cals = eb.run_source(eb.with_line_noise(meas, float(s), seed), name, ns, count, seed, options)
         rows += eb.summarize(f"line_noise_{s:g}", f"line points + {s:g} px Gaussian noise", eb.trial_pra(cals, pts, ours_corr))
         log.info("line noise %g done", s)
-    f30 = float(p["all_outlier_fraction"])
+    f30 = float(p.all_outlier_fraction)
     m = eb.with_outliers(meas, true_cand, true_lines, f30, seed)
     cals = eb.run_source(m, name, ns, count, seed, options)
     rows += eb.summarize(f"click+outliers_{round(100 * f30)}", "click and one line per frame with outliers, nothing else",
@@ -83,10 +82,10 @@ with job(snakemake, "error_budget") as log:
         cals = eb.run_source(pt_meas, name, ns, count, seed, options)
         rows += eb.summarize("paper_tracking", "the paper-like camera set-up, rendered", eb.trial_pra(cals, pt_pts, ours_corr))
         all_meas, all_frames, all_desc = pt_meas, pt_frames, "paper_tracking + " + all_desc
-        all_pts = replace(pt_pts, uv=eb.click_points(pt_pts.uv, h, float(p["click_px"]), float(p["click_growth"]), seed))
+        all_pts = replace(pt_pts, uv=eb.click_points(pt_pts.uv, h, float(p.click_px), float(p.click_growth), seed))
     m = eb.with_outliers(all_meas, {k: f["candidate"] for k, f in all_frames.items()},
-                         {k: f["line"] for k, f in all_frames.items()}, float(p["all_outlier_fraction"]), seed)
-    m = eb.with_line_noise(m, float(p["all_line_noise_px"]), seed)
+                         {k: f["line"] for k, f in all_frames.items()}, float(p.all_outlier_fraction), seed)
+    m = eb.with_line_noise(m, float(p.all_line_noise_px), seed)
     cals = eb.run_source(m, name, ns, count, seed, options)
     rows += eb.summarize("all", all_desc, eb.trial_pra(cals, all_pts, scale_corr))
     write_rows(snakemake.output.csv, rows, eb.BUDGET_COLUMNS)

@@ -6,9 +6,9 @@ from pathlib import Path
 from planecal.calibration import Calibration
 from planecal.dataset import load, load_ground_truth
 from planecal.errors import DatasetError
+from planecal.estimation.procedure import CalibrationOutcome
 from planecal.evaluation.bands import as_bands, band_columns
-from planecal.jobs import job
-from planecal.procedure import CalibrationOutcome
+from planecal.pipeline.jobs import job
 from planecal.study.evaluate import POINT_COLUMNS, evaluate_trials, sound_speed_correction, validation_points
 from planecal.study.trials import TRIAL_COLUMNS, read_rows, write_rows
 from planecal.tracking import TrackingResult

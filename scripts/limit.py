@@ -4,7 +4,7 @@ from pathlib import Path
 
 from planecal.dataset import load, load_ground_truth
 from planecal.io.atomic import write_json
-from planecal.jobs import job
+from planecal.pipeline.jobs import job
 from planecal.study.limit import LIMIT_COLUMNS, bound_map, limit_rows, plot_limit, session_frames, session_noise
 from planecal.study.trials import read_rows, write_rows
 from planecal.tracking import TrackingResult

@@ -6,7 +6,7 @@ from pathlib import Path
 from planecal.dataset import load, load_ground_truth
 from planecal.evaluation.quality import measurement_quality, quality_markdown
 from planecal.io.atomic import write_text
-from planecal.jobs import job
+from planecal.pipeline.jobs import job
 from planecal.tracking import TrackingResult
 
 with job(snakemake, "measurement_quality"):

@@ -4,9 +4,10 @@ from collections import Counter
 from pathlib import Path
 
 from planecal.dataset import load, load_ground_truth
-from planecal.jobs import job
-from planecal.measurements import load_measurements
-from planecal.procedure import options_from_config, primary_sequence
+from planecal.estimation.options import CalibrationOptions
+from planecal.estimation.procedure import primary_sequence
+from planecal.measurements.plane_lines import load_measurements
+from planecal.pipeline.jobs import job
 from planecal.study.methods import ESTIMATE_COLUMNS, estimate_methods, true_candidates
 from planecal.study.trials import read_rows, write_rows
 
@@ -21,12 +22,8 @@ with job(snakemake, "methods") as log:
     oracle = true_candidates(meas[primary], gt.get("sequences", {}).get(primary)) if gt else None
     if oracle is not None:
         log.info("%s: %d of %d candidate-plane pairs on the true echo", primary, sum(oracle.values()), len(oracle))
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing,
-                                  snakemake.params.diagnostics, dataset=ds)
-    seed = options.pop("seed", 0)
-    refine_points = options.pop("refine_points", "echo")
-    est = estimate_methods(meas[primary], rows, oracle=oracle, ransac_seed=seed, refine_points=refine_points,
-                           times=times, **options)
+    options = CalibrationOptions.from_config(snakemake.params.calibration)
+    est = estimate_methods(meas[primary], rows, oracle=oracle, options=options, times=times)
     failed = Counter(e["method"] for e in est if e["status"] != "ok")
     for m, k in sorted(failed.items()):
         log.warning("%s N=%s: %d trials failed, e.g. %s", m, snakemake.wildcards.n, k,

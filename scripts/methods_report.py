@@ -6,7 +6,7 @@ from pathlib import Path
 from planecal.calibration import Calibration
 from planecal.dataset import load, load_ground_truth
 from planecal.io.atomic import atomic_path
-from planecal.jobs import job
+from planecal.pipeline.jobs import job
 from planecal.study.evaluate import sound_speed_correction, validation_points
 from planecal.study.figures import figure_methods
 from planecal.study.methods import METHOD_COLUMNS, method_rows, summary_lines

@@ -1,7 +1,7 @@
 """Rule report: Table 1 (CSV and Markdown) and Figs. 9, 11, 12."""
 from planecal.evaluation.bands import as_bands
 from planecal.io.atomic import atomic_path, write_text
-from planecal.jobs import job
+from planecal.pipeline.jobs import job
 from planecal.study.figures import figure9, figure11, figure12
 from planecal.study.tables import table1, table1_csv, table1_markdown
 from planecal.study.trials import read_rows

@@ -2,9 +2,9 @@
 import json
 from pathlib import Path
 
-from planecal import rerun_debug as rd
+from planecal.pipeline import rerun_log as rd
 from planecal.dataset import load
-from planecal.jobs import job
+from planecal.pipeline.jobs import job
 from planecal.tracking import TrackingResult
 
 with job(snakemake, f"rerun {snakemake.wildcards.stage}"):

@@ -3,7 +3,7 @@ from pathlib import Path
 
 from planecal.dataset import load
 from planecal.io.atomic import write_json
-from planecal.jobs import job
+from planecal.pipeline.jobs import job
 from planecal.segmentation.driver import segment_dataset
 
 with job(snakemake, "segment"):

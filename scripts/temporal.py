@@ -1,6 +1,6 @@
 """Rule temporal: the tracker lag of one pair of PLUS streams (lag.json and lag.png)."""
-from planecal.cli.temporal import run_temporal, summary
-from planecal.jobs import Progress, job
+from planecal.pipeline.jobs import Progress, job
+from planecal.temporal.driver import run_temporal, summary
 
 with job(snakemake, "temporal") as log:
     p = snakemake.params

@@ -1,31 +1,19 @@
 """Rule trials: for one N, the configured number of trials on every sequence."""
-from pathlib import Path
-
-from planecal.dataset import load
-from planecal.jobs import Progress, job
+from planecal.estimation.options import CalibrationOptions
 from planecal.measurements import load_measurements
-from planecal.procedure import options_from_config
+from planecal.pipeline.jobs import Progress, job
 from planecal.study.trials import TIME_COLUMNS, run_trials, write_rows
 
 with job(snakemake, "trials") as log:
     n = int(snakemake.wildcards.n)
     p_t = snakemake.params.trials
-    options = options_from_config(snakemake.params.ransac, snakemake.params.refine, snakemake.params.competing,
-                                  snakemake.params.diagnostics, dataset=load(Path(snakemake.input.dataset).parent))
-    options["ransac_seed"] = options.pop("seed", 0)
+    options = CalibrationOptions.from_config(snakemake.params.calibration)
     meas = load_measurements(snakemake.input.measurements)
     rows = []
     for name, m in meas.items():
         prog = Progress(int(p_t["count"]), f"trials {name} N={n}")
-        rows += run_trials(
-            m,
-            snakemake.wildcards.dataset,
-            n,
-            int(p_t["count"]),
-            int(p_t["seed"]),
-            progress=prog,
-            **options,
-        )
+        rows += run_trials(m, snakemake.wildcards.dataset, n, int(p_t["count"]), int(p_t["seed"]), options=options,
+                           progress=prog)
     failed = [r for r in rows if r["status"] == "failed"]
     for r in rows:
         if r["status"] in ("skipped", "refused"):

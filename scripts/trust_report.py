@@ -5,11 +5,11 @@ from pathlib import Path
 
 from planecal.calibration import Calibration
 from planecal.dataset import load, load_ground_truth
-from planecal.diagnostics import diagnostics_markdown
 from planecal.io.atomic import write_text
-from planecal.jobs import job
+from planecal.pipeline.jobs import job
 from planecal.study.coverage import COVERAGE_COLUMNS, coverage_markdown, coverage_table
 from planecal.study.trials import read_rows, write_rows
+from planecal.trust.report import diagnostics_markdown
 
 with job(snakemake, "trust_report") as log:
     ds = load(Path(snakemake.input.dataset).parent)

@@ -4,7 +4,7 @@ from pathlib import Path
 
 from planecal.dataset import load
 from planecal.io.atomic import write_json, write_text
-from planecal.jobs import job
+from planecal.pipeline.jobs import job
 from planecal.unknown_plane.report import repeatability_figure, spacing_comparison, spacing_reading, summary_markdown
 
 with job(snakemake, "unknown_plane_report"):

@@ -10,15 +10,16 @@ below: that is the failure the prior and the check remove).
 
 import numpy as np
 import pytest
+from conftest import calibration_options
 
 from planecal.calibration import Calibration
-from planecal.candidate_prior import sequence_geometry, shadowing
-from planecal.competing import CompetingParams
+from planecal.estimation.options import CompetingOptions
+from planecal.estimation.procedure import calibrate_sequence
 from planecal.evaluation.accuracy import calibration_error
-from planecal.evaluation.quality import LINE_TOL_PX, _segment_rms_to_echo
+from planecal.evaluation.quality import LINE_TOL_PX, segment_rms_to_echo
 from planecal.geometry import invert_rigid, transform_planes
-from planecal.measurements import FrameMeasurements, SequenceMeasurements
-from planecal.procedure import calibrate_sequence
+from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
+from planecal.measurements.prior import sequence_geometry, shadowing
 
 SMALL_CAMERA = {"image_size": [346, 258], "pixel_um": 25.8}
 
@@ -58,7 +59,7 @@ def on_true_echo(gt, meas, out) -> list:
     echo = {int(f["id"]): [np.asarray(e, float) for e in f.get("echo") or [] if e is not None and len(e) >= 2]
             for f in gt["sequences"]["single_plane"]["frames"]}
     fm = {f.id: f for f in meas.frames}
-    return [min((_segment_rms_to_echo(fm[i].segments[c], e)[0] for e in echo[i]), default=np.inf) <= LINE_TOL_PX
+    return [min((segment_rms_to_echo(fm[i].segments[c], e)[0] for e in echo[i]), default=np.inf) <= LINE_TOL_PX
             for i, c, _ in out.inliers]
 
 
@@ -75,7 +76,7 @@ def test_back_face_shows_in_every_frame_and_only_it_is_demoted(short):
     for f, g in zip(meas.frames, gt["sequences"]["single_plane"]["frames"]):
         echoes = [np.asarray(e, float) for e in g.get("echo") or [] if e is not None and len(e) >= 2]
         for k in np.flatnonzero(f.demoted):
-            assert min(_segment_rms_to_echo(f.segments[k], e)[0] for e in echoes) > LINE_TOL_PX
+            assert min(segment_rms_to_echo(f.segments[k], e)[0] for e in echoes) > LINE_TOL_PX
 
 
 def test_short_session_calibrates_to_the_front_face(short):
@@ -83,13 +84,13 @@ def test_short_session_calibrates_to_the_front_face(short):
     truth = Calibration.from_dict(gt["calibration"])
     # RANSAC alone: the back face, 4.5 mm off (the failure this test guards against)
     meas_off = measurements(ds, gt, seg, geo, prior=False)
-    off = calibrate_sequence(meas_off, competing=CompetingParams(enabled=False))
+    off = calibrate_sequence(meas_off, options=calibration_options(competing=CompetingOptions(enabled=False)))
     assert not any(on_true_echo(gt, meas_off, off))
     assert calibration_error(off.calibration, truth).mapping_rms_mm > 3.0
     # the prior, the check, and both: the front face (10 frames: ~0.6 mm RMS mapping error)
     for prior, check in ((True, False), (False, True), (True, True)):
         meas = measurements(ds, gt, seg, geo, prior=prior)
-        out = calibrate_sequence(meas, competing=CompetingParams(enabled=check))
+        out = calibrate_sequence(meas, options=calibration_options(competing=CompetingOptions(enabled=check)))
         assert all(on_true_echo(gt, meas, out)), (prior, check)
         assert len(out.inliers) == 10
         assert calibration_error(out.calibration, truth).mapping_rms_mm < 1.5, (prior, check)

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
+from conftest import calibration_options
 
 from planecal import DegenerateConfigurationError, InsufficientMeasurementsError
-from planecal.baselines import endpoint_normal_equations, known_scale_solver, linear_calibration
-from planecal.bench.problems import random_instance, realistic_instance
+from planecal.estimation.baselines import endpoint_normal_equations, known_scale_solver, linear_calibration
 from planecal.evaluation import calibration_error
-from planecal.measurements import FrameMeasurements, SequenceMeasurements
+from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
 from planecal.robust import ransac
+from planecal.simulate.instances import random_instance, realistic_instance
 from planecal.solvers import solve_known_scale
 from planecal.solvers.known_scale import solve_known_scale_batch
 
@@ -122,10 +125,11 @@ def run_study(inst, scale, n_frames):
     from planecal.study.trials import run_trials
 
     meas = sequence_of(inst)
-    rows = run_trials(meas, "d", n_frames, 2, 1, threshold_px=2.0)
+    rows = run_trials(meas, "d", n_frames, 2, 1, options=calibration_options(threshold_px=2.0))
     oracle = {(int(f), c, 0): bool(inst.inlier[np.flatnonzero(inst.frames == f)[c]])
               for f in np.unique(inst.frames) for c in range(int((inst.frames == f).sum()))}
-    est = estimate_methods(meas, rows, nominal_spacing_mm=scale, oracle=oracle, threshold_px=2.0)
+    est = estimate_methods(replace(meas, nominal_spacing_mm=tuple(scale)), rows, oracle=oracle,
+                           options=calibration_options(threshold_px=2.0))
     assert [e["method"] for e in est] == list(METHODS) * 2
     for e in est:  # same trials: same N and trial index as the trial rows
         assert (e["N"], e["trial"]) in {(int(r["n_frames"]), int(r["trial"])) for r in rows}

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from planecal import Calibration
-from planecal.bench.problems import random_calibration
 from planecal.geometry import rotvec_to_matrix, transform_planes
+from planecal.simulate.instances import random_calibration
 
 
 @pytest.fixture

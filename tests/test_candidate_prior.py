@@ -11,13 +11,14 @@ real surface after all, so that each test can fail.
 
 import numpy as np
 import pytest
+from conftest import calibration_options
 
-from planecal.bench.problems import realistic_instance
-from planecal.candidate_prior import PriorParams, shadowing
-from planecal.competing import CompetingParams
-from planecal.measurements import FrameMeasurements, SequenceMeasurements
-from planecal.procedure import calibrate_sequence
+from planecal.estimation.options import CompetingOptions
+from planecal.estimation.procedure import calibrate_sequence
+from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
+from planecal.measurements.prior import PriorOptions, shadowing
 from planecal.scan_geometry import ScanGeometry
+from planecal.simulate.instances import realistic_instance
 
 CURVED = ScanGeometry("curvilinear", np.array([0.3, 0.3]), apex_px=np.array([319.5, -162.3]), radius_mm=60.0)
 LINEAR = ScanGeometry("linear", np.array([0.2, 0.2]), face_row=10.0)
@@ -49,7 +50,7 @@ def test_back_face_and_reverberation_are_shadowed(geo, face):
     assert gap[0] == pytest.approx(4.5, abs=0.3)  # the median gap along the scan lines
     assert gap[2] == pytest.approx(depth, abs=0.5 if geo is CURVED else 0.3)
     # switched off, nothing is shadowed
-    assert (shadowing(S, w, geo, PriorParams(enabled=False))[0] == -1).all()
+    assert (shadowing(S, w, geo, PriorOptions(enabled=False))[0] == -1).all()
 
 
 def test_deeper_true_plane_behind_a_tilted_shallow_line_is_kept():
@@ -59,7 +60,7 @@ def test_deeper_true_plane_behind_a_tilted_shallow_line_is_kept():
     wrong = line(CURVED, 100.0, 20.0, -20, 20)
     S, w = np.array([true, wrong]), np.array([1.0, 1.5])
     assert shadowing(S, w, CURVED)[0][0] == -1
-    assert shadowing(S, w, CURVED, PriorParams(max_angle_deg=20.0))[0][0] == 1
+    assert shadowing(S, w, CURVED, PriorOptions(max_angle_deg=20.0))[0][0] == 1
 
 
 def test_deeper_true_plane_beside_a_shallow_line_is_kept():
@@ -69,7 +70,7 @@ def test_deeper_true_plane_beside_a_shallow_line_is_kept():
     wrong = line(CURVED, 106.0, 5.0, -25, 0)
     S, w = np.array([true, wrong]), np.array([1.0, 1.5])
     assert shadowing(S, w, CURVED)[0][0] == -1
-    assert shadowing(S, w, CURVED, PriorParams(min_overlap=0.1))[0][0] == 1
+    assert shadowing(S, w, CURVED, PriorOptions(min_overlap=0.1))[0][0] == 1
 
 
 def test_deeper_true_plane_below_a_faint_line_is_kept():
@@ -79,7 +80,7 @@ def test_deeper_true_plane_below_a_faint_line_is_kept():
     faint = line(CURVED, 106.0, 5.0, -20, 20)
     S, w = np.array([true, faint]), np.array([1.0, 0.1])
     assert shadowing(S, w, CURVED)[0][0] == -1
-    assert shadowing(S, w, CURVED, PriorParams(min_strength_ratio=0.0))[0][0] == 1
+    assert shadowing(S, w, CURVED, PriorOptions(min_strength_ratio=0.0))[0][0] == 1
 
 
 def _sequence(inst, extra: dict, geo, prior=True):
@@ -114,7 +115,7 @@ def test_shadowed_true_plane_still_supports_the_calibration():
         extra[f] = [(inst.segments[k] - [0.0, up], 2.0)]
     meas = _sequence(inst, extra, geo)
     assert sum(int(f.demoted.sum()) for f in meas.frames) == 8  # the true line of each of the 8 frames
-    out = calibrate_sequence(meas, refine_points="endpoints", threshold_px=3.0)
+    out = calibrate_sequence(meas, options=calibration_options(refine_points="endpoints", threshold_px=3.0))
     assert len(out.inlier_frames) == 20
     assert all(c == 0 for _, c, _ in out.inliers)  # candidate 0 is the true line in every frame
     assert np.linalg.norm(out.calibration.translation - inst.truth.translation) < 1.0
@@ -123,6 +124,5 @@ def test_shadowed_true_plane_still_supports_the_calibration():
     deleted = SequenceMeasurements("s", "single_plane", [
         FrameMeasurements(f.id, f.planes, f.segments[~f.demoted], f.scores[~f.demoted],
                           [p for p, d in zip(f.points, f.demoted) if not d]) for f in meas.frames])
-    out_del = calibrate_sequence(deleted, refine_points="endpoints", threshold_px=3.0,
-                                 competing=CompetingParams(enabled=False))
+    out_del = calibrate_sequence(deleted, options=calibration_options(refine_points="endpoints", threshold_px=3.0, competing=CompetingOptions(enabled=False)))
     assert len(out_del.inlier_frames) <= 12

@@ -4,6 +4,7 @@ import json
 import shutil
 
 import numpy as np
+from conftest import calibration_options
 
 from planecal.cli import main
 
@@ -18,17 +19,15 @@ def test_calibrate_command_writes_calibration(tiny_session, tmp_path, capsys):
     for key in ("rotation", "translation", "scale", "matrix", "covariance", "rms_px", "inlier_frames", "threshold_px", "version"):
         assert key in d
     # the command is the library's procedure: the same result through the API
-    from planecal.candidate_prior import sequence_geometry
     from planecal.dataset import load
-    from planecal.measurements import build_measurements
-    from planecal.procedure import calibrate_sequence
+    from planecal.estimation.procedure import calibrate_sequence
+    from planecal.measurements import dataset_measurements
     from planecal.segmentation.driver import segment_dataset
     from planecal.tracking import track_dataset
 
     dset = load(ds)
-    meas = build_measurements(track_dataset(dset), segment_dataset(dset)["sequences"], {k: dset.sequence_kind(k) for k in dset.sequences},
-                              geometry=sequence_geometry(dset, "single_plane"))
-    ref = calibrate_sequence(meas["single_plane"], seed=0)
+    meas = dataset_measurements(dset, track_dataset(dset), segment_dataset(dset)["sequences"])
+    ref = calibrate_sequence(meas["single_plane"], options=calibration_options(seed=0))
     np.testing.assert_allclose(d["matrix"], ref.calibration.matrix, rtol=1e-12, atol=1e-12)
     assert d["inlier_frames"] == ref.inlier_frames
     xml = (tmp_path / "cal_plus.xml").read_text()

@@ -9,13 +9,14 @@ lines, so RANSAC alone prefers them (checked: that is how the check could fail).
 
 import numpy as np
 import pytest
+from conftest import calibration_options
 
-from planecal.bench.problems import realistic_instance
-from planecal.candidate_prior import shadowing
-from planecal.competing import CompetingParams
-from planecal.measurements import FrameMeasurements, SequenceMeasurements
-from planecal.procedure import calibrate_sequence
+from planecal.estimation.options import CompetingOptions
+from planecal.estimation.procedure import calibrate_sequence
+from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
+from planecal.measurements.prior import shadowing
 from planecal.scan_geometry import ScanGeometry
+from planecal.simulate.instances import realistic_instance
 
 BACK_MM = 4.5
 
@@ -45,7 +46,7 @@ def offset_along_rows(cal, truth):
 
 def test_without_prior_and_check_ransac_takes_the_back_face():
     inst, meas = back_face_session(prior=False)
-    out = calibrate_sequence(meas, refine_points="endpoints", threshold_px=3.0, competing=CompetingParams(enabled=False))
+    out = calibrate_sequence(meas, options=calibration_options(refine_points="endpoints", threshold_px=3.0, competing=CompetingOptions(enabled=False)))
     assert offset_along_rows(out.calibration, inst.truth) == pytest.approx(-BACK_MM, abs=0.3)
     assert all(c == 1 for _, c, _ in out.inliers)
 
@@ -53,7 +54,7 @@ def test_without_prior_and_check_ransac_takes_the_back_face():
 @pytest.mark.parametrize("prior", [False, True])
 def test_check_keeps_the_shallower_surface_and_records_both(prior):
     inst, meas = back_face_session(prior=prior)
-    out = calibrate_sequence(meas, refine_points="endpoints", threshold_px=3.0)
+    out = calibrate_sequence(meas, options=calibration_options(refine_points="endpoints", threshold_px=3.0))
     # the front face, within the noise of 20 frames
     assert abs(offset_along_rows(out.calibration, inst.truth)) < 0.3
     assert np.linalg.norm(out.calibration.translation - inst.truth.translation) < 1.0
@@ -83,7 +84,7 @@ def test_no_competitor_among_random_wrong_lines():
         S = inst.segments[k]
         pts = [s[0] + np.linspace(0, 1, 20)[:, None] * (s[1] - s[0]) for s in S]
         frames.append(FrameMeasurements(int(f), inst.planes[k[:1]], S, np.ones(len(k)), pts))
-    out = calibrate_sequence(SequenceMeasurements("s", "single_plane", frames), refine_points="endpoints", threshold_px=3.0)
+    out = calibrate_sequence(SequenceMeasurements("s", "single_plane", frames), options=calibration_options(refine_points="endpoints", threshold_px=3.0))
     rec = out.diagnostics["competing_models"]
     assert rec["found"] is False and rec["models"] == []
     assert not any("two consistent surfaces" in w for w in out.warnings)
@@ -106,18 +107,18 @@ def test_a_consistent_echo_above_the_surface_is_taken_but_announced():
         pts = [s[0] + np.linspace(0, 1, 20)[:, None] * (s[1] - s[0]) for s in S]
         frames.append(FrameMeasurements(i, plane[None], S, w, pts, shadowing(S, w, geo)[0]))
     meas = SequenceMeasurements("s", "single_plane", frames, geometry=geo)
-    out = calibrate_sequence(meas, refine_points="endpoints", threshold_px=3.0)
+    out = calibrate_sequence(meas, options=calibration_options(refine_points="endpoints", threshold_px=3.0))
     assert offset_along_rows(out.calibration, inst.truth) == pytest.approx(3.0, abs=0.3)  # the membrane
     assert any("two consistent surfaces" in w for w in out.warnings)
     assert out.diagnostics["competing_models"]["depth_offset"] == pytest.approx(3.0, abs=0.3)
     plain = SequenceMeasurements("s", "single_plane", [
         FrameMeasurements(f.id, f.planes, f.segments, f.scores, f.points) for f in frames], geometry=geo)
-    off = calibrate_sequence(plain, refine_points="endpoints", threshold_px=3.0, competing=CompetingParams(enabled=False))
+    off = calibrate_sequence(plain, options=calibration_options(refine_points="endpoints", threshold_px=3.0, competing=CompetingOptions(enabled=False)))
     assert abs(offset_along_rows(off.calibration, inst.truth)) < 0.2
 
 
 def test_a_competing_surface_lowers_confidence_unless_ransac_kept_the_better_supported_one():
-    """Three branches of :func:`planecal.procedure.competitor_resolved`: RANSAC's model replaced
+    """Three branches of :func:`planecal.estimation.procedure.competitor_resolved`: RANSAC's model replaced
     by the shallower competitor (no prior: RANSAC takes the cheaper back face), RANSAC's front
     face kept but the back face explains as many frames (prior, back face everywhere): the data
     do not single out the surface, not confident; RANSAC's front face kept and the back face in
@@ -125,7 +126,7 @@ def test_a_competing_surface_lowers_confidence_unless_ransac_kept_the_better_sup
     kw = dict(refine_points="endpoints", threshold_px=3.0, uncertainty=False)
     cases = {"swap": back_face_session(prior=False)[1], "tie": back_face_session(prior=True)[1],
              "fewer": back_face_session(prior=True, back_frames=set(range(14)))[1]}
-    out = {k: calibrate_sequence(m, **kw) for k, m in cases.items()}
+    out = {k: calibrate_sequence(m, options=calibration_options(**kw)) for k, m in cases.items()}
     roles = {k: [(x["role"], x["kept"], len(x["inlier_frames"])) for x in o.diagnostics["competing_models"]["models"]]
              for k, o in out.items()}
     assert roles == {"swap": [("ransac", False, 20), ("competitor", True, 20)],
@@ -142,8 +143,8 @@ def test_the_competing_search_uses_ransacs_solver():
     """A known-scale RANSAC (3-frame solver) looks for its competitor with the same solver and
     the 3-frame sample's budget, not with the 4-frame free-scale solver (switch: the check off,
     the solver is called only by the first search)."""
-    from planecal.baselines import known_scale_solver
-    from planecal.competing import search_budget
+    from planecal.estimation.baselines import known_scale_solver
+    from planecal.estimation.competing import search_budget
 
     inst, meas = back_face_session(prior=True)
     base = known_scale_solver(inst.truth.scale * 1.01)  # a nominal scale 1 % off
@@ -155,8 +156,7 @@ def test_the_competing_search_uses_ransacs_solver():
             calls.append(planes.shape[1])
             return base(planes, segments)
 
-        out = calibrate_sequence(meas, refine_points="endpoints", threshold_px=3.0, uncertainty=False, solver=solver,
-                                 sample_size=3, competing=CompetingParams(enabled=enabled))
+        out = calibrate_sequence(meas, solver=solver, sample_size=3, options=calibration_options(refine_points="endpoints", threshold_px=3.0, uncertainty=False, competing=CompetingOptions(enabled=enabled)))
         return out, calls
 
     out, calls = run(True)

@@ -41,13 +41,16 @@ def test_every_key_has_a_default_and_a_description():
 STUDY_CHOICES = {"temporal"}
 
 
-def test_empty_config_gets_the_shipped_config():
+def test_the_shipped_config_holds_the_defaults():
+    """An empty configuration and the shipped one validate to the same values (but for the
+    study's choices): config/config.yaml spells out defaults, it does not change them."""
     from snakemake.utils import validate
 
     cfg = {}
     validate(cfg, str(SCHEMA))
     shipped = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
-    assert set(cfg) == set(shipped)
+    assert set(shipped) <= set(cfg)
+    validate(shipped, str(SCHEMA))
     assert {k: v for k, v in cfg.items() if k not in STUDY_CHOICES} == {k: v for k, v in shipped.items() if k not in STUDY_CHOICES}
     assert cfg["temporal"] == []
 
@@ -64,21 +67,10 @@ def test_library_defaults_are_the_schema_defaults():
 
 
 def test_temporal_defaults_are_the_schema_defaults():
-    from planecal.temporal import DEFAULT_MAX_LAG_S
+    from planecal.temporal.lag import DEFAULT_MAX_LAG_S
 
     item = yaml.safe_load(SCHEMA.read_text())["properties"]["temporal"]["items"]["properties"]
     assert item["max_lag_s"]["default"] == DEFAULT_MAX_LAG_S
-
-
-def test_calibration_defaults_are_the_schema_defaults():
-    """``planecal calibrate`` (the library's defaults) and the pipeline (the schema's) agree."""
-    from planecal.procedure import calibrate_sequence
-
-    props = yaml.safe_load(SCHEMA.read_text())["properties"]
-    sig = inspect.signature(calibrate_sequence).parameters
-    for key in ("threshold_px", "seed", "confidence", "min_iterations", "max_iterations"):
-        assert sig[key].default == props["ransac"]["properties"][key]["default"], key
-    assert sig["refine_points"].default == props["refine"]["properties"]["points"]["default"]
 
 
 def test_invalid_value_is_refused():
@@ -87,15 +79,3 @@ def test_invalid_value_is_refused():
 
     with pytest.raises(WorkflowError, match="count"):
         validate({"trials": {"count": 0}}, str(SCHEMA))
-
-
-def test_prior_and_competing_defaults_are_the_schema_defaults():
-    """The physics prior and the competing-model check: the library's defaults (CLI) are
-    the schema's (pipeline)."""
-    from planecal.candidate_prior import PriorParams
-    from planecal.competing import CompetingParams
-
-    props = yaml.safe_load(SCHEMA.read_text())["properties"]
-    for section, cls in (("candidate_prior", PriorParams), ("competing_models", CompetingParams)):
-        schema_defaults = {k: v["default"] for k, v in props[section]["properties"].items()}
-        assert schema_defaults == cls().to_dict(), section

@@ -11,13 +11,16 @@ formation is covered by the simulator's and the pipeline's tests.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
+from conftest import calibration_options
 
 from planecal.errors import DegenerateConfigurationError
+from planecal.estimation.procedure import calibrate_sequence
 from planecal.geometry import clip_line_to_image, invert_rigid, transform_planes
-from planecal.measurements import FrameMeasurements, SequenceMeasurements
-from planecal.procedure import calibrate_sequence
+from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
 
 POINT_NOISE_PX = 0.5
 TRACK_NOISE_MM = 0.1
@@ -81,11 +84,11 @@ def _degeneracy_warnings(out):
 def test_degenerate_motion_is_refused_with_advice(mode, problem, remedy):
     """Both paths: RANSAC finds every minimal sample degenerate (clean lines), and the
     observability analysis of a calibration fitted to such data (the true one here)."""
-    from planecal.diagnostics import assess
+    from planecal.trust.assess import assess
 
     meas, truth = motion_session(mode, 12, seed=3)
     with pytest.raises(DegenerateConfigurationError) as exc:
-        calibrate_sequence(meas, image_size=(640, 480), max_iterations=2000)
+        calibrate_sequence(replace(meas, image_size=(640, 480)), options=calibration_options(max_iterations=2000))
     msg = str(exc.value)
     assert "sequence single_plane" in msg
     assert problem in msg and remedy in msg, msg
@@ -99,7 +102,7 @@ def test_degenerate_motion_is_refused_with_advice(mode, problem, remedy):
 @pytest.mark.parametrize("seed", [1, 2])
 def test_good_session_raises_no_warning(seed):
     meas, truth = motion_session("freehand", 20, seed=seed)
-    out = calibrate_sequence(meas, image_size=(640, 480), nominal_spacing_mm=(0.3, 0.3))
+    out = calibrate_sequence(replace(meas, image_size=(640, 480), nominal_spacing_mm=(0.3, 0.3)))
     assert out.warnings == ()
     assert out.diagnostics["confident"] is True
     assert out.diagnostics["goodness_of_fit"]["consistent"] is True
@@ -110,8 +113,8 @@ def test_wrong_square_size_triggers_goodness_of_fit_warning():
     # the switch: the same session (same seed, poses, noise) with the right and a wrong size
     right, _ = motion_session("freehand", 20, seed=4)
     wrong, _ = motion_session("freehand", 20, seed=4, square_factor=1.1)
-    ok = calibrate_sequence(right, image_size=(640, 480))
-    bad = calibrate_sequence(wrong, image_size=(640, 480))
+    ok = calibrate_sequence(replace(right, image_size=(640, 480)))
+    bad = calibrate_sequence(replace(wrong, image_size=(640, 480)))
     assert ok.diagnostics["goodness_of_fit"]["consistent"] is True
     assert bad.diagnostics["goodness_of_fit"]["consistent"] is False
     assert any("square size" in w for w in bad.warnings)
@@ -120,7 +123,7 @@ def test_wrong_square_size_triggers_goodness_of_fit_warning():
 
 def test_few_frames_say_the_uncertainty_is_not_trustworthy():
     meas, truth = motion_session("freehand", 5, seed=5)
-    out = calibrate_sequence(meas, image_size=(640, 480))
+    out = calibrate_sequence(replace(meas, image_size=(640, 480)))
     assert out.diagnostics["uncertainty_trust"]["trustworthy"] is False
     assert any("not trustworthy" in w for w in out.warnings)
     assert out.diagnostics["confident"] is False
@@ -129,11 +132,11 @@ def test_few_frames_say_the_uncertainty_is_not_trustworthy():
 @pytest.mark.parametrize("n", [8, 15])
 def test_jackknife_gauss_newton_matches_lm_refits(n):
     """From the redundancy at which the uncertainty is called trustworthy (8 frames) on."""
-    from planecal.diagnostics import image_grid
-    from planecal.uncertainty import jackknife
+    from planecal.trust.metric import image_grid
+    from planecal.trust.uncertainty import jackknife
 
     meas, _ = motion_session("freehand", n, seed=6)
-    out = calibrate_sequence(meas, image_size=(640, 480), uncertainty=False)
+    out = calibrate_sequence(replace(meas, image_size=(640, 480)), options=calibration_options(uncertainty=False))
     fr = {f.id: f for f in meas.frames}
     planes = np.array([fr[f].planes[q] for f, c, q in out.inliers])
     pts = [fr[f].points[c] for f, c, q in out.inliers]
@@ -155,13 +158,13 @@ def test_jackknife_covers_the_true_error_and_the_noise_only_covariance_does_not(
     true to stated RMS error within [0.6, 1.5]. The noise-only covariance treats 200 points per
     line as independent although the tracking moves whole lines: its ratio must exceed 2.
     """
-    from planecal.diagnostics import image_grid, point_std_mm, to_local
+    from planecal.trust.metric import image_grid, point_std_mm, to_local
 
     grid = image_grid((640, 480))
     inside, ratio_jk, ratio_noise = [], [], []
     for seed in range(40):
         meas, truth = motion_session("freehand", 20, seed=100 + seed)
-        out = calibrate_sequence(meas, image_size=(640, 480))
+        out = calibrate_sequence(replace(meas, image_size=(640, 480)))
         err = np.linalg.norm(out.calibration.image_to_marker(grid) - truth.image_to_marker(grid), axis=1)
         s_jk = point_std_mm(out.calibration, np.asarray(out.uncertainty["cov_local"]), grid)
         s_no = point_std_mm(out.calibration, to_local(out.calibration, out.covariance), grid)
@@ -189,10 +192,11 @@ def test_coverage_table_from_trial_rows():
 def test_mapping_jacobian_and_directions_against_finite_differences():
     """The metric's Jacobian against a numerical derivative of Calibration.image_to_marker, and
     the directions' variances summing to the mean mapped-point variance (two computations)."""
-    from planecal.bench.problems import realistic_calibration
     from planecal.calibration import Calibration
-    from planecal.diagnostics import directions, image_grid, mapping_jacobian, mapping_metric, point_std_mm
     from planecal.geometry import rotvec_to_matrix
+    from planecal.simulate.instances import realistic_calibration
+    from planecal.trust.directions import directions
+    from planecal.trust.metric import image_grid, mapping_jacobian, mapping_metric, point_std_mm
 
     cal = realistic_calibration()
     grid = image_grid((640, 480), 5)
@@ -216,7 +220,7 @@ def test_degenerate_trial_draw_is_skipped_with_the_reason():
     from planecal.study.trials import run_trials
 
     meas, _ = motion_session("parallel_axis", 10, seed=8)
-    rows = run_trials(meas, "motion", 8, 2, 1, max_iterations=500)
+    rows = run_trials(meas, "motion", 8, 2, 1, options=calibration_options(max_iterations=500))
     assert [r["status"] for r in rows] == ["skipped", "skipped"]
     assert all(r["reason"].startswith("degenerate draw:") and "rotate the probe about a second axis" in r["reason"]
                for r in rows)
@@ -230,16 +234,16 @@ def test_tolerance_refusal_is_refused_not_skipped():
     from planecal.study.trials import run_trials
 
     meas, _ = motion_session("freehand", 12, seed=8)
-    rows = run_trials(meas, "motion", 10, 2, 1, uncertainty=False, tolerance_mm=1e-3)
+    rows = run_trials(meas, "motion", 10, 2, 1, options=calibration_options(uncertainty=False, tolerance_mm=1e-3))
     assert [r["status"] for r in rows] == ["refused", "refused"]
     assert all(r["reason"].startswith("refused: ") and "not determined to 0.001 mm" in r["reason"] for r in rows)
-    assert [r["status"] for r in run_trials(meas, "motion", 10, 2, 1, uncertainty=False)] == ["ok", "ok"]
+    assert [r["status"] for r in run_trials(meas, "motion", 10, 2, 1, options=calibration_options(uncertainty=False))] == ["ok", "ok"]
     with pytest.raises(PoorlyDeterminedError):
-        calibrate_sequence(meas, tolerance_mm=1e-3, uncertainty=False)
+        calibrate_sequence(meas, options=calibration_options(tolerance_mm=1e-3, uncertainty=False))
 
 
 def test_verdict_lists_every_reason_and_skips_informational_notes():
-    from planecal.diagnostics import verdict
+    from planecal.trust.verdict import verdict
 
     assert verdict(True, []) == {"confident": True, "reasons": []}
     v = verdict(False, ["a", "note"], informational=["note"])
@@ -251,7 +255,7 @@ def _copied_lines(copies_of, seed=3):
     """Four frames of distinct planes and lines (8 constraints on 8 parameters from 2 per line)
     and repeated observations of some of them (same plane and line, fresh 0.2 px point scatter):
     a frame without a copy is the only one giving its constraints."""
-    from planecal.bench.problems import realistic_instance
+    from planecal.simulate.instances import realistic_instance
 
     rng = np.random.default_rng(seed)
     inst = realistic_instance(rng, n_frames=4, noise_px=0.0)
@@ -265,8 +269,8 @@ def test_jackknife_names_the_essential_frame(refit):
     """Frame 3 has no copy: without it the calibration is undetermined (the refit's normal
     equations are singular), so its replicate fails and the frame is named; with copies of
     every frame (the switch) none fails."""
-    from planecal.diagnostics import image_grid
-    from planecal.uncertainty import jackknife
+    from planecal.trust.metric import image_grid
+    from planecal.trust.uncertainty import jackknife
 
     g = image_grid((640, 480))
     truth, planes, pts, frames = _copied_lines([0, 1, 2])
@@ -278,7 +282,8 @@ def test_jackknife_names_the_essential_frame(refit):
 
 
 def test_essential_frames_are_a_reason_not_to_be_confident():
-    from planecal.diagnostics import assess, verdict
+    from planecal.trust.assess import assess
+    from planecal.trust.verdict import verdict
 
     truth, planes, pts, frames = _copied_lines([0, 1, 2])
     _, unc, warnings = assess(truth, planes, pts, frames, where="t", image_size=(640, 480))
@@ -314,8 +319,8 @@ def test_goodness_of_fit_statistic_follows_its_chi_square_at_the_truth():
     (3 sampling sd of the mean, sqrt(2 / (2 L * 200)) = 1.3 % for L = 30), and the
     test's false alarms stay near alpha. Told half the tracking noise, the statistic is far
     above its distribution: the test can fail."""
-    from planecal.bench.problems import realistic_instance
-    from planecal.diagnostics import goodness_of_fit
+    from planecal.simulate.instances import realistic_instance
+    from planecal.trust.fit import goodness_of_fit
 
     rng = np.random.default_rng(0)
     inst = realistic_instance(rng, n_frames=30)

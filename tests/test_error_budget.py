@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from planecal.geometry import point_line_distance
-from planecal.measurements import FrameMeasurements, SequenceMeasurements
+from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
 from planecal.study.error_budget import click_points, with_line_noise, with_outliers
 
 REPO = Path(__file__).resolve().parents[1]
@@ -127,11 +127,3 @@ def test_paper_tracking_renders_the_same_ultrasound_frame():
     fa = a.ultrasound_frame(UltrasoundSimulator(a.model, a.cfg), "single_plane", 2)
     fb = b.ultrasound_frame(UltrasoundSimulator(b.model, b.cfg), "single_plane", 2)
     np.testing.assert_array_equal(fa.bmode, fb.bmode)
-
-
-def test_library_defaults_are_the_schema_defaults():
-    from planecal.study.error_budget import DEFAULTS
-
-    props = yaml.safe_load((REPO / "workflow" / "schemas" / "config.schema.yaml").read_text())["properties"]["error_budget"]["properties"]
-    for key, value in DEFAULTS.items():
-        assert props[key]["default"] == value, key

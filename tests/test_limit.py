@@ -1,8 +1,8 @@
 """The Cramer-Rao bound (planecal.evaluation.limit) against a Monte-Carlo of the refiner.
 
-The model holds exactly: a realistic 30-frame instance (planecal.bench.problems), end points
+The model holds exactly: a realistic 30-frame instance (planecal.simulate.instances), end points
 moved by isotropic Gaussian noise, every frame's plane moved by a random probe-pose error
-(``T_est = T_true @ [R(omega), tau]``), and the LM refinement (planecal.refine, which the
+(``T_est = T_true @ [R(omega), tau]``), and the LM refinement (planecal.estimation.refine, which the
 bound does not use) run from the truth on each draw.
 """
 
@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planecal.bench.problems import realistic_instance
 from planecal.evaluation.limit import (
     NoiseModel,
     crlb,
@@ -26,6 +25,7 @@ from planecal.evaluation.limit import (
 )
 from planecal.geometry import invert_rigid, make_transform, rotvec_to_matrix, transform_planes
 from planecal.refine import refine
+from planecal.simulate.instances import realistic_instance
 
 LINE_PX = 0.5                     # end-point noise, px (the default session: ~0.3-0.6 px)
 POSE_COV = np.diag([np.radians(0.03) ** 2] * 3 + [0.1**2] * 3)  # 0.03 deg, 0.1 mm per axis (session-like)

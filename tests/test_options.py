@@ -1,57 +1,66 @@
-"""One set of calibration options for every caller: the pipeline's rule scripts and
-``planecal calibrate`` get :func:`planecal.procedure.calibrate_sequence`'s options from
-:func:`planecal.procedure.options_from_config`, with every config section and the dataset."""
+"""Options objects: one per configuration section, defaults from the schema only.
+
+Every caller (the pipeline's rule scripts, ``planecal calibrate``) builds its calibration options
+with :meth:`CalibrationOptions.from_config` from the same configuration sections, so the
+all-frame calibration, the trials, the error budget and the methods study calibrate alike.
+"""
 
 from __future__ import annotations
 
-import ast
-import inspect
 import re
 from pathlib import Path
-from types import SimpleNamespace
 
+import pytest
 import yaml
 
-from planecal.competing import CompetingParams
-from planecal.procedure import calibrate_sequence, options_from_config
+from planecal.errors import ConfigError
+from planecal.estimation.options import CalibrationOptions, RansacOptions
+from planecal.options import Options, config_schema, section
+from planecal.unknown_plane.options import PlaneUnknownOptions
 
 REPO = Path(__file__).resolve().parents[1]
-SECTIONS = ("ransac", "refine", "competing_models", "diagnostics")
 
 
 def _config():
     return yaml.safe_load((REPO / "config" / "config.yaml").read_text())
 
 
-def test_options_carry_every_section_and_the_dataset():
+def test_the_default_config_is_the_schemas_defaults():
+    """``planecal calibrate`` (no config: the schema's defaults) and the pipeline (the default
+    config) calibrate alike."""
     cfg = _config()
-    ds = SimpleNamespace(ultrasound=SimpleNamespace(nominal_spacing_mm=(0.31, 0.29), image_size=[800, 600]))
-    opt = options_from_config(*(cfg[s] for s in SECTIONS), dataset=ds)
-    assert set(opt) <= set(inspect.signature(calibrate_sequence).parameters)
-    assert opt["nominal_spacing_mm"] == (0.31, 0.29) and opt["image_size"] == (800, 600)
-    assert opt["competing"] == CompetingParams.from_config(cfg["competing_models"])
-    assert opt["threshold_px"] == cfg["ransac"]["threshold_px"] and opt["refine_points"] == cfg["refine"]["points"]
-    assert {k: opt[k] for k in ("tolerance_mm", "tracking_noise_mm", "uncertainty")} == {
-        k: cfg["diagnostics"][k] for k in ("tolerance_mm", "tracking_noise_mm", "uncertainty")}
+    assert CalibrationOptions.from_config(cfg) == CalibrationOptions()
+    assert PlaneUnknownOptions.from_config(cfg) == PlaneUnknownOptions()
 
 
-def test_the_default_config_is_the_librarys_defaults():
-    """``planecal calibrate`` (library defaults) and the pipeline (default config) agree."""
-    cfg = _config()
-    opt = options_from_config(*(cfg[s] for s in SECTIONS))
-    defaults = {k: p.default for k, p in inspect.signature(calibrate_sequence).parameters.items()}
-    competing = opt.pop("competing")
-    assert competing == CompetingParams()
-    assert opt == {k: defaults[k] for k in opt}
+def test_defaults_come_from_the_schema():
+    props = config_schema()["properties"]["ransac"]["properties"]
+    assert RansacOptions().threshold_px == props["threshold_px"]["default"]
+    assert RansacOptions().to_dict() == {k: v["default"] for k, v in props.items()}
 
 
-def _uses_options(path: Path) -> bool:
-    return "options_from_config" in path.read_text()
+def test_unknown_key_names_the_nearest_valid_one():
+    with pytest.raises(ConfigError, match=r"ransac: unknown key 'treshold_px'; did you mean 'threshold_px'\?"):
+        CalibrationOptions.from_config({"ransac": {"treshold_px": 3.0}})
+    with pytest.raises(ConfigError, match=r"unknown key 'zzz' \(valid keys"):
+        RansacOptions().replace(zzz=1)
 
 
-def test_every_rule_script_builds_its_options_alike():
-    """Each rule script that calibrates passes all four sections and the dataset; its rule
-    gives those params (a script missing one would calibrate with other options)."""
+def test_a_class_and_its_schema_section_cannot_disagree():
+    with pytest.raises(TypeError, match="no schema default for \\['not_a_key'\\]"):
+        @section("refine")
+        class Bad(Options):
+            points: str
+            not_a_key: int
+    with pytest.raises(TypeError, match="no field for \\['points'\\]"):
+        @section("refine")
+        class Missing(Options):
+            pass
+
+
+def test_every_calibrating_rule_script_builds_its_options_alike():
+    """Each rule script that calibrates builds CalibrationOptions from its rule's
+    ``calibration`` param, and the rule gives it from ``calibration_config()``."""
     callers = ("calibrate_sequence(", "run_trials(", "estimate_methods(", "run_source(")
     calibrating = [p for p in sorted((REPO / "scripts").glob("*.py")) if any(c in p.read_text() for c in callers)]
     assert {p.name for p in calibrating} >= {"calibrate_all.py", "trials.py", "methods.py", "error_budget.py",
@@ -59,16 +68,8 @@ def test_every_rule_script_builds_its_options_alike():
     rules = "\n".join(p.read_text() for p in (REPO / "workflow" / "rules").glob("*.smk"))
     blocks = re.split(r"\n(?=rule )", rules)
     for p in calibrating:
-        assert _uses_options(p), p.name
-        calls = [n for n in ast.walk(ast.parse(p.read_text())) if isinstance(n, ast.Call)
-                 and getattr(n.func, "id", None) == "options_from_config"]
-        assert calls, p.name
-        for c in calls:
-            assert len(c.args) == 4 and [k.arg for k in c.keywords] == ["dataset"], p.name
+        assert "CalibrationOptions.from_config(snakemake.params.calibration)" in p.read_text(), p.name
         mine = [b for b in blocks if f"scripts/{p.name}" in b]
         assert mine, p.name
         for b in mine:
-            for param in ("ransac=", "refine=", "competing=", "diagnostics="):
-                assert param in b, (p.name, param)
-            assert "dataset=" in b or "unpack(" in b, p.name  # the dataset file (unpack: a dict input)
-
+            assert "calibration=calibration_config()" in b, p.name

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from planecal import Calibration, DegenerateConfigurationError, InsufficientMeasurementsError
-from planecal.bench.problems import realistic_instance
+from planecal.estimation.refine import refine, residuals_and_jacobian
 from planecal.geometry import rotvec_to_matrix
-from planecal.refine import refine, residuals_and_jacobian
+from planecal.simulate.instances import realistic_instance
 
 
 def line_points(inst, per_line=12):

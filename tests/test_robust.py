@@ -6,12 +6,13 @@ import math
 import numpy as np
 import pytest
 
-import planecal.robust as robust
+import planecal.estimation.ransac as robust
 from planecal import CalibrationFailedError, InsufficientMeasurementsError
-from planecal.bench.problems import realistic_instance
+from planecal.estimation.options import RansacOptions
 from planecal.geometry import rotation_angle_deg
 from planecal.refine import refine
 from planecal.robust import ransac, required_iterations
+from planecal.simulate.instances import realistic_instance
 
 
 def accuracy(cal, truth):
@@ -85,7 +86,7 @@ def test_errors_on_insufficient_or_hopeless_data():
     # every candidate wrong: random segments far from the truth
     wrong = rng.uniform(0, 480, size=inst.segments.shape)
     with pytest.raises(CalibrationFailedError):
-        ransac(inst.planes, wrong, threshold_px=0.5, seed=1, max_iterations=300)
+        ransac(inst.planes, wrong, threshold_px=0.5, seed=1, options=RansacOptions(max_iterations=300))
     with pytest.raises(ValueError):
         ransac(inst.planes, inst.segments, threshold_px=-1)
 
@@ -139,7 +140,8 @@ def test_stopping_rule_iteration_count(monkeypatch):
         return type(out)(rot, tr, sc, val, out.approximate)
 
     monkeypatch.setattr(robust, "solve_minimal_batch", mock)
-    res = ransac(inst.planes, segs, threshold_px=2.0, seed=4, batch_size=1, min_iterations=5, local_optimization=False, confidence=0.99)
+    res = ransac(inst.planes, segs, threshold_px=2.0, seed=4,
+                 options=RansacOptions(batch_size=1, min_iterations=5, local_optimization=False, confidence=0.99))
     np.testing.assert_array_equal(res.inliers, is_in)
     P = math.comb(I, 4) / math.comb(N, 4)
     k = math.ceil(math.log(0.01) / math.log(1 - P))
@@ -149,8 +151,8 @@ def test_stopping_rule_iteration_count(monkeypatch):
 def test_degenerate_motion_raises_a_named_error():
     """Pure translation of the probe over the floor: every image line parallel (Fig. 6a)."""
     from planecal import DegenerateConfigurationError
-    from planecal.bench.problems import realistic_calibration
     from planecal.geometry import clip_line_to_image, invert_rigid, make_transform, transform_planes
+    from planecal.simulate.instances import realistic_calibration
 
     cal = realistic_calibration()
     floor = np.array([0.0, 0.0, 1.0, 0.0])
@@ -163,9 +165,9 @@ def test_degenerate_motion_raises_a_named_error():
         planes.append(pl)
         segs.append(clip_line_to_image(cal.plane_to_image_line(pl)))
     with pytest.raises(DegenerateConfigurationError):
-        ransac(np.array(planes), np.array(segs), threshold_px=3.0, max_iterations=200)
+        ransac(np.array(planes), np.array(segs), threshold_px=3.0, options=RansacOptions(max_iterations=200))
     # with the default bound it refuses after the bail-out, not after 100 000 samples
-    from planecal.robust import DEGENERATE_BAIL_OUT
+    from planecal.estimation.ransac import DEGENERATE_BAIL_OUT
 
     with pytest.raises(DegenerateConfigurationError, match=r"all (\d+) minimal samples") as exc:
         ransac(np.array(planes), np.array(segs), threshold_px=3.0)

@@ -91,7 +91,7 @@ def _config(tmp_path, text_edit):
 
 def test_config_numbers_must_be_finite(tmp_path):
     from planecal.errors import ConfigError
-    from planecal.pipeline_config import check_config_file
+    from planecal.pipeline.config import check_config_file
 
     assert check_config_file(REPO / "config" / "config.yaml")["ransac"]["threshold_px"] == 4.0
     p = _config(tmp_path, lambda t: t.replace("threshold_px: 4.0", "threshold_px: .nan"))
@@ -117,7 +117,7 @@ def test_duplicate_key_in_dataset_is_refused(tmp_path):
 
 def test_duplicate_key_in_config_is_refused(tmp_path):
     from planecal.errors import ConfigError
-    from planecal.pipeline_config import check_config_file
+    from planecal.pipeline.config import check_config_file
 
     p = _config(tmp_path, lambda t: t.replace("  confidence: 0.999\n", "  confidence: 0.999\n  threshold_px: 9.0\n", 1))
     assert yaml.safe_load(p.read_text())["ransac"]["threshold_px"] == 9.0  # what Snakemake would use
@@ -269,7 +269,7 @@ def test_unplain_data_folders_are_named_and_skipped(tmp_path):
 def test_rerun_merge_writes_no_analytics(tmp_path, monkeypatch):
     import rerun as rr
 
-    from planecal.rerun_debug import merge_recordings
+    from planecal.pipeline.rerun_log import merge_recordings
 
     home = tmp_path / "home"
     home.mkdir()

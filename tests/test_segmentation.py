@@ -12,10 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from planecal.errors import ConfigError
 from planecal.geometry import point_line_distance
 from planecal.segmentation import (
     Candidate,
-    SegmentationParams,
+    SegmentationOptions,
     detect_segments,
     detect_segments_debug,
     estimate_fan_mask,
@@ -171,7 +172,7 @@ def test_distractor_line_and_bubbles():
     cands = detect_segments(img)
     assert matching(cands, DEFAULT_LINE, 2.0)
     assert matching(cands, dl, 2.0)  # kept for RANSAC, a separate candidate
-    assert len(cands) <= SegmentationParams().max_candidates
+    assert len(cands) <= SegmentationOptions().max_candidates
 
 
 def test_brighter_distractor_crossing_the_echo():
@@ -258,7 +259,7 @@ def test_input_validation():
         detect_segments(np.zeros((100, 100), np.uint8), mask=np.ones((50, 50), bool))
     with pytest.raises(ValueError):
         detect_segments(np.full((100, 100), 300.0))
-    with pytest.raises(TypeError):
+    with pytest.raises(ConfigError):
         detect_segments(np.zeros((100, 100), np.uint8), no_such_option=1)
     # other dtypes in range are accepted
     rng = np.random.default_rng(9)
@@ -273,7 +274,7 @@ def test_options_override_params():
     dl = line_through_points([200.0, 100.0], [400.0, 200.0])
     img, _, _ = make_frame(rng, line=DEFAULT_LINE, distractor=(*dl, -1e9, 1e9))
     assert len(detect_segments(img, max_candidates=1)) == 1
-    p = SegmentationParams(max_candidates=1)
+    p = SegmentationOptions(max_candidates=1)
     assert len(detect_segments(img, params=p)) == 1
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from planecal import Calibration
-from planecal.bench.problems import random_calibration, random_instance, random_segment, realistic_instance
 from planecal.geometry import skew
+from planecal.simulate.instances import random_calibration, random_instance, random_segment, realistic_instance
 from planecal.solvers import solve_known_scale, solve_minimal, solve_minimal_batch
 from planecal.solvers.p3p import p3p_signed
 
@@ -245,7 +245,7 @@ def test_known_scale_degenerate():
     # concurrent lines
     centre = np.array([320.0, 240.0])
     segs = np.array([[centre + 200 * np.array([np.cos(a), np.sin(a)]), centre - 150 * np.array([np.cos(a), np.sin(a)])] for a in (0.1, 1.0, 2.0)])
-    from planecal.bench.problems import plane_through_segment
+    from planecal.simulate.instances import plane_through_segment
 
     planes = np.array([plane_through_segment(rng, c, sg) for sg in segs])
     assert solve_known_scale(planes, segs, c.scale) == []
@@ -260,7 +260,7 @@ def test_p3p_step_matches_opencv():
     scan-plane points P'_ij. OpenCV's solutions (R, t) give camera-frame points whose
     norms are the depths.
     """
-    from planecal.bench.problems import random_instance
+    from planecal.simulate.instances import random_instance
     from planecal.solvers.known_scale import _p3p_instance
 
     rng = np.random.default_rng(1234)

@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planecal.bench.problems import unknown_plane_session
 from planecal.errors import DegenerateConfigurationError
 from planecal.geometry import matrix_to_rotvec, rotation_angle_deg
+from planecal.simulate.instances import unknown_plane_session
 from planecal.unknown_plane import calibrate_unknown_plane
 from planecal.unknown_plane.refine import refine_unknown_plane, stack_points
 from planecal.unknown_plane.uncertainty import jackknife_steps
@@ -172,15 +172,16 @@ def test_iteration_bound_comes_from_the_config_and_its_warning_names_it():
 
     import yaml
 
-    from planecal.unknown_plane.dataset_run import options_from_config
+    from planecal.unknown_plane.options import PlaneUnknownOptions
 
     cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / "config.yaml").read_text())
-    opts = options_from_config(cfg["ransac"], cfg["unknown_plane"])
-    assert opts["max_iterations"] == cfg["unknown_plane"]["max_iterations"]
-    assert opts["confidence"] == cfg["ransac"]["confidence"] and "ransac" not in str(opts)
+    opts = PlaneUnknownOptions.from_config(cfg)
+    assert opts.unknown_plane.max_iterations == cfg["unknown_plane"]["max_iterations"]
+    assert opts.ransac.confidence == cfg["ransac"]["confidence"]
     frames, _, _ = unknown_plane_session(np.random.default_rng(1), 40, noise_px=0.3, outlier_fraction=0.25)
-    opts.update(max_iterations=10, min_iterations=1)  # a consistent model, but far below the stopping rule
-    out = calibrate_unknown_plane(frames, image_size=(640, 480), **opts).outcome
+    # a consistent model, but far below the stopping rule
+    opts = opts.replace(unknown_plane={"max_iterations": 10, "min_iterations": 1})
+    out = calibrate_unknown_plane(frames, image_size=(640, 480), options=opts).outcome
     assert not out.confident and out.iterations == 10
     bound = [w for w in out.warnings if "iteration bound" in w]
     assert len(bound) == 1 and "unknown_plane.max_iterations" in bound[0] and "ransac.max_iterations" not in bound[0]

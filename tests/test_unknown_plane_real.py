@@ -48,7 +48,10 @@ def test_real_recording_residual_and_repeatability(real_frames):
     obs = out.outcome.diagnostics["observability"]
     assert obs["determined"] and obs["weak"]  # small tilts: the weak direction is reported ...
     assert any("weakly determined" in w for w in out.outcome.warnings)  # ... and warned about
-    rep = split_half(frames, n_halves=12, image_size=(488, 356), max_points_per_line=32, min_iterations=10)
+    from planecal.unknown_plane.options import PlaneUnknownOptions
+
+    opts = PlaneUnknownOptions().replace(unknown_plane={"repeatability_halves": 12})
+    rep = split_half(frames, options=opts, image_size=(488, 356))
     assert rep["n_calibrated"] == 12
     jk = out.outcome.uncertainty["mapped_point_std_mm"]["rms_mm"]
     assert jk / 1.6 < rep["points"]["rms_mm"] < 1.6 * jk, (rep["points"]["rms_mm"], jk)

@@ -47,6 +47,44 @@ class ScanGeometry:
     radius_mm: float | None = None
     face_row: float | None = None
 
+    def scan_coordinates(self, uv):
+        """(lateral, range) of pixels (..., 2): scan-line angle (rad) and range from the apex
+        (mm) for a curvilinear probe; column (mm) and depth (mm) for a linear one."""
+        uv = np.asarray(uv, dtype=float)
+        s = np.asarray(self.spacing_mm, float)
+        if self.kind == "linear":
+            return uv[..., 0] * s[0], (uv[..., 1] - (self.face_row or 0.0)) * s[1]
+        x = (uv - self.apex_px) * s
+        return np.arctan2(x[..., 0], x[..., 1]), np.hypot(x[..., 0], x[..., 1])
+
+    def range_on_line(self, segment, lateral) -> np.ndarray:
+        """Range (mm) at which the scan lines ``lateral`` (K,) (as :meth:`scan_coordinates`
+        gives them) cross the infinite line through ``segment`` (2, 2) px; NaN where a scan line
+        runs parallel to it."""
+        s = np.asarray(self.spacing_mm, float)
+        segment = np.asarray(segment, dtype=float)
+        if self.kind == "linear":
+            p = segment * s
+            p[:, 1] -= (self.face_row or 0.0) * s[1]
+            d = p[1] - p[0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (lateral - p[0, 0]) / d[0]
+            out = p[0, 1] + t * d[1]
+            return np.where(np.abs(d[0]) > 1e-9, out, np.nan)
+        p = (segment - self.apex_px) * s
+        n = np.array([-(p[1, 1] - p[0, 1]), p[1, 0] - p[0, 0]])
+        c = n @ p[0]
+        ray = np.stack([np.sin(lateral), np.cos(lateral)], axis=-1)
+        den = ray @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rho = c / den
+        return np.where((np.abs(den) > 1e-9 * np.linalg.norm(n)) & (rho > 0), rho, np.nan)
+
+    @property
+    def face_range(self) -> float:
+        """Range (mm) of the probe face in :meth:`scan_coordinates`' units."""
+        return float(self.radius_mm) if self.kind == "curvilinear" else 0.0
+
     def remap(self, uv, ratio: float) -> np.ndarray:
         """Move pixels (..., 2) along their scan lines: range beyond the face times ``ratio``.
 

@@ -10,10 +10,7 @@ rule calibrate_all:
         json="reports/{dataset}/calibration.json",
         xml="reports/{dataset}/calibration_plus.xml",
     params:
-        ransac=config["ransac"],
-        refine=config["refine"],
-        competing=config.get("competing_models", {}),
-        diagnostics=config.get("diagnostics", {}),
+        calibration=calibration_config(),
     log:
         "logs/{dataset}/calibrate_all.log",
     benchmark:
@@ -34,10 +31,7 @@ rule trials:
         "results/{dataset}/trials/N{n}.csv",
         time="results/{dataset}/trials/N{n}_time_ms.csv",
     params:
-        ransac=config["ransac"],
-        refine=config["refine"],
-        competing=config.get("competing_models", {}),
-        diagnostics=config.get("diagnostics", {}),
+        calibration=calibration_config(),
         trials=config["trials"],
     log:
         "logs/{dataset}/trials_N{n}.log",

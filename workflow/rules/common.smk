@@ -8,7 +8,7 @@ from snakemake.exceptions import WorkflowError
 from planecal.dataset import load as load_dataset
 from planecal.dataset.names import plain_name_problem
 from planecal.errors import ConfigError, DatasetError
-from planecal.pipeline_config import check_config_file
+from planecal.pipeline.config import check_config_file
 
 # Snakemake keeps the last of two equal keys and lets .nan pass the schema: check each file.
 for _f in workflow.configfiles:
@@ -63,6 +63,16 @@ for _name in DATASETS:
 wildcard_constraints:
     dataset="[A-Za-z0-9_.-]+",
     n=r"\d+",
+
+
+def calibration_config():
+    """The configuration sections every known-plane calibration reads (planecal.estimation.options)."""
+    return {k: config[k] for k in ("ransac", "refine", "competing_models", "diagnostics")}
+
+
+def plane_unknown_config():
+    """The configuration sections the unknown-plane calibration reads (planecal.unknown_plane.options)."""
+    return {k: config[k] for k in ("ransac", "refine", "unknown_plane")}
 
 
 def dataset_yaml(wildcards):

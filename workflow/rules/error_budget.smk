@@ -58,10 +58,7 @@ rule error_budget_base_trials:
     output:
         "results/{dataset}/error_budget/trials.csv",
     params:
-        ransac=config["ransac"],
-        refine=config["refine"],
-        competing=config.get("competing_models", {}),
-        diagnostics=config.get("diagnostics", {}),
+        calibration=calibration_config(),
         trials=config["trials"],
         budget=EB,
     log:
@@ -88,10 +85,7 @@ rule error_budget:
     params:
         budget=EB,
         trials=config["trials"],
-        ransac=config["ransac"],
-        refine=config["refine"],
-        competing=config.get("competing_models", {}),
-        diagnostics=config.get("diagnostics", {}),
+        calibration=calibration_config(),
         evaluation=config["evaluation"],
     log:
         "logs/{dataset}/error_budget.log",

@@ -11,10 +11,7 @@ rule methods:
     output:
         "results/{dataset}/methods/N{n}.csv",
     params:
-        ransac=config["ransac"],
-        refine=config["refine"],
-        competing=config.get("competing_models", {}),
-        diagnostics=config.get("diagnostics", {}),
+        calibration=calibration_config(),
     log:
         "logs/{dataset}/methods_N{n}.log",
     benchmark:

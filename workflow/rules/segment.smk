@@ -45,7 +45,7 @@ rule measurements:
     output:
         "results/{dataset}/measurements.json",
     params:
-        prior=config.get("candidate_prior", {}),
+        prior=config["candidate_prior"],
     log:
         "logs/{dataset}/measurements.log",
     threads: 1

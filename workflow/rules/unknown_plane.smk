@@ -25,8 +25,7 @@ rule calibrate_unknown_plane:
         xml="reports/{dataset}/calibration_plus.xml",
         residuals="reports/{dataset}/residuals.csv",
     params:
-        ransac=config["ransac"],
-        unknown_plane=config["unknown_plane"],
+        calibration=plane_unknown_config(),
     wildcard_constraints:
         dataset=UNKNOWN_PLANE_RE,
     log:
@@ -49,8 +48,7 @@ rule unknown_plane_repeatability:
     output:
         "reports/{dataset}/repeatability.json",
     params:
-        ransac=config["ransac"],
-        unknown_plane=config["unknown_plane"],
+        calibration=plane_unknown_config(),
     wildcard_constraints:
         dataset=UNKNOWN_PLANE_RE,
     log:

@@ -1,5 +1,5 @@
 """Benchmarks, outside the library's estimators: ``python -m planecal.bench``.
 
-:mod:`~planecal.bench.problems` makes the random instances with known truth that the
+:mod:`~planecal.simulate.instances` makes the random instances with known truth that the
 benchmark and the tests use; :mod:`~planecal.bench.run` times the solvers and estimators.
 """

@@ -1,6 +1,6 @@
 """Solver and estimator benchmark, PoseLib style: ``python -m planecal.bench``.
 
-For each solver, on random noise-free instances (:func:`planecal.bench.problems.random_instance`):
+For each solver, on random noise-free instances (:func:`planecal.simulate.instances.random_instance`):
 solutions per instance, % of instances with at least one solution ("valid"), % in which
 the ground truth is among the solutions (relative matrix error < 1e-6), the median and
 99th percentile of log10 of the best solution's relative error, and the time per solve (per
@@ -27,7 +27,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from planecal.bench.problems import random_instance, realistic_instance  # noqa: E402
+from planecal.simulate.instances import random_instance, realistic_instance  # noqa: E402
 
 
 def _rel_error(sol_matrix: np.ndarray, truth_matrix: np.ndarray) -> float:
@@ -125,11 +125,11 @@ def bench_known_scale_batch(n: int, seed: int):
 
 def bench_robust(runs: int, seed: int, competing: bool = False):
     """Median time of ransac + refine on 60 candidates (24 wrong) from 40 frames; with
-    ``competing``, the competing-model check (:mod:`planecal.competing`) runs between them,
-    as in :func:`planecal.procedure.calibrate_sequence`."""
-    from planecal.competing import check_competing
+    ``competing``, the competing-model check (:mod:`planecal.estimation.competing`) runs between them,
+    as in :func:`planecal.estimation.procedure.calibrate_sequence`."""
+    from planecal.estimation.competing import check_competing
     from planecal.geometry import rotation_angle_deg
-    from planecal.measurements import MeasurementArrays
+    from planecal.measurements.plane_lines import MeasurementArrays
     from planecal.refine import refine
     from planecal.robust import ransac
 
@@ -180,7 +180,7 @@ def _valid_solution(cal, planes, segments) -> bool:
 
 def success_rates(n: int, seed: int) -> list[dict]:
     """The test suite's success criteria on ``n`` instances per check (realistic: n / 5)."""
-    from planecal.bench.problems import random_segment
+    from planecal.simulate.instances import random_segment
     from planecal.solvers import solve_known_scale, solve_minimal, solve_minimal_batch
 
     rng = np.random.default_rng(seed)

@@ -16,10 +16,11 @@ import numpy as np
 
 from planecal.dataset import load
 from planecal.errors import DatasetError
+from planecal.estimation.options import CalibrationOptions
+from planecal.estimation.procedure import calibrate_sequence, primary_sequence
 from planecal.geometry import matrix_to_rotvec
 from planecal.io.calibration_document import plus_xml_path, write_calibration
-from planecal.measurements import build_measurements
-from planecal.procedure import calibrate_sequence, options_from_config, primary_sequence
+from planecal.measurements import dataset_measurements
 from planecal.segmentation.driver import segment_dataset
 
 log = logging.getLogger("planecal")
@@ -84,7 +85,7 @@ def format_diagnostics(out) -> list[str]:
 
 
 def main_calibrate(args) -> int:
-    from planecal.jobs import setup_logging
+    from planecal.pipeline.jobs import setup_logging
     from planecal.tracking import track_dataset
 
     setup_logging(None)
@@ -100,17 +101,12 @@ def main_calibrate(args) -> int:
     if (kinds.get(args.sequence) if args.sequence else
             ("unknown_plane" if set(kinds.values()) == {"unknown_plane"} else None)) == "unknown_plane":
         return _calibrate_unknown_plane(args, ds, tracking, segments)
-    from planecal.candidate_prior import sequence_geometry
-
-    geometry = sequence_geometry(ds, args.sequence or next(iter(ds.sequences)))
-    meas = build_measurements(tracking, segments, {k: ds.sequence_kind(k) for k in ds.sequences}, geometry=geometry)
+    meas = dataset_measurements(ds, tracking, segments)
     name = args.sequence or primary_sequence(meas)
     if name not in meas:
         raise DatasetError(f"{ds.file}: --sequence {name!r}: no such calibration sequence (have: {', '.join(meas)})")
-    options = {**options_from_config(dataset=ds), "seed": args.seed}  # the library's defaults, as the pipeline's
-    if args.threshold_px is not None:
-        options["threshold_px"] = args.threshold_px
-    out = calibrate_sequence(meas[name], **options)
+    options = CalibrationOptions().replace(ransac=ransac_overrides(args))  # the schema's defaults, as the pipeline's
+    out = calibrate_sequence(meas[name], options=options)
     print(format_calibration(out, f"{ds.name}/{name}"))
     for w in out.warnings:
         print(f"  WARNING: {w}")
@@ -123,12 +119,11 @@ def main_calibrate(args) -> int:
 def _calibrate_unknown_plane(args, ds, tracking, segments) -> int:
     """The folder of a plane phantom with ``pose: unknown``: plane estimated with the calibration."""
     from planecal.unknown_plane.dataset_run import calibrate_dataset_unknown_plane, write_unknown_plane_outputs
+    from planecal.unknown_plane.options import PlaneUnknownOptions
 
-    options = {"seed": args.seed}
-    if args.threshold_px is not None:
-        options["threshold_px"] = args.threshold_px
     log.info("calibrating (plane unknown) ...")
-    name, up = calibrate_dataset_unknown_plane(ds, tracking, segments, sequence=args.sequence, **options)
+    name, up = calibrate_dataset_unknown_plane(ds, tracking, segments, sequence=args.sequence,
+                                               options=PlaneUnknownOptions().replace(ransac=ransac_overrides(args)))
     out = up.outcome
     print(format_calibration(out, f"{ds.name}/{name} (plane unknown)"))
     pl = up.plane_dict()
@@ -140,6 +135,14 @@ def _calibrate_unknown_plane(args, ds, tracking, segments) -> int:
     write_unknown_plane_outputs(target, ds, name, up)
     print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
     return 0
+
+
+def ransac_overrides(args) -> dict:
+    """The RANSAC options the command line sets (``--seed``, ``--threshold-px``)."""
+    out = {"seed": int(args.seed)}
+    if args.threshold_px is not None:
+        out["threshold_px"] = float(args.threshold_px)
+    return out
 
 
 def _target(args, ds) -> Path:

@@ -30,11 +30,12 @@ def is_plus_file(path) -> bool:
 
 
 def main_calibrate_plus(args) -> int:
-    from planecal.cli.calibrate import format_calibration
+    from planecal.cli.calibrate import format_calibration, ransac_overrides
     from planecal.io.plus import read_sequence
     from planecal.io.plus_transforms import DEFAULT_TRANSFORM
-    from planecal.jobs import Progress, setup_logging
+    from planecal.pipeline.jobs import Progress, setup_logging
     from planecal.unknown_plane import calibrate_unknown_plane
+    from planecal.unknown_plane.options import PlaneUnknownOptions
     from planecal.unknown_plane.plus_recording import frames_from_plus
 
     setup_logging(None)
@@ -46,12 +47,10 @@ def main_calibrate_plus(args) -> int:
                                              progress=Progress(seq.n_frames, f"detecting lines in {path.name}"))
     log.info("poses: %s", used)
     nominal = tuple(args.nominal_spacing) if getattr(args, "nominal_spacing", None) else None
-    options = {"seed": args.seed, "nominal_spacing_mm": nominal, "dropped": dropped,
-               "image_size": (seq.images.shape[2], seq.images.shape[1]), "name": path.name}
-    if args.threshold_px is not None:
-        options["threshold_px"] = args.threshold_px
+    options = PlaneUnknownOptions().replace(ransac=ransac_overrides(args))
     log.info("calibrating (plane unknown, %d frames) ...", len(frames))
-    up = calibrate_unknown_plane(frames, **options)
+    up = calibrate_unknown_plane(frames, options=options, nominal_spacing_mm=nominal, dropped=dropped,
+                                 image_size=(seq.images.shape[2], seq.images.shape[1]), name=path.name)
     out = up.outcome
     wanted = args.transform or DEFAULT_TRANSFORM
     print(f"poses: {used} (in the file)" if used == wanted else f"poses: {wanted} = {used} (composed)")

@@ -50,3 +50,12 @@ def ultrasound_frames(ds: Dataset, sequence: str) -> Iterator[tuple[int, np.ndar
         if f.problem:  # dropped by the tracking stage, with this reason
             continue
         yield f.id, read_image(f.ultrasound, expected_size=size, what=f"sequence {sequence} frame {f.id} ultrasound image")
+
+
+def frame_count(ds, name: str) -> int:
+    """Frames listed for sequence ``name`` (or ``"validation"``) in ``dataset.yaml``; 0 for a
+    PLUS-file sequence (its frames are known once the file is read) or no validation."""
+    if name == "validation":
+        return len(ds.validation.frames) if ds.validation else 0
+    seq = ds.sequences[name]
+    return len(seq.frames) if seq.plus is None else 0

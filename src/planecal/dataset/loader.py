@@ -45,7 +45,7 @@ from planecal.dataset.model import (
 )
 from planecal.dataset.names import plain_name_problem
 from planecal.dataset.ranges import range_problem
-from planecal.dataset.yaml_schema import _got, _validate_schema, load_yaml, non_finite_numbers
+from planecal.dataset.yaml_schema import describe_value, load_yaml, non_finite_numbers, validate_schema
 from planecal.errors import DatasetError
 from planecal.geometry import normalize_planes, pose_problem
 from planecal.io.images import image_problem
@@ -392,8 +392,8 @@ def load(path) -> Dataset:
     file = _resolve_file(path).absolute()
     raw = load_yaml(file)
     if not isinstance(raw, dict):
-        raise DatasetError(f"{file}: (top level): expected a mapping of fields, got {_got(raw)}")
-    _validate_schema(raw, file)
+        raise DatasetError(f"{file}: (top level): expected a mapping of fields, got {describe_value(raw)}")
+    validate_schema(raw, file)
     ctx = _Ctx(file)
     _check_numbers_and_name(ctx, raw)
     markers = _markers(ctx, raw)
@@ -450,7 +450,7 @@ def load_ground_truth(path) -> dict:
         p = p.with_name(GROUND_TRUTH_FILE)
     gt = load_yaml(p)
     if not isinstance(gt, dict) or gt.get("format_version") != 1:
-        raise DatasetError(f"{p}: format_version: expected 1, got {_got(gt.get('format_version') if isinstance(gt, dict) else gt)}")
+        raise DatasetError(f"{p}: format_version: expected 1, got {describe_value(gt.get('format_version') if isinstance(gt, dict) else gt)}")
     for key in ("calibration", "calibration_nominal"):
         if key in gt:
             try:

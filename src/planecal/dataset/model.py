@@ -148,7 +148,7 @@ class PlusSource:
     ``frames`` ``"all"`` or a list of frame indices. ``tracker``: a separate tracker stream whose
     poses are interpolated at the frames' time stamps + ``tracker_lag_s`` (s, PLUS convention:
     positive when the tracker lags the video; ``"estimate"``: computed by
-    :func:`planecal.temporal.temporal_calibration`)."""
+    :func:`planecal.temporal.lag.temporal_calibration`)."""
 
     file: Path
     transform: str

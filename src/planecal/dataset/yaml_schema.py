@@ -149,7 +149,7 @@ def _resolve(sub: dict) -> dict:
     return sub
 
 
-def _got(value) -> str:
+def describe_value(value) -> str:
     if isinstance(value, (dict, list)):
         s = json.dumps(value, default=str)
         return s if len(s) < 60 else s[:57] + "..."
@@ -174,15 +174,15 @@ def _schema_message(err) -> str:
                 " (not starting with '.' or '-')")
     if v in ("minItems", "maxItems"):
         n = len(err.instance) if isinstance(err.instance, list) else "?"
-        return f"{_field_path(path)}: expected {_describe_expected(err.schema)}, got {n} item(s): {_got(err.instance)}"
+        return f"{_field_path(path)}: expected {_describe_expected(err.schema)}, got {n} item(s): {describe_value(err.instance)}"
     if v in ("minProperties",):
         return f"{_field_path(path)}: expected at least {err.validator_value} entry, got none"
     if v == "const":
-        return f"{_field_path(path)}: expected {err.validator_value!r}, got {_got(err.instance)}"
-    return f"{_field_path(path)}: expected {_describe_expected(err.schema)}, got {_got(err.instance)}"
+        return f"{_field_path(path)}: expected {err.validator_value!r}, got {describe_value(err.instance)}"
+    return f"{_field_path(path)}: expected {_describe_expected(err.schema)}, got {describe_value(err.instance)}"
 
 
-def _validate_schema(raw: Any, file: Path) -> None:
+def validate_schema(raw: Any, file: Path) -> None:
     import jsonschema
 
     validator = jsonschema.Draft202012Validator(schema())

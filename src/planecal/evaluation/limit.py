@@ -1,7 +1,7 @@
 """The accuracy limit: Cramer-Rao lower bound (CRLB) of the 8 calibration parameters.
 
 The bound is built from the measurement model alone, independently of the estimator it
-judges (:mod:`planecal.refine` is not used): its Jacobians are central finite differences
+judges (:mod:`planecal.estimation.refine` is not used): its Jacobians are central finite differences
 of the forward model, the signed distance of a measured line point to the image line the
 calibration predicts for the frame's marker-frame plane (:meth:`Calibration.plane_to_image_line`,
 the model's definition).

@@ -14,7 +14,7 @@ from planecal.geometry import rotation_angle_deg
 LINE_TOL_PX = 2.0  # a candidate "on" the plane echo: RMS distance to the true echo line
 
 
-def _segment_rms_to_echo(segment, echo_uv):
+def segment_rms_to_echo(segment, echo_uv):
     """RMS distance (px) of the true echo points within the candidate's extent to its line,
     and the fraction of the candidate's length the true echo covers."""
     seg = np.asarray(segment, float)
@@ -79,7 +79,7 @@ def tracking_quality(tracking, ground_truth: dict | None) -> dict:
 
 def _candidate_rms(cands, echoes) -> list:
     """Per candidate: RMS distance (px) to the nearest true echo (inf if it covers none)."""
-    return [min((_segment_rms_to_echo(c["segment"], e) for e in echoes), default=(np.inf, 0.0), key=lambda x: x[0])[0]
+    return [min((segment_rms_to_echo(c["segment"], e) for e in echoes), default=(np.inf, 0.0), key=lambda x: x[0])[0]
             for c in cands]
 
 

@@ -30,7 +30,7 @@ def calibration_document(outcome, *, dataset: str, sequence: str, kind: str | No
 
     Parameters
     ----------
-    outcome : planecal.procedure.CalibrationOutcome
+    outcome : planecal.estimation.procedure.CalibrationOutcome
         The calibration with its uncertainty, inliers, warnings (and, where computed,
         diagnostics and uncertainty).
     dataset, sequence : str
@@ -103,7 +103,7 @@ def write_calibration(json_path, outcome, *, dataset: str, sequence: str, kind: 
 
 def read_calibration(path):
     """Read a calibration document back: ``(document dict, CalibrationOutcome)``."""
-    from planecal.procedure import CalibrationOutcome
+    from planecal.estimation.procedure import CalibrationOutcome
 
     doc = json.loads(Path(path).read_text())
     return doc, CalibrationOutcome.from_dict(doc)

@@ -4,18 +4,18 @@
     cands = detect_segments(image, mask=None)   # (H, W) uint8 -> list[Candidate], best first
 
 See :mod:`planecal.segmentation.detect` for the pipeline and
-:class:`planecal.segmentation.params.SegmentationParams` for the options.
+:class:`planecal.segmentation.params.SegmentationOptions` for the options.
 """
 
 from planecal.segmentation.detect import Candidate, detect_segments, detect_segments_debug
 from planecal.segmentation.mask import estimate_fan_mask
-from planecal.segmentation.params import SegmentationParams
+from planecal.segmentation.params import SegmentationOptions
 from planecal.segmentation.pearl import PearlResult, pearl
 
 __all__ = [
     "Candidate",
     "PearlResult",
-    "SegmentationParams",
+    "SegmentationOptions",
     "detect_segments",
     "detect_segments_debug",
     "estimate_fan_mask",

@@ -24,7 +24,7 @@ from planecal.segmentation.enhance import normalise, ridge_points, smooth_for_su
 from planecal.segmentation.fitting import fit_line_robust
 from planecal.segmentation.hough import hough_lines
 from planecal.segmentation.mask import as_mask, estimate_fan_mask
-from planecal.segmentation.params import SegmentationParams, working_factor
+from planecal.segmentation.params import SegmentationOptions, working_factor
 from planecal.segmentation.pearl import pearl
 from planecal.segmentation.subpixel import echo_points
 
@@ -48,7 +48,7 @@ class Candidate:
     score : float
         Higher = more plane-like: the summed peak contrast (noise units) of the points, i.e.
         long and bright; reduced for candidates lying behind another one (see
-        ``SegmentationParams.occlusion_penalty``).
+        ``SegmentationOptions.occlusion_penalty``).
     inlier_count : int
         ``len(points)``.
     rms_px : float
@@ -74,7 +74,7 @@ class Candidate:
         return float(np.linalg.norm(self.segment[1] - self.segment[0]))
 
 
-def detect_segments(image, mask=None, params: SegmentationParams | None = None, **options) -> list[Candidate]:
+def detect_segments(image, mask=None, params: SegmentationOptions | None = None, **options) -> list[Candidate]:
     """Detect plane-echo line segments in a B-mode frame.
 
     Parameters
@@ -84,10 +84,10 @@ def detect_segments(image, mask=None, params: SegmentationParams | None = None, 
     mask : array_like, shape (H, W), bool or uint8, optional
         Fan mask (nonzero inside). If None it is estimated from the non-black pixels, or is
         the whole image when no fan is visible (e.g. anechoic water).
-    params : SegmentationParams, optional
+    params : SegmentationOptions, optional
         All options; lengths refer to a 480 px image and are scaled to this one.
     **options
-        Individual fields of :class:`SegmentationParams` overriding ``params``.
+        Individual fields of :class:`SegmentationOptions` overriding ``params``.
 
     Returns
     -------
@@ -104,7 +104,7 @@ def detect_segments(image, mask=None, params: SegmentationParams | None = None, 
     return _detect(image, mask, params, options)[0]
 
 
-def detect_segments_debug(image, mask=None, params: SegmentationParams | None = None, **options):
+def detect_segments_debug(image, mask=None, params: SegmentationOptions | None = None, **options):
     """As :func:`detect_segments`, also returning the intermediate results (a dict with
     ``mask``, ``ridges``, ``proposals``, ``pearl``, ``params``) for diagnostics."""
     return _detect(image, mask, params, options)
@@ -125,10 +125,9 @@ def _as_image(image) -> np.ndarray:
 
 def _detect(image, mask, params, options):
     img = _as_image(image)
-    base = params if params is not None else SegmentationParams()
+    base = params if params is not None else SegmentationOptions()
     if options:
-        SegmentationParams.from_options(**options)  # validates names
-        base = replace(base, **options)
+        base = base.replace(**options)  # refuses unknown names
     H, W = img.shape
     debug: dict = {"params": base}
     fan = as_mask(mask, img.shape) if mask is not None else None

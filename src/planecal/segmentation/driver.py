@@ -8,23 +8,11 @@ import logging
 
 import numpy as np
 
-from planecal.dataset.frames import ultrasound_frames, ultrasound_mask
+from planecal.dataset.frames import frame_count, ultrasound_frames, ultrasound_mask
 from planecal.dataset.model import Dataset
+from planecal.pipeline.jobs import Progress
 
 log = logging.getLogger(__name__)
-
-
-def _progress(total: int, what: str):
-    from planecal.jobs import Progress
-
-    return Progress(total, what)
-
-
-def _n_frames(ds: Dataset, name: str) -> int:
-    if name == "validation":
-        return len(ds.validation.frames) if ds.validation else 0
-    seq = ds.sequences[name]
-    return len(seq.frames) if seq.plus is None else 0
 
 
 def segment_dataset(ds: Dataset, params: dict | None = None) -> dict:
@@ -38,13 +26,13 @@ def segment_dataset(ds: Dataset, params: dict | None = None) -> dict:
     """
     from dataclasses import asdict
 
-    from planecal.segmentation import SegmentationParams, detect_segments
+    from planecal.segmentation import SegmentationOptions, detect_segments
 
-    p = SegmentationParams(**(params or {}))
+    p = SegmentationOptions.from_config(params)
     mask = ultrasound_mask(ds)
     out = {"format_version": 1, "params": asdict(p), "sequences": {}}
     for name in ds.sequences:
-        prog = _progress(_n_frames(ds, name), f"segment {ds.name}/{name}")
+        prog = Progress(frame_count(ds, name), f"segment {ds.name}/{name}")
         frames = {}
         for fid, img in ultrasound_frames(ds, name):
             cands = detect_segments(img, mask, params=p)

@@ -2,19 +2,22 @@
 
 Lengths are given for a reference image whose shorter side is 480 px and are multiplied by
 ``scale = min(H, W) / 480`` (clamped to [0.25, 4]) at run time, so that the defaults suit
-any image size; see :meth:`SegmentationParams.scaled`.
+any image size; see :meth:`SegmentationOptions.scaled`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import replace
+
+from planecal.options import Options, section
 
 REFERENCE_SIZE_PX = 480.0
 
 
-@dataclass(frozen=True)
-class SegmentationParams:
-    """Options of :func:`planecal.segmentation.detect_segments`.
+@section("segmentation")
+class SegmentationOptions(Options):
+    """Options of :func:`planecal.segmentation.detect_segments` (config section ``segmentation``;
+    defaults from the configuration schema).
 
     Attributes marked (px) are in pixels of the 480 px reference size and scale with the image.
 
@@ -93,41 +96,41 @@ class SegmentationParams:
         (e.g. an anechoic water tank) and the whole image is used.
     """
 
-    ridge_sigmas: tuple = (1.5, 3.0, 6.0)
-    along_factor: float = 2.0
-    flank_factor: float = 2.5
-    min_contrast: float = 2.5
-    max_points: int = 4000
-    hough_theta_step_deg: float = 1.0
-    hough_rho_step: float = 1.0
-    hough_orientation_tol_deg: float = 12.0
-    hough_peaks: int = 12
-    hough_min_rel: float = 0.05
-    pearl_sigma: float = 1.5
-    pearl_outlier_cost: float = 9.0
-    pearl_min_length: float = 30.0
-    pearl_smoothness: float = 0.5
-    pearl_max_iter: int = 20
-    max_gap: float = 40.0
-    subpixel_halfwidth: float = 8.0
-    subpixel_smooth: float = 1.0
-    refine_inlier_px: float = 2.5
-    min_length: float = 40.0
-    min_coverage: float = 0.5
-    max_tilt_deg: float = 60.0
-    occlusion_penalty: float = 0.5
-    max_candidates: int = 4
-    min_rel_score: float = 0.05
-    duplicate_px: float = 3.0
-    mask_threshold: int = 0
-    mask_min_fraction: float = 0.2
+    ridge_sigmas: tuple
+    along_factor: float
+    flank_factor: float
+    min_contrast: float
+    max_points: int
+    hough_theta_step_deg: float
+    hough_rho_step: float
+    hough_orientation_tol_deg: float
+    hough_peaks: int
+    hough_min_rel: float
+    pearl_sigma: float
+    pearl_outlier_cost: float
+    pearl_min_length: float
+    pearl_smoothness: float
+    pearl_max_iter: int
+    max_gap: float
+    subpixel_halfwidth: float
+    subpixel_smooth: float
+    refine_inlier_px: float
+    min_length: float
+    min_coverage: float
+    max_tilt_deg: float
+    occlusion_penalty: float
+    max_candidates: int
+    min_rel_score: float
+    duplicate_px: float
+    mask_threshold: int
+    mask_min_fraction: float
 
     _SCALED = (
         "ridge_sigmas", "pearl_sigma", "pearl_min_length", "max_gap", "subpixel_halfwidth",
         "subpixel_smooth", "refine_inlier_px", "min_length", "duplicate_px", "hough_rho_step",
     )
 
-    def scaled(self, shape, factor: float = 1.0) -> SegmentationParams:
+    def scaled(self, shape, factor: float = 1.0) -> SegmentationOptions:
         """A copy with every (px) length multiplied by the scale of an image of ``shape``
         (times ``factor``, e.g. ``1 / q`` for an image reduced q times)."""
         s = image_scale(shape) * factor
@@ -141,15 +144,6 @@ class SegmentationParams:
             else:
                 kw[name] = v * s
         return replace(self, **kw)
-
-    @classmethod
-    def from_options(cls, **options) -> SegmentationParams:
-        """Build from keyword options, refusing unknown names with a clear message."""
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(options) - known)
-        if bad:
-            raise TypeError(f"unknown segmentation option(s) {bad}; known: {sorted(known)}")
-        return cls(**options)
 
 
 def working_factor(shape, target: float = 240.0) -> int:

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planecal.solvers._common import (
+from planecal.solvers.common import (
     RANK_TOL,
     constraint_coefficients,
     image_normalisation,

@@ -19,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 
 from planecal.calibration import Calibration
-from planecal.solvers._common import as_measurements
 from planecal.solvers.absolute_orientation import absolute_orientation
+from planecal.solvers.common import as_measurements
 from planecal.solvers.p3p import p3p_signed
 
 _PAIRS = ((0, 1), (0, 2), (1, 2))

@@ -37,10 +37,11 @@ from __future__ import annotations
 import numpy as np
 
 from planecal.calibration import Calibration
-from planecal.solvers._common import (
+from planecal.solvers.common import (
     RANK_TOL,
     as_measurements,
     constraint_coefficients,
+    denormalise,
     image_normalisation,
     orthogonal_enough,
     orthonormal_pair,
@@ -76,14 +77,6 @@ def endpoint_system(planes: np.ndarray, segments: np.ndarray):
     return A, -d, centre, float(scale)
 
 
-def _denormalise(xhat: np.ndarray, centre: np.ndarray, scale: float):
-    """(s h1, s h2, t + H c) -> (h1, h2, t)."""
-    h1 = xhat[..., 0:3] / scale
-    h2 = xhat[..., 3:6] / scale
-    t = xhat[..., 6:9] - h1 * centre[0] - h2 * centre[1]
-    return h1, h2, t
-
-
 def solutions_from_family(x_p, x_0, centre, scale, on_complex, condition: float = 1.0):
     """Solve ``h1 . h2 = 0`` on ``x = x_p + beta x_0``; returns Calibrations.
 
@@ -100,7 +93,7 @@ def solutions_from_family(x_p, x_0, centre, scale, on_complex, condition: float 
     for beta, ok, near in zip(roots, valid, approx):
         if not ok:
             continue
-        h1, h2, t = _denormalise(x_p + beta * x_0, centre, scale)
+        h1, h2, t = denormalise(x_p + beta * x_0, centre, scale)
         if not near and not orthogonal_enough(h1, h2):
             continue
         r1, r2, ax, ay = orthonormal_pair(h1, h2)

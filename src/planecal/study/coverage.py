@@ -4,7 +4,7 @@ For every ok trial with an uncertainty (columns ``unc_*`` of :data:`planecal.stu
 and a ground-truth calibration:
 
 * per parameter, the error ``e`` in the local parameters (rotation increment about the marker
-  axes, t, ax, ay; :func:`planecal.uncertainty.local_difference`) against the stated 95 %
+  axes, t, ax, ay; :func:`planecal.trust.uncertainty.local_difference`) against the stated 95 %
   interval ``|e| <= 1.96 sigma``: a calibrated Gaussian uncertainty covers 95 %;
 * per pixel of a 9 x 9 grid over the image, the true mapped-point error ``|X - X_true|`` (mm)
   against the bound ``2 sigma_g`` with ``sigma_g = sqrt(trace C_g)`` the stated RMS std of
@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from planecal.calibration import Calibration
-from planecal.procedure import PARAM_NAMES
+from planecal.estimation.procedure import PARAM_NAMES
 
 COVERAGE_COLUMNS = ("sequence", "n_frames", "n_trials", "n_skipped", "n_refused", "n_failed", "param_coverage_95",
                     "rotation_coverage_95", "translation_coverage_95", "scale_coverage_95", "point_coverage_2sigma",
@@ -38,8 +38,8 @@ def cov_from_row(row: dict, column: str = "unc_cov_local") -> np.ndarray:
 
 def trial_coverage(row: dict, truth: Calibration, grid) -> dict | None:
     """Coverage quantities of one trial row, or None when it has no uncertainty."""
-    from planecal.diagnostics import point_std_mm
-    from planecal.uncertainty import local_difference
+    from planecal.trust.metric import point_std_mm
+    from planecal.trust.uncertainty import local_difference
 
     if row.get("status") != "ok" or not str(row.get("unc_cov_local", "")).strip():
         return None
@@ -68,7 +68,7 @@ def trial_coverage(row: dict, truth: Calibration, grid) -> dict | None:
 
 def coverage_table(rows, truth: Calibration, image_size=(640, 480)) -> list[dict]:
     """One row per (sequence, N): the coverage figures of :mod:`planecal.study.coverage`."""
-    from planecal.diagnostics import image_grid
+    from planecal.trust.metric import image_grid
 
     grid = image_grid(image_size)
     out = []

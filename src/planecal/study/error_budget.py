@@ -31,12 +31,43 @@ from dataclasses import replace
 
 import numpy as np
 
-from planecal.bench.problems import _wrong_line
-from planecal.measurements import FrameMeasurements, SequenceMeasurements
+from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
+from planecal.options import Options, section
+from planecal.simulate.instances import wrong_line
 
-DEFAULTS = {"full": False, "n_frames": [10, 20, 30], "count": 3, "full_count": 50, "click_px": 1.5, "click_growth": 1.0,
-            "outlier_fractions": [0.0, 0.3, 0.6], "line_noise_px": [1.0], "all_outlier_fraction": 0.3,
-            "all_line_noise_px": 1.0}  # as config.schema.yaml's defaults
+
+@section("error_budget")
+class ErrorBudgetOptions(Options):
+    """The error budget (config section ``error_budget``; descriptions in the schema).
+
+    Attributes
+    ----------
+    full : bool
+    n_frames : tuple of int
+    count, full_count : int
+        Trials per N and source (``full_count`` with ``full``): see :attr:`trials`.
+    click_px, click_growth : float
+    outlier_fractions, line_noise_px : tuple of float
+    all_outlier_fraction, all_line_noise_px : float
+    paper_tracking : str
+    """
+
+    full: bool
+    n_frames: tuple
+    count: int
+    full_count: int
+    click_px: float
+    click_growth: float
+    outlier_fractions: tuple
+    line_noise_px: tuple
+    all_outlier_fraction: float
+    all_line_noise_px: float
+    paper_tracking: str
+
+    @property
+    def trials(self) -> int:
+        """Trials per N and source."""
+        return int(self.full_count if self.full else self.count)
 
 BUDGET_COLUMNS = ("source", "N", "pra_mean_mm", "pra_std_mm", "pra_median_mm", "reprojection_mean_px", "trials", "description")
 
@@ -86,7 +117,7 @@ def with_outliers(meas: SequenceMeasurements, true_candidate: dict, true_lines: 
             frames.append(f)
             continue
         if f.id in wrong and f.id in true_lines:
-            seg = _wrong_line(rng, np.asarray(true_lines[f.id], float), image_size)
+            seg = wrong_line(rng, np.asarray(true_lines[f.id], float), image_size)
             pts = seg[0] + np.linspace(0, 1, 50)[:, None] * (seg[1] - seg[0])
             frames.append(FrameMeasurements(f.id, f.planes, seg[None], np.ones(1), [pts]))
             continue
@@ -180,13 +211,14 @@ def calibrations_by_n(rows: list[dict], sequence: str, n_frames, count: int | No
     return out
 
 
-def run_source(meas: SequenceMeasurements, dataset: str, n_frames, count: int, study_seed: int, options: dict) -> dict:
-    """Trials of a modified sequence: ``{N: [Calibration]}`` (failed trials left out)."""
+def run_source(meas: SequenceMeasurements, dataset: str, n_frames, count: int, study_seed: int, options) -> dict:
+    """Trials of a modified sequence: ``{N: [Calibration]}`` (failed trials left out); ``options``:
+    the trials' :class:`~planecal.estimation.options.CalibrationOptions`."""
     from planecal.study.evaluate import calibration_from_row
     from planecal.study.trials import run_trials
 
     out = {}
     for n in n_frames:
-        rows = run_trials(meas, dataset, int(n), count, study_seed, **options)
+        rows = run_trials(meas, dataset, int(n), count, study_seed, options=options)
         out[int(n)] = [calibration_from_row(r) for r in rows if r["status"] == "ok"]
     return out

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planecal.calibration import Calibration
+from planecal.estimation.procedure import PARAM_NAMES
 from planecal.evaluation import (
     DEFAULT_BANDS_MM,
     SoundSpeedCorrection,
@@ -18,7 +19,6 @@ from planecal.evaluation import (
     point_errors,
     pra,
 )
-from planecal.procedure import PARAM_NAMES
 
 
 @dataclass(frozen=True)

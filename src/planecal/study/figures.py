@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planecal.study.tables import _f
+from planecal.study.tables import as_float
 
 
 def _plt():
@@ -21,7 +21,7 @@ def _by_n(trials, sequence, column):
     ns = sorted({int(t["n_frames"]) for t in trials if t["sequence"] == sequence})
     data = []
     for n in ns:
-        v = np.array([_f(t.get(column)) for t in trials if t["sequence"] == sequence and int(t["n_frames"]) == n and t["status"] == "ok"])
+        v = np.array([as_float(t.get(column)) for t in trials if t["sequence"] == sequence and int(t["n_frames"]) == n and t["status"] == "ok"])
         data.append(v[np.isfinite(v)])
     return ns, data
 
@@ -144,7 +144,7 @@ def figure_methods(rows, path, title=""):
             color, ls, name = METHOD_STYLE[m]
             q = []
             for n in ns:
-                v = np.array([_f(r[col]) for r in rows if r["method"] == m and int(r["N"]) == n])
+                v = np.array([as_float(r[col]) for r in rows if r["method"] == m and int(r["N"]) == n])
                 v = v[np.isfinite(v) & (v > 0)]
                 q.append(np.percentile(v, [25, 50, 75]) if len(v) else [np.nan] * 3)
             q = np.array(q).reshape(-1, 3)

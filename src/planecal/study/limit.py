@@ -26,6 +26,7 @@ from dataclasses import replace
 import numpy as np
 
 from planecal.calibration import Calibration
+from planecal.estimation.procedure import PARAM_NAMES
 from planecal.evaluation.accuracy import calibration_error
 from planecal.evaluation.limit import (
     NoiseModel,
@@ -39,9 +40,8 @@ from planecal.evaluation.limit import (
     rotation_rms_deg,
     translation_rms_mm,
 )
-from planecal.evaluation.quality import LINE_TOL_PX, _segment_rms_to_echo
+from planecal.evaluation.quality import LINE_TOL_PX, segment_rms_to_echo
 from planecal.geometry import invert_rigid, transform_planes
-from planecal.procedure import PARAM_NAMES
 
 LIMIT_COLUMNS = ("sequence", "n_frames", "trials", "metric", "bound", "bound_with_phantom", "bound_line_only",
                  "refined_rms", "initial_rms", "refined_median")
@@ -76,7 +76,7 @@ def session_frames(ds, gt: dict, tracking, segments: dict, sequence: str) -> dic
             continue
         line = np.asarray(line, float)
         line = line / np.linalg.norm(line[:2])
-        rms = [_segment_rms_to_echo(c["segment"], echo)[0] for c in cands]
+        rms = [segment_rms_to_echo(c["segment"], echo)[0] for c in cands]
         k = int(np.argmin(rms))
         if not rms[k] <= LINE_TOL_PX:
             continue

@@ -9,7 +9,7 @@ RANSAC seed where there is a RANSAC:
 ``known_scale_ransac``  Algorithm 1 with the scanner's nominal spacing, 3-frame samples, in
                         the same RANSAC (same scoring, local optimisation and final LM);
 ``linear_all``          the non-minimal linear closed form on every candidate, no outlier
-                        rejection (:func:`planecal.baselines.linear_calibration`);
+                        rejection (:func:`planecal.estimation.baselines.linear_calibration`);
 ``lm_all``              LM (:func:`planecal.refine.refine`) from ``linear_all`` on every
                         candidate: the older single-plane practice;
 ``linear_oracle``,      the same two on the true candidates only (simulated datasets: the
@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from planecal.errors import PlanecalError
-from planecal.procedure import PARAM_NAMES, calibrate_sequence
+from planecal.estimation.procedure import PARAM_NAMES, calibrate_sequence
 
 METHODS = ("minimal_ransac", "known_scale_ransac", "linear_all", "lm_all", "linear_oracle", "lm_oracle")
 METHOD_COLUMNS = ("method", "N", "trial", "rotation_error_deg", "translation_error_mm", "pra_mm", "time_ms")
@@ -53,7 +53,7 @@ def true_candidates(meas, ground_truth_sequence: dict | None, tol_px: float | No
     dict
         ``{(frame id, candidate index, plane index): bool}``; empty without ground truth.
     """
-    from planecal.evaluation.quality import LINE_TOL_PX, _segment_rms_to_echo
+    from planecal.evaluation.quality import LINE_TOL_PX, segment_rms_to_echo
 
     tol = LINE_TOL_PX if tol_px is None else float(tol_px)
     if not ground_truth_sequence:
@@ -65,7 +65,7 @@ def true_candidates(meas, ground_truth_sequence: dict | None, tol_px: float | No
         for c, seg in enumerate(f.segments):
             for p in range(len(f.planes)):
                 e = ech[p] if p < len(ech) else None
-                out[(f.id, c, p)] = e is not None and len(e) >= 2 and _segment_rms_to_echo(seg, e)[0] <= tol
+                out[(f.id, c, p)] = e is not None and len(e) >= 2 and segment_rms_to_echo(seg, e)[0] <= tol
     return out
 
 
@@ -86,8 +86,8 @@ def _points(arr, keep, refine_points):
     return [arr.points[k] if len(arr.points[k]) >= 2 else arr.segments[k] for k in keep]
 
 
-def estimate_methods(meas, trial_rows: list[dict], *, nominal_spacing_mm, oracle: dict | None = None,
-                     ransac_seed: int = 0, refine_points: str = "echo", times: dict | None = None, **ransac_options) -> list[dict]:
+def estimate_methods(meas, trial_rows: list[dict], *, oracle: dict | None = None, options=None,
+                     times: dict | None = None) -> list[dict]:
     """The calibrations of every method on the given trials of one sequence.
 
     Parameters
@@ -97,34 +97,30 @@ def estimate_methods(meas, trial_rows: list[dict], *, nominal_spacing_mm, oracle
         The sequence's trial rows (:data:`planecal.study.trials.TRIAL_COLUMNS`): ``frames``
         gives each trial's frames; an ``ok`` row's parameters are ``minimal_ransac``'s
         result (not recomputed).
-    nominal_spacing_mm : (2,)
-        The scanner's spacing, the known scale of ``known_scale_ransac``.
     oracle : dict, optional
         :func:`true_candidates` of the sequence; without it (no ground truth) the oracle
         methods are left out.
-    ransac_seed : int
-        Trial k's RANSAC seed is ``ransac_seed + k``, as in the trials.
-    refine_points : {"echo", "endpoints"}
-        What the LM steps fit, as in the trials.
+    options : planecal.estimation.options.CalibrationOptions, optional
+        As the trials had them (trial k's RANSAC seed is ``options.ransac.seed + k``; the LM
+        steps fit ``options.refine.points``). ``known_scale_ransac`` keeps the competing-model
+        check: its second search uses the same known-scale solver, so it compares known-scale
+        hypotheses with known-scale ones. Its known scale is ``meas.nominal_spacing_mm``.
     times : dict, optional
         ``{trial: ms}`` of ``minimal_ransac`` as the trials measured it.
-    ransac_options
-        The other :func:`~planecal.procedure.calibrate_sequence` options, as the trials had
-        them (:func:`planecal.procedure.options_from_config`: ``threshold_px``, ``confidence``,
-        ``min_iterations``, ``max_iterations``, ``competing``, ``image_size``, ...).
-        ``known_scale_ransac`` keeps the competing-model check: its second search uses the
-        same known-scale solver, so it compares known-scale hypotheses with known-scale ones.
-
     Returns
     -------
     list of dict
         Rows of :data:`ESTIMATE_COLUMNS`; ``status`` is ``ok`` or ``failed`` (with the reason).
     """
-    from planecal.baselines import known_scale_solver, linear_calibration
-    from planecal.refine import refine
+    from planecal.estimation.baselines import known_scale_solver, linear_calibration
+    from planecal.estimation.options import CalibrationOptions
+    from planecal.estimation.refine import refine
     from planecal.study.evaluate import calibration_from_row
+    from planecal.study.trials import trial_options
 
-    solver = known_scale_solver(nominal_spacing_mm)
+    options = options if options is not None else CalibrationOptions()
+    refine_points = options.refine.points
+    solver = known_scale_solver(meas.nominal_spacing_mm)
     out = []
     for r in trial_rows:
         if r.get("status") not in ("ok", "failed", "refused"):
@@ -141,8 +137,7 @@ def estimate_methods(meas, trial_rows: list[dict], *, nominal_spacing_mm, oracle
         else:
             results.append(("minimal_ransac", None, ms, r.get("reason", "")))
         results.append(("known_scale_ransac", *_timed(
-            calibrate_sequence, meas, frames, seed=int(ransac_seed) + k, refine_points=refine_points, solver=solver,
-            sample_size=3, nominal_spacing_mm=nominal_spacing_mm, **ransac_options)))
+            calibrate_sequence, meas, frames, options=trial_options(options, k), solver=solver, sample_size=3)))
         selections = [("all", np.ones(len(arr.planes), bool))]
         if oracle:
             sel = np.array([bool(oracle.get((int(f), int(c), int(p)), False))
@@ -190,9 +185,9 @@ def method_rows(estimates: list[dict], pts, correction, truth, image_size=(640, 
 
 
 def _median(rows, method, n, column):
-    from planecal.study.tables import _f
+    from planecal.study.tables import as_float
 
-    v = np.array([_f(r[column]) for r in rows if r["method"] == method and int(r["N"]) == n])
+    v = np.array([as_float(r[column]) for r in rows if r["method"] == method and int(r["N"]) == n])
     v = v[np.isfinite(v)]
     return (float(np.median(v)) if len(v) else float("nan")), len(v)
 

@@ -13,7 +13,8 @@ PAPER_TABLE1 = {
 }
 
 
-def _f(x):
+def as_float(x):
+    """``float(x)``, NaN where x is empty or not a number (CSV cells)."""
     try:
         return float(x)
     except (TypeError, ValueError):
@@ -61,7 +62,7 @@ def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=DEFAULT_B
         for lab in labels:
             in_band = [p for p in sel if lab == TOTAL or p["band"] == lab]
             for column, prefix in TABLE1_METRICS:
-                row[prefix + lab] = mean_std([_f(p.get(column)) for p in in_band])
+                row[prefix + lab] = mean_std([as_float(p.get(column)) for p in in_band])
             row[f"paper {lab}"] = PAPER_TABLE1.get(int(n), {}).get(lab)
         out.append(row)
     return out

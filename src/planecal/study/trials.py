@@ -14,8 +14,9 @@ import zlib
 import numpy as np
 
 from planecal.errors import DegenerateConfigurationError, PlanecalError, PoorlyDeterminedError
-from planecal.measurements import SequenceMeasurements
-from planecal.procedure import PARAM_NAMES, calibrate_sequence
+from planecal.estimation.options import CalibrationOptions
+from planecal.estimation.procedure import PARAM_NAMES, calibrate_sequence
+from planecal.measurements.plane_lines import SequenceMeasurements
 
 TRIAL_COLUMNS = (
     "dataset",
@@ -37,7 +38,7 @@ TRIAL_COLUMNS = (
     "n_warnings",
     "unc_trustworthy",
 ) + tuple(f"unc_std_{k}" for k in PARAM_NAMES) + ("unc_point_p50_mm", "unc_point_p95_mm", "unc_cov_local", "noise_cov_local")
-"""Columns of a trial row. ``unc_*``: the jackknife uncertainty (:mod:`planecal.uncertainty`):
+"""Columns of a trial row. ``unc_*``: the jackknife uncertainty (:mod:`planecal.trust.uncertainty`):
 ``unc_std_rx..rz`` about the marker axes (rad, the local rotation increment), ``unc_std_tx..ay``;
 ``unc_point_p50/p95_mm`` of the mapped points' std over the image; ``unc_cov_local`` the 36
 upper-triangle entries (row-major) of its covariance over (delta, t, ax, ay), space-separated;
@@ -62,7 +63,7 @@ def uncertainty_columns(out) -> dict:
         row["unc_point_p50_mm"] = float(u["point_error_mm"]["p50"])
         row["unc_point_p95_mm"] = float(u["point_error_mm"]["p95"])
         row["unc_cov_local"] = _triu_text(u["cov_local"])
-    from planecal.diagnostics import to_local
+    from planecal.trust.metric import to_local
 
     row["noise_cov_local"] = _triu_text(to_local(out.calibration, out.covariance))
     return row
@@ -84,6 +85,11 @@ def draw_frames(available, n: int, ss: np.random.SeedSequence) -> list[int]:
     return sorted(rng.choice(avail, size=n, replace=False).tolist())
 
 
+def trial_options(options, k: int):
+    """The options of trial ``k``: RANSAC seeded ``options.ransac.seed + k``."""
+    return options.replace(ransac={"seed": int(options.ransac.seed) + int(k)})
+
+
 def run_trials(
     meas: SequenceMeasurements,
     dataset: str,
@@ -91,9 +97,8 @@ def run_trials(
     count: int,
     study_seed: int,
     *,
-    ransac_seed: int = 0,
+    options=None,
     progress=None,
-    **calibrate_kwargs,
 ) -> list[dict]:
     """``count`` calibrations from ``n`` random frames each; one row per trial.
 
@@ -106,12 +111,14 @@ def run_trials(
     exceeds ``tolerance_mm`` (:class:`~planecal.errors.PoorlyDeterminedError`) gives
     ``status = "refused"`` and the reason ("refused: ..."). N larger than the number
     of tracked frames gives one row with ``status = "skipped"`` and the reason. ``study_seed`` seeds the frame draws (with the names,
-    N and the trial index); trial k's RANSAC uses ``ransac_seed + k``. ``calibrate_kwargs``
-    go to :func:`planecal.procedure.calibrate_sequence`. Each row also carries
+    N and the trial index); trial k's RANSAC uses ``options.ransac.seed + k``. ``options``
+    (:class:`~planecal.estimation.options.CalibrationOptions`, default the schema's) go to
+    :func:`planecal.estimation.procedure.calibrate_sequence`. Each row also carries
     ``time_ms``, the calibration's wall time (not in :data:`TRIAL_COLUMNS`: it varies from
     run to run; see :data:`TIME_COLUMNS`).
     """
     rows = []
+    options = options if options is not None else CalibrationOptions()
     available = meas.frame_ids
     if n > len(available):
         return [{
@@ -131,7 +138,7 @@ def run_trials(
         }
         t0 = time.perf_counter()
         try:
-            out = calibrate_sequence(meas, frames, seed=int(ransac_seed) + k, **calibrate_kwargs)
+            out = calibrate_sequence(meas, frames, options=trial_options(options, k))
         except PoorlyDeterminedError as exc:
             # determined, but not to the tolerance: the method refused this draw (counted, not hidden)
             row.update(status="refused", reason=f"refused: {exc}", time_ms=1e3 * (time.perf_counter() - t0))

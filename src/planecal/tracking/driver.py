@@ -307,7 +307,7 @@ def _track_plus_timed(ds, key, seq, video, geometry, cam_from_ph, prog, cache):
     lag = src.tracker_lag_s
     if lag == "estimate":
         from planecal.dataset.frames import ultrasound_mask
-        from planecal.temporal import temporal_calibration
+        from planecal.temporal.driver import temporal_calibration
 
         try:
             est, _ = temporal_calibration(video, tracker, transform=src.transform, mask=ultrasound_mask(ds))

@@ -13,23 +13,8 @@ from planecal.io.atomic import write_text
 from planecal.io.calibration_document import write_calibration
 from planecal.unknown_plane.procedure import UnknownPlaneOutcome, calibrate_unknown_plane, frames_from_tracking
 
-__all__ = ["options_from_config", "unknown_plane_sequence", "calibrate_dataset_unknown_plane",
+__all__ = ["unknown_plane_sequence", "calibrate_dataset_unknown_plane",
            "write_unknown_plane_outputs"]
-
-
-def options_from_config(ransac: dict | None = None, unknown_plane: dict | None = None) -> dict:
-    """Keyword arguments of :func:`calibrate_unknown_plane` from the pipeline config's ``ransac``
-    and ``unknown_plane`` sections (missing keys keep the function's defaults, which are the
-    schema's).
-
-    ``ransac`` gives ``threshold_px``, ``seed`` and ``confidence``; the iteration bounds are
-    ``unknown_plane.min_iterations``/``max_iterations`` (a hypothesis here costs a normal
-    search, so the known-plane ``ransac`` bounds do not fit).
-    """
-    ransac, up = dict(ransac or {}), dict(unknown_plane or {})
-    out = {k: ransac[k] for k in ("threshold_px", "seed", "confidence") if k in ransac}
-    out.update({k: up[k] for k in ("sample_frames", "max_point_std_mm", "min_iterations", "max_iterations") if k in up})
-    return out
 
 
 def unknown_plane_sequence(ds, sequence: str | None = None) -> str | None:
@@ -53,7 +38,7 @@ def calibrate_dataset_unknown_plane(ds, tracking, segments: dict, *, sequence: s
     sequence : str, optional
         Default: the dataset's first sequence on a ``pose: unknown`` plane.
     **options
-        For :func:`calibrate_unknown_plane` (e.g. from :func:`options_from_config`).
+        For :func:`calibrate_unknown_plane` (e.g. ``options=PlaneUnknownOptions.from_config(config)``).
 
     Returns
     -------

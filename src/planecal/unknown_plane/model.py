@@ -8,7 +8,7 @@ frame ``i`` the plane is
     n_i = R_i^T n,    d_i = n . p_i + d,
 
 and its image line is ``(A, B, C) = (ax n_i.r1, ay n_i.r2, n_i.t + d_i)`` (the known-plane
-line of :mod:`planecal.refine`). The 11 parameters are the 8 of the calibration
+line of :mod:`planecal.estimation.refine`). The 11 parameters are the 8 of the calibration
 ``(rotvec, t, ax, ay)`` and the plane's normal (2 degrees of freedom) and offset ``d``.
 """
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from planecal.errors import DegenerateConfigurationError
+from planecal.options import schema_default
 from planecal.unknown_plane.model import PARAM_NAMES
 
 # Refuse below MIN_EIGEN_RATIO (smallest / largest eigenvalue of the unit-diagonal
@@ -129,7 +130,7 @@ def check_motion(poses, min_spread_deg: float = 0.5, where: str = "unknown-plane
 # the normal) the estimate slides along the undetermined family and the ratio there was 1.8e-9,
 # above MIN_EIGEN_RATIO, while the jackknife gave 239 mm (docs/unknown_plane.md). Measured:
 # simulated freehand 0.06-0.15 mm, the PLUS single-wall recording 2.2 mm.
-MAX_POINT_STD_MM = 10.0
+MAX_POINT_STD_MM = schema_default("unknown_plane", "max_point_std_mm")
 
 
 def require_repeatable(point_std_mm: float, obs: dict, max_point_std_mm: float = MAX_POINT_STD_MM,

@@ -34,12 +34,12 @@ def frames_from_plus(seq, transform: str | None = None, *, segmentation: dict | 
         ``"inv(ReferenceToTracker) @ ProbeToTracker"`` (see
         :func:`planecal.io.plus_transforms.resolve_transform`).
     """
-    from planecal.segmentation import SegmentationParams, detect_segments
+    from planecal.segmentation import SegmentationOptions, detect_segments
 
     poses, valid, desc, reasons = resolve_transform(seq, transform)
     if seq.images.size == 0 or seq.images.shape[1] == 0:
         raise DatasetError(f"{seq.path}: the file has no images (a tracker-only buffer?): nothing to calibrate from")
-    params = SegmentationParams(**(segmentation or {}))
+    params = SegmentationOptions.from_config(segmentation)
     frames, dropped = [], []
     for i in range(seq.n_frames):
         if not valid[i]:

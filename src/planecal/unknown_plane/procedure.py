@@ -3,7 +3,7 @@
 For recordings of one flat plane whose pose in the tracker's reference frame is unknown (a
 water-tank floor, the Stradwin practice of Prager et al. 1998): the plane ``(n, d)`` in the
 reference frame is estimated with the calibration (11 unknowns). Known-plane datasets use
-:func:`planecal.procedure.calibrate_sequence` (the paper's method) instead.
+:func:`planecal.estimation.procedure.calibrate_sequence` (the paper's method) instead.
 """
 
 from __future__ import annotations
@@ -12,19 +12,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from planecal.diagnostics import verdict
 from planecal.errors import InsufficientMeasurementsError
-from planecal.procedure import PARAM_NAMES as CAL_NAMES
-from planecal.procedure import CalibrationOutcome, plausibility_warnings
+from planecal.estimation.procedure import PARAM_NAMES as CAL_NAMES
+from planecal.estimation.procedure import CalibrationOutcome
+from planecal.trust.verdict import plausibility_warnings, verdict
 from planecal.unknown_plane.model import PARAM_NAMES, PoseFrame, to_reference
 from planecal.unknown_plane.observability import (
-    MAX_POINT_STD_MM,
     check_motion,
     observability,
     require_determined,
     require_repeatable,
     weak_warning,
 )
+from planecal.unknown_plane.options import PlaneUnknownOptions
 from planecal.unknown_plane.refine import refine_unknown_plane, stack_points
 from planecal.unknown_plane.robust import ransac_unknown_plane
 from planecal.unknown_plane.uncertainty import image_grid, jackknife_covariance, jackknife_point_spread, jackknife_steps
@@ -99,19 +99,12 @@ def _decimate(pts, max_points):
 def calibrate_unknown_plane(
     frames,
     *,
-    threshold_px: float = 4.0,
-    seed: int = 0,
-    refine_points: str = "echo",
+    options: PlaneUnknownOptions | None = None,
     max_points_per_line: int | None = None,
     nominal_spacing_mm=None,
     image_size=None,
     dropped=(),
     jackknife: bool = True,
-    sample_frames: int = 10,
-    confidence: float = 0.999,
-    min_iterations: int = 30,
-    max_iterations: int = 3000,
-    max_point_std_mm: float = MAX_POINT_STD_MM,
     name: str = "sequence",
 ) -> UnknownPlaneOutcome:
     """Calibration and plane from tracked frames with line candidates, the plane unknown.
@@ -119,26 +112,22 @@ def calibrate_unknown_plane(
     Parameters
     ----------
     frames : sequence of PoseFrame
-    threshold_px : float
-        RANSAC inlier threshold on the end-point distances.
-    refine_points : {"echo", "endpoints"}
-        What the final LM fits.
+    options : PlaneUnknownOptions, optional
+        RANSAC's threshold, seed and confidence (``ransac``), what the final LM fits
+        (``refine.points``), the sample size, iteration bounds and the refusal threshold
+        ``max_point_std_mm`` (``unknown_plane``); default: the configuration schema's defaults.
     max_points_per_line : int, optional
         Evenly spaced subset of each line's echo points (None: all), to bound the cost.
     nominal_spacing_mm : (2,), optional
-        For :func:`planecal.procedure.plausibility_warnings` only (the scales are unknowns).
+        For :func:`planecal.estimation.procedure.plausibility_warnings` only (the scales are unknowns).
     image_size : (w, h), optional
         For the reconstructed-point spread (default: the extent of the points).
     dropped : sequence of (frame id, reason)
         Frames the caller already left out (e.g. invalid tracker status), reported as such.
     jackknife : bool
         Compute the delete-one-frame jackknife uncertainty (and refuse on it, below).
-    confidence, min_iterations, max_iterations
-        RANSAC's stopping rule and bounds (config ``ransac.confidence``,
-        ``unknown_plane.min_iterations``, ``unknown_plane.max_iterations``).
-    max_point_std_mm : float
-        Refuse when the jackknife standard deviation of reconstructed points (RMS over the
-        image) exceeds this.
+    name : str
+        Names the sequence in messages.
 
     Raises
     ------
@@ -150,6 +139,10 @@ def calibrate_unknown_plane(
         ``max_point_std_mm`` (the message names the undetermined combination and what to
         record instead).
     """
+    o = options if options is not None else PlaneUnknownOptions()
+    threshold_px, refine_points = o.ransac.threshold_px, o.refine.points
+    up = o.unknown_plane
+    sample_frames, max_iterations, confidence = up.sample_frames, up.max_iterations, o.ransac.confidence
     frames = list(frames)
     with_lines = [f for f in frames if len(f.segments)]
     if len(with_lines) < max(sample_frames, 12):
@@ -157,8 +150,8 @@ def calibrate_unknown_plane(
             f"{name}: {len(with_lines)} frames with a line candidate; at least {max(sample_frames, 12)} are needed "
             "for the plane and the calibration (11 unknowns)")
     spread = check_motion([f.reference_from_marker for f in with_lines], where=f"{name} (unknown plane)")
-    res = ransac_unknown_plane(frames, threshold_px=threshold_px, seed=seed, sample_frames=sample_frames,
-                               confidence=confidence, min_iterations=min_iterations, max_iterations=max_iterations)
+    res = ransac_unknown_plane(frames, threshold_px=threshold_px, seed=o.ransac.seed, sample_frames=sample_frames,
+                               confidence=confidence, min_iterations=up.min_iterations, max_iterations=max_iterations)
     used = [f.id for f in frames]
     drop = [(int(i), str(r)) for i, r in dropped]
     inl = []
@@ -217,14 +210,14 @@ def calibrate_unknown_plane(
             "std": {k: float(v) for k, v in zip(CAL_NAMES, sj[:8])},
             "plane": {"std_normal_deg": float(np.degrees(np.hypot(sj[8], sj[9]))), "std_d_mm": float(sj[10])},
             "mapped_point_std_mm": {k: v for k, v in spread_pts.items() if k != "per_point_mm"},
-            # the known-plane document's key (planecal.uncertainty), over this grid's points
+            # the known-plane document's key (planecal.trust.uncertainty), over this grid's points
             "point_error_mm": {"p50": float(np.percentile(spread_pts["per_point_mm"], 50)),
                                "p95": float(np.percentile(spread_pts["per_point_mm"], 95)),
                                "max": float(np.max(spread_pts["per_point_mm"]))},
             "ratio_to_formal": {k: float(a / b) if b > 0 else None for k, a, b in zip(PARAM_NAMES, sj, sd)},
             "covariance": cj.tolist(),
         }
-        require_repeatable(uncertainty["mapped_point_std_mm"]["rms_mm"], obs, max_point_std_mm,
+        require_repeatable(uncertainty["mapped_point_std_mm"]["rms_mm"], obs, up.max_point_std_mm,
                            f"{name} (unknown plane)")
     inlier_ids = [f.id for f, _ in inl]
     out = CalibrationOutcome(

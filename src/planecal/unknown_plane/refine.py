@@ -1,10 +1,10 @@
 """Levenberg-Marquardt refinement of calibration and plane together (11 parameters).
 
 Residuals are the orthogonal pixel distances of line points to the image line of the plane
-(:func:`planecal.unknown_plane.model.image_lines`), as in :mod:`planecal.refine`, with the
+(:func:`planecal.unknown_plane.model.image_lines`), as in :mod:`planecal.estimation.refine`, with the
 plane now a parameter. With the per-point marker-frame plane ``n_i = R_i^T n``,
 ``d_i = n.p_i + d`` the first 8 Jacobian columns are those of
-:func:`planecal.refine.residuals_and_jacobian`; the plane's are, with ``dr/dA, dr/dB, dr/dC``
+:func:`planecal.estimation.refine.residuals_and_jacobian`; the plane's are, with ``dr/dA, dr/dB, dr/dC``
 of that module,
 
     dr/dn = dr/dA ax R_i r1 + dr/dB ay R_i r2 + dr/dC (R_i t + p_i),    dr/dd = dr/dC,
@@ -25,9 +25,9 @@ import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import InsufficientMeasurementsError
+from planecal.estimation.lm import lm_iteration
+from planecal.estimation.refine import residuals_and_jacobian
 from planecal.geometry import left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
-from planecal.lm import lm_iteration
-from planecal.refine import residuals_and_jacobian
 from planecal.unknown_plane.model import tangent_basis, unit_plane
 
 N_PARAMS = 11

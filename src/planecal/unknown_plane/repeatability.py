@@ -26,21 +26,23 @@ from planecal.unknown_plane.uncertainty import image_grid
 log = logging.getLogger(__name__)
 
 
-def split_half(frames, *, n_halves: int = 50, seed: int = 0, image_size, reference=None, progress=None,
-               **options) -> dict:
+def split_half(frames, *, options=None, image_size, reference=None, progress=None, **kwargs) -> dict:
     """Calibrate ``n_halves`` random halves of ``frames`` and summarise the spread.
 
     Parameters
     ----------
     frames : list of PoseFrame
-    n_halves : int
-        Random halves (each ``len(frames) // 2`` frames drawn without replacement).
+    options : PlaneUnknownOptions, optional
+        ``unknown_plane.repeatability_halves`` random halves (each ``len(frames) // 2`` frames
+        drawn without replacement, seeded by ``ransac.seed``), each calibrated with
+        ``unknown_plane.repeatability_min_iterations`` and
+        ``repeatability_points_per_line`` echo points per line.
     image_size : (w, h)
         The image, for the grid of reconstructed points (5 x 5 over the whole image).
     reference : UnknownPlaneOutcome, optional
         The all-frame calibration: the parameter spreads are reported about it as well.
-    options
-        Passed to :func:`calibrate_unknown_plane` (e.g. ``max_points_per_line``).
+    kwargs
+        Passed to :func:`calibrate_unknown_plane`.
 
     Returns
     -------
@@ -51,15 +53,23 @@ def split_half(frames, *, n_halves: int = 50, seed: int = 0, image_size, referen
         ``points``: per grid point the 3-D standard deviation of its marker-frame position
         (``rms_mm``, ``max_mm``, ``grid_px``, ``per_point_mm``).
     """
+    from planecal.unknown_plane.options import PlaneUnknownOptions
+
+    base = options if options is not None else PlaneUnknownOptions()
+    upo = base.unknown_plane
+    n_halves = upo.repeatability_halves
+    options = base.replace(unknown_plane={"min_iterations": upo.repeatability_min_iterations})
+    kwargs.setdefault("max_points_per_line", upo.repeatability_points_per_line)
     frames = list(frames)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(base.ransac.seed)
     F = len(frames)
     cals, planes, failed = [], [], []
     for s in range(n_halves):
         half = np.sort(rng.permutation(F)[: F // 2])
         sub = [frames[i] for i in half]
         try:
-            up = calibrate_unknown_plane(sub, jackknife=False, seed=int(rng.integers(2**31)), **options)
+            half_options = options.replace(ransac={"seed": int(rng.integers(2**31))})
+            up = calibrate_unknown_plane(sub, jackknife=False, options=half_options, **kwargs)
         except PlanecalError as exc:
             failed.append(f"half {s}: {type(exc).__name__}: {exc}")
             continue

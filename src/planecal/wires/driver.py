@@ -6,9 +6,9 @@ import logging
 
 import numpy as np
 
-from planecal.dataset.frames import ultrasound_frames, ultrasound_mask
+from planecal.dataset.frames import frame_count, ultrasound_frames, ultrasound_mask
 from planecal.dataset.model import Dataset
-from planecal.segmentation.driver import _n_frames, _progress
+from planecal.pipeline.jobs import Progress
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +32,7 @@ def detect_wires_dataset(ds: Dataset) -> dict:
     out["phantom"] = ds.validation.phantom
     mask = ultrasound_mask(ds)
     spacing = np.asarray(ds.ultrasound.nominal_spacing_mm, float)
-    prog = _progress(_n_frames(ds, "validation"), f"wires {ds.name}")
+    prog = Progress(frame_count(ds, "validation"), f"wires {ds.name}")
     for fid, img in ultrasound_frames(ds, "validation"):
         blobs = detect_blobs(img, mask)
         reg = register_wires(blobs, wires, spacing)

@@ -120,7 +120,7 @@ def _similarity_from_pairs(P0, P1, B0, B1):
     return A
 
 
-def _apply(A, P):
+def apply_step(A, P):
     return P @ A[:2, :2].T + A[:2, 2]
 
 
@@ -148,7 +148,7 @@ def _fit_affine(P, B):
 
 def _assign(A, pattern, B, gate):
     """Nearest predicted wire per blob: (wire index or -1, distance, second distance)."""
-    pred = _apply(A, pattern)
+    pred = apply_step(A, pattern)
     d = np.linalg.norm(B[:, None, :] - pred[None, :, :], axis=-1)  # (k, n)
     order = np.argsort(d, axis=1)
     d1 = d[np.arange(len(B)), order[:, 0]]
@@ -158,7 +158,7 @@ def _assign(A, pattern, B, gate):
 
 
 def _cost(A, pattern, B, gate):
-    pred = _apply(A, pattern)
+    pred = apply_step(A, pattern)
     d2 = ((B[:, None, :] - pred[None, :, :]) ** 2).sum(-1).min(1)
     return float(np.minimum(d2, gate**2).sum())
 

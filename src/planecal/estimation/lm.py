@@ -1,5 +1,5 @@
 """One damped Levenberg-Marquardt iteration, shared by the 8-parameter refinement
-(:mod:`planecal.refine`) and the unknown-plane refinement (:mod:`planecal.unknown_plane.refine`).
+(:mod:`planecal.estimation.refine`) and the unknown-plane refinement (:mod:`planecal.unknown_plane.refine`).
 
 Each caller keeps its own parametrisation (how a step is applied, which steps are
 infeasible); this module owns only the damping schedule.

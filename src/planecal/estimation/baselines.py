@@ -21,8 +21,7 @@ import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import DegenerateConfigurationError, InsufficientMeasurementsError
-from planecal.solvers._common import image_normalisation, orthonormal_pair, rotation_from_pair
-from planecal.solvers.minimal import _denormalise
+from planecal.solvers.common import denormalise, image_normalisation, orthonormal_pair, rotation_from_pair
 
 # |cos| of the angle between the solved h1 and h2 above which the unconstrained fit is
 # flagged: a calibration has them orthogonal, so a large angle error means the measurements
@@ -138,7 +137,7 @@ def linear_calibration(planes, segments) -> LinearResult:
             "different regions of the plane"
         )
     x = np.linalg.solve(AtA, Atb)
-    h1, h2, t = _denormalise(x, centre, scale)
+    h1, h2, t = denormalise(x, centre, scale)
     cosine = float(h1 @ h2 / (np.linalg.norm(h1) * np.linalg.norm(h2)))
     rms = float(np.sqrt(max(x @ AtA @ x - 2 * x @ Atb + btb, 0.0) / (2 * len(P))))
     r1, r2, ax, ay = orthonormal_pair(h1, h2)

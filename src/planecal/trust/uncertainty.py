@@ -13,12 +13,12 @@ every inlier frame, and take the jackknife variance
 over the local parameters (rotation increment, t, ax, ay). It includes the model misfit to
 the extent that the misfit differs between frames; a bias common to all frames (a wrong
 speed of sound, a wrong marker size) is not in it (the goodness-of-fit test of
-:mod:`planecal.diagnostics` is for that). It does not include RANSAC choosing other
+:mod:`planecal.trust.fit` is for that). It does not include RANSAC choosing other
 candidates (the inlier set is fixed).
 
 With few frames the variance estimate itself is unreliable (``n - 1`` degrees of freedom at
 most, fewer when the 8 parameters use up most of the constraints): see
-:data:`planecal.diagnostics.MIN_REDUNDANCY`.
+:data:`planecal.trust.assess.MIN_REDUNDANCY`.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import PlanecalError
+from planecal.estimation.refine import apply_step, normal_equations_singular, refine, residuals_and_jacobian, stack_lines
 from planecal.geometry import matrix_to_rotvec
-from planecal.refine import _apply, _stack, normal_equations_singular, refine, residuals_and_jacobian
 
 #: Echo points kept per line in the refits (evenly spaced): the line's offset and direction,
 #: which is all a line constrains, are kept; the refits cost ~1/10.
@@ -57,7 +57,7 @@ def _gauss_newton_replicates(cal: Calibration, planes, points, frames, ids, step
     H_f, g_f, data = {}, {}, {}
     for fid in ids:
         sel = np.flatnonzero(frames == fid)
-        n, d, p = _stack(planes[sel], [points[k] for k in sel])
+        n, d, p = stack_lines(planes[sel], [points[k] for k in sel])
         r, J = residuals_and_jacobian(cal.rotation, cal.translation, cal.scale, n, d, p)
         H_f[fid], g_f[fid], data[fid] = J.T @ J, J.T @ r, (n, d, p)
     H, g = sum(H_f.values()), sum(g_f.values())
@@ -67,12 +67,12 @@ def _gauss_newton_replicates(cal: Calibration, planes, points, frames, ids, step
             if normal_equations_singular(H - H_f[fid]):
                 raise np.linalg.LinAlgError("singular without this frame")
             step = -np.linalg.solve(H - H_f[fid], g - g_f[fid])
-            R, t, s = _apply(cal.rotation, cal.translation, cal.scale, step)
+            R, t, s = apply_step(cal.rotation, cal.translation, cal.scale, step)
             rest = [data[k] for k in ids if k != fid]
             n, d, p = (np.concatenate([x[i] for x in rest]) for i in range(3))
             for _ in range(steps - 1):
                 r, J = residuals_and_jacobian(R, t, s, n, d, p)
-                R, t, s = _apply(R, t, s, -np.linalg.solve(J.T @ J, J.T @ r))
+                R, t, s = apply_step(R, t, s, -np.linalg.solve(J.T @ J, J.T @ r))
             out.append(local_difference(Calibration(R, t, s), cal) if np.all(s > 0) else None)
         except (np.linalg.LinAlgError, ValueError):
             out.append(None)
@@ -100,7 +100,7 @@ def jackknife(cal: Calibration, planes, points, frames, grid, *, refit: str = "g
         :func:`planecal.refine.refine` per replicate (``REFIT_ITERATIONS``). Both start one
         frame away from the solution, where Gauss-Newton converges quadratically; the test
         suite checks that they agree. With few frames (a replicate nearly exactly determined)
-        they do not: :func:`planecal.diagnostics.assess` uses ``lm`` there.
+        they do not: :func:`planecal.trust.assess.assess` uses ``lm`` there.
 
     Returns
     -------
@@ -112,7 +112,7 @@ def jackknife(cal: Calibration, planes, points, frames, grid, *, refit: str = "g
         mapped point), ``point_std_mm`` (G,), ``cov_local`` (8, 8) list. None with fewer
         than 3 frames.
     """
-    from planecal.diagnostics import point_std_mm
+    from planecal.trust.metric import point_std_mm
 
     frames = np.asarray(frames)
     ids = sorted(set(frames.tolist()))

@@ -167,7 +167,7 @@ def realistic_instance(
             frames.append(f)
             inl.append(True)
         if kind in ("extra", "replace"):
-            wrong = _wrong_line(rng, line, size)
+            wrong = wrong_line(rng, line, size)
             planes.append(plane_m)
             segs.append(wrong)
             frames.append(f)
@@ -179,7 +179,7 @@ def realistic_instance(
     )
 
 
-def _wrong_line(rng, true_line, size):
+def wrong_line(rng, true_line, size):
     """A spurious segment: a parallel-ish line well away from the true one, or a random one."""
     for _ in range(100):
         if rng.random() < 0.5:
@@ -269,7 +269,7 @@ def unknown_plane_session(
         pts = pts + rng.normal(scale=noise_px, size=(len(pts), 1)) * nrm if noise_px else pts
         segs, plist = [pts[[0, -1]]], [pts]
         if rng.random() < outlier_fraction:
-            wrong = _wrong_line(rng, line, size)
+            wrong = wrong_line(rng, line, size)
             wp = wrong[0] + s * (wrong[1] - wrong[0])
             if rng.random() < 0.5:
                 segs, plist = [wrong] + segs, [wp] + plist

@@ -30,7 +30,7 @@ class FrameMeasurements:
         Each candidate's sub-pixel echo points, px.
     shadowed_by : ndarray of int, shape (C,), optional
         The candidate that shadows each one under the physics prior
-        (:mod:`planecal.candidate_prior`), -1 if none; shadowed candidates are demoted (not
+        (:mod:`planecal.measurements.prior`), -1 if none; shadowed candidates are demoted (not
         drawn into RANSAC's minimal samples). None: the prior was not applied.
     """
 
@@ -103,6 +103,10 @@ class SequenceMeasurements:
         Frames with no usable pose (from the tracking stage).
     geometry : planecal.scan_geometry.ScanGeometry or None
         The images' scan lines (for the physics prior and the competing-model check).
+    image_size : (w, h) or None
+        The ultrasound image's size, px: the image over which mapped-point errors are judged.
+    nominal_spacing_mm : (2,) or None
+        The scanner's nominal pixel spacing (mm/px), for the scale plausibility check.
     """
 
     name: str
@@ -110,6 +114,8 @@ class SequenceMeasurements:
     frames: list
     dropped: list = field(default_factory=list)
     geometry: object = None
+    image_size: tuple | None = None
+    nominal_spacing_mm: tuple | None = None
 
     @property
     def frame_ids(self) -> list[int]:
@@ -149,6 +155,10 @@ class SequenceMeasurements:
         }
         if self.geometry is not None:
             d["scan_geometry"] = self.geometry.to_dict()
+        if self.image_size is not None:
+            d["image_size"] = [float(x) for x in self.image_size]
+        if self.nominal_spacing_mm is not None:
+            d["nominal_spacing_mm"] = [float(x) for x in self.nominal_spacing_mm]
         return d
 
     @classmethod
@@ -159,10 +169,13 @@ class SequenceMeasurements:
             frames=[FrameMeasurements.from_dict(f) for f in d["frames"]],
             dropped=[(int(i), r) for i, r in d.get("dropped", [])],
             geometry=None if d.get("scan_geometry") is None else ScanGeometry.from_dict(d["scan_geometry"]),
+            image_size=None if d.get("image_size") is None else tuple(d["image_size"]),
+            nominal_spacing_mm=None if d.get("nominal_spacing_mm") is None else tuple(d["nominal_spacing_mm"]),
         )
 
 
-def build_measurements(tracking, segments: dict, kinds: dict, *, geometry=None, prior=None) -> dict[str, SequenceMeasurements]:
+def build_measurements(tracking, segments: dict, kinds: dict, *, geometry=None, prior=None, image_size=None,
+                       nominal_spacing_mm=None) -> dict[str, SequenceMeasurements]:
     """Join the tracking result with the segmentation result, and apply the physics prior.
 
     Parameters
@@ -175,17 +188,20 @@ def build_measurements(tracking, segments: dict, kinds: dict, *, geometry=None, 
         ``{sequence: "single_plane" | "multi_plane"}``.
     geometry : planecal.scan_geometry.ScanGeometry, optional
         The images' scan lines. With it (and ``prior`` enabled), candidates behind a
-        near-parallel candidate are marked ``shadowed_by`` (:mod:`planecal.candidate_prior`).
-    prior : planecal.candidate_prior.PriorParams, optional
+        near-parallel candidate are marked ``shadowed_by`` (:mod:`planecal.measurements.prior`).
+    prior : planecal.measurements.prior.PriorOptions, optional
         Default: the prior's defaults.
+    image_size, nominal_spacing_mm : optional
+        Recorded in every sequence (see :class:`SequenceMeasurements`); a dataset's
+        :func:`dataset_measurements` fills them in.
 
     Returns
     -------
     dict of SequenceMeasurements, by sequence name.
     """
-    from planecal.candidate_prior import PriorParams, shadowing
+    from planecal.measurements.prior import PriorOptions, shadowing
 
-    prior = PriorParams() if prior is None else prior
+    prior = PriorOptions() if prior is None else prior
     out = {}
     for name, seq in tracking.sequences.items():
         frames_seg = segments.get(name, {})
@@ -211,8 +227,31 @@ def build_measurements(tracking, segments: dict, kinds: dict, *, geometry=None, 
                     shadowed_by=shadowed_by,
                 )
             )
-        out[name] = SequenceMeasurements(name=name, kind=kinds[name], frames=frames, dropped=dropped, geometry=geometry)
+        out[name] = SequenceMeasurements(
+            name=name, kind=kinds[name], frames=frames, dropped=dropped, geometry=geometry,
+            image_size=None if image_size is None else tuple(float(x) for x in image_size),
+            nominal_spacing_mm=None if nominal_spacing_mm is None else tuple(float(x) for x in nominal_spacing_mm))
     return out
+
+
+def dataset_measurements(ds, tracking, segments: dict, *, prior=None) -> dict[str, SequenceMeasurements]:
+    """:func:`build_measurements` for a dataset: its sequences' kinds, the scan geometry of its
+    first sequence, its image size and nominal spacing.
+
+    Parameters
+    ----------
+    ds : planecal.dataset.Dataset
+    tracking : planecal.tracking.TrackingResult
+    segments : dict
+        ``{sequence: {str(frame id): [candidates]}}`` (the segment stage's ``sequences``).
+    prior : planecal.measurements.prior.PriorOptions, optional
+    """
+    from planecal.measurements.prior import sequence_geometry
+
+    geometry = sequence_geometry(ds, next(iter(ds.sequences)))
+    return build_measurements(tracking, segments, {k: ds.sequence_kind(k) for k in ds.sequences}, geometry=geometry,
+                              prior=prior, image_size=ds.ultrasound.image_size,
+                              nominal_spacing_mm=ds.ultrasound.nominal_spacing_mm)
 
 
 def save_measurements(path, meas: dict[str, SequenceMeasurements]) -> None:

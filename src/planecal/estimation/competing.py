@@ -19,45 +19,14 @@ fewer frames is not what this check is for.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import CalibrationFailedError, DegenerateConfigurationError, InsufficientMeasurementsError
-from planecal.robust import SAMPLE_SIZE, assign_inliers, ransac, required_iterations
-
-
-@dataclass(frozen=True)
-class CompetingParams:
-    """Parameters of the check (config section ``competing_models``).
-
-    Attributes
-    ----------
-    enabled : bool
-    min_frame_fraction : float
-        "Explains most of the frames": inlier frames of the second model, as a fraction of
-        the frames given to RANSAC (0.5: half of them).
-    min_offset_mm : float
-        RMS distance of the points the two models map the inlier end points to, below which
-        they are one surface (detections split in two, within the RANSAC threshold).
-    """
-
-    enabled: bool = True
-    min_frame_fraction: float = 0.5
-    min_offset_mm: float = 1.0
-
-    @classmethod
-    def from_config(cls, d: dict | None) -> CompetingParams:
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ValueError(f"competing_models: unknown keys {bad} (known: {sorted(known)})")
-        return cls(**d)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+from planecal.estimation.options import CompetingOptions, RansacOptions
+from planecal.estimation.ransac import SAMPLE_SIZE, assign_inliers, ransac, required_iterations
 
 
 @dataclass(frozen=True)
@@ -79,7 +48,6 @@ def _depth_offset(arr, inl_a, inl_b, geometry) -> float:
     """Median range (mm) by which model b's inlier lines lie behind model a's along the scan
     lines, over the frames where both have one (NaN if none). Without a geometry, image rows
     stand for scan lines (linear probe, nominal 1 px = 1 unit)."""
-    from planecal.candidate_prior import _range_on_line, _scan_coordinates
     from planecal.scan_geometry import ScanGeometry
 
     geo = geometry if geometry is not None else ScanGeometry("linear", np.ones(2), face_row=0.0)
@@ -89,8 +57,8 @@ def _depth_offset(arr, inl_a, inl_b, geometry) -> float:
     t = np.linspace(0, 1, 9)[:, None]
     for f in sorted(set(fa) & set(fb)):
         sa = arr.segments[fa[f]]
-        lat, rho_a = _scan_coordinates(sa[0] + t * (sa[1] - sa[0]), geo)
-        rho_b = _range_on_line(arr.segments[fb[f]], lat, geo)
+        lat, rho_a = geo.scan_coordinates(sa[0] + t * (sa[1] - sa[0]))
+        rho_b = geo.range_on_line(arr.segments[fb[f]], lat)
         ok = np.isfinite(rho_b)
         if ok.any():
             gaps.append(float(np.median(rho_b[ok] - rho_a[ok])))
@@ -120,22 +88,23 @@ def search_budget(arr, candidates: np.ndarray, n_frames: int, fraction: float, c
     return int(min(k, 100000)) if np.isfinite(k) else 0
 
 
-def check_competing(arr, calibration: Calibration, inliers: np.ndarray, *, threshold_px: float, seed: int,
-                    confidence: float = 0.999, min_iterations: int = 50, geometry=None,
-                    params: CompetingParams | None = None, solver=None, sample_size: int = SAMPLE_SIZE) -> CompetingResult:
+def check_competing(arr, calibration: Calibration, inliers: np.ndarray, *, ransac_options: RansacOptions,
+                    geometry=None, params: CompetingOptions | None = None, solver=None,
+                    sample_size: int = SAMPLE_SIZE) -> CompetingResult:
     """Look for a second consistent model among the candidates RANSAC's model left unused.
 
     Parameters
     ----------
-    arr : planecal.measurements.MeasurementArrays
+    arr : planecal.measurements.plane_lines.MeasurementArrays
         The measurements given to RANSAC.
     calibration, inliers : Calibration, ndarray (M,) bool
         RANSAC's model and its inliers over ``arr``.
-    threshold_px, seed, confidence, min_iterations
-        As for :func:`planecal.robust.ransac` (the second search uses ``seed + 1``).
+    ransac_options : RansacOptions
+        RANSAC's options: the second search uses the same threshold and confidence, ``seed + 1``
+        and a sample budget of its own (:func:`search_budget`).
     geometry : planecal.scan_geometry.ScanGeometry, optional
         The scan lines, to tell which model is shallower (default: image rows).
-    params : CompetingParams, optional
+    params : CompetingOptions, optional
     solver, sample_size
         RANSAC's hypothesis generator and sample size, used by the second search too (a
         known-scale RANSAC's competitor is a known-scale model, not a free-scale one).
@@ -144,7 +113,9 @@ def check_competing(arr, calibration: Calibration, inliers: np.ndarray, *, thres
     -------
     CompetingResult
     """
-    p = params or CompetingParams()
+    p = params or CompetingOptions()
+    ro = ransac_options
+    threshold_px, confidence = ro.threshold_px, ro.confidence
     kw = dict(frames=arr.frames, line_ids=arr.line_ids, plane_ids=arr.plane_ids)
     n_frames = len(np.unique(arr.frames))
     record = {"searched": False, "found": False, "models": [], "params": p.to_dict()}
@@ -164,11 +135,10 @@ def check_competing(arr, calibration: Calibration, inliers: np.ndarray, *, thres
         return keep
     idx = np.flatnonzero(free)
     try:
-        res2 = ransac(arr.planes[idx], arr.segments[idx], threshold_px=threshold_px, seed=seed + 1,
+        res2 = ransac(arr.planes[idx], arr.segments[idx], seed=ro.seed + 1,
                       frames=arr.frames[idx], line_ids=arr.line_ids[idx], plane_ids=arr.plane_ids[idx],
-                      confidence=confidence, min_iterations=min(min_iterations, budget),
-                      max_iterations=max(budget, 1), min_support=need,
-                      solver=solver, sample_size=sample_size)
+                      options=ro.replace(min_iterations=min(ro.min_iterations, budget), max_iterations=max(budget, 1)),
+                      min_support=need, solver=solver, sample_size=sample_size)
     except (CalibrationFailedError, InsufficientMeasurementsError, DegenerateConfigurationError):
         return keep
     if len(res2.inlier_frames) < need:

@@ -191,7 +191,7 @@ def log_segmentation(rec, ds, segments: dict, wires: dict, tracking, calibration
     plane line(s) re-projected by the all-frame calibration; validation blobs and matches."""
     import rerun as rr
 
-    from planecal.procedure import CalibrationOutcome
+    from planecal.estimation.procedure import CalibrationOutcome
 
     for name, frames in segments["sequences"].items():
         res = calibration_all["sequences"].get(name)
@@ -239,7 +239,7 @@ def log_calibration(rec, ds, tracking, calibration_all: dict, max_frames: int | 
     import cv2
     import rerun as rr
 
-    from planecal.procedure import CalibrationOutcome
+    from planecal.estimation.procedure import CalibrationOutcome
 
     w, h = ds.ultrasound.image_size
     corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
@@ -272,7 +272,7 @@ def log_calibration(rec, ds, tracking, calibration_all: dict, max_frames: int | 
         rec.log(f"calibration/{name}", rr.TextDocument(f"{name}: {oc.calibration}\nrms {oc.rms_px:.3f} px, "
                                                         f"{len(oc.inlier_frames)}/{len(oc.frames_used)} frames inliers"), static=True)
         if oc.diagnostics:
-            from planecal.diagnostics import diagnostics_markdown
+            from planecal.trust.report import diagnostics_markdown
 
             rec.log(f"calibration/{name}/diagnostics", rr.TextDocument(diagnostics_markdown({name: res}, ds.name),
                                                                          media_type=rr.MediaType.MARKDOWN), static=True)
@@ -282,8 +282,8 @@ def log_evaluation(rec, ds, tracking, wires: dict, calibration_all: dict, trials
     """Reconstructed wire points vs wire crossings (3D), and trial errors over N."""
     import rerun as rr
 
+    from planecal.estimation.procedure import CalibrationOutcome
     from planecal.evaluation import pra
-    from planecal.procedure import CalibrationOutcome
     from planecal.study.evaluate import validation_points
 
     pts = validation_points(ds, tracking, wires)

@@ -22,23 +22,22 @@ rays from the virtual apex (curvilinear probe) or image columns (linear probe). 
 candidates are **demoted**, not deleted: minimal samples never draw them, but they are
 still scored, so a true surface wrongly shadowed in a few frames (by a spurious line above
 it) still supports the calibration there. The competing-model check
-(:mod:`planecal.competing`) looks at what the demotion left consistent.
+(:mod:`planecal.estimation.competing`) looks at what the demotion left consistent.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-
 import numpy as np
 
+from planecal.options import Options, section
 from planecal.scan_geometry import ScanGeometry
 
 _SAMPLES = 17  # points per candidate at which ranges along the scan lines are compared
 
 
-@dataclass(frozen=True)
-class PriorParams:
-    """Parameters of the prior (config section ``candidate_prior``).
+@section("candidate_prior")
+class PriorOptions(Options):
+    """Parameters of the prior (config section ``candidate_prior``; defaults from the schema).
 
     Attributes
     ----------
@@ -65,66 +64,16 @@ class PriorParams:
         brighter, cleaner line, so the ratio is well below 1.
     """
 
-    enabled: bool = True
-    max_angle_deg: float = 8.0
-    min_overlap: float = 0.5
-    min_gap_mm: float = 1.5
-    max_gap_mm: float = 8.0
-    reverberation_order: int = 3
-    min_strength_ratio: float = 0.3
-
-    @classmethod
-    def from_config(cls, d: dict | None) -> PriorParams:
-        """From the config section (unknown keys refused, naming them)."""
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ValueError(f"candidate_prior: unknown keys {bad} (known: {sorted(known)})")
-        return cls(**d)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+    enabled: bool
+    max_angle_deg: float
+    min_overlap: float
+    min_gap_mm: float
+    max_gap_mm: float
+    reverberation_order: int
+    min_strength_ratio: float
 
 
-def _scan_coordinates(uv: np.ndarray, geometry: ScanGeometry):
-    """(lateral, range) of pixels (..., 2): scan-line angle (rad) and range from the apex
-    (mm) for a curvilinear probe; column (mm) and depth (mm) for a linear one."""
-    s = np.asarray(geometry.spacing_mm, float)
-    if geometry.kind == "linear":
-        return uv[..., 0] * s[0], (uv[..., 1] - (geometry.face_row or 0.0)) * s[1]
-    x = (uv - geometry.apex_px) * s
-    return np.arctan2(x[..., 0], x[..., 1]), np.hypot(x[..., 0], x[..., 1])
-
-
-def _range_on_line(segment: np.ndarray, lateral: np.ndarray, geometry: ScanGeometry) -> np.ndarray:
-    """Range (mm) at which the scan lines ``lateral`` (K,) cross the infinite line through
-    ``segment`` (2, 2) px; NaN where a scan line runs parallel to it."""
-    s = np.asarray(geometry.spacing_mm, float)
-    if geometry.kind == "linear":
-        p = segment * s
-        p[:, 1] -= (geometry.face_row or 0.0) * s[1]
-        d = p[1] - p[0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (lateral - p[0, 0]) / d[0]
-        out = p[0, 1] + t * d[1]
-        return np.where(np.abs(d[0]) > 1e-9, out, np.nan)
-    p = (segment - geometry.apex_px) * s
-    n = np.array([-(p[1, 1] - p[0, 1]), p[1, 0] - p[0, 0]])
-    c = n @ p[0]
-    ray = np.stack([np.sin(lateral), np.cos(lateral)], axis=-1)
-    den = ray @ n
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rho = c / den
-    return np.where((np.abs(den) > 1e-9 * np.linalg.norm(n)) & (rho > 0), rho, np.nan)
-
-
-def _face_range(geometry: ScanGeometry) -> float:
-    """Range (mm) of the probe face in :func:`_scan_coordinates`' units."""
-    return float(geometry.radius_mm) if geometry.kind == "curvilinear" else 0.0
-
-
-def shadowing(segments, scores, geometry: ScanGeometry, params: PriorParams | None = None):
+def shadowing(segments, scores, geometry: ScanGeometry, params: PriorOptions | None = None):
     """Which candidates of one frame lie behind a near-parallel, stronger-enough candidate.
 
     Parameters
@@ -134,7 +83,7 @@ def shadowing(segments, scores, geometry: ScanGeometry, params: PriorParams | No
     scores : array_like, shape (C,)
         Candidate strengths (the segmentation's scores).
     geometry : ScanGeometry
-    params : PriorParams, optional
+    params : PriorOptions, optional
 
     Returns
     -------
@@ -143,7 +92,7 @@ def shadowing(segments, scores, geometry: ScanGeometry, params: PriorParams | No
     gap_mm : ndarray, shape (C,)
         Median gap behind that candidate along the shared scan lines, mm (NaN if none).
     """
-    p = params or PriorParams()
+    p = params or PriorOptions()
     S = np.asarray(segments, float).reshape(-1, 2, 2)
     w = np.asarray(scores, float).reshape(-1)
     C = len(S)
@@ -154,12 +103,12 @@ def shadowing(segments, scores, geometry: ScanGeometry, params: PriorParams | No
     t = np.linspace(0.0, 1.0, _SAMPLES)[:, None]
     lat, rng_ = [], []
     for seg in S:
-        la, ra = _scan_coordinates(seg[0] + t * (seg[1] - seg[0]), geometry)
+        la, ra = geometry.scan_coordinates(seg[0] + t * (seg[1] - seg[0]))
         lat.append(la)
         rng_.append(ra)
     d = S[:, 1] - S[:, 0]
     ang = np.arctan2(d[:, 1], d[:, 0])
-    face = _face_range(geometry)
+    face = geometry.face_range
     best_depth = np.full(C, np.inf)
     for b in range(C):
         for a in range(C):
@@ -172,7 +121,7 @@ def shadowing(segments, scores, geometry: ScanGeometry, params: PriorParams | No
             covered = (lat[b] >= lo) & (lat[b] <= hi)
             if covered.mean() < p.min_overlap:
                 continue
-            ra = _range_on_line(S[a], lat[b][covered], geometry)
+            ra = geometry.range_on_line(S[a], lat[b][covered])
             ok = np.isfinite(ra)
             if not ok.any():
                 continue

@@ -170,3 +170,11 @@ def orthogonal_enough(h1: np.ndarray, h2: np.ndarray) -> np.ndarray:
 def rotation_from_pair(r1: np.ndarray, r2: np.ndarray) -> np.ndarray:
     """Rotations (..., 3, 3) with columns ``r1, r2, r1 x r2``."""
     return np.stack([r1, r2, np.cross(r1, r2)], axis=-1)
+
+
+def denormalise(xhat: np.ndarray, centre: np.ndarray, scale: float):
+    """(s h1, s h2, t + H c) -> (h1, h2, t)."""
+    h1 = xhat[..., 0:3] / scale
+    h2 = xhat[..., 3:6] / scale
+    t = xhat[..., 6:9] - h1 * centre[0] - h2 * centre[1]
+    return h1, h2, t

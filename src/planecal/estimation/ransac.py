@@ -1,0 +1,435 @@
+"""RANSAC over plane-line candidates with the 4-frame minimal solver (paper section 5.2).
+
+Every detected candidate line of every frame, right or wrong, is a measurement ``(plane,
+segment)``. Hypotheses come from :func:`~planecal.solvers.solve_minimal_batch` on 4
+measurements drawn from 4 distinct frames. A hypothesis re-projects each measurement's
+plane into the image; the residual of eq. (17) is the sum of the squared orthogonal
+distances of the segment's two end points to that line, and a measurement is an inlier
+when both distances are at most ``threshold_px``.
+
+Scoring is MSAC over **slots** ``(frame, plane)``: each slot costs the residual of the
+measurement assigned to it, or ``2 threshold^2`` if none is. A slot takes at most one line
+(several candidates of a frame compete for its plane) and a line at most one plane (in
+multi-plane data a line is paired with each plane, but it images only one): each line
+first keeps its best plane, then each slot its best remaining line.
+
+Stopping: the probability that a sample is all-inlier is computed exactly for the sampling
+actually used (4 distinct frames uniformly, then one measurement uniformly per frame),
+``e_4(q_1..q_F) / C(F, 4)`` with ``q_f`` the inlier fraction of frame f and ``e_4`` the
+elementary symmetric polynomial. When every frame has one measurement this is the
+hypergeometric ``prod_j (I - j) / (N - j)`` of Schoenberger, Larsson & Pollefeys (2025),
+not the Fischler-Bolles approximation ``(I / N)^4``, which undersamples small sets. RANSAC
+stops after ``max(min_iterations, ceil(log(1 - confidence) / log(1 - P)))`` samples or at
+``max_iterations``.
+
+With more than 200 measurements, hypotheses first pass a bail-out test on a fixed random
+subset of 48 (at least 2 within 3 T), in the spirit of Matas & Chum's T(d,d) test.
+
+Local optimisation (LO-RANSAC, Chum, Matas & Kittler 2003): whenever the best score
+improves, the model is refined by Levenberg-Marquardt on the end points of its inliers at a
+threshold shrinking from 3 T to T, and kept if its score improves.
+
+The module follows its headings: input checks (``check_inputs``), sampling (``_Sampler``),
+the estimator (``_Estimator``: generate hypotheses with the solver, score them, refine the
+best), and the loop (:func:`ransac`). The solver and the sample size are arguments, so that
+Algorithm 1 (known scale, 3 frames) runs in the same loop; ``sample_mask`` keeps demoted
+candidates (:mod:`planecal.measurements.prior`) out of the samples but not out of the score.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planecal.calibration import Calibration
+from planecal.errors import CalibrationFailedError, DegenerateConfigurationError, InsufficientMeasurementsError
+from planecal.estimation.options import RansacOptions
+from planecal.estimation.scoring import Problem, Scorer, cal_arrays, check_inputs
+from planecal.solvers import solve_minimal_batch
+
+SAMPLE_SIZE = 4  # Algorithm 2
+MIN_REFINE = 4  # measurements the 8-DOF refinement needs at least
+LO_THRESHOLD_SCHEDULE = (3.0, 2.0, 1.5, 1.0, 1.0)
+# Bail-out test for large measurement sets (multi-plane data pairs every line with every
+# plane, so most pairs are wrong and most hypotheses are garbage): a hypothesis is scored
+# on all measurements only if at least PREEMPT_MIN_HITS of a fixed random subset of
+# PREEMPT_SUBSET are within the wide LO threshold. With a 14 % pair inlier rate a model near
+# the truth fails it with probability ~0.6 % (binomial), a random one passes rarely.
+# At most this many local optimisations of models that are not better than the best but
+# would explain more slots at the wide threshold (see the sampling loop).
+PROMISING_LO_BUDGET = 12
+# When this many minimal samples in a row were all degenerate, refuse instead of drawing up to
+# max_iterations: had even 0.1 % of the samples been usable, 5000 degenerate draws in a row
+# would happen with probability 0.7 %, and data that poor is degenerate for practical purposes.
+DEGENERATE_BAIL_OUT = 5000
+PREEMPT_ABOVE = 200
+PREEMPT_SUBSET = 48
+PREEMPT_MIN_HITS = 2
+
+
+@dataclass(frozen=True)
+class RansacResult:
+    """Outcome of :func:`ransac`.
+
+    Attributes
+    ----------
+    calibration : Calibration
+        The best model (after local optimisation).
+    inliers : ndarray, shape (N,), bool
+        Measurements assigned to a (frame, plane) slot as inliers.
+    iterations : int
+        Minimal samples drawn.
+    score : float
+        MSAC cost of the best model, px^2 (lower is better).
+    errors_px : ndarray, shape (N,)
+        Largest end-point distance of each measurement to its re-projected line, px.
+    hypotheses : int
+        Solver solutions scored.
+    inlier_frames : ndarray
+        Sorted frame ids holding at least one inlier.
+    confident : bool
+        Whether the stopping rule's confidence was reached (False when ``max_iterations``
+        ended the search first).
+    """
+
+    calibration: Calibration
+    inliers: np.ndarray
+    iterations: int
+    score: float
+    errors_px: np.ndarray
+    hypotheses: int
+    inlier_frames: np.ndarray
+    confident: bool = True
+
+
+def required_iterations(inlier_fraction_per_frame, confidence: float, sample_size: int = SAMPLE_SIZE) -> float:
+    """Samples needed to draw one all-inlier sample with probability ``confidence``.
+
+    Parameters
+    ----------
+    inlier_fraction_per_frame : array_like, shape (F,)
+        ``q_f``: the fraction of frame f's measurements that are inliers.
+    confidence : float in (0, 1)
+    sample_size : int
+        Distinct frames per sample.
+
+    Returns
+    -------
+    float
+        ``ceil(log(1 - confidence) / log(1 - P))`` with ``P = e_m(q) / C(F, m)``; ``inf``
+        when ``P = 0``, 1 when ``P = 1``.
+    """
+    q = np.asarray(inlier_fraction_per_frame, dtype=float)
+    F = len(q)
+    if F < sample_size:
+        return np.inf
+    e = np.zeros(sample_size + 1)
+    e[0] = 1.0
+    for qf in q:
+        e[1:] = e[1:] + e[:-1] * qf
+    from math import comb
+
+    P = e[sample_size] / comb(F, sample_size)
+    if P <= 0:
+        return np.inf
+    if P >= 1:
+        return 1.0
+    return float(np.ceil(np.log(1.0 - confidence) / np.log1p(-P)))
+
+
+def _minimal_nearest(planes, segments):
+    """The default solver: Algorithm 2 on (K, 4) samples, complex pairs as their nearest real
+    solution (looked up at call time, so that tests can substitute the module's solver)."""
+    return solve_minimal_batch(planes, segments, on_complex="nearest")
+
+
+# --- sampling -----------------------------------------------------------------------------
+
+
+class _Sampler:
+    """Minimal samples: ``sample_size`` distinct frames uniformly among the frames holding a
+    sampleable measurement, then one of that frame's sampleable measurements uniformly."""
+
+    def __init__(self, prob: Problem, sample_size: int, rng: np.random.Generator):
+        pool = np.flatnonzero(prob.sampleable)
+        fvals, fidx = np.unique(prob.frame_idx[pool], return_inverse=True)
+        self.frame_of = np.full(prob.n_frames, -1)
+        self.frame_of[fvals] = np.arange(len(fvals))
+        self.n_frames = len(fvals)
+        self.order = pool[np.argsort(fidx, kind="stable")]
+        self.counts = np.bincount(fidx, minlength=self.n_frames)
+        self.starts = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
+        self.m = sample_size
+        self.rng = rng
+
+    def draw(self, B: int) -> np.ndarray:
+        """(B, m) indices into the usable set."""
+        keys = self.rng.random((B, self.n_frames))
+        chosen = np.argpartition(keys, self.m - 1, axis=1)[:, :self.m]
+        within = np.floor(self.rng.random((B, self.m)) * self.counts[chosen]).astype(int)
+        return self.order[self.starts[chosen] + within]
+
+    def required(self, inl: np.ndarray, frame_idx: np.ndarray, confidence: float) -> float:
+        """Samples needed for the inlier set ``inl`` (over the usable set)."""
+        hit = inl & (self.frame_of[frame_idx] >= 0)
+        hit = hit[self.order]
+        q = np.bincount(self.frame_of[frame_idx[self.order]][hit], minlength=self.n_frames) / self.counts
+        return required_iterations(q, confidence, self.m)
+
+
+# --- the estimator: generate, score, refine --------------------------------------------
+
+
+class _Estimator:
+    """Hypotheses from minimal samples, their MSAC scores, and local optimisation."""
+
+    def __init__(self, prob: Problem, threshold_px: float, solver, rng: np.random.Generator):
+        self.prob = prob
+        self.T = float(threshold_px)
+        self.solver = solver
+        self.scorer = Scorer(prob.planes, prob.segments, prob.slot, prob.line, threshold_px)
+        self.pre = None
+        if len(prob.idx) > PREEMPT_ABOVE:
+            sub = np.sort(rng.choice(len(prob.idx), PREEMPT_SUBSET, replace=False))
+            self.pre = Scorer(prob.planes[sub], prob.segments[sub], prob.slot[sub], prob.line[sub], threshold_px)
+
+    def generate(self, pick: np.ndarray):
+        """Solutions of the (B, m) samples: rotation (B, J, 3, 3), translation (B, J, 3),
+        scale (B, J, 2), valid (B, J)."""
+        return self.solver(self.prob.planes[pick], self.prob.segments[pick])
+
+    def score(self, sols):
+        """MSAC cost (B, J) (inf where invalid or bailed out), slots filled at the wide LO
+        threshold (B, J), and the number of hypotheses scored."""
+        B, J = sols.valid.shape
+        valid = sols.valid.reshape(-1)
+        R = sols.rotation.reshape(-1, 3, 3)
+        t = sols.translation.reshape(-1, 3)
+        s = sols.scale.reshape(-1, 2)
+        cost = np.full(B * J, np.inf)
+        wide = np.zeros(B * J, int)
+        n = 0
+        wide_T = LO_THRESHOLD_SCHEDULE[0] * self.T
+        if self.pre is not None and valid.any():
+            # bail-out test on a fixed random subset before scoring on all measurements
+            v_idx = np.flatnonzero(valid)
+            _, e_pre = self.pre.errors(R[v_idx], t[v_idx], s[v_idx])
+            passed = (e_pre <= wide_T).sum(axis=1) >= PREEMPT_MIN_HITS
+            n += int(len(v_idx) - passed.sum())
+            valid = np.zeros_like(valid)
+            valid[v_idx[passed]] = True
+        if valid.any():
+            r, e = self.scorer.errors(R[valid], t[valid], s[valid])
+            cost[valid] = self.scorer.scores(r, e)
+            wide[valid] = self.scorer.support(r, e, wide_T)
+            n += int(valid.sum())
+        return cost.reshape(B, J), wide.reshape(B, J), n
+
+    def evaluate(self, cal: Calibration, T=None):
+        """Inlier mask (over the usable set) and MSAC cost of one model at threshold T."""
+        r, e = self.scorer.errors(*cal_arrays(cal))
+        return self.scorer.assign(r[0], e[0], T)
+
+    def refine(self, cal, inl, cost):
+        """Iterated least squares with a threshold shrinking from 3 T to T (Chum, Matas &
+        Kittler's LO-RANSAC): the wider first passes let a model pulled off by a noisy
+        minimal sample recover the inliers it lost. Kept only if the MSAC cost at T falls."""
+        from planecal.estimation.refine import refine
+
+        best = (cal, inl, cost)
+        cur = cal
+        for mult in LO_THRESHOLD_SCHEDULE:
+            cur_inl, _ = self.evaluate(cur, mult * self.T)
+            if cur_inl.sum() < MIN_REFINE:
+                break
+            try:
+                cur = refine(cur, self.prob.planes[cur_inl], list(self.prob.segments[cur_inl]), max_iterations=20).calibration
+            except (DegenerateConfigurationError, InsufficientMeasurementsError, ValueError):
+                break
+            new_inl, new_cost = self.evaluate(cur)
+            if new_cost < best[2]:
+                best = (cur, new_inl, new_cost)
+        return best
+
+
+# --- the loop -----------------------------------------------------------------------------
+
+
+def ransac(
+    planes,
+    segments,
+    threshold_px: float | None = None,
+    seed: int | None = None,
+    *,
+    frames=None,
+    line_ids=None,
+    plane_ids=None,
+    sample_mask=None,
+    options: RansacOptions | None = None,
+    min_support: int | None = None,
+    solver=None,
+    sample_size: int = SAMPLE_SIZE,
+) -> RansacResult:
+    """Robust calibration from all candidate plane-line measurements.
+
+    Parameters
+    ----------
+    planes : array_like, shape (N, 4)
+        Marker-frame plane of each measurement. N >= 4.
+    segments : array_like, shape (N, 2, 2)
+        Candidate segment end points, px.
+    threshold_px : float, optional
+        Largest orthogonal distance (px) of an inlier's end points to its re-projected line
+        (default: ``options.threshold_px``).
+    seed : int, optional
+        Seed of the sampler (``numpy.random.default_rng``; default ``options.seed``); same
+        inputs and seed, same result.
+    frames : array_like of int, shape (N,), optional
+        Frame id of each measurement. Samples use distinct frames; candidates of one
+        frame compete for its plane. Default: each measurement is its own frame.
+    line_ids, plane_ids : array_like of int, shape (N,), optional
+        Identity of the physical line and plane of each measurement within its frame.
+        Default: measurements of a frame with identical segments (planes) share them.
+    sample_mask : array_like of bool, shape (N,), optional
+        Measurements that minimal samples may draw (default: all). The others are still
+        scored and can be inliers: a demoted candidate cannot seed a model but can support
+        one.
+    options : planecal.estimation.options.RansacOptions, optional
+        Confidence, iteration bounds, batch size, local optimisation (default: the
+        configuration schema's defaults). ``threshold_px`` and ``seed`` override its own.
+    min_support : int, optional
+        Distinct inlier frames the final model needs (default ``sample_size + 1``). A minimal
+        sample fits its own frames exactly, so the default asks for at least one frame of
+        support beyond it; with only ``sample_size`` frames there is none to ask for, and the
+        result is the better of the minimal solutions, reported with ``confident = False``.
+    solver : callable, optional
+        Batch minimal solver ``solver(planes (K, m, 4), segments (K, m, 2, 2))`` returning
+        an object with ``rotation`` (K, J, 3, 3), ``translation`` (K, J, 3), ``scale`` (K, J, 2)
+        and ``valid`` (K, J), like :func:`~planecal.solvers.solve_minimal_batch` (the
+        default, with complex pairs replaced by their nearest real solution).
+    sample_size : int
+        Measurements (from distinct frames) per minimal sample: 4 for Algorithm 2.
+
+    Returns
+    -------
+    RansacResult
+
+    Raises
+    ------
+    InsufficientMeasurementsError
+        Fewer than ``sample_size`` usable measurements or distinct frames.
+    DegenerateConfigurationError
+        Every minimal sample was degenerate (section 4.3 of the paper).
+    CalibrationFailedError
+        No hypothesis has inliers in at least ``min_support`` distinct frames.
+    """
+    o = options if options is not None else RansacOptions()
+    threshold_px = o.threshold_px if threshold_px is None else float(threshold_px)
+    seed = o.seed if seed is None else int(seed)
+    confidence, min_iterations, max_iterations = o.confidence, o.min_iterations, o.max_iterations
+    batch_size, local_optimization = o.batch_size, o.local_optimization
+    prob = check_inputs(planes, segments, threshold_px, confidence, frames, line_ids, plane_ids, sample_mask,
+                         sample_size)
+    N, F, frame_idx = prob.n_input, prob.n_frames, prob.frame_idx
+    min_support = sample_size + 1 if min_support is None else int(min_support)
+    rng = np.random.default_rng(seed)
+    est = _Estimator(prob, threshold_px, _minimal_nearest if solver is None else solver, rng)
+    sampler = _Sampler(prob, sample_size, rng)
+    if sampler.n_frames < sample_size:
+        raise InsufficientMeasurementsError(
+            f"ransac: sampleable measurements come from {sampler.n_frames} distinct frames; "
+            f"at least {sample_size} are needed"
+        )
+
+    best_cost, best, best_inl = np.inf, None, None
+    k_required = np.inf
+    best_support = 0
+    promising_left = PROMISING_LO_BUDGET
+    iterations = hypotheses = 0
+    while iterations < max_iterations:
+        # larger batches once many samples are known to be needed: less per-batch overhead
+        remaining = max(min_iterations, k_required) - iterations
+        B = batch_size if not np.isfinite(remaining) else int(np.clip(remaining, batch_size, 16 * batch_size))
+        B = int(min(B, max_iterations - iterations))
+        sols = est.generate(sampler.draw(B))
+        hyp_cost, hyp_wide, n_scored = est.score(sols)
+        hypotheses += n_scored
+        stop = False
+        for k in range(B):
+            iterations += 1
+            j = int(np.argmin(hyp_cost[k]))
+            jw = int(np.argmax(hyp_wide[k]))
+            # a minimal model is noisy: one that would explain more slots than the best model
+            # at the first, wide LO threshold deserves local optimisation even if its own
+            # MSAC cost is worse (else RANSAC can settle in a basin that drops a few frames)
+            promising = local_optimization and hyp_wide[k, jw] > best_support and promising_left > 0
+            if hyp_cost[k, j] < best_cost or promising:
+                if not hyp_cost[k, j] < best_cost:
+                    j = jw
+                    promising_left -= 1
+                cal = Calibration(sols.rotation[k, j], sols.translation[k, j], sols.scale[k, j])
+                inl, cost = est.evaluate(cal)
+                if local_optimization:
+                    cal, inl, cost = est.refine(cal, inl, cost)
+                if cost < best_cost:
+                    best_cost, best, best_inl = cost, cal, inl
+                    best_support = int(inl.sum())
+                    k_required = sampler.required(inl, frame_idx, confidence)
+            if iterations >= max(min_iterations, k_required):
+                stop = True
+                break
+        if stop or (hypotheses == 0 and iterations >= DEGENERATE_BAIL_OUT):
+            break
+
+    if hypotheses == 0:
+        raise DegenerateConfigurationError(
+            f"ransac: all {iterations} minimal samples were degenerate ({N} measurements from {F} frames): "
+            "the motion does not determine the calibration (e.g. all image lines parallel, all planes "
+            "rotated about one axis, or all through one point); vary the probe's rotation about all three "
+            "axes and image different regions of the plane"
+        )
+    n_support = 0 if best is None else len(np.unique(frame_idx[best_inl]))
+    if n_support < min(min_support, F):
+        raise CalibrationFailedError(
+            f"ransac: no hypothesis is supported by at least {min_support} frames within {threshold_px} px "
+            f"(best: {n_support}) after {iterations} samples ({N} measurements from {F} frames); "
+            "check the plane poses, the line detections and the threshold"
+        )
+    return _result(prob, est, best, best_inl, best_cost, iterations, hypotheses,
+                   bool(iterations >= max(min_iterations, k_required)) and F > sample_size)
+
+
+def _result(prob: Problem, est: _Estimator, best, best_inl, best_cost, iterations, hypotheses, confident):
+    """The RansacResult, with masks and errors over the caller's N measurements."""
+    _, e = est.scorer.errors(*cal_arrays(best))
+    inliers = np.zeros(prob.n_input, bool)
+    inliers[prob.idx] = best_inl
+    errors_px = np.full(prob.n_input, np.inf)
+    errors_px[prob.idx] = e[0]
+    return RansacResult(
+        calibration=best,
+        inliers=inliers,
+        iterations=iterations,
+        score=float(best_cost),
+        errors_px=errors_px,
+        hypotheses=hypotheses,
+        inlier_frames=np.unique(prob.frames[best_inl]),
+        confident=confident,
+    )
+
+
+def assign_inliers(calibration: Calibration, planes, segments, threshold_px: float, *, frames=None,
+                   line_ids=None, plane_ids=None):
+    """Inliers and MSAC cost of a given model with :func:`ransac`'s slot assignment.
+
+    Same measurement arguments as :func:`ransac`. Returns ``(inliers (N,) bool, cost px^2)``,
+    so that two models can be compared on one measurement set.
+    """
+    prob = check_inputs(planes, segments, threshold_px, 0.5, frames, line_ids, plane_ids, None, 1)
+    scorer = Scorer(prob.planes, prob.segments, prob.slot, prob.line, threshold_px)
+    r, e = scorer.errors(*cal_arrays(calibration))
+    inl, cost = scorer.assign(r[0], e[0])
+    inliers = np.zeros(prob.n_input, bool)
+    inliers[prob.idx] = inl
+    return inliers, cost

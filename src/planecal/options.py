@@ -1,0 +1,138 @@
+"""Options objects: one frozen dataclass per configuration section, defaults from the schema.
+
+Every configuration key, its default and its description live in one place: the pipeline's
+configuration schema, ``planecal/schemas/config.schema.yaml`` (``workflow/schemas/`` links to
+it). An options class declares its section with :func:`section` and lists the keys as typed
+fields without values; the decorator takes each field's default from the schema, so that
+``RansacOptions()`` is the configuration's defaults and ``RansacOptions(threshold_px=2.0)``
+changes one of them. :meth:`Options.from_config` builds one from a configuration mapping and
+refuses an unknown key, naming the nearest valid one.
+
+Examples
+--------
+>>> from planecal.estimation.options import RansacOptions
+>>> RansacOptions().threshold_px
+4.0
+>>> RansacOptions.from_config({"treshold_px": 2.0})
+Traceback (most recent call last):
+...
+planecal.errors.ConfigError: ransac: unknown key 'treshold_px'; did you mean 'threshold_px'? (valid keys: threshold_px, confidence, min_iterations, max_iterations, seed, batch_size, local_optimization)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import functools
+from importlib import resources
+from typing import Any, ClassVar
+
+import yaml
+
+from planecal.errors import ConfigError
+
+CONFIG_SCHEMA = "schemas/config.schema.yaml"
+
+
+def config_schema_path():
+    """The configuration schema inside the installed package (a ``Traversable``)."""
+    return resources.files("planecal").joinpath(CONFIG_SCHEMA)
+
+
+@functools.cache
+def config_schema() -> dict:
+    """The configuration schema as a dict (read once)."""
+    return yaml.safe_load(config_schema_path().read_text(encoding="utf-8"))
+
+
+def section_properties(name: str) -> dict:
+    """``properties`` of a top-level section of the configuration schema (``{key: schema}``)."""
+    props = config_schema()["properties"]
+    if name not in props:
+        raise KeyError(f"the configuration schema has no section {name!r}")
+    return props[name].get("properties", {})
+
+
+def nearest_key(key: str, valid) -> str | None:
+    """The valid key closest to a misspelt one, or None when none is close."""
+    match = difflib.get_close_matches(str(key), [str(v) for v in valid], n=1, cutoff=0.6)
+    return match[0] if match else None
+
+
+def unknown_key_message(where: str, key: str, valid) -> str:
+    """``"<where>: unknown key 'x'; did you mean 'y'? (valid keys: ...)"``."""
+    valid = list(valid)
+    near = nearest_key(key, valid)
+    hint = f"; did you mean '{near}'?" if near else ""
+    return f"{where}: unknown key '{key}'{hint} (valid keys: {', '.join(valid)})"
+
+
+def _frozen(value):
+    """Schema defaults as immutable values (lists become tuples)."""
+    if isinstance(value, list):
+        return tuple(_frozen(v) for v in value)
+    return value
+
+
+class Options:
+    """Base of the options classes (see :func:`section`)."""
+
+    SECTION: ClassVar[str] = ""
+
+    @classmethod
+    def from_config(cls, values=None, *, where: str | None = None):
+        """Build from a configuration section (a mapping of key to value).
+
+        Missing keys take the schema's default; an unknown key raises
+        :class:`~planecal.errors.ConfigError` naming ``where`` (default: the section), the key and
+        the nearest valid key.
+        """
+        values = dict(values or {})
+        names = [f.name for f in dataclasses.fields(cls)]
+        for key in values:
+            if key not in names:
+                raise ConfigError(unknown_key_message(where or cls.SECTION, key, names))
+        return cls(**{k: _frozen(v) for k, v in values.items()})
+
+    def to_dict(self) -> dict:
+        """The options as a JSON-ready dict (tuples as lists)."""
+        def plain(v):
+            return [plain(x) for x in v] if isinstance(v, tuple) else v
+        return {f.name: plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    def replace(self, **changes):
+        """A copy with some options changed (unknown names refused)."""
+        names = {f.name for f in dataclasses.fields(self)}
+        for key in changes:
+            if key not in names:
+                raise ConfigError(unknown_key_message(self.SECTION, key, names))
+        return dataclasses.replace(self, **changes)
+
+
+def section(name: str):
+    """Class decorator: a frozen dataclass of the schema section ``name``, defaults from the schema.
+
+    Every annotated field must be a key of the section with a ``default``; a key of the section
+    that is not a field is an error too (both at import time: the schema and the class cannot
+    drift apart).
+    """
+
+    def decorate(cls):
+        props = section_properties(name)
+        own = [k for k in cls.__dict__.get("__annotations__", {}) if not k.isupper() and k != "SECTION"]
+        missing = [k for k in own if "default" not in props.get(k, {})]
+        extra = [k for k in props if k not in own]
+        if missing or extra:
+            raise TypeError(f"{cls.__name__}: schema section {name!r} and fields disagree: "
+                            f"no schema default for {missing}, no field for {extra}")
+        for k in own:
+            setattr(cls, k, _frozen(props[k]["default"]))
+        cls.SECTION = name
+        return dataclasses.dataclass(frozen=True)(cls)
+
+    return decorate
+
+
+def schema_default(section_name: str, key: str) -> Any:
+    """The schema's default of one key (for values that are not in an options class)."""
+    return _frozen(section_properties(section_name)[key]["default"])
