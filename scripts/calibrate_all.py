@@ -1,5 +1,5 @@
 """Rule calibrate_all: one calibration per sequence from all its frames; the primary one
-(single plane) as reports/<dataset>/calibration.json and PLUS XML."""
+(single plane) as reports/<dataset>/calibration.json, PLUS XML and the 3D Slicer ImageToProbe.tfm."""
 from pathlib import Path
 
 from planecal.dataset import load
@@ -29,4 +29,5 @@ with job(snakemake, "calibrate_all") as log:
     primary = primary_sequence(meas)
     write_json(snakemake.output.all, {"format_version": 1, "primary": primary, "sequences": results})
     write_calibration(snakemake.output.json, outcomes[primary], dataset=ds.name, sequence=primary,
-                      kind=meas[primary].kind, xml_path=snakemake.output.xml, dropped=meas[primary].dropped)
+                      kind=meas[primary].kind, xml_path=snakemake.output.xml, tfm_path=snakemake.output.tfm,
+                      dropped=meas[primary].dropped)

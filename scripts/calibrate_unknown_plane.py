@@ -20,4 +20,5 @@ with job(snakemake, "calibrate_unknown_plane") as log:
     for w in out.warnings:
         log.warning("%s: %s", name, w)
     write_unknown_plane_outputs(snakemake.output.json, ds, name, up, xml_path=snakemake.output.xml,
+                                tfm_path=snakemake.output.tfm,
                                 residuals_csv=snakemake.output.residuals)

@@ -4,13 +4,9 @@ from planecal.temporal.driver import run_temporal, summary
 
 with job(snakemake, "temporal") as log:
     p = snakemake.params
-    state = {}
-
-    def progress(done, total):
-        state.setdefault("bar", Progress(total, "line detection"))()
-
     doc, _ = run_temporal(snakemake.input.video, snakemake.input.tracker, snakemake.output.json,
-                          transform=p.transform, max_lag_s=p.max_lag_s, progress=progress)
+                          transform=p.transform, max_lag_s=p.max_lag_s,
+                          progress=Progress(what="line detection"))
     log.info(summary(doc))
     for w in doc["warnings"]:
         log.warning("temporal calibration: %s", w)

@@ -91,6 +91,7 @@ REPORT_FILES = [
     "fig12_single_vs_multi_plane.png",
     "calibration.json",
     "calibration_plus.xml",
+    "ImageToProbe.tfm",
     "trials.csv",
     "measurement_quality.md",
     "diagnostics.md",
@@ -105,6 +106,7 @@ REPORT_FILES = [
 UNKNOWN_PLANE_REPORT_FILES = [
     "calibration.json",
     "calibration_plus.xml",
+    "ImageToProbe.tfm",
     "residuals.csv",
     "repeatability.json",
     "repeatability.png",

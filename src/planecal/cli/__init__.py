@@ -5,11 +5,17 @@ Subcommands
 ``planecal simulate --seed S --out data/<name> [--config FILE]``
     Write a complete simulated acquisition session in the drop-in dataset format.
 ``planecal calibrate data/<name>``
-    Calibrate one dataset from all its frames and write ``calibration.json``.
+    Calibrate one dataset from all its frames and write ``calibration.json`` (and the same
+    transform for PLUS, ``*_plus.xml``, and 3D Slicer, ``*_ImageToProbe.tfm``).
 ``planecal calibrate RECORDING.mha [--transform ProbeToReference]``
     Calibrate a PLUS recording of a plane whose pose is unknown (plane estimated jointly).
 ``planecal temporal VIDEO.mha TRACKER.mha [--transform ProbeToReference] --out lag.json``
     Estimate the tracker's time lag behind the video from a plane moved up and down.
+``planecal export-plus CALIBRATION.json --config DEVICESET.xml --out NEW.xml [--lag lag.json]``
+    Write a calibration (and a time offset) into a PLUS device-set configuration file.
+
+Exit status: 0 on success, 2 on refused input or a refused calibration (one line on stderr
+naming the file and the cause), 130 when interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
@@ -19,63 +25,110 @@ import sys
 
 from planecal.errors import PlanecalError
 
+DESCRIPTION = ("planecal: fully automatic spatial calibration of freehand 3D ultrasound with a plane phantom. "
+               "Run 'planecal COMMAND --help' for a command's options.")
+EPILOG = ("exit status: 0 success; 2 refused input or calibration (the message names the file and the cause); "
+          "130 interrupted (Ctrl-C)")
 
-def _build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="planecal", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("simulate", help="simulate an acquisition session into a dataset folder")
-    s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    s.add_argument("--out", required=True, help="output dataset folder, e.g. data/sim_default")
-    s.add_argument("--config", default=None, help="YAML file overriding simulation parameters")
-    s.add_argument("--force", action="store_true", help="replace an existing output folder")
+def _ransac_defaults() -> tuple[float, int]:
+    from planecal.estimation.options import RansacOptions
 
-    c = sub.add_parser("calibrate", help="calibrate one dataset from all its frames")
+    o = RansacOptions()
+    return o.threshold_px, o.seed
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``planecal`` argument parser (every option's help states its default)."""
+    from planecal import __version__
+
+    p = argparse.ArgumentParser(prog="planecal", description=DESCRIPTION, epilog=EPILOG)
+    p.add_argument("--version", action="version", version=f"planecal {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    s = sub.add_parser("simulate", help="simulate an acquisition session into a dataset folder",
+                       description="Simulate a complete acquisition session (camera-tracked probe, floor plane, "
+                                   "multi-plane and wire phantoms) into a dataset folder.")
+    s.add_argument("--seed", type=int, default=0, help="random seed; same seed, same bytes (default: 0)")
+    s.add_argument("--out", required=True, help="output dataset folder, e.g. data/sim_default (required)")
+    s.add_argument("--config", default=None,
+                   help="YAML file overriding simulation parameters (default: none, the built-in defaults of "
+                        "docs/simulation.md)")
+    s.add_argument("--force", action="store_true", help="replace an existing output folder (default: refuse)")
+
+    threshold, seed = _ransac_defaults()
+    c = sub.add_parser("calibrate", help="calibrate one dataset from all its frames",
+                       description="Calibrate a dataset folder (dataset.yaml) or a PLUS recording from all its frames; "
+                                   "writes the calibration document and the same transform for PLUS and 3D Slicer.")
     c.add_argument("dataset", help="dataset folder (holding dataset.yaml), or a PLUS recording (.mha, .igs.mha, .nrrd)")
-    c.add_argument("--sequence", default=None, help="calibration sequence (default: all single-plane ones)")
+    c.add_argument("--sequence", default=None,
+                   help="calibration sequence (default: the first single-plane one, else the first)")
     c.add_argument("--out", default=None, help="output JSON (default: ./<dataset name>_calibration.json)")
-    c.add_argument("--threshold-px", type=float, default=None, help="RANSAC inlier threshold (px)")
-    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--threshold-px", type=float, default=None,
+                   help=f"RANSAC inlier threshold, px (default: {threshold:g}, the configuration's ransac.threshold_px)")
+    c.add_argument("--seed", type=int, default=seed, help=f"RANSAC random seed (default: {seed})")
     c.add_argument("--transform", default=None,
-                   help="PLUS recording: the probe pose (default ProbeToReference, composed from ProbeToTracker "
+                   help="PLUS recording: the probe pose (default: ProbeToReference, composed from ProbeToTracker "
                         "and ReferenceToTracker when the file has only those)")
     c.add_argument("--nominal-spacing", type=float, nargs=2, metavar=("AX", "AY"), default=None,
-                   help="PLUS recording: nominal mm/px, for a plausibility warning only (the scales are estimated)")
+                   help="PLUS recording: nominal mm/px, for a plausibility warning only; the scales are estimated "
+                        "(default: none, no such check)")
 
+    from planecal.cli.export_plus import add_parser as add_export_plus
     from planecal.cli.temporal import add_parser as add_temporal
 
     add_temporal(sub)
+    add_export_plus(sub)
     return p
 
 
+def _run(args) -> int:
+    if args.command == "simulate":
+        from planecal.cli.simulate import main_simulate
+
+        return main_simulate(args)
+    if args.command == "calibrate":
+        from planecal.cli.calibrate import main_calibrate
+        from planecal.cli.calibrate_plus import is_plus_file, main_calibrate_plus
+
+        if is_plus_file(args.dataset):
+            return int(main_calibrate_plus(args) or 0)
+        if args.transform or args.nominal_spacing:
+            from planecal.errors import DatasetError
+
+            raise DatasetError(f"{args.dataset}: --transform and --nominal-spacing are for a PLUS recording "
+                               "(.mha, .igs.mha, .nrrd); a dataset folder names them in its dataset.yaml")
+        return int(main_calibrate(args) or 0)
+    if args.command == "temporal":
+        from planecal.cli.temporal import main_temporal
+
+        return int(main_temporal(args) or 0)
+    if args.command == "export-plus":
+        from planecal.cli.export_plus import main_export_plus
+
+        return int(main_export_plus(args) or 0)
+    return 1
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = _build_parser().parse_args(argv)
+    """Run the command line; returns the exit status."""
+    args = build_parser().parse_args(argv)
     try:
-        if args.command == "simulate":
-            from planecal.simulate import main_simulate
-
-            return int(main_simulate(seed=args.seed, out=args.out, config=args.config, force=args.force) or 0)
-        if args.command == "calibrate":
-            from planecal.cli.calibrate import main_calibrate
-            from planecal.cli.calibrate_plus import is_plus_file, main_calibrate_plus
-
-            if is_plus_file(args.dataset):
-                return int(main_calibrate_plus(args) or 0)
-            if args.transform or args.nominal_spacing:
-                from planecal.errors import DatasetError
-
-                raise DatasetError(f"{args.dataset}: --transform and --nominal-spacing are for a PLUS recording "
-                                   "(.mha, .igs.mha, .nrrd); a dataset folder names them in its dataset.yaml")
-
-            return int(main_calibrate(args) or 0)
-        if args.command == "temporal":
-            from planecal.cli.temporal import main_temporal
-
-            return int(main_temporal(args) or 0)
+        return _run(args)
     except PlanecalError as exc:
+        _end_progress()
         print(f"planecal {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    return 1
+    except KeyboardInterrupt:
+        _end_progress()
+        print(f"planecal {args.command}: interrupted (Ctrl-C)", file=sys.stderr)
+        return 130
+
+
+def _end_progress() -> None:
+    from planecal.pipeline.jobs import finish_progress
+
+    finish_progress()
 
 
 if __name__ == "__main__":  # pragma: no cover

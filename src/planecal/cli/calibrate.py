@@ -1,9 +1,11 @@
 """``planecal calibrate data/<name>``: one calibration from all frames of a dataset.
 
 Runs tracking, segmentation and the calibration procedure (RANSAC over all candidates, then
-LM) in-process, prints the calibration with its uncertainty, and writes
+LM) in-process, with one progress line per stage, prints the calibration with its uncertainty
+(degrees and mm; the JSON keeps radians where docs/calibration_document.md says so), and writes
 ``<name>_calibration.json`` in the current folder (or ``--out``; its keys are described in
-docs/calibration_document.md) and the same transform in PLUS XML beside it.
+docs/calibration_document.md) and the same transform beside it for PLUS (``*_plus.xml``) and
+3D Slicer (``*_ImageToProbe.tfm``; docs/plus_and_slicer.md).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from planecal.estimation.options import CalibrationOptions
 from planecal.estimation.procedure import calibrate_sequence, primary_sequence
 from planecal.geometry import matrix_to_rotvec
 from planecal.io.calibration_document import plus_xml_path, write_calibration
+from planecal.io.slicer import slicer_path
 from planecal.measurements import dataset_measurements
 from planecal.segmentation.driver import segment_dataset
 
@@ -85,17 +88,16 @@ def format_diagnostics(out) -> list[str]:
 
 
 def main_calibrate(args) -> int:
-    from planecal.pipeline.jobs import setup_logging
+    from planecal.pipeline.jobs import Progress, setup_logging
     from planecal.tracking import track_dataset
 
     setup_logging(None)
-    logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)
     ds = load(args.dataset)
-    log.info("tracking %s ...", ds.name)
-    tracking = track_dataset(ds, progress=log.info)
+    prog = Progress(what=f"tracking {ds.name}")
+    tracking = track_dataset(ds, progress=prog)
+    prog.finish()
     for seq, fid, why in tracking.dropped:
         log.warning("dropped %s frame %s: %s", seq, fid, why)
-    log.info("segmenting ...")
     segments = segment_dataset(ds)["sequences"]
     kinds = {k: ds.sequence_kind(k) for k in ds.sequences}
     if (kinds.get(args.sequence) if args.sequence else
@@ -112,8 +114,13 @@ def main_calibrate(args) -> int:
         print(f"  WARNING: {w}")
     target = _target(args, ds)
     write_calibration(target, out, dataset=ds.name, sequence=name, kind=meas[name].kind, dropped=meas[name].dropped)
-    print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
+    print(written(target), file=sys.stderr)
     return 0
+
+
+def written(target) -> str:
+    """The line naming the three files a calibration writes."""
+    return f"written {target}, {plus_xml_path(target)} (PLUS) and {slicer_path(target)} (3D Slicer)"
 
 
 def _calibrate_unknown_plane(args, ds, tracking, segments) -> int:
@@ -127,13 +134,13 @@ def _calibrate_unknown_plane(args, ds, tracking, segments) -> int:
     out = up.outcome
     print(format_calibration(out, f"{ds.name}/{name} (plane unknown)"))
     pl = up.plane_dict()
-    print(f"  plane in the reference frame: n = {np.round(pl['normal'], 6).tolist()}, d = {pl['d_mm']:.3f} mm; "
+    print(f"  plane in the reference frame: n = {np.round(pl['normal'], 6).tolist()} (unit normal), d = {pl['d_mm']:.3f} mm; "
           f"residual RMS {out.rms_px:.3f} px, {up.rms_mm:.3f} mm")
     for w in out.warnings:
         print(f"  WARNING: {w}")
     target = _target(args, ds)
     write_unknown_plane_outputs(target, ds, name, up)
-    print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
+    print(written(target), file=sys.stderr)
     return 0
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planecal.io.calibration_document import plus_xml_path, write_calibration
+from planecal.io.calibration_document import write_calibration
 
 log = logging.getLogger("planecal")
 
@@ -29,8 +29,24 @@ def is_plus_file(path) -> bool:
     return p.is_file() and p.suffix.lower() in PLUS_SUFFIXES
 
 
+def format_parameter_std(std: dict) -> str:
+    """Per-parameter standard deviations for people: rotations in degrees (the document keeps
+    radians), translations in mm, scales in mm/px; other keys (e.g. the plane's) as given."""
+    parts = []
+    for k, v in std.items():
+        if k in ("rx", "ry", "rz"):
+            parts.append(f"{k} {np.degrees(v):.4f} deg")
+        elif k in ("tx", "ty", "tz"):
+            parts.append(f"{k} {v:.4f} mm")
+        elif k in ("ax", "ay"):
+            parts.append(f"{k} {v:.6f} mm/px")
+        else:
+            parts.append(f"{k} {v:.4g}")
+    return ", ".join(parts)
+
+
 def main_calibrate_plus(args) -> int:
-    from planecal.cli.calibrate import format_calibration, ransac_overrides
+    from planecal.cli.calibrate import format_calibration, ransac_overrides, written
     from planecal.io.plus import read_sequence
     from planecal.io.plus_transforms import DEFAULT_TRANSFORM
     from planecal.pipeline.jobs import Progress, setup_logging
@@ -39,12 +55,12 @@ def main_calibrate_plus(args) -> int:
     from planecal.unknown_plane.plus_recording import frames_from_plus
 
     setup_logging(None)
-    logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)
     path = Path(args.dataset)
     seq = read_sequence(path)
     log.info("read %s: %d frames of %dx%d px", path, seq.n_frames, seq.images.shape[2], seq.images.shape[1])
-    frames, dropped, used = frames_from_plus(seq, args.transform or DEFAULT_TRANSFORM,
-                                             progress=Progress(seq.n_frames, f"detecting lines in {path.name}"))
+    prog = Progress(seq.n_frames, f"detecting lines in {path.name}")
+    frames, dropped, used = frames_from_plus(seq, args.transform or DEFAULT_TRANSFORM, progress=prog)
+    prog.finish()
     log.info("poses: %s", used)
     nominal = tuple(args.nominal_spacing) if getattr(args, "nominal_spacing", None) else None
     options = PlaneUnknownOptions().replace(ransac=ransac_overrides(args))
@@ -56,14 +72,14 @@ def main_calibrate_plus(args) -> int:
     print(f"poses: {used} (in the file)" if used == wanted else f"poses: {wanted} = {used} (composed)")
     print(format_calibration(out, f"{path.name} (plane unknown)"))
     pl = up.plane_dict()
-    print(f"  plane in the reference frame: n = {np.round(pl['normal'], 6).tolist()}, d = {pl['d_mm']:.3f} mm "
+    print(f"  plane in the reference frame: n = {np.round(pl['normal'], 6).tolist()} (unit normal), d = {pl['d_mm']:.3f} mm "
           f"(std {pl.get('jackknife_std_normal_deg', pl['std_normal_deg']):.3f} deg, "
           f"{pl.get('jackknife_std_d_mm', pl['std_d_mm']):.3f} mm)")
     print(f"  residual RMS {out.rms_px:.3f} px, {up.rms_mm:.3f} mm (echo points to the plane)")
     if out.uncertainty:
         u = out.uncertainty
         print("  (the ± above are formal; they count every echo point as independent and are too small)")
-        print("  jackknife std: " + ", ".join(f"{k} {v:.4g}" for k, v in u["std"].items())
+        print("  jackknife std: " + format_parameter_std(u["std"])
               + f"; mapped points {u['mapped_point_std_mm']['rms_mm']:.3f} mm RMS over the image")
     print(f"  frames: {len(out.inlier_frames)} used, {len(up.dropped)} dropped")
     for i, why in up.dropped:
@@ -75,5 +91,5 @@ def main_calibrate_plus(args) -> int:
     extra["source"] = {"file": path.name, "transform": used, "frames": seq.n_frames}
     write_calibration(target, out, dataset=path.name, sequence=args.transform or DEFAULT_TRANSFORM, kind="unknown_plane", extra=extra,
                       dropped=up.dropped)
-    print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
+    print(written(target), file=sys.stderr)
     return 0

@@ -6,49 +6,55 @@ of a plane (a water tank's floor) while the probe moves up and down (see
 positive when the tracker data lags the video; the correlation and residual at the optimum,
 the searched range, the sample counts, the lags of the two halves and of the four quarters
 of the recording and the standard errors they give, ``std / sqrt(parts)``) and
-``lag.png`` beside it: the two signals aligned, and the correlation against the lag.
+``lag.png`` beside it: the two signals aligned, and the correlation against the lag. The
+output says which PLUS ``LocalTimeOffsetSec`` compensates the lag
+(:func:`planecal.io.plus_config.video_local_time_offset_sec`).
 """
 
 from __future__ import annotations
 
-import logging
 import sys
 from pathlib import Path
-
-log = logging.getLogger("planecal")
 
 
 def add_parser(sub) -> None:
     """Add the ``temporal`` subcommand to the ``planecal`` parser's subparsers."""
-    t = sub.add_parser("temporal", help="estimate the tracker's time lag behind the video (plane moved up and down)")
+    from planecal.temporal.lag import DEFAULT_MAX_LAG_S, DEFAULT_STEP_S
+
+    t = sub.add_parser("temporal", help="estimate the tracker's time lag behind the video (plane moved up and down)",
+                       description="Estimate the constant time lag of a tracker behind an ultrasound video from a "
+                                   "PLUS recording of a plane while the probe moves up and down; writes lag.json "
+                                   "and the plot lag.png beside it.")
     t.add_argument("video", help="PLUS file with the images (e.g. VideoBuffer.igs.mha)")
     t.add_argument("tracker", help="PLUS file with the poses (e.g. TrackerBuffer.igs.mha; may be the same file)")
     t.add_argument("--transform", default=None,
-                   help="the probe's pose (default ProbeToReference, composed from ProbeToTracker and "
+                   help="the probe's pose (default: ProbeToReference, composed from ProbeToTracker and "
                         "ReferenceToTracker when the file has only those)")
-    t.add_argument("--out", required=True, help="output JSON, e.g. lag.json (the plot is written beside it as .png)")
-    t.add_argument("--max-lag", type=float, default=None, help="searched lag range ± seconds (default 0.5)")
-    t.add_argument("--step", type=float, default=None, help="coarse lag grid step, s (default 0.002)")
+    t.add_argument("--out", required=True, help="output JSON, e.g. lag.json; the plot is written beside it as .png (required)")
+    t.add_argument("--max-lag", type=float, default=None,
+                   help=f"searched lag range, plus or minus this many seconds (default: {DEFAULT_MAX_LAG_S:g})")
+    t.add_argument("--step", type=float, default=None, help=f"coarse lag grid step, s (default: {DEFAULT_STEP_S:g})")
     t.add_argument("--direction", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
                    help="project the probe's position on this direction of the reference frame (e.g. the "
-                        "plane's normal, once known) instead of its principal direction of motion")
+                        "plane's normal, once known) (default: its principal direction of motion)")
 
 
 def main_temporal(args) -> int:
-    from planecal.pipeline.jobs import setup_logging
-
-    setup_logging(None)
-    logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)
-
-    def progress(done, total):
-        if done % max(1, total // 10) == 0 or done == total:
-            log.info("line detection: %d/%d frames", done, total)
-
+    from planecal.io.plus_config import video_local_time_offset_sec
+    from planecal.pipeline.jobs import Progress, setup_logging
     from planecal.temporal.driver import run_temporal, summary
 
+    setup_logging(None)
+    prog = Progress(what=f"detecting the plane in {Path(args.video).name}")
     doc, _ = run_temporal(args.video, args.tracker, args.out, transform=args.transform, max_lag_s=args.max_lag,
-                          step_s=args.step, direction=args.direction, progress=progress)
+                          step_s=args.step, direction=args.direction, progress=prog)
+    prog.finish()
     print(summary(doc))
+    lag = doc["tracker_lag_s"]
+    print(f"  PLUS: set the video device's LocalTimeOffsetSec to its current value {lag:+.6f} s "
+          f"({video_local_time_offset_sec(lag):.6f} s when it has none; PLUS: global time = device time + "
+          f"LocalTimeOffsetSec); planecal export-plus CALIBRATION.json --config DEVICESET.xml --out NEW.xml "
+          f"--lag {args.out} writes it")
     for w in doc["warnings"]:
         print(f"  WARNING: {w}")
     print(f"written {args.out} and {Path(args.out).with_suffix('.png')}", file=sys.stderr)

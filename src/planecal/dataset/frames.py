@@ -53,9 +53,34 @@ def ultrasound_frames(ds: Dataset, sequence: str) -> Iterator[tuple[int, np.ndar
 
 
 def frame_count(ds, name: str) -> int:
-    """Frames listed for sequence ``name`` (or ``"validation"``) in ``dataset.yaml``; 0 for a
-    PLUS-file sequence (its frames are known once the file is read) or no validation."""
+    """Frames of sequence ``name`` (or ``"validation"``): those listed in ``dataset.yaml``, or
+    for a PLUS source its listed indices or the frame count its header states (0 when the
+    header does not say; used for progress totals only)."""
     if name == "validation":
         return len(ds.validation.frames) if ds.validation else 0
     seq = ds.sequences[name]
-    return len(seq.frames) if seq.plus is None else 0
+    if seq.plus is None:
+        return len(seq.frames)
+    return len(seq.plus.frames) if seq.plus.frames != "all" else plus_header_frame_count(seq.plus.file)
+
+
+def plus_header_frame_count(path, max_header_bytes: int = 1 << 24) -> int:
+    """The frame count a PLUS file's header states (MetaImage ``DimSize``, NRRD ``sizes``: the
+    last number), read without the pixel block; 0 when it cannot tell."""
+    try:
+        with open(path, "rb") as fh:
+            nrrd = fh.read(4) == b"NRRD"
+            fh.seek(0)
+            read = 0
+            for line in fh:
+                read += len(line)
+                text = line.decode("utf-8", "replace").strip()
+                key = text.split(":" if nrrd else "=", 1)[0].strip().lower()
+                if (nrrd and key == "sizes") or (not nrrd and key == "dimsize"):
+                    dims = text.split(":" if nrrd else "=", 1)[1].split()
+                    return int(dims[-1]) if len(dims) >= 3 else 1
+                if (nrrd and not text) or key == "elementdatafile" or read > max_header_bytes:
+                    return 0
+    except (OSError, ValueError):
+        return 0
+    return 0

@@ -1,8 +1,10 @@
 """The calibration document, ``calibration.json``: one writer for the CLI and the pipeline.
 
 ``planecal calibrate`` and the pipeline's ``calibrate_all`` rule both write the document
-with :func:`write_calibration`, so its keys are the same wherever it comes from. Every key
-is described in ``docs/calibration_document.md``; add a key there when you add it here.
+with :func:`write_calibration`, so its keys are the same wherever it comes from, and the same
+transform beside it for PLUS (``*_plus.xml``, :mod:`planecal.io.plus_xml`) and 3D Slicer
+(``*_ImageToProbe.tfm``, :mod:`planecal.io.slicer`). Every key is described in
+``docs/calibration_document.md``; add a key there when you add it here.
 
 Examples
 --------
@@ -18,9 +20,12 @@ import json
 from pathlib import Path
 
 from planecal.io.atomic import write_json, write_text
-from planecal.io.plus_xml import plus_transform_xml
+from planecal.io.plus_xml import plus_date, plus_transform_xml, transform_error_mm
+from planecal.io.slicer import slicer_path, write_slicer_transform
 
-UNITS = {"translation": "mm", "scale": "mm/px", "rotation": "marker_from_probe", "covariance": "rad, mm, mm/px"}
+UNITS = {"rotation": "1 (rotation matrix)", "translation": "mm", "scale": "mm/px", "matrix": "px -> mm",
+         "std": "rx, ry, rz: rad; tx, ty, tz: mm; ax, ay: mm/px", "covariance": "rad, mm, mm/px", "rms_px": "px",
+         "threshold_px": "px"}
 CONVENTION = "X_marker = R @ (ax*u, ay*v, 0) + t; matrix = marker_from_image (PLUS ImageToProbe)"
 
 
@@ -77,8 +82,8 @@ def plus_xml_path(json_path) -> Path:
 
 
 def write_calibration(json_path, outcome, *, dataset: str, sequence: str, kind: str | None = None,
-                      extra: dict | None = None, xml_path=None, dropped=None) -> dict:
-    """Write the calibration document (atomically) and the same transform as PLUS XML.
+                      extra: dict | None = None, xml_path=None, tfm_path=None, dropped=None, date: str | None = None) -> dict:
+    """Write the calibration document and the same transform for PLUS and 3D Slicer (atomically).
 
     Parameters
     ----------
@@ -87,7 +92,14 @@ def write_calibration(json_path, outcome, *, dataset: str, sequence: str, kind: 
     outcome, dataset, sequence, kind, extra, dropped
         As for :func:`calibration_document`.
     xml_path : path, optional
-        The PLUS ``ImageToProbe`` transform (default :func:`plus_xml_path` of ``json_path``).
+        The PLUS ``ImageToProbe`` transform (default :func:`plus_xml_path` of ``json_path``), with
+        ``Error`` = :func:`~planecal.io.plus_xml.transform_error_mm` (mm) and ``Date``.
+    tfm_path : path, optional
+        The ITK transform file 3D Slicer loads as the ImageToProbe transform (default
+        :func:`~planecal.io.slicer.slicer_path` of ``json_path``, ``<stem>_ImageToProbe.tfm``).
+    date : str, optional
+        The PLUS ``Date`` (default :func:`~planecal.io.plus_xml.plus_date`: now, or
+        ``SOURCE_DATE_EPOCH``).
 
     Returns
     -------
@@ -97,7 +109,9 @@ def write_calibration(json_path, outcome, *, dataset: str, sequence: str, kind: 
     doc = calibration_document(outcome, dataset=dataset, sequence=sequence, kind=kind, extra=extra, dropped=dropped)
     write_json(json_path, doc)
     write_text(xml_path if xml_path is not None else plus_xml_path(json_path),
-               plus_transform_xml(outcome.calibration, error_px=outcome.rms_px))
+               plus_transform_xml(outcome.calibration, error_mm=transform_error_mm(outcome.uncertainty),
+                                  date=date or plus_date()))
+    write_slicer_transform(tfm_path if tfm_path is not None else slicer_path(json_path), outcome.calibration.matrix)
     return doc
 
 

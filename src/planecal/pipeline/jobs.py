@@ -16,7 +16,11 @@ log = logging.getLogger("planecal")
 
 
 def setup_logging(logfile=None, level=logging.INFO) -> None:
-    """Log planecal's messages to ``logfile`` (and warnings and errors to stderr)."""
+    """Log planecal's messages to ``logfile`` (and warnings and errors to stderr).
+
+    Without a log file (the command line) INFO messages go to stderr too. The stderr handler
+    clears a :class:`Progress` line drawn on a terminal before it writes, and redraws it after.
+    """
     root = logging.getLogger("planecal")
     root.setLevel(level)
     for h in list(root.handlers):
@@ -26,7 +30,7 @@ def setup_logging(logfile=None, level=logging.INFO) -> None:
         fh = logging.FileHandler(logfile, mode="w")
         fh.setFormatter(fmt)
         root.addHandler(fh)
-    sh = logging.StreamHandler(sys.stderr)
+    sh = _ProgressAwareHandler(sys.stderr)
     sh.setLevel(logging.INFO if not logfile else logging.WARNING)
     sh.setFormatter(fmt)
     root.addHandler(sh)
@@ -55,17 +59,147 @@ def job(snakemake, step: str):
     log.info("step %s (%s) done in %.1f s", step, where, time.perf_counter() - t0)
 
 
+class _ProgressAwareHandler(logging.StreamHandler):
+    """A stderr handler that keeps a terminal progress line (:class:`Progress`) below the messages."""
+
+    def emit(self, record) -> None:
+        bar = Progress.active
+        if bar is not None and bar.stream is self.stream:
+            bar.clear()
+        super().emit(record)
+        if bar is not None and bar.stream is self.stream:
+            bar.draw(force=True)
+
+
+def _terminal_stream():
+    """The stream of the planecal logger's INFO-level stderr handler when it is a terminal."""
+    for h in logging.getLogger("planecal").handlers:
+        if (isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler)
+                and h.level <= logging.INFO):
+            stream = getattr(h, "stream", None)
+            isatty = getattr(stream, "isatty", None)
+            if isatty is not None and isatty():
+                return stream
+    return None
+
+
 class Progress:
-    """Log progress of a long loop every ``every`` items and at the end."""
+    """The progress of one stage of long work: the one reporter of the library, the command
+    line and the pipeline.
 
-    def __init__(self, total: int, what: str, every: int | None = None):
-        self.total, self.what = total, what
-        self.every = every or max(1, total // 10)
+    On a terminal (the planecal logger writes INFO to a tty, i.e. the command line run by a
+    person) it draws one line, rewritten in place with a carriage return, and ends it with a
+    newline when the stage is done. Otherwise (a pipeline log file, a redirected command) it
+    logs a plain line at each quarter of the stage (and at least every ``every_s`` seconds):
+    at most a handful of lines per stage.
+
+    Call it as any of the library's progress callbacks:
+
+    - ``prog()`` or ``prog(n)``: ``n`` (default 1) more items done;
+    - ``prog(done, total)`` or ``prog(done, total, message)``: absolute count (the total may be
+      learnt only then; ``message`` names the part of the stage, e.g. the sequence). A smaller
+      ``done`` or another ``total`` starts a new line (a new stage).
+
+    Parameters
+    ----------
+    total : int, optional
+        Items in the stage (None or 0: not known yet).
+    what : str
+        The stage, e.g. ``"segment sim_default/single_plane"``.
+    every_s : float
+        Non-terminal: also a line after this many seconds without one.
+    """
+
+    active = None  # the Progress drawing on the terminal now, if any
+    REDRAW_S = 0.1
+
+    def __init__(self, total: int | None = None, what: str = "", *, every_s: float = 60.0):
+        self.total = int(total) if total else 0
+        self.what, self.message = what, ""
+        self.every_s = float(every_s)
         self.done = 0
-        self.t0 = time.perf_counter()
+        self.t0 = self._last = time.perf_counter()
+        self._logged_quarter = 0
+        self._finished = False
+        self.stream = _terminal_stream()
 
-    def __call__(self, n: int = 1) -> None:
-        self.done += n
-        if self.done % self.every == 0 or self.done == self.total:
-            dt = time.perf_counter() - self.t0
-            log.info("%s: %d/%d (%.1f s)", self.what, self.done, self.total, dt)
+    # -- the callback
+    def __call__(self, *args) -> None:
+        if len(args) <= 1:
+            self.update(self.done + (int(args[0]) if args else 1))
+        else:
+            self.update(int(args[0]), int(args[1]) if args[1] is not None else None,
+                        str(args[2]) if len(args) > 2 and args[2] is not None else None)
+
+    def update(self, done: int, total: int | None = None, message: str | None = None) -> None:
+        """Set the count (and the total, the message); redraw or log as needed."""
+        if (total is not None and self.total and total != self.total) or done < self.done:
+            self.finish()
+            self.t0 = time.perf_counter()
+            self._logged_quarter, self._finished = 0, False
+        if total is not None:
+            self.total = int(total)
+        if message is not None:
+            self.message = message
+        self.done = int(done)
+        if self.stream is not None:
+            Progress.active = self
+            self.draw()
+            if self.total and self.done >= self.total:
+                self.finish()
+            return
+        quarter = (4 * self.done // self.total) if self.total else 0
+        now = time.perf_counter()
+        if (self.total and self.done >= self.total) or quarter > self._logged_quarter or now - self._last >= self.every_s:
+            self._logged_quarter = max(quarter, self._logged_quarter)
+            self._last = now
+            log.info("%s", self.text())
+            if self.total and self.done >= self.total:
+                self._finished = True
+
+    # -- output
+    def text(self) -> str:
+        """``what: done/total (pct %, message, elapsed s)``."""
+        dt = time.perf_counter() - self.t0
+        count = f"{self.done}/{self.total} ({100 * self.done / self.total:.0f} %" if self.total else f"{self.done} ("
+        detail = f"{self.message}, " if self.message and self.message != self.what else ""
+        return f"{self.what}: {count}{', ' if self.total else ''}{detail}{dt:.1f} s)"
+
+    def draw(self, force: bool = False) -> None:
+        if self.stream is None or self._finished:
+            return
+        now = time.perf_counter()
+        if not force and now - self._last < self.REDRAW_S and not (self.total and self.done >= self.total):
+            return
+        self._last = now
+        self.stream.write("\r\x1b[K" + self.text())
+        self.stream.flush()
+
+    def clear(self) -> None:
+        """Erase the terminal line (before another message is written)."""
+        if self.stream is not None and not self._finished:
+            self.stream.write("\r\x1b[K")
+            self.stream.flush()
+
+    def finish(self) -> None:
+        """End the stage: on a terminal, leave the last line with a newline."""
+        if self._finished:
+            return
+        if self.stream is not None:
+            if self.done:
+                self.draw(force=True)
+                self.stream.write("\n")
+                self.stream.flush()
+            if Progress.active is self:
+                Progress.active = None
+        elif self.done and not (self.total and self.done >= self.total):
+            log.info("%s", self.text())
+        self._finished = True
+
+
+def finish_progress() -> None:
+    """End the terminal progress line, if one is drawn (before an error or interruption message)."""
+    if Progress.active is not None:
+        Progress.active.clear()
+        Progress.active._finished = True
+        Progress.active = None

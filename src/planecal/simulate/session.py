@@ -172,17 +172,29 @@ def _init_state(session: Session, tmp: Path):
     )
 
 
-def _run_jobs(session: Session, tmp: Path, workers: int) -> list[dict]:
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group: the parent handles it (and terminates the pool);
+    # workers that also raised KeyboardInterrupt would each print a traceback.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_jobs(session: Session, tmp: Path, workers: int, progress=None) -> list[dict]:
     _init_state(session, tmp)
     n = len(session.jobs)
     results: list[dict] = [None] * n  # type: ignore[list-item]
     if workers <= 1 or "fork" not in mp.get_all_start_methods():
         for i in range(n):
             results[i] = _render_job(i)[1]
+            if progress is not None:
+                progress(i + 1, n, "rendering camera and ultrasound images")
     else:
-        with mp.get_context("fork").Pool(workers) as pool:
-            for i, extra in pool.imap_unordered(_render_job, range(n), chunksize=2):
+        with mp.get_context("fork").Pool(workers, initializer=_ignore_sigint) as pool:
+            for k, (i, extra) in enumerate(pool.imap_unordered(_render_job, range(n), chunksize=2)):
                 results[i] = extra
+                if progress is not None:
+                    progress(k + 1, n, "rendering camera and ultrasound images")
     _STATE.clear()
     return results
 
@@ -290,7 +302,7 @@ def _ground_truth_doc(session: Session, extras: list[dict]) -> dict:
 
 
 def simulate_session(out, seed: int = 0, config=None, force: bool = False, workers: int | None = None,
-                     pose_config=None) -> Path:
+                     pose_config=None, progress=None) -> Path:
     """Simulate a complete session into the dataset folder ``out``.
 
     Parameters
@@ -308,6 +320,8 @@ def simulate_session(out, seed: int = 0, config=None, force: bool = False, worke
         Rendering processes (default ``session.workers``); does not change the result.
     pose_config : dict, str, Path or None
         Draw the probe poses with this configuration's setup (see :class:`Session`).
+    progress : callable(done, total, message), optional
+        Called after each rendered frame (e.g. a :class:`planecal.pipeline.jobs.Progress`).
 
     Returns
     -------
@@ -321,7 +335,7 @@ def simulate_session(out, seed: int = 0, config=None, force: bool = False, worke
     workers = int(session.cfg["session"]["workers"] if workers is None else workers)
     with atomic_dir(out, force) as tmp:
         write_png(tmp / "us_mask.png", session.model.fan_mask())
-        extras = _run_jobs(session, tmp, workers)
+        extras = _run_jobs(session, tmp, workers, progress)
         dump_yaml(_dataset_doc(session, name), tmp / "dataset.yaml",
                   header="# Simulated by planecal.simulate; format: docs/dataset_format.md\n")
         dump_yaml(_ground_truth_doc(session, extras), tmp / "ground_truth.yaml",

@@ -63,15 +63,18 @@ def calibrate_dataset_unknown_plane(ds, tracking, segments: dict, *, sequence: s
     return name, up
 
 
-def write_unknown_plane_outputs(path, ds, name: str, up: UnknownPlaneOutcome, *, xml_path=None, residuals_csv=None):
-    """Write the calibration document (and PLUS XML) and, if asked, the per-frame residuals CSV.
+def write_unknown_plane_outputs(path, ds, name: str, up: UnknownPlaneOutcome, *, xml_path=None, tfm_path=None,
+                                residuals_csv=None):
+    """Write the calibration document (with the PLUS XML and the Slicer transform: see
+    :func:`~planecal.io.calibration_document.write_calibration`) and, if asked, the per-frame
+    residuals CSV.
 
     Returns the document (dict) as written.
     """
     extra = up.extra()
     extra["frame_residuals"] = up.frame_residuals
     out = write_calibration(path, up.outcome, dataset=ds.name, sequence=name, kind="unknown_plane",
-                            extra=extra, dropped=up.dropped, xml_path=xml_path)
+                            extra=extra, dropped=up.dropped, xml_path=xml_path, tfm_path=tfm_path)
     if residuals_csv is not None:
         rows = ["frame,candidate,points,rms_px,rms_mm"] + [
             f"{r['frame']},{r['candidate']},{r['points']},{r['rms_px']:.4f},{r['rms_mm']:.4f}" for r in up.frame_residuals]
