@@ -39,3 +39,17 @@ def test_document_round_trips():
     back = CalibrationOutcome.from_dict(doc)
     np.testing.assert_array_equal(back.calibration.matrix, out.calibration.matrix)
     assert back.inliers == out.inliers and back.warnings == out.warnings
+
+
+def test_units_are_units_and_the_docs_state_them():
+    """``units`` names a unit per key (it said ``"rotation": "marker_from_probe"``, a frame), and
+    docs/calibration_document.md shows exactly what is written."""
+    import json
+
+    from planecal.io.calibration_document import UNITS
+
+    doc = calibration_document(_outcome(), dataset="d", sequence="s")
+    row = next(line for line in DOC.read_text().splitlines() if line.startswith("| `units` |"))
+    assert json.loads(re.search(r"`(\{.*?\})`", row).group(1)) == doc["units"] == UNITS
+    assert doc["units"]["rotation"].startswith("1 ") and doc["units"]["translation"] == "mm"
+    assert "rad" in doc["units"]["std"] and "marker_from" not in json.dumps(doc["units"])

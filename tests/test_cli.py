@@ -69,3 +69,141 @@ def test_calibrate_command_routes_an_unknown_plane_folder(tmp_path, capsys):
                                  image_size=tuple(ds.ultrasound.image_size))
     np.testing.assert_allclose(d["scale"], up.calibration.scale, rtol=1e-5)
     np.testing.assert_allclose(d["plane"]["normal"], up.plane[:3], atol=1e-5)
+
+
+# --------------------------------------------------------------------------- the command line itself
+def _parsers():
+    """The top-level parser and every subcommand's."""
+    import argparse
+
+    from planecal.cli import build_parser
+
+    top = build_parser()
+    subs = [a for a in top._actions if isinstance(a, argparse._SubParsersAction)][0]
+    return [("planecal", top)] + [(f"planecal {name}", p) for name, p in subs.choices.items()]
+
+
+def test_version(capsys):
+    import pytest
+
+    from planecal import __version__
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"planecal {__version__}"
+
+
+def test_help_has_no_markup_and_states_every_default():
+    import argparse
+
+    for name, p in _parsers():
+        text = p.format_help()
+        assert "``" not in text and ":mod:" not in text and ":func:" not in text, name
+        for a in p._actions:
+            if isinstance(a, (argparse._HelpAction, argparse._VersionAction, argparse._SubParsersAction)) or not a.option_strings:
+                continue
+            assert a.help, f"{name} {a.option_strings[0]}: no help"
+            assert "(default" in a.help or "(required)" in a.help, f"{name} {a.option_strings[0]}: help states no default"
+            if a.default is not None and not isinstance(a.default, bool):
+                assert f"{a.default:g}" in a.help if isinstance(a.default, float) else str(a.default) in a.help, \
+                    f"{name} {a.option_strings[0]}: default {a.default!r} not the one stated"
+
+
+def test_ctrl_c_exits_130_with_one_line(tmp_path):
+    """Ctrl-C during a long command (a simulation, with its worker processes): exit status 130,
+    one line on stderr, no traceback (from the workers either), no half-written output."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "sim"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    proc = subprocess.Popen([sys.executable, "-c", "import sys; from planecal.cli import main; sys.exit(main())",
+                             "simulate", "--seed", "0", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
+                            start_new_session=True)
+    t0 = time.time()
+    while not any(p.name.startswith(".sim.tmp") and any(p.rglob("*.png")) for p in tmp_path.iterdir()):
+        assert proc.poll() is None and time.time() - t0 < 120, "the simulation did not start rendering"
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C: to the whole process group, the workers too
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines[-1] == "planecal simulate: interrupted (Ctrl-C)" and "Traceback" not in err, err
+    assert len([ln for ln in lines if "INFO" not in ln]) == 1, err  # progress lines aside, one line
+    assert not out.exists() and not any(p.name.startswith(".sim.") for p in tmp_path.iterdir())
+
+
+def test_pipeline_config_typo_names_file_key_and_nearest(tmp_path):
+    from pathlib import Path
+
+    import pytest
+
+    from planecal.errors import ConfigError
+    from planecal.pipeline.config import check_config_file
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "config" / "config.yaml").read_text()
+    for typo, where, near in ((text.replace("\nransac:", "\nransca:"), "top level", "ransac"),
+                              (text.replace("  threshold_px: 4.0", "  treshold_px: 4.0"), "ransac", "threshold_px")):
+        cfg = tmp_path / "config.yaml"
+        cfg.write_text(typo)
+        with pytest.raises(ConfigError) as exc:
+            check_config_file(cfg)
+        msg = str(exc.value)
+        assert msg.startswith(f"{cfg}: {where}: unknown key") and f"did you mean '{near}'?" in msg and "\n" not in msg
+    assert check_config_file(root / "config" / "config.yaml")["ransac"]["threshold_px"] == 4.0
+
+
+def test_dataset_typo_names_file_field_and_nearest(tmp_path, capsys):
+    folder = tmp_path / "ds"
+    folder.mkdir()
+    src = (__import__("pathlib").Path(__file__).resolve().parents[1] / "data" / "plus-single-wall" / "dataset.yaml")
+    (folder / "dataset.yaml").write_text(src.read_text().replace("\nultrasound:", "\nultrasond:"))
+    assert main(["calibrate", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert f"{folder / 'dataset.yaml'}: invalid dataset" in err
+    assert "unknown field 'ultrasond' (did you mean 'ultrasound'?)" in err and len(err.splitlines()) <= 4
+
+
+def test_progress_is_one_updating_line_on_a_terminal_and_few_lines_in_a_log(caplog, monkeypatch):
+    import io
+    import logging
+
+    from planecal.pipeline.jobs import Progress, setup_logging
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    setup_logging(None)
+    handler = logging.getLogger("planecal").handlers[-1]
+    tty = Tty()
+    handler.setStream(tty)
+    monkeypatch.setattr(Progress, "REDRAW_S", 0.0)
+    prog = Progress(what="segment x")
+    for k in range(1, 301):
+        prog(k, 300, "sequence a")
+    prog.finish()
+    text = tty.getvalue()
+    assert text.count("\n") == 1 and text.count("\r") >= 300 and "segment x: 300/300 (100 %" in text
+    # not a terminal (a pipeline log, a redirected command): a line per quarter, totals right
+    handler.setStream(io.StringIO())
+    monkeypatch.setattr(logging.getLogger("planecal"), "propagate", True)
+    with caplog.at_level(logging.INFO, logger="planecal"):
+        prog = Progress(200, "trials")
+        for _ in range(200):
+            prog()
+        prog.finish()
+    lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("trials")]
+    assert [ln.split(" (")[0] for ln in lines] == ["trials: 50/200", "trials: 100/200", "trials: 150/200", "trials: 200/200"]
+
+
+def test_people_read_degrees_and_mm():
+    from planecal.cli.calibrate_plus import format_parameter_std
+
+    text = format_parameter_std({"rx": 0.02403, "ty": 2.16, "ax": 0.000184})
+    assert text == "rx 1.3768 deg, ty 2.1600 mm, ax 0.000184 mm/px"

@@ -161,11 +161,13 @@ def _schema_message(err) -> str:
     path = list(err.absolute_path)
     v = err.validator
     if v == "additionalProperties":
-        allowed = sorted(err.schema.get("properties", {}))
-        extra = sorted(set(err.instance) - set(allowed)) if isinstance(err.instance, dict) else []
-        names = ", ".join(repr(e) for e in extra)
-        return (f"{_field_path(path)}: unknown field {names}"
-                + (f" (allowed: {', '.join(allowed)})" if allowed else ""))
+        from planecal.options import nearest_key
+
+        allowed = list(err.schema.get("properties", {}))
+        extra = [k for k in err.instance if k not in allowed] if isinstance(err.instance, dict) else []
+        hints = [f"{e!r}" + (f" (did you mean {near!r}?)" if (near := nearest_key(e, allowed)) else "") for e in extra]
+        return (f"{_field_path(path)}: unknown field {', '.join(hints)}"
+                + (f"; allowed: {', '.join(allowed)}" if allowed else ""))
     if v == "required":
         missing = re.findall(r"'([^']+)' is a required property", err.message)
         return f"{_field_path(path)}: missing required field {', '.join(repr(m) for m in missing) or err.message}"

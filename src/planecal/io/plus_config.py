@@ -8,7 +8,7 @@ does the same for planecal's: the ``Image``-to-``Probe`` transform is added to o
 
 Why not a tree library: ``xml.etree`` and ``lxml`` both re-serialise the whole file. On
 PLUS's own ``PlusDeviceSet_fCal_Sim_VolumeReconstruction.xml`` a parse-and-write round trip
-without any edit changes 147 (``xml.etree``) and 115 (``lxml``) of its 189 lines: one-attribute-
+without any edit changes 147 (``xml.etree``) and 115 (``lxml``) of its 188 lines: one-attribute-
 per-line tags are joined, and every multi-line ``Matrix`` is flattened (XML 1.0 section 3.3.3:
 a parser turns the newlines and tabs inside an attribute value into spaces, so no tree keeps
 them). Here the standard library's expat parser only *locates* each start tag (its byte offset);

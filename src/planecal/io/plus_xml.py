@@ -55,7 +55,7 @@ def format_matrix_attribute(M, indent: str) -> str:
     """A PLUS ``Matrix`` attribute value: a newline, then the 4 rows (tab-separated, as fCal
     writes them), each preceded by ``indent``."""
     M = np.asarray(M, dtype=float).reshape(4, 4)
-    return "\n" + "\n".join(indent + "\t".join(f"{x:.10g}" for x in row) for row in M)
+    return "\n" + "\n".join(indent + "\t".join(f"{x:.12g}" for x in row) for row in M)
 
 
 def transform_element(M, *, from_frame: str = "Image", to_frame: str = "Probe", error_mm: float | None = None,

@@ -1,9 +1,10 @@
 """Checks of the pipeline's configuration file that Snakemake's own loading misses.
 
 Snakemake reads ``config/config.yaml`` with a YAML loader that keeps the last of two equal
-keys, and its JSON-schema validation lets ``.nan`` through every bound (a comparison with NaN
-is false). The workflow calls :func:`check_config_file` on each config file before it uses
-the config; the library never imports Snakemake.
+keys, its JSON-schema validation lets ``.nan`` through every bound (a comparison with NaN
+is false), and its message for a misspelt key is the whole schema (hundreds of lines, without
+the file's name). The workflow calls :func:`check_config_file` on each config file before it
+validates and uses the config; the library never imports Snakemake.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pathlib import Path
 
 from planecal.dataset.yaml_schema import load_yaml, non_finite_numbers
 from planecal.errors import ConfigError
+from planecal.options import config_schema, unknown_key_message
 
 __all__ = ["check_config_file"]
 
@@ -32,12 +34,40 @@ def check_config_file(path) -> dict:
     Raises
     ------
     ConfigError
-        On a duplicate key (naming the key and both lines), a NaN or infinite number (naming
-        the key), invalid YAML or a missing file.
+        On a duplicate key (naming the key and both lines), a key the configuration schema does
+        not know (naming the file, the section and the nearest valid key), a NaN or infinite
+        number (naming the key), invalid YAML or a missing file.
     """
     path = Path(path)
     cfg = load_yaml(path, error=ConfigError)
+    unknown = unknown_keys(cfg, config_schema())
+    if unknown:
+        where, key, valid = unknown[0]
+        more = f" (and {len(unknown) - 1} more unknown key(s))" if len(unknown) > 1 else ""
+        raise ConfigError(unknown_key_message(f"{path}: {where}", key, valid) + more)
     bad = non_finite_numbers(cfg)
     if bad:
         raise ConfigError(f"{path}: {bad[0][0]}: expected a finite number, got {bad[0][1]}")
     return cfg if cfg is not None else {}
+
+
+def unknown_keys(value, schema: dict, where: str = "") -> list[tuple[str, str, list[str]]]:
+    """Every mapping key of ``value`` that ``schema`` (JSON schema, objects with
+    ``additionalProperties: false``) does not allow, as ``(section, key, valid keys)``.
+
+    Sections are dotted paths (``"ransac"``, ``"simulate[0]"``; ``"top level"`` for the root).
+    Alternatives (``oneOf``) are not descended into: Snakemake's validation reports those.
+    """
+    out = []
+    if isinstance(value, dict) and isinstance(schema, dict) and "properties" in schema:
+        props = schema["properties"]
+        for k, v in value.items():
+            if k in props:
+                sub = f"{where}.{k}" if where else str(k)
+                out += unknown_keys(v, props[k], sub)
+            elif schema.get("additionalProperties") is False:
+                out.append((where or "top level", str(k), list(props)))
+    elif isinstance(value, list) and isinstance(schema, dict) and isinstance(schema.get("items"), dict):
+        for i, v in enumerate(value):
+            out += unknown_keys(v, schema["items"], f"{where}[{i}]")
+    return out
