@@ -51,8 +51,9 @@ def main_temporal(args) -> int:
     prog.finish()
     print(summary(doc))
     lag = doc["tracker_lag_s"]
-    print(f"  PLUS: set the video device's LocalTimeOffsetSec to its current value {lag:+.6f} s "
-          f"({video_local_time_offset_sec(lag):.6f} s when it has none; PLUS: global time = device time + "
+    sign = "+" if lag >= 0 else "-"
+    print(f"  PLUS: the video device's LocalTimeOffsetSec becomes its current value {sign} {abs(lag):.6f} s "
+          f"({video_local_time_offset_sec(lag):+.6f} s from 0; PLUS places a device's data at device time + "
           f"LocalTimeOffsetSec); planecal export-plus CALIBRATION.json --config DEVICESET.xml --out NEW.xml "
           f"--lag {args.out} writes it")
     for w in doc["warnings"]:

@@ -53,14 +53,15 @@ def ultrasound_frames(ds: Dataset, sequence: str) -> Iterator[tuple[int, np.ndar
 
 
 def frame_count(ds, name: str) -> int:
-    """Frames of sequence ``name`` (or ``"validation"``): those listed in ``dataset.yaml``, or
+    """Frames of sequence ``name`` (or ``"validation"``) that :func:`ultrasound_frames` yields:
+    those listed in ``dataset.yaml`` without a loader problem, or
     for a PLUS source its listed indices or the frame count its header states (0 when the
     header does not say; used for progress totals only)."""
     if name == "validation":
-        return len(ds.validation.frames) if ds.validation else 0
+        return sum(not f.problem for f in ds.validation.frames) if ds.validation else 0
     seq = ds.sequences[name]
     if seq.plus is None:
-        return len(seq.frames)
+        return sum(not f.problem for f in seq.frames)  # as ultrasound_frames yields them
     return len(seq.plus.frames) if seq.plus.frames != "all" else plus_header_frame_count(seq.plus.file)
 
 
