@@ -207,3 +207,18 @@ def test_people_read_degrees_and_mm():
 
     text = format_parameter_std({"rx": 0.02403, "ty": 2.16, "ax": 0.000184})
     assert text == "rx 1.3768 deg, ty 2.1600 mm, ax 0.000184 mm/px"
+
+
+def test_progress_totals_of_plus_sequences_come_from_the_header():
+    """The segmentation's progress total for a PLUS source (it was 0, printed as '85/0'): the
+    header's frame count, checked against the frames the full reader returns."""
+    from pathlib import Path
+
+    from planecal.dataset import load
+    from planecal.dataset.frames import frame_count, plus_header_frame_count
+    from planecal.io.plus import read_sequence
+
+    data = Path(__file__).resolve().parents[1] / "data"
+    assert frame_count(load(data / "plus-single-wall"), "floor_sweep") == 100
+    for f in sorted(data.glob("plus-*/*.mha")):
+        assert plus_header_frame_count(f) == read_sequence(f).n_frames, f.name

@@ -210,7 +210,6 @@ class ExportReport:
     error_mm: float | None
     date: str
     offset: dict | None = None  # {"device", "old", "new", "tracker_lag_s"}
-    notes: list = field(default_factory=list)
 
 
 def export_to_device_set(config_path, matrix, *, error_mm: float | None, date: str, tracker_lag_s: float | None = None,
