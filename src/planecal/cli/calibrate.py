@@ -42,7 +42,7 @@ def format_calibration(out, name: str) -> str:
         "  (± above: noise-only, from the point scatter; it leaves out what moves whole lines)",
         f"  rms {out.rms_px:.3f} px over the inliers; inlier frames {len(out.inlier_frames)}/{len(out.frames_used)}; "
         f"{out.n_measurements} candidate measurements; {out.iterations} RANSAC samples",
-        "  matrix (marker_from_image):",
+        "  matrix (marker_from_image; columns ax*r1, ay*r2 in mm/px, r3 unitless, t in mm; PLUS ImageToProbe):",
     ]
     lines += ["    " + " ".join(f"{x:12.6f}" for x in row) for row in cal.matrix]
     lines += format_diagnostics(out)
@@ -67,7 +67,7 @@ def format_diagnostics(out) -> list[str]:
     if obs and obs.get("directions"):
         worst = obs["directions"][0]
         lines.append(f"  observability: worst direction {worst.get('text', '')}: noise-only std {worst['std_mm']:.3g} mm"
-                     + (f", condition {obs['condition']:.3g}" if obs.get("condition") else ""))
+                     + (f", condition {obs['condition']:.3g} (ratio of the largest to the smallest std)" if obs.get("condition") else ""))
         md = obs.get("misfit_directions")
         if md:
             lines.append(f"    misfit-aware: worst direction std {md[0]['std_mm']:.3g} mm ({md[0].get('text', '')}); "
@@ -79,7 +79,7 @@ def format_diagnostics(out) -> list[str]:
                      f"common plane {c['normal_out_of_plane_deg']:.2f} deg, planes from a common point {cp} (0 = degenerate)")
     g = d.get("goodness_of_fit")
     if g and g.get("consistent") is not None:
-        lines.append(f"  goodness of fit: residuals {g['ratio']:.2f} x the reported noise (critical {g['critical_ratio']:.2f}; "
+        lines.append(f"  goodness of fit: residuals {g['ratio']:.2f} x the reported noise (critical {g['critical_ratio']:.2f} x; "
                      f"rms {g['rms_px']:.2f} px, expected {g['expected_rms_px']:.2f} px) -> "
                      + ("consistent" if g["consistent"] else "INCONSISTENT"))
     if "confident" in d:
