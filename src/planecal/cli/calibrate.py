@@ -1,9 +1,11 @@
 """``planecal calibrate data/<name>``: one calibration from all frames of a dataset.
 
 Runs tracking, segmentation and the calibration procedure (RANSAC over all candidates, then
-LM) in-process, prints the calibration with its uncertainty, and writes
+LM) in-process, with one progress line per stage, prints the calibration with its uncertainty
+(degrees and mm; the JSON keeps radians where docs/calibration_document.md says so), and writes
 ``<name>_calibration.json`` in the current folder (or ``--out``; its keys are described in
-docs/calibration_document.md) and the same transform in PLUS XML beside it.
+docs/calibration_document.md) and the same transform beside it for PLUS (``*_plus.xml``) and
+3D Slicer (``*_ImageToProbe.tfm``; docs/plus_and_slicer.md).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from planecal.estimation.options import CalibrationOptions
 from planecal.estimation.procedure import calibrate_sequence, primary_sequence
 from planecal.geometry import matrix_to_rotvec
 from planecal.io.calibration_document import plus_xml_path, write_calibration
+from planecal.io.slicer import slicer_path
 from planecal.measurements import dataset_measurements
 from planecal.segmentation.driver import segment_dataset
 
@@ -39,7 +42,7 @@ def format_calibration(out, name: str) -> str:
         "  (± above: noise-only, from the point scatter; it leaves out what moves whole lines)",
         f"  rms {out.rms_px:.3f} px over the inliers; inlier frames {len(out.inlier_frames)}/{len(out.frames_used)}; "
         f"{out.n_measurements} candidate measurements; {out.iterations} RANSAC samples",
-        "  matrix (marker_from_image):",
+        "  matrix (marker_from_image; columns ax*r1, ay*r2 in mm/px, r3 unitless, t in mm; PLUS ImageToProbe):",
     ]
     lines += ["    " + " ".join(f"{x:12.6f}" for x in row) for row in cal.matrix]
     lines += format_diagnostics(out)
@@ -64,7 +67,7 @@ def format_diagnostics(out) -> list[str]:
     if obs and obs.get("directions"):
         worst = obs["directions"][0]
         lines.append(f"  observability: worst direction {worst.get('text', '')}: noise-only std {worst['std_mm']:.3g} mm"
-                     + (f", condition {obs['condition']:.3g}" if obs.get("condition") else ""))
+                     + (f", condition {obs['condition']:.3g} (ratio of the largest to the smallest std)" if obs.get("condition") else ""))
         md = obs.get("misfit_directions")
         if md:
             lines.append(f"    misfit-aware: worst direction std {md[0]['std_mm']:.3g} mm ({md[0].get('text', '')}); "
@@ -76,7 +79,7 @@ def format_diagnostics(out) -> list[str]:
                      f"common plane {c['normal_out_of_plane_deg']:.2f} deg, planes from a common point {cp} (0 = degenerate)")
     g = d.get("goodness_of_fit")
     if g and g.get("consistent") is not None:
-        lines.append(f"  goodness of fit: residuals {g['ratio']:.2f} x the reported noise (critical {g['critical_ratio']:.2f}; "
+        lines.append(f"  goodness of fit: residuals {g['ratio']:.2f} x the reported noise (critical {g['critical_ratio']:.2f} x; "
                      f"rms {g['rms_px']:.2f} px, expected {g['expected_rms_px']:.2f} px) -> "
                      + ("consistent" if g["consistent"] else "INCONSISTENT"))
     if "confident" in d:
@@ -85,17 +88,16 @@ def format_diagnostics(out) -> list[str]:
 
 
 def main_calibrate(args) -> int:
-    from planecal.pipeline.jobs import setup_logging
+    from planecal.pipeline.jobs import Progress, setup_logging
     from planecal.tracking import track_dataset
 
     setup_logging(None)
-    logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)
     ds = load(args.dataset)
-    log.info("tracking %s ...", ds.name)
-    tracking = track_dataset(ds, progress=log.info)
+    prog = Progress(what=f"tracking {ds.name}")
+    tracking = track_dataset(ds, progress=prog)
+    prog.finish()
     for seq, fid, why in tracking.dropped:
         log.warning("dropped %s frame %s: %s", seq, fid, why)
-    log.info("segmenting ...")
     segments = segment_dataset(ds)["sequences"]
     kinds = {k: ds.sequence_kind(k) for k in ds.sequences}
     if (kinds.get(args.sequence) if args.sequence else
@@ -112,8 +114,13 @@ def main_calibrate(args) -> int:
         print(f"  WARNING: {w}")
     target = _target(args, ds)
     write_calibration(target, out, dataset=ds.name, sequence=name, kind=meas[name].kind, dropped=meas[name].dropped)
-    print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
+    print(written(target), file=sys.stderr)
     return 0
+
+
+def written(target) -> str:
+    """The line naming the three files a calibration writes."""
+    return f"written {target}, {plus_xml_path(target)} (PLUS) and {slicer_path(target)} (3D Slicer)"
 
 
 def _calibrate_unknown_plane(args, ds, tracking, segments) -> int:
@@ -127,13 +134,13 @@ def _calibrate_unknown_plane(args, ds, tracking, segments) -> int:
     out = up.outcome
     print(format_calibration(out, f"{ds.name}/{name} (plane unknown)"))
     pl = up.plane_dict()
-    print(f"  plane in the reference frame: n = {np.round(pl['normal'], 6).tolist()}, d = {pl['d_mm']:.3f} mm; "
+    print(f"  plane in the reference frame: n = {np.round(pl['normal'], 6).tolist()} (unit normal), d = {pl['d_mm']:.3f} mm; "
           f"residual RMS {out.rms_px:.3f} px, {up.rms_mm:.3f} mm")
     for w in out.warnings:
         print(f"  WARNING: {w}")
     target = _target(args, ds)
     write_unknown_plane_outputs(target, ds, name, up)
-    print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
+    print(written(target), file=sys.stderr)
     return 0
 
 
