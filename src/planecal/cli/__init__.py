@@ -45,6 +45,9 @@ def _build_parser() -> argparse.ArgumentParser:
     from planecal.cli.temporal import add_parser as add_temporal
 
     add_temporal(sub)
+    from planecal.cli.live import add_parsers as add_live  # planecal live, planecal serve
+
+    add_live(sub)
     return p
 
 
@@ -68,6 +71,10 @@ def main(argv: list[str] | None = None) -> int:
                                    "(.mha, .igs.mha, .nrrd); a dataset folder names them in its dataset.yaml")
 
             return int(main_calibrate(args) or 0)
+        if args.command in ("live", "serve"):
+            from planecal.cli import live
+
+            return int((live.main_live if args.command == "live" else live.main_serve)(args) or 0)
         if args.command == "temporal":
             from planecal.cli.temporal import main_temporal
 

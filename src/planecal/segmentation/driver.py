@@ -15,6 +15,24 @@ from planecal.pipeline.jobs import Progress
 log = logging.getLogger(__name__)
 
 
+def candidate_records(cands) -> list[dict]:
+    """The JSON-ready records of a frame's candidates, as the segment stage writes them
+    (end points and echo points rounded to 1e-4 px): ``segment``, ``line``, ``score``,
+    ``rms_px``, ``contrast``, ``points``. ``planecal live`` builds its measurements from these,
+    so that a recording it saved calibrates offline to the same result."""
+    return [
+        {
+            "segment": np.round(c.segment, 4).tolist(),
+            "line": c.line.tolist(),
+            "score": float(c.score),
+            "rms_px": float(c.rms_px),
+            "contrast": float(c.contrast),
+            "points": np.round(c.points, 4).tolist(),
+        }
+        for c in cands
+    ]
+
+
 def segment_dataset(ds: Dataset, params: dict | None = None) -> dict:
     """Candidate segments on every frame of every calibration sequence.
 
@@ -35,18 +53,7 @@ def segment_dataset(ds: Dataset, params: dict | None = None) -> dict:
         prog = Progress(frame_count(ds, name), f"segment {ds.name}/{name}")
         frames = {}
         for fid, img in ultrasound_frames(ds, name):
-            cands = detect_segments(img, mask, params=p)
-            frames[str(fid)] = [
-                {
-                    "segment": np.round(c.segment, 4).tolist(),
-                    "line": c.line.tolist(),
-                    "score": float(c.score),
-                    "rms_px": float(c.rms_px),
-                    "contrast": float(c.contrast),
-                    "points": np.round(c.points, 4).tolist(),
-                }
-                for c in cands
-            ]
+            frames[str(fid)] = candidate_records(detect_segments(img, mask, params=p))
             prog()
         n = [len(v) for v in frames.values()]
         log.info("%s/%s: %d frames, %d candidates (%.2f per frame), %d frames without any",

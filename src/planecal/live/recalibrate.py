@@ -1,0 +1,153 @@
+"""One recalibration of the frames collected so far: the library's calibration, and when it
+refuses, a provisional estimate that guidance can still predict lines with.
+
+:func:`planecal.unknown_plane.calibrate_unknown_plane` (plane unknown) and
+:func:`planecal.estimation.procedure.calibrate_sequence` (plane known) refuse frames that do not
+determine the calibration, which is what a session is before its motion is complete. The
+refusal is the state to show ("not determined: ..."), and guidance needs a model to predict
+which motion would help: then the same RANSAC and refinement run without the refusal (the
+result is marked provisional and is never written as the calibration).
+
+Runs in a worker process (:class:`planecal.live.session.LiveSession`), so everything here is
+picklable and returns a :class:`Recalibration`.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from planecal.errors import PlanecalError
+
+__all__ = ["Recalibration", "recalibrate_unknown", "recalibrate_known"]
+
+
+@dataclass(frozen=True, eq=False)
+class Recalibration:
+    """The outcome of one recalibration.
+
+    Attributes
+    ----------
+    n_frames : int
+        Frames it was given (the first ``n_frames`` kept frames).
+    outcome : CalibrationOutcome or None
+        The library's calibration, when it accepted the frames.
+    plane_outcome : UnknownPlaneOutcome or None
+        With the plane unknown: the whole result (plane, per-frame residuals).
+    error : str or None
+        Why the library refused (or could not yet calibrate).
+    calibration : Calibration or None
+        The estimate lines are predicted with: the outcome's, or the provisional one.
+    plane : ndarray (4,) or None
+        The plane in the reference frame (estimated, or the known one).
+    inliers : dict
+        ``{frame id: candidate index}`` of the frames the estimate explains.
+    cpu_s, wall_s : float
+        Process CPU time and wall time of the recalibration.
+    """
+
+    n_frames: int
+    outcome: object = None
+    plane_outcome: object = None
+    error: str | None = None
+    calibration: object = None
+    plane: np.ndarray | None = None
+    inliers: dict = field(default_factory=dict)
+    cpu_s: float = 0.0
+    wall_s: float = 0.0
+
+    @property
+    def provisional(self) -> bool:
+        return self.outcome is None and self.calibration is not None
+
+    @property
+    def confident(self) -> bool:
+        return bool(self.outcome is not None and (self.outcome.diagnostics or {}).get("confident"))
+
+
+def _timed(fn):
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        c0, w0 = time.process_time(), time.perf_counter()
+        out = fn(*args, **kwargs)
+        return replace(out, cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - w0)
+    return wrapper
+
+
+@_timed
+def recalibrate_unknown(frames, *, options=None, image_size=None, nominal_spacing_mm=None, name="live") -> Recalibration:
+    """The unknown-plane calibration of ``frames`` (PoseFrame list), or a provisional estimate.
+
+    Parameters are those of :func:`planecal.unknown_plane.calibrate_unknown_plane`.
+    """
+    from planecal.unknown_plane import calibrate_unknown_plane
+    from planecal.unknown_plane.options import PlaneUnknownOptions
+    from planecal.unknown_plane.refine import refine_unknown_plane
+    from planecal.unknown_plane.robust import ransac_unknown_plane
+
+    frames = list(frames)
+    o = options if options is not None else PlaneUnknownOptions()
+    try:
+        up = calibrate_unknown_plane(frames, options=o, nominal_spacing_mm=nominal_spacing_mm, image_size=image_size,
+                                     name=name)
+        return Recalibration(len(frames), up.outcome, up, None, up.calibration, np.asarray(up.plane, float),
+                             {int(f): int(c) for f, c, _ in up.outcome.inliers})
+    except PlanecalError as exc:
+        error = str(exc)
+    up_o = o.unknown_plane
+    try:
+        res = ransac_unknown_plane(frames, threshold_px=o.ransac.threshold_px, seed=o.ransac.seed,
+                                   sample_frames=up_o.sample_frames, confidence=o.ransac.confidence,
+                                   min_iterations=up_o.min_iterations, max_iterations=up_o.max_iterations)
+    except PlanecalError:
+        return Recalibration(len(frames), error=error)
+    inl = [(f, int(c)) for f, c in zip(frames, res.choice) if c >= 0]
+    cal, plane = res.calibration, np.asarray(res.plane, float)
+    try:
+        ref = refine_unknown_plane(cal, plane, [f.reference_from_marker for f, _ in inl],
+                                   [f.points[c] if len(f.points) > c and len(f.points[c]) >= 2 else f.segments[c]
+                                    for f, c in inl], max_iterations=30)
+        if np.all(np.isfinite(ref.calibration.translation)):
+            cal, plane = ref.calibration, np.asarray(ref.plane, float)
+    except PlanecalError:
+        pass
+    return Recalibration(len(frames), None, None, error, cal, plane, {int(f.id): c for f, c in inl})
+
+
+@_timed
+def recalibrate_known(meas, plane_reference, *, options=None) -> Recalibration:
+    """The known-plane calibration of ``meas`` (SequenceMeasurements), or a provisional estimate.
+
+    ``plane_reference`` (4,) is the phantom's plane in the reference frame (for the guidance model).
+    """
+    from planecal.estimation.options import CalibrationOptions
+    from planecal.estimation.procedure import calibrate_sequence
+    from planecal.estimation.ransac import ransac
+    from planecal.estimation.refine import refine
+
+    o = options if options is not None else CalibrationOptions()
+    n = len(meas.frames)
+    try:
+        out = calibrate_sequence(meas, options=o)
+        return Recalibration(n, out, None, None, out.calibration, np.asarray(plane_reference, float),
+                             {int(f): int(c) for f, c, _ in out.inliers})
+    except PlanecalError as exc:
+        error = str(exc)
+    arr = meas.arrays()
+    try:
+        res = ransac(arr.planes, arr.segments, frames=arr.frames, line_ids=arr.line_ids, plane_ids=arr.plane_ids,
+                     options=o.ransac)
+    except PlanecalError:
+        return Recalibration(n, error=error)
+    keep = np.flatnonzero(res.inliers)
+    cal = res.calibration
+    try:
+        pts = [arr.points[k] if len(arr.points[k]) >= 2 else arr.segments[k] for k in keep]
+        cal = refine(cal, arr.planes[keep], pts).calibration
+    except PlanecalError:
+        pass
+    return Recalibration(n, None, None, error, cal, np.asarray(plane_reference, float),
+                         {int(arr.frames[k]): int(arr.line_ids[k]) for k in keep})

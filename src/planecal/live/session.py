@@ -1,0 +1,324 @@
+"""The state of a live calibration session: frames kept, recalibrations, guidance, when to stop.
+
+Per frame (the foreground, which must keep up with the stream): the pose is checked, the frame is
+dropped when it repeats a kept one (:class:`planecal.live.selection.FrameSelector`), its line
+candidates are detected (:func:`planecal.segmentation.detect_segments`), it is turned into the
+mode's measurement (:mod:`planecal.live.modes`) and matched against the current estimate (which
+candidate is the plane's line: the closest to the predicted line, within the RANSAC threshold).
+
+In the background (a worker process, so that the foreground keeps its core): the frames kept so
+far are recalibrated (:mod:`planecal.live.recalibrate`), again as soon as one finishes and new
+frames are there. After each recalibration the guidance (:func:`planecal.trust.guidance.advise`)
+is computed on the frames the estimate explains (the recalibration's inliers and the frames
+matched since), and the session is done when the calibration is ``confident`` and every direction
+is determined to the target.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# ``import planecal.trust`` before ``planecal.estimation`` runs into the trust -> estimation ->
+# trust cycle of the package __init__ files; importing estimation first resolves it.
+import planecal.estimation  # noqa: F401
+from planecal.live.defaults import DEFAULT_TARGET_MM
+from planecal.live.selection import FrameSelector
+
+log = logging.getLogger(__name__)
+
+__all__ = ["LiveSession", "FrameRecord", "DEFAULT_TARGET_MM"]
+
+
+
+@dataclass(eq=False)
+class FrameRecord:
+    """A kept frame: ``index`` (its id, and its index in the saved recording), the image's time
+    stamp, the image (None in simulations without images), the pose, the candidates (as
+    :func:`planecal.segmentation.detect_segments` returns them, or segments and points), the mode's
+    measurement, and which image of the stream it was (``received``)."""
+
+    index: int
+    timestamp: float
+    image: np.ndarray | None
+    pose: np.ndarray
+    cands: list
+    frame: object
+    received: int
+
+
+@dataclass(frozen=True)
+class _Lines:
+    """Candidates given as segments and points (simulations), shaped like ``Candidate``."""
+
+    segment: np.ndarray
+    points: np.ndarray
+    score: float = 1.0
+    line: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rms_px: float = 0.0
+    contrast: float = 0.0
+
+
+def _ignore_sigint():  # in the worker: Ctrl-C is the session's to handle
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _call(job):
+    fn, args, kwargs = job
+    return fn(*args, **kwargs)
+
+
+class LiveSession:
+    """A live calibration in progress (see the module docstring).
+
+    Parameters
+    ----------
+    mode : UnknownPlaneMode or KnownPlaneMode
+    target_mm : float
+        Every direction's std (mm of mapped points) at most this to stop.
+    selector : FrameSelector, optional
+    segmentation : dict, optional
+        ``segmentation`` options (the schema's defaults otherwise).
+    background : bool
+        Recalibrate in a worker process (True) or in-line after every ``recalibrate_every`` kept
+        frames (False: deterministic, for simulations and tests).
+    recalibrate_every : int
+        In-line mode only.
+    """
+
+    def __init__(self, mode, *, target_mm: float = DEFAULT_TARGET_MM, selector: FrameSelector | None = None,
+                 segmentation: dict | None = None, background: bool = True, recalibrate_every: int = 1):
+        from planecal.segmentation import SegmentationOptions
+
+        self.mode = mode
+        self.target_mm = float(target_mm)
+        self.selector = selector if selector is not None else FrameSelector()
+        self.seg_options = SegmentationOptions.from_config(segmentation)
+        self.background = bool(background)
+        self.recalibrate_every = max(1, int(recalibrate_every))
+        self.records: list[FrameRecord] = []
+        self.dropped: list[tuple[int, str]] = []  # (received index, reason)
+        self.received = 0
+        self.recal = None  # the last Recalibration
+        self.advice = None
+        self.matched: dict[int, int] = {}  # frames matched to the estimate since it was computed
+        self.history: list[dict] = []
+        self.frame_cpu_s: list[float] = []
+        self.frame_wall_s: list[float] = []
+        self.stop_reason: str | None = None
+        self._submitted = 0
+        self._future = None
+        self._executor = None
+        self._rebuild = False
+
+    # ------------------------------------------------------------------ frames
+    def add_image(self, image, pose, timestamp: float, reason: str = "") -> dict:
+        """Take one streamed image with its pose (None with ``reason``: the pose could not be had).
+
+        Returns ``{"kept": bool, "reason": str, "record": FrameRecord | None, "chosen": int | None}``.
+        """
+        from planecal.segmentation import detect_segments
+
+        c0, w0 = time.process_time(), time.perf_counter()
+        image = np.asarray(image)
+        if self.mode.image_size is None:
+            self.mode.set_image_size((image.shape[1], image.shape[0]))
+        elif tuple(self.mode.image_size) != (image.shape[1], image.shape[0]):
+            self.mode.set_image_size((image.shape[1], image.shape[0]))  # refuses (known plane) or adopts
+        out = self._take(pose, timestamp, reason, image, lambda: detect_segments(image, self.mode.mask,
+                                                                                 params=self.seg_options))
+        self.frame_cpu_s.append(time.process_time() - c0)
+        self.frame_wall_s.append(time.perf_counter() - w0)
+        return out
+
+    def add_measured(self, pose, segments, points, timestamp: float, reason: str = "") -> dict:
+        """Take one frame given as line candidates (simulations without images)."""
+        cands = [_Lines(np.asarray(s, float), np.asarray(p, float)) for s, p in zip(segments, points)]
+        return self._take(pose, timestamp, reason, None, lambda: cands)
+
+    def _take(self, pose, timestamp, reason, image, detect) -> dict:
+        i = self.received
+        self.received += 1
+        if pose is None:
+            return self._drop(i, reason or "no pose")
+        est = self.recal.calibration if self.recal is not None else None
+        dup = self.selector.duplicate_of(pose, est, self.mode.image_size)
+        if dup is not None:
+            return self._drop(i, f"near-duplicate of kept frame {dup[0]} (the image moved {dup[1]:.2f} mm)")
+        cands = detect()
+        if not cands:
+            return self._drop(i, "no line candidate found")
+        k = len(self.records)
+        if image is not None and self.mode.observe(image):
+            self._rebuild = True
+        rec = FrameRecord(k, float(timestamp), image, np.asarray(pose, float), list(cands),
+                          self.mode.frame(k, pose, cands), i)
+        self.records.append(rec)
+        self.selector.keep(pose)
+        chosen = self._match(rec)
+        if chosen is not None:
+            self.matched[k] = chosen
+        self._maybe_submit()
+        return {"kept": True, "reason": "", "record": rec, "chosen": chosen}
+
+    def _drop(self, i, why) -> dict:
+        self.dropped.append((i, why))
+        return {"kept": False, "reason": why, "record": None, "chosen": None}
+
+    def _match(self, rec: FrameRecord) -> int | None:
+        """The candidate of ``rec`` on the estimate's predicted line (largest end-point distance
+        within the RANSAC threshold), or None."""
+        r = self.recal
+        if r is None or r.calibration is None:
+            return None
+        from planecal.estimation.options import RansacOptions
+        from planecal.unknown_plane.model import image_lines
+
+        line = image_lines(r.calibration, r.plane, rec.pose[None])[0]
+        if not np.all(np.isfinite(line)):
+            return None
+        segs, _ = self.mode.lines(rec.frame)
+        d = [float(np.max(np.abs(np.asarray(s) @ line[:2] + line[2]))) for s in segs]
+        k = int(np.argmin(d)) if d else -1
+        return k if k >= 0 and d[k] <= RansacOptions().threshold_px else None
+
+    def predicted_line(self, pose):
+        """The estimate's image line of the plane in a frame with ``pose`` (or None)."""
+        r = self.recal
+        if r is None or r.calibration is None:
+            return None
+        from planecal.unknown_plane.model import image_lines
+
+        line = image_lines(r.calibration, r.plane, np.asarray(pose, float)[None])[0]
+        return line if np.all(np.isfinite(line)) else None
+
+    # ------------------------------------------------------------------ recalibration
+    def _frames(self, n=None):
+        recs = self.records if n is None else self.records[:n]
+        if self._rebuild:
+            for r in self.records:
+                r.frame = self.mode.frame(r.index, r.pose, r.cands)
+            self._rebuild = False
+        return [r.frame for r in recs]
+
+    def _maybe_submit(self) -> None:
+        n = len(self.records)
+        if n < self.mode.min_frames or n <= self._submitted:
+            return
+        if not self.background:
+            if n - self._submitted >= self.recalibrate_every:
+                self._submitted = n
+                self._done(_call(self.mode.job(self._frames())))
+            return
+        if self._future is not None:
+            return
+        if self._executor is None:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._executor = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"),
+                                                 initializer=_ignore_sigint)
+        self._submitted = n
+        self._future = self._executor.submit(_call, self.mode.job(self._frames()))
+
+    def poll(self, wait: bool = False):
+        """Take a finished background recalibration (waiting for it with ``wait``) and submit the
+        next one; returns the new Recalibration or None."""
+        f = self._future
+        if f is None or (not wait and not f.done()):
+            return None
+        self._future = None
+        recal = f.result()
+        self._done(recal)
+        self._maybe_submit()
+        return recal
+
+    def _done(self, recal) -> None:
+        from planecal.trust.guidance import GuidanceModel, advise
+
+        self.recal = recal
+        self.matched = {k: c for k, c in self.matched.items() if k >= recal.n_frames}
+        for rec in self.records[recal.n_frames:]:
+            c = self._match(rec)
+            if c is not None:
+                self.matched[rec.index] = c
+        self.advice = None
+        explained = self.explained()
+        if recal.calibration is not None and len(explained) >= 3:
+            model = GuidanceModel(recal.calibration, recal.plane, self.mode.plane_unknown, self.mode.image_size,
+                                  self.mode.mask)
+            recs = [self.records[k] for k in explained]
+            _, pts = zip(*[self.mode.lines(r.frame) for r in recs])
+            self.advice = advise(model, [r.pose for r in recs],
+                                 [np.asarray(p[explained[r.index]], float) for r, p in zip(recs, pts)],
+                                 target_mm=self.target_mm, base_pose=self.records[-1].pose)
+        entry = {"frames_received": self.received, "frames_kept": len(self.records), "frames_calibrated": recal.n_frames,
+                 "frames_used": len(recal.inliers), "confident": recal.confident, "provisional": recal.provisional,
+                 "error": recal.error, "cpu_s": recal.cpu_s, "wall_s": recal.wall_s,
+                 "advice": None if self.advice is None else self.advice.to_dict()}
+        self.history.append(entry)
+        if recal.confident and self.advice is not None and self.advice.determinacy.met:
+            self.stop_reason = (f"the calibration is confident and every direction is determined to "
+                                f"{self.target_mm:g} mm")
+
+    def explained(self) -> dict[int, int]:
+        """``{kept index: candidate}`` of the frames the current estimate explains."""
+        if self.recal is None:
+            return {}
+        out = {k: c for k, c in self.recal.inliers.items() if k < self.recal.n_frames}
+        out.update(self.matched)
+        return dict(sorted(out.items()))
+
+    @property
+    def done(self) -> bool:
+        return self.stop_reason is not None
+
+    # ------------------------------------------------------------------ end
+    def finish(self):
+        """The final calibration of every kept frame (the library's result, exactly what the
+        offline calibration of the saved recording computes), or a Recalibration with ``error``."""
+        from planecal.live.recalibrate import Recalibration
+
+        if self._future is not None:
+            try:
+                self.poll(wait=True)
+            except Exception as exc:  # a broken worker: the final calibration runs here anyway
+                log.warning("the last background recalibration failed: %s", exc)
+                self._future = None
+        self.close()
+        n = len(self.records)
+        if n < self.mode.min_frames:
+            return Recalibration(n, error=f"only {n} frames with a line candidate were kept; at least "
+                                          f"{self.mode.min_frames} are needed to calibrate")
+        rebuilt = self._rebuild
+        frames = self._frames()
+        if self.recal is not None and self.recal.n_frames == n and not rebuilt:
+            return self.recal
+        recal = _call(self.mode.job(frames))
+        self._done(recal)
+        return recal
+
+    def close(self) -> None:
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            self._executor = None
+
+    def summary(self) -> dict:
+        """JSON-ready: counts, drop reasons, per-frame latency, the recalibrations."""
+        reasons: dict[str, int] = {}
+        for _, why in self.dropped:
+            key = why.split(" (")[0].split(":")[0]
+            reasons[key] = reasons.get(key, 0) + 1
+        lat = np.asarray(self.frame_wall_s, float)
+        cpu = np.asarray(self.frame_cpu_s, float)
+        stat = (lambda a: {"median_s": float(np.median(a)), "p95_s": float(np.percentile(a, 95)),
+                           "max_s": float(a.max())} if len(a) else None)
+        return {"frames_received": self.received, "frames_kept": len(self.records), "frames_dropped": len(self.dropped),
+                "dropped_by_reason": reasons, "dropped": [[int(i), str(w)] for i, w in self.dropped],
+                "per_frame_wall": stat(lat), "per_frame_cpu": stat(cpu), "recalibrations": self.history,
+                "stop_reason": self.stop_reason, "target_mm": self.target_mm}
