@@ -168,7 +168,7 @@ class RerunDisplay:
         chord = None if line is None else clip_line_to_image(line, session.mode.image_size)
         rec.log("live/image/predicted", rr.LineStrips2D([chord] if chord is not None else [], colors=YELLOW, radii=1.0))
         T = r.pose
-        rec.log("world/probe", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3], axis_length=30.0))
+        rec.log("world/probe", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
 
     def state(self, session) -> None:
         rr, rec = self.rr, self.rec
