@@ -10,8 +10,7 @@ import pytest
 
 import planecal.estimation  # noqa: F401  (import order: see planecal.live.session)
 from planecal.simulate.operator import FloorScene, ProbeState
-from planecal.trust.guidance import MOTIONS, GuidanceModel, advise, determinacy, information, move_pose, \
-    representative_points
+from planecal.trust.guidance import MOTIONS, GuidanceModel, advise, determinacy, information, move_pose, representative_points
 from planecal.trust.metric import image_grid, mapping_metric
 
 

@@ -9,8 +9,15 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from planecal.live.igtl import MalformedMessage, StreamError, image_array, image_message, read_message, \
-    send_message, transform_message
+from planecal.live.igtl import (
+    MalformedMessage,
+    StreamError,
+    image_array,
+    image_message,
+    read_message,
+    send_message,
+    transform_message,
+)
 from planecal.live.pairing import PosePairer
 from planecal.live.selection import FrameSelector
 from planecal.tracking.interpolate import interpolate_poses

@@ -8,10 +8,9 @@ candidate is the plane's line: the closest to the predicted line, within the RAN
 
 In the background (a worker process, so that the foreground keeps its core): the frames kept so
 far are recalibrated (:mod:`planecal.live.recalibrate`), again as soon as one finishes and new
-frames are there. After each recalibration the guidance (:func:`planecal.trust.guidance.advise`)
-is computed on the frames the estimate explains (the recalibration's inliers and the frames
-matched since), and the session is done when the calibration is ``confident`` and every direction
-is determined to the target.
+frames are there, and the guidance (:func:`planecal.trust.guidance.advise`) is computed on the
+frames the result explains (its inliers), starting from the last frame's pose. The session is
+done when the calibration is ``confident`` and every direction is determined to the target.
 """
 
 from __future__ import annotations
@@ -71,6 +70,28 @@ def _ignore_sigint():  # in the worker: Ctrl-C is the session's to handle
 def _call(job):
     fn, args, kwargs = job
     return fn(*args, **kwargs)
+
+
+def _recalibrate_and_advise(job, poses, lines, guidance: dict):
+    """The recalibration of ``job`` and the guidance on its result, in one call (the worker's:
+    the foreground then only takes the result).
+
+    ``poses`` (4, 4) and ``lines`` (each frame's candidates' points) of the frames given, in order;
+    ``guidance``: ``plane_unknown``, ``image_size``, ``mask``, ``target_mm``. Returns
+    ``(Recalibration, Advice or None)``; the advice starts from the last frame's pose."""
+    from planecal.trust.guidance import GuidanceModel, advise
+
+    recal = _call(job)
+    if recal.calibration is None:
+        return recal, None
+    ids = [k for k in sorted(recal.inliers) if k < len(poses)]
+    if len(ids) < 3:
+        return recal, None
+    model = GuidanceModel(recal.calibration, recal.plane, guidance["plane_unknown"], guidance["image_size"],
+                          guidance["mask"])
+    adv = advise(model, [poses[k] for k in ids], [np.asarray(lines[k][recal.inliers[k]], float) for k in ids],
+                 target_mm=guidance["target_mm"], base_pose=poses[-1])
+    return recal, adv
 
 
 class LiveSession:
@@ -213,7 +234,7 @@ class LiveSession:
         if not self.background:
             if n - self._submitted >= self.recalibrate_every:
                 self._submitted = n
-                self._done(_call(self.mode.job(self._frames())))
+                self._done(*_recalibrate_and_advise(*self._job()))
             return
         if self._future is not None:
             return
@@ -224,7 +245,14 @@ class LiveSession:
             self._executor = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"),
                                                  initializer=_ignore_sigint)
         self._submitted = n
-        self._future = self._executor.submit(_call, self.mode.job(self._frames()))
+        self._future = self._executor.submit(_recalibrate_and_advise, *self._job())
+
+    def _job(self, n=None):
+        frames = self._frames(n)
+        recs = self.records[: len(frames)]
+        guidance = {"plane_unknown": self.mode.plane_unknown, "image_size": self.mode.image_size,
+                    "mask": self.mode.mask, "target_mm": self.target_mm}
+        return (self.mode.job(frames), [r.pose for r in recs], [self.mode.lines(r.frame)[1] for r in recs], guidance)
 
     def poll(self, wait: bool = False):
         """Take a finished background recalibration (waiting for it with ``wait``) and submit the
@@ -233,30 +261,19 @@ class LiveSession:
         if f is None or (not wait and not f.done()):
             return None
         self._future = None
-        recal = f.result()
-        self._done(recal)
+        recal, advice = f.result()
+        self._done(recal, advice)
         self._maybe_submit()
         return recal
 
-    def _done(self, recal) -> None:
-        from planecal.trust.guidance import GuidanceModel, advise
-
+    def _done(self, recal, advice) -> None:
         self.recal = recal
         self.matched = {k: c for k, c in self.matched.items() if k >= recal.n_frames}
         for rec in self.records[recal.n_frames:]:
             c = self._match(rec)
             if c is not None:
                 self.matched[rec.index] = c
-        self.advice = None
-        explained = self.explained()
-        if recal.calibration is not None and len(explained) >= 3:
-            model = GuidanceModel(recal.calibration, recal.plane, self.mode.plane_unknown, self.mode.image_size,
-                                  self.mode.mask)
-            recs = [self.records[k] for k in explained]
-            _, pts = zip(*[self.mode.lines(r.frame) for r in recs])
-            self.advice = advise(model, [r.pose for r in recs],
-                                 [np.asarray(p[explained[r.index]], float) for r, p in zip(recs, pts)],
-                                 target_mm=self.target_mm, base_pose=self.records[-1].pose)
+        self.advice = advice
         entry = {"frames_received": self.received, "frames_kept": len(self.records), "frames_calibrated": recal.n_frames,
                  "frames_used": len(recal.inliers), "confident": recal.confident, "provisional": recal.provisional,
                  "error": recal.error, "cpu_s": recal.cpu_s, "wall_s": recal.wall_s,
@@ -295,13 +312,10 @@ class LiveSession:
         if n < self.mode.min_frames:
             return Recalibration(n, error=f"only {n} frames with a line candidate were kept; at least "
                                           f"{self.mode.min_frames} are needed to calibrate")
-        rebuilt = self._rebuild
-        frames = self._frames()
-        if self.recal is not None and self.recal.n_frames == n and not rebuilt:
+        if self.recal is not None and self.recal.n_frames == n and not self._rebuild:
             return self.recal
-        recal = _call(self.mode.job(frames))
-        self._done(recal)
-        return recal
+        self._done(*_recalibrate_and_advise(*self._job()))
+        return self.recal
 
     def close(self) -> None:
         if self._executor is not None:
