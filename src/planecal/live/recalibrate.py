@@ -22,6 +22,11 @@ import numpy as np
 
 from planecal.errors import PlanecalError
 
+#: What a recalibration may fail with and the session survives: the library's refusals, and the
+#: numerical failures of weak data (a jackknife replicate with a negative scale raises ValueError
+#: in ``planecal.unknown_plane.uncertainty``; a singular system LinAlgError).
+RECOVERABLE = (PlanecalError, ValueError, np.linalg.LinAlgError)
+
 __all__ = ["Recalibration", "recalibrate_unknown", "recalibrate_known"]
 
 
@@ -95,14 +100,14 @@ def recalibrate_unknown(frames, *, options=None, image_size=None, nominal_spacin
                                      name=name)
         return Recalibration(len(frames), up.outcome, up, None, up.calibration, np.asarray(up.plane, float),
                              {int(f): int(c) for f, c, _ in up.outcome.inliers})
-    except PlanecalError as exc:
-        error = str(exc)
+    except RECOVERABLE as exc:
+        error = str(exc) if isinstance(exc, PlanecalError) else f"the calibration failed: {type(exc).__name__}: {exc}"
     up_o = o.unknown_plane
     try:
         res = ransac_unknown_plane(frames, threshold_px=o.ransac.threshold_px, seed=o.ransac.seed,
                                    sample_frames=up_o.sample_frames, confidence=o.ransac.confidence,
                                    min_iterations=up_o.min_iterations, max_iterations=up_o.max_iterations)
-    except PlanecalError:
+    except RECOVERABLE:
         return Recalibration(len(frames), error=error)
     inl = [(f, int(c)) for f, c in zip(frames, res.choice) if c >= 0]
     cal, plane = res.calibration, np.asarray(res.plane, float)
@@ -112,7 +117,7 @@ def recalibrate_unknown(frames, *, options=None, image_size=None, nominal_spacin
                                     for f, c in inl], max_iterations=30)
         if np.all(np.isfinite(ref.calibration.translation)):
             cal, plane = ref.calibration, np.asarray(ref.plane, float)
-    except PlanecalError:
+    except RECOVERABLE:
         pass
     return Recalibration(len(frames), None, None, error, cal, plane, {int(f.id): c for f, c in inl})
 
@@ -134,20 +139,20 @@ def recalibrate_known(meas, plane_reference, *, options=None) -> Recalibration:
         out = calibrate_sequence(meas, options=o)
         return Recalibration(n, out, None, None, out.calibration, np.asarray(plane_reference, float),
                              {int(f): int(c) for f, c, _ in out.inliers})
-    except PlanecalError as exc:
-        error = str(exc)
+    except RECOVERABLE as exc:
+        error = str(exc) if isinstance(exc, PlanecalError) else f"the calibration failed: {type(exc).__name__}: {exc}"
     arr = meas.arrays()
     try:
         res = ransac(arr.planes, arr.segments, frames=arr.frames, line_ids=arr.line_ids, plane_ids=arr.plane_ids,
                      options=o.ransac)
-    except PlanecalError:
+    except RECOVERABLE:
         return Recalibration(n, error=error)
     keep = np.flatnonzero(res.inliers)
     cal = res.calibration
     try:
         pts = [arr.points[k] if len(arr.points[k]) >= 2 else arr.segments[k] for k in keep]
         cal = refine(cal, arr.planes[keep], pts).calibration
-    except PlanecalError:
+    except RECOVERABLE:
         pass
     return Recalibration(n, None, None, error, cal, np.asarray(plane_reference, float),
                          {int(arr.frames[k]): int(arr.line_ids[k]) for k in keep})
