@@ -91,7 +91,6 @@ def test_sweep_live_result_equals_the_offline_calibration_of_the_frames_it_kept(
     res, out, _, _ = sweep_run
     rec = read_sequence(out / "recording.igs.mha")
     orig = read_sequence(SWEEP)
-    kept = [int(np.flatnonzero(np.isclose(orig.timestamps, t, atol=1e-6))[0]) if False else None for t in rec.timestamps]
     frames, _, _ = frames_from_plus(orig)
     kept = list(range(0, 100, 2))  # the served frames, in order; all were kept (checked above)
     sub = [f for f in frames if f.id in set(kept)]
