@@ -44,8 +44,19 @@ def _imports(name: str, path: Path, mods: dict):
 
 
 def _graph():
+    """Module -> modules it imports. Importing ``a.b.c`` runs the ``__init__`` of ``a`` and
+    ``a.b`` first, so those are edges too, except the importer's own ancestors (Python has
+    initialised them before the importer runs)."""
     mods = _modules()
-    return mods, {m: {t for t, _ in _imports(m, p, mods) if t in mods and t != m} for m, p in mods.items()}
+    edges = {}
+    for m, p in mods.items():
+        own = {".".join(m.split(".")[:k]) for k in range(1, m.count(".") + 1)}
+        out = set()
+        for t, _ in _imports(m, p, mods):
+            parts = t.split(".")
+            out |= {".".join(parts[:k]) for k in range(1, len(parts) + 1)}
+        edges[m] = {t for t in out if t in mods and t != m and t not in own}
+    return mods, edges
 
 
 def _cycles(edges: dict) -> list[list[str]]:
@@ -83,6 +94,28 @@ def _cycles(edges: dict) -> list[list[str]]:
 def test_no_import_cycle():
     _, edges = _graph()
     assert _cycles(edges) == []
+
+
+def test_every_package_imports_on_its_own():
+    """A cycle through a package's ``__init__`` shows only when that package is imported first."""
+    import subprocess
+    import sys
+
+    packages = sorted(m for m, p in _modules().items() if p.name == "__init__.py")
+    # one interpreter; before each package, forget every planecal module (third-party imports
+    # stay cached, which is what makes this fast): each package is imported first, as a user may
+    code = (
+        "import importlib, sys\n"
+        "for m in sys.argv[1:]:\n"
+        "    for k in [k for k in sys.modules if k == 'planecal' or k.startswith('planecal.')]:\n"
+        "        del sys.modules[k]\n"
+        "    try:\n"
+        "        importlib.import_module(m)\n"
+        "    except Exception as exc:\n"
+        "        print(f'import {m}: {type(exc).__name__}: {exc}')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code, *packages], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and r.stdout == "", r.stdout + r.stderr[-2000:]
 
 
 def test_the_cycle_check_finds_a_cycle():

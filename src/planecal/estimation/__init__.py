@@ -11,8 +11,25 @@
 - :mod:`~planecal.estimation.options`: the options objects of one calibration.
 """
 
-from planecal.estimation.options import CalibrationOptions, CompetingOptions, RansacOptions, RefineOptions
-from planecal.estimation.procedure import CalibrationOutcome, calibrate_sequence, primary_sequence
+_EXPORTS = {
+    "CalibrationOptions": "planecal.estimation.options",
+    "CompetingOptions": "planecal.estimation.options",
+    "RansacOptions": "planecal.estimation.options",
+    "RefineOptions": "planecal.estimation.options",
+    "CalibrationOutcome": "planecal.estimation.procedure",
+    "calibrate_sequence": "planecal.estimation.procedure",
+    "primary_sequence": "planecal.estimation.procedure",
+}
 
-__all__ = ["CalibrationOptions", "CalibrationOutcome", "CompetingOptions", "RansacOptions", "RefineOptions",
-           "calibrate_sequence", "primary_sequence"]
+
+def __getattr__(name: str):
+    # re-exports are imported on first use, so that importing one submodule of this package
+    # does not import the others (and the packages they import: no cycle through __init__)
+    if name in _EXPORTS:
+        from importlib import import_module
+
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = sorted(_EXPORTS)

@@ -15,10 +15,23 @@ One module per concern:
 - :mod:`~planecal.trust.options`: :class:`DiagnosticsOptions` (config section ``diagnostics``).
 """
 
-from planecal.trust.assess import assess
-from planecal.trust.options import DiagnosticsOptions
-from planecal.trust.report import diagnostics_markdown
-from planecal.trust.uncertainty import jackknife
-from planecal.trust.verdict import verdict
+_EXPORTS = {
+    "DiagnosticsOptions": "planecal.trust.options",
+    "assess": "planecal.trust.assess",
+    "diagnostics_markdown": "planecal.trust.report",
+    "jackknife": "planecal.trust.uncertainty",
+    "verdict": "planecal.trust.verdict",
+}
 
-__all__ = ["DiagnosticsOptions", "assess", "diagnostics_markdown", "jackknife", "verdict"]
+
+def __getattr__(name: str):
+    # re-exports are imported on first use, so that importing one submodule of this package
+    # does not import the others (and the packages they import: no cycle through __init__)
+    if name in _EXPORTS:
+        from importlib import import_module
+
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = sorted(_EXPORTS)
