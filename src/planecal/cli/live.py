@@ -28,12 +28,12 @@ def add_parsers(sub) -> None:
     p.add_argument("--transform", default="ProbeToReference",
                    help="device name of the probe's TRANSFORM messages (default ProbeToReference)")
     what = p.add_mutually_exclusive_group(required=True)
-    what.add_argument("--plane", choices=["unknown"], help="a flat plane whose pose is unknown (a water-tank floor)")
+    what.add_argument("--plane", choices=["unknown"], help="a flat plane whose pose is unknown (a water-tank floor); this or --dataset (required)")
     what.add_argument("--dataset", help="a dataset folder whose single-plane phantom has a known pose in the "
-                                        "tracker's reference frame (tracking: tracker)")
+                                        "tracker's reference frame (tracking: tracker); this or --plane (required)")
     p.add_argument("--sequence", default=None, help="--dataset: whose phantom (default: the first single-plane one)")
-    p.add_argument("--out", required=True, help="output folder: the calibration, the recording as a dataset, the log")
-    p.add_argument("--force", action="store_true", help="replace the outputs of an earlier session in --out")
+    p.add_argument("--out", required=True, help="output folder: the calibration, the recording as a dataset, the log (required)")
+    p.add_argument("--force", action="store_true", help="replace the outputs of an earlier session in --out (default: refuse)")
     p.add_argument("--tracker-lag-s", type=float, default=0.0,
                    help="the tracker's lag behind the video, s (PLUS convention; default 0)")
     p.add_argument("--timeout", type=float, default=10.0, help="stop when no message arrives for this long, s (default 10)")
@@ -41,17 +41,17 @@ def add_parsers(sub) -> None:
                    help=f"stop when every direction is determined to this, mm of mapped points (default "
                         f"{DEFAULT_TARGET_MM:g}: half the 1 mm tolerance, i.e. within it at 2 sigma)")
     p.add_argument("--nominal-spacing", type=float, nargs=2, metavar=("AX", "AY"), default=None,
-                   help="--plane unknown: the scanner's nominal mm/px, for the scale plausibility check only")
+                   help="--plane unknown: the scanner's nominal mm/px, for the scale plausibility check only (default: no check)")
     p.add_argument("--min-motion-mm", type=float, default=MIN_MOTION_MM,
                    help=f"drop a frame whose image moved less than this from a kept one (default {MIN_MOTION_MM:g})")
     p.add_argument("--every-frame", action="store_true",
-                   help="process every image even when falling behind the stream (replays); default: skip to the newest")
-    p.add_argument("--max-frames", type=int, default=None, help="stop after this many images")
+                   help="process every image even when falling behind the stream (replays) (default: skip to the newest)")
+    p.add_argument("--max-frames", type=int, default=None, help="stop after this many images (default: no limit)")
     view = p.add_mutually_exclusive_group()
-    view.add_argument("--viewer", action="store_true", help="show the session in a spawned Rerun viewer")
-    view.add_argument("--serve-web", action="store_true", help="serve a Rerun web viewer (headless machines)")
-    view.add_argument("--rrd", default=None, help="record the session's viewer data to this .rrd file")
-    p.add_argument("--web-port", type=int, default=None, help="--serve-web: the web viewer's port")
+    view.add_argument("--viewer", action="store_true", help="show the session in a spawned Rerun viewer (default: one terminal line)")
+    view.add_argument("--serve-web", action="store_true", help="serve a Rerun web viewer (headless machines) (default: off)")
+    view.add_argument("--rrd", default=None, help="record the session's viewer data to this .rrd file (default: none)")
+    p.add_argument("--web-port", type=int, default=None, help="--serve-web: the web viewer's port (default: Rerun's)")
 
     s = sub.add_parser("serve", help="replay a PLUS recording or a dataset folder as an OpenIGTLink server",
                        description="Stream a recording the way PlusServer does (IMAGE 'Image', TRANSFORM "
@@ -61,11 +61,11 @@ def add_parsers(sub) -> None:
     s.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     s.add_argument("--port", type=int, default=18944, help="port (default 18944; 0 picks a free one and prints it)")
     s.add_argument("--speed", type=float, default=1.0, help="recorded rate times this (default 1; 0: as fast as read)")
-    s.add_argument("--transform", default=None, help="the recording's probe transform (default ProbeToReference) and "
-                                                     "the TRANSFORM device name")
+    s.add_argument("--transform", default=None, help="the recording's probe transform and the TRANSFORM device name "
+                                                     "(default ProbeToReference)")
     s.add_argument("--image", default="Image", help="the IMAGE device name (default Image)")
-    s.add_argument("--rate-hz", type=float, default=10.0, help="frames without time stamps: sent at this rate")
-    s.add_argument("--accept-timeout", type=float, default=None, help="give up when no client connects within this, s")
+    s.add_argument("--rate-hz", type=float, default=10.0, help="frames without time stamps: sent at this rate, Hz (default 10)")
+    s.add_argument("--accept-timeout", type=float, default=None, help="give up when no client connects within this, s (default: wait)")
 
 
 def main_live(args) -> int:
