@@ -35,7 +35,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--out", required=True, help="output folder: the calibration, the recording as a dataset, the log (required)")
     p.add_argument("--force", action="store_true", help="replace the outputs of an earlier session in --out (default: refuse)")
     p.add_argument("--tracker-lag-s", type=float, default=0.0,
-                   help="the tracker's lag behind the video, s (PLUS convention; default 0)")
+                   help="the tracker's lag behind the video, s, PLUS convention (default 0)")
     p.add_argument("--timeout", type=float, default=10.0, help="stop when no message arrives for this long, s (default 10)")
     p.add_argument("--target-mm", type=float, default=DEFAULT_TARGET_MM,
                    help=f"stop when every direction is determined to this, mm of mapped points (default "
