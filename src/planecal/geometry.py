@@ -7,6 +7,8 @@ with ``a^2 + b^2 = 1`` and ``a*u + b*v + c = 0``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -42,13 +44,102 @@ def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) -> rotation vectors (..., 3), angle in [0, pi]."""
-    R = np.asarray(R, dtype=float)
-    from scipy.spatial.transform import Rotation
+    """Rotation matrices (..., 3, 3) -> rotation vectors (..., 3), angle in [0, pi].
 
-    flat = R.reshape(-1, 3, 3)
-    out = Rotation.from_matrix(flat).as_rotvec()
-    return out.reshape(R.shape[:-2] + (3,))
+    The algorithm of ``scipy.spatial.transform.Rotation.from_matrix(R).as_rotvec()`` (a
+    matrix more than 1e-12 from orthogonal is first replaced by its nearest rotation, the
+    quaternion is taken from the largest of the trace and the diagonal, Shepperd/Markley, and
+    made canonical, w >= 0), in numpy: scipy's rotation module costs a fraction of a second
+    to import and ~20 us of overhead per call; the test suite checks the two agree to 1e-12.
+
+    Raises
+    ------
+    ValueError
+        A matrix with a non-positive determinant (not a rotation).
+    """
+    R = np.asarray(R, dtype=float)
+    if R.shape[-2:] != (3, 3):
+        raise ValueError(f"matrix_to_rotvec: expected (..., 3, 3) matrices, got shape {R.shape}")
+    if R.shape == (3, 3):
+        return _matrix_to_rotvec_one(R)
+    M = R.reshape(-1, 3, 3)
+    if len(M) and np.any(np.linalg.det(M) <= 0):
+        k = int(np.flatnonzero(np.linalg.det(M) <= 0)[0])
+        raise ValueError(f"matrix_to_rotvec: non-positive determinant (not a rotation) in matrix {k}: {M[k].tolist()}")
+    off = np.abs(M @ np.swapaxes(M, -1, -2) - np.eye(3)) > 1e-12
+    bad = np.any(off, axis=(-2, -1))
+    if np.any(bad):
+        U, _, Vt = np.linalg.svd(M[bad])
+        M = M.copy()
+        M[bad] = U @ Vt
+    tr = M[:, 0, 0] + M[:, 1, 1] + M[:, 2, 2]
+    choice = np.argmax(np.stack([M[:, 0, 0], M[:, 1, 1], M[:, 2, 2], tr], -1), axis=-1)
+    q = np.empty((len(M), 4))  # (x, y, z, w)
+    for c in range(4):
+        s = choice == c
+        if not np.any(s):
+            continue
+        m, t = M[s], tr[s]
+        if c == 3:
+            q[s] = np.stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1], 1 + t], -1)
+            continue
+        i, j, k = c, (c + 1) % 3, (c + 2) % 3
+        qc = np.empty((len(m), 4))
+        qc[:, i] = 1 - t + 2 * m[:, i, i]
+        qc[:, j] = m[:, j, i] + m[:, i, j]
+        qc[:, k] = m[:, k, i] + m[:, i, k]
+        qc[:, 3] = m[:, k, j] - m[:, j, k]
+        q[s] = qc
+    q /= np.sqrt(np.sum(q * q, axis=-1, keepdims=True))
+    # canonical: w > 0, else the first non-zero of (x, y, z) positive
+    flip = q[:, 3] < 0
+    zero = q[:, 3] == 0
+    for a in range(3):
+        flip |= zero & (q[:, a] < 0)
+        zero &= q[:, a] == 0
+    q[flip] *= -1
+    vn = np.sqrt(np.sum(q[:, :3] ** 2, axis=-1))
+    angle = 2 * np.arctan2(vn, q[:, 3])
+    a2 = angle ** 2
+    small = angle <= 1e-3
+    scale = np.where(small, 2 + a2 / 12 + 7 * a2 ** 2 / 2880, angle / (np.sin(angle / 2) + small))
+    return (scale[:, None] * q[:, :3]).reshape(R.shape[:-2] + (3,))
+
+
+def _matrix_to_rotvec_one(R: np.ndarray) -> np.ndarray:
+    """:func:`matrix_to_rotvec` of one (3, 3) matrix in Python floats (the same operations
+    in the same order: ~10x faster than the array path on one matrix)."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = R.tolist()
+    det = m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20) + m02 * (m10 * m21 - m11 * m20)
+    if not det > 0:
+        return matrix_to_rotvec(R[None])[0]  # the array path raises with the message
+    G = R @ R.T
+    if float(np.abs(G - np.eye(3)).max()) > 1e-12:
+        return matrix_to_rotvec(R[None])[0]
+    tr = m00 + m11 + m22
+    dec = (m00, m11, m22, tr)
+    c = dec.index(max(dec))
+    if c == 3:
+        q = [m21 - m12, m02 - m20, m10 - m01, 1 + tr]
+    else:
+        m = ((m00, m01, m02), (m10, m11, m12), (m20, m21, m22))
+        i, j, k = c, (c + 1) % 3, (c + 2) % 3
+        q = [0.0, 0.0, 0.0, 0.0]
+        q[i] = 1 - tr + 2 * m[i][i]
+        q[j] = m[j][i] + m[i][j]
+        q[k] = m[k][i] + m[i][k]
+        q[3] = m[k][j] - m[j][k]
+    nq = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    x, y, z, w = (v / nq for v in q)
+    if w < 0 or (w == 0 and (x < 0 or (x == 0 and (y < 0 or (y == 0 and z < 0))))):
+        x, y, z, w = -x, -y, -z, -w
+    angle = 2 * math.atan2(math.sqrt(x * x + y * y + z * z), w)
+    if angle <= 1e-3:
+        a2 = angle * angle
+        scale = 2 + a2 / 12 + 7 * a2 * a2 / 2880
+    else:
+        scale = angle / math.sin(angle / 2)
+    return np.array([scale * x, scale * y, scale * z])
 
 
 def left_jacobian_inverse(rotvec: np.ndarray) -> np.ndarray:

@@ -13,8 +13,9 @@ import numpy as np
 from planecal.calibration import Calibration
 from planecal.trust.conditions import section_43
 from planecal.trust.fit import GOF_ADVICE, goodness_of_fit
+from planecal.trust.line_moments import LineMoments
 from planecal.trust.metric import image_grid
-from planecal.trust.observability import information, observability, raise_if_degenerate
+from planecal.trust.observability import information, misfit_directions, observability, raise_if_degenerate
 from planecal.trust.options import TOLERANCE_MM, TRACKING_NOISE_MM
 from planecal.trust.uncertainty import jackknife
 
@@ -63,9 +64,10 @@ def assess(cal: Calibration, planes, points, frames, *, where: str, image_size=N
         allp = np.concatenate([np.asarray(p, float).reshape(-1, 2) for p in points])
         image_size = (float(np.ceil(allp[:, 0].max())) + 1, float(np.ceil(allp[:, 1].max())) + 1)
     grid = image_grid(image_size)
-    JtJ, m, cost = information(cal, planes, points)
+    lines = LineMoments.from_points(planes, points)  # the points are read once, here
+    JtJ, m, cost = information(cal, planes, points, moments=lines)
     sigma2 = (rms_px ** 2) if rms_px is not None else cost / max(m - 8, 1)
-    checks = section_43(cal, planes, frames, image_size, points)
+    checks = section_43(cal, planes, frames, image_size, points, moments=lines)
     obs = observability(cal, JtJ / max(sigma2, 1e-300), grid, checks, planes, tolerance_mm=tolerance_mm)
     public_checks = {k: v for k, v in checks.items() if not k.startswith("_")}
     diag = {"section_4_3": public_checks, "observability": obs}
@@ -76,15 +78,10 @@ def assess(cal: Calibration, planes, points, frames, *, where: str, image_size=N
     redundancy = 2 * n_lines - 8
     trust = {"n_inlier_frames": checks["n_frames"], "n_measurements": n_lines, "redundancy": int(redundancy),
              "min_redundancy": MIN_REDUNDANCY, "trustworthy": bool(redundancy >= MIN_REDUNDANCY)}
-    # one Gauss-Newton step per replicate agrees with full LM refits to ~2 % from 8 redundant
-    # constraints on; below, a replicate is (nearly) exactly determined and far from the
-    # solution, where only LM is right (and cheap: few frames)
-    refit = "gauss_newton" if trust["trustworthy"] else "lm"
-    unc = jackknife(cal, planes, points, frames, grid, refit=refit) if uncertainty else None
+    unc = jackknife(cal, planes, points, frames, grid) if uncertainty else None
     if unc is not None:
-        obs_j = observability(cal, JtJ / max(sigma2, 1e-300), grid, checks, planes, tolerance_mm=tolerance_mm,
-                              jackknife_cov_local=np.asarray(unc["cov_local"]))
-        obs["misfit_directions"] = obs_j["misfit_directions"]
+        obs["misfit_directions"] = misfit_directions(cal, np.asarray(unc["cov_local"]), grid, checks, planes,
+                                                     tolerance_mm=tolerance_mm)
         for d in obs["misfit_directions"] or []:
             if d["status"] == "poorly determined":
                 warnings.append(
@@ -104,7 +101,7 @@ def assess(cal: Calibration, planes, points, frames, *, where: str, image_size=N
             f"goodness of fit are not trustworthy; add frames (at least {(8 + MIN_REDUNDANCY + 1) // 2} single-plane "
             "frames, better 15 or more)"
         )
-    gof = goodness_of_fit(cal, planes, points, tracking_noise_mm=tracking_noise_mm)
+    gof = goodness_of_fit(cal, planes, points, tracking_noise_mm=tracking_noise_mm, moments=lines)
     diag["goodness_of_fit"] = gof
     if gof.get("consistent") is False:
         warnings.append(GOF_ADVICE.format(ratio=gof["ratio"], p=gof["p_value"]))

@@ -45,10 +45,19 @@ ADVICE = {
 }
 
 
-def line_angles(cal: Calibration, planes, points=None) -> np.ndarray:
+def line_angles(cal: Calibration, planes, points=None, *, moments=None) -> np.ndarray:
     """Directions (rad, mod pi) of the image lines in mm-scaled image coordinates: of the
-    detected points' own lines when ``points`` are given, else of the predicted lines."""
+    detected points' own lines when ``points`` are given (or their
+    :class:`~planecal.trust.line_moments.LineMoments`, ``moments``: the same directions without a
+    pass over the points), else of the predicted lines."""
     ax, ay = cal.scale
+    if moments is not None:
+        # the major axis of the mm-scaled scatter D S D, S = [u v] [[S_uu, S_uv], [S_uv, S_vv]] [u v]^T
+        B = np.stack([moments.u, moments.v], -1)  # (L, 2, 2), columns u, v
+        W = np.array([[moments.s_uu, moments.s_uv], [moments.s_uv, moments.s_vv]]).transpose(2, 0, 1)
+        S = B @ W @ np.swapaxes(B, 1, 2) * np.outer((ax, ay), (ax, ay))[None]
+        ang = 0.5 * np.arctan2(2 * S[:, 0, 1], S[:, 0, 0] - S[:, 1, 1])
+        return np.mod(np.where(moments.k >= 2, ang, np.nan), np.pi)
     if points is not None:
         out = []
         for p in points:
@@ -64,7 +73,7 @@ def line_angles(cal: Calibration, planes, points=None) -> np.ndarray:
     return np.mod(np.arctan2(-ay * lines[:, 0], ax * lines[:, 1]), np.pi)
 
 
-def section_43(cal: Calibration, planes, frames, image_size=None, points=None) -> dict:
+def section_43(cal: Calibration, planes, frames, image_size=None, points=None, *, moments=None) -> dict:
     """The paper's section 4.3 conditions on the inlier measurements.
 
     Parameters
@@ -74,6 +83,8 @@ def section_43(cal: Calibration, planes, frames, image_size=None, points=None) -
         Marker-frame plane of each inlier measurement.
     frames : (K,)
         Frame id of each.
+    moments : LineMoments, optional
+        Of ``planes, points``: the line directions from them (:func:`line_angles`).
 
     Returns
     -------
@@ -92,7 +103,7 @@ def section_43(cal: Calibration, planes, frames, image_size=None, points=None) -
     nrm = np.linalg.norm(P[:, :3], axis=1, keepdims=True)
     P = P / nrm
     n, d = P[:, :3], P[:, 3]
-    ang = line_angles(cal, P, points)
+    ang = line_angles(cal, P, points, moments=moments)
     ang = ang[np.isfinite(ang)]
     c = np.exp(2j * ang).mean()  # circular statistics on doubled angles (lines are mod pi)
     spread = float(np.degrees(0.5 * np.sqrt(max(-2.0 * np.log(max(abs(c), 1e-300)), 0.0))))

@@ -11,7 +11,7 @@ import numpy as np
 from scipy.special import chdtrc, chdtri
 
 from planecal.calibration import Calibration
-from planecal.estimation.refine import residuals_and_jacobian, stack_lines
+from planecal.trust.line_moments import LineMoments, line_terms
 from planecal.trust.options import TRACKING_NOISE_MM
 
 #: Significance of the goodness-of-fit test: a consistent calibration is flagged once in 1000.
@@ -28,21 +28,8 @@ def own_line_rms(points) -> float:
     return float(s[-1] / np.sqrt(len(p)))
 
 
-def _offset_tilt(r, pts):
-    """Least-squares offset ``a`` (px) and tilt ``b`` (px per px) of signed residuals ``r`` (k,)
-    along a line's points ``pts`` (k, 2): ``r ~ a + b s``, ``s`` the centred position along
-    the points' principal direction. Also ``k``, ``sum s^2`` and the half length (px)."""
-    c = pts - pts.mean(0)
-    _, _, vt = np.linalg.svd(c, full_matrices=False)
-    sp = c @ vt[0]
-    ss = float(sp @ sp)
-    a = float(r.mean())
-    b = float((sp @ (r - a)) / ss) if ss > 0 else 0.0
-    return a, b, len(r), ss, float(0.5 * (sp.max() - sp.min()))
-
-
 def goodness_of_fit(cal: Calibration, planes, points, *, tracking_noise_mm: float = TRACKING_NOISE_MM,
-                    alpha: float = GOF_ALPHA) -> dict:
+                    alpha: float = GOF_ALPHA, moments: LineMoments | None = None) -> dict:
     """Chi-square test of the residuals against the noise the measurements report.
 
     Each inlier line ``i`` has ``k_i`` echo points with signed residuals ``r`` to the line the
@@ -61,6 +48,9 @@ def goodness_of_fit(cal: Calibration, planes, points, *, tracking_noise_mm: floa
     residuals); ``ratio = sqrt(X / nu)`` is about 1 when the model explains the data, and the
     test rejects at ``p < alpha``.
 
+    ``moments``: :class:`~planecal.trust.line_moments.LineMoments` of ``planes, points`` when the
+    caller has them (the test needs nothing else from the points).
+
     Returns
     -------
     dict
@@ -69,21 +59,26 @@ def goodness_of_fit(cal: Calibration, planes, points, *, tracking_noise_mm: floa
         ``tracking_noise_mm``, ``consistent`` (bool, or None when the points carry no scatter:
         end points only).
     """
-    s_i = np.array([own_line_rms(p) for p in points])
+    lm = moments if moments is not None else LineMoments.from_points(planes, points)
+    # the lines' own scatter, offset a = r_c and tilt b = sum(alpha r) / sum(alpha^2) per line
+    # (``alpha`` the position along the line) from their moments: no pass over the points
+    s_i = lm.own_line_rms()
     if not np.isfinite(s_i).any() or len(points) < 5:
         return {"consistent": None, "reason": "the measurements carry no point scatter (end points only)"}
     s_i = np.where(np.isfinite(s_i), s_i, np.nanmedian(s_i))
     track_px = float(tracking_noise_mm / np.mean(cal.scale))
-    X, ms = 0.0, np.empty(len(points))
-    for i, (pl, pts) in enumerate(zip(planes, points)):
-        n, d, pp = stack_lines(np.asarray(pl)[None], [pts])
-        r, _ = residuals_and_jacobian(cal.rotation, cal.translation, cal.scale, n, d, pp)
-        ms[i] = float(np.mean(r ** 2))
-        a, b, k, ss, h = _offset_tilt(r, pp)
-        var = s_i[i] ** 2 * k / max(k - 2, 1)  # the own-line fit took 2 degrees of freedom
-        X += a * a / (var / k + track_px ** 2)
-        if ss > 0 and h > 0:
-            X += b * b / (var / ss + (track_px / h) ** 2)
+    terms = line_terms(cal, lm)
+    k, ss, h = lm.k.astype(float), lm.s_uu, lm.half_length
+    a = terms.r_c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        b = np.where(ss > 0, terms.a_u + lm.s_uv / ss * terms.a_v, 0.0)
+    ms = (k * a * a + ss * terms.a_u ** 2 + 2 * lm.s_uv * terms.a_u * terms.a_v + lm.s_vv * terms.a_v ** 2) / k
+    var = s_i ** 2 * k / np.maximum(k - 2, 1)  # the own-line fit took 2 degrees of freedom
+    X_l = a * a / (var / k + track_px ** 2)
+    tilt = (ss > 0) & (h > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        X_l = X_l + np.where(tilt, b * b / (var / np.where(tilt, ss, 1.0) + (track_px / np.where(tilt, h, 1.0)) ** 2), 0.0)
+    X = float(np.sum(X_l))
     dof = max(2 * len(points) - 8, 1)
     p_value = float(chdtrc(dof, X))
     return {

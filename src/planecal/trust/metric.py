@@ -32,7 +32,7 @@ def mapping_jacobian(cal: Calibration, grid) -> np.ndarray:
     R, (ax, ay) = cal.rotation, cal.scale
     local = np.stack([ax * grid[:, 0], ay * grid[:, 1], np.zeros(len(grid))], 1) @ R.T
     G = np.zeros((len(grid), 3, 8))
-    G[:, :, 0:3] = -np.stack([skew(x) for x in local])
+    G[:, :, 0:3] = -skew(local)
     G[:, :, 3:6] = np.eye(3)
     G[:, :, 6] = R[:, 0] * grid[:, :1]
     G[:, :, 7] = R[:, 1] * grid[:, 1:2]

@@ -16,19 +16,30 @@ from __future__ import annotations
 import numpy as np
 
 from planecal.calibration import Calibration
-from planecal.errors import DegenerateConfigurationError, PoorlyDeterminedError
-from planecal.estimation.refine import residuals_and_jacobian, stack_lines
+from planecal.errors import DegenerateConfigurationError, InsufficientMeasurementsError, PoorlyDeterminedError
 from planecal.trust.conditions import advice, classify
 from planecal.trust.directions import describe_direction, directions
+from planecal.trust.line_moments import LineMoments, line_terms, total_blocks
 from planecal.trust.metric import mapping_metric
 from planecal.trust.options import TOLERANCE_MM
 
 
-def information(cal: Calibration, planes, points):
-    """``J^T J`` (8, 8) over (delta, t, ax, ay), the number of points and the cost at ``cal``."""
-    n, d, p = stack_lines(planes, points)
-    r, J = residuals_and_jacobian(cal.rotation, cal.translation, cal.scale, n, d, p)
-    return J.T @ J, len(p), float(r @ r)
+def information(cal: Calibration, planes, points, *, moments: LineMoments | None = None):
+    """``J^T J`` (8, 8) over (delta, t, ax, ay), the number of points and the cost at ``cal``.
+
+    From the lines' point moments (:mod:`planecal.trust.line_moments`; ``moments`` when the
+    caller has them): the refinement's ``J^T J`` and sum of squares without a pass over the points.
+
+    Raises
+    ------
+    InsufficientMeasurementsError
+        No usable measurement (as :func:`planecal.estimation.refine.stack_lines`).
+    """
+    lm = moments if moments is not None else LineMoments.from_points(planes, points)
+    if len(lm) == 0:
+        raise InsufficientMeasurementsError("refine: no measurements")
+    cost, _, H = total_blocks(lm, line_terms(cal, lm))
+    return H, lm.n_points, cost
 
 
 def observability(cal: Calibration, info: np.ndarray, grid, checks: dict, planes, *,
@@ -67,17 +78,7 @@ def observability(cal: Calibration, info: np.ndarray, grid, checks: dict, planes
         out.append(entry)
     misfit = None
     if jackknife_cov_local is not None:
-        # the misfit-aware covariance's own worst directions: eig(L^T C L), p = L^-T w
-        L = np.linalg.cholesky(M)
-        lam, W = np.linalg.eigh(L.T @ jackknife_cov_local @ L)
-        misfit = []
-        for k in np.argsort(lam)[::-1]:
-            s = float(np.sqrt(max(lam[k], 0.0)))
-            entry = {"std_mm": round(s, 5), "status": "poorly determined" if s > tolerance_mm else "determined"}
-            if entry["status"] != "determined" or not misfit:
-                p = np.linalg.solve(L.T, W[:, k])
-                entry.update(_explain(cal, p, p, grid, checks, planes, M, tolerance_mm))
-            misfit.append(entry)
+        misfit = misfit_directions(cal, jackknife_cov_local, grid, checks, planes, tolerance_mm=tolerance_mm, metric=M)
     finite = std[np.isfinite(std)]
     cond = float(finite.max() / finite.min()) if len(finite) == 8 and finite.min() > 0 else None
     try:
@@ -91,6 +92,25 @@ def observability(cal: Calibration, info: np.ndarray, grid, checks: dict, planes
                    "mapped_mm": float(s * g) if np.isfinite(s) else None} for nm, s, g in zip(names, pstd, Gcol)}
     return {"condition": cond, "tolerance_mm": float(tolerance_mm), "directions": out,
             "misfit_directions": misfit, "parameters": params}
+
+
+def misfit_directions(cal: Calibration, cov_local, grid, checks: dict, planes, *, tolerance_mm: float = TOLERANCE_MM,
+                      metric=None) -> list:
+    """The misfit-aware covariance's own worst directions (``misfit_directions`` of
+    :func:`observability`): ``eig(L^T C L)``, ``M = L L^T`` the mapped-point metric (``metric``
+    when the caller has it), ``p = L^-T w``; status "poorly determined" above the tolerance."""
+    M = metric if metric is not None else mapping_metric(cal, grid)
+    L = np.linalg.cholesky(M)
+    lam, W = np.linalg.eigh(L.T @ np.asarray(cov_local, float) @ L)
+    out = []
+    for k in np.argsort(lam)[::-1]:
+        s = float(np.sqrt(max(lam[k], 0.0)))
+        entry = {"std_mm": round(s, 5), "status": "poorly determined" if s > tolerance_mm else "determined"}
+        if entry["status"] != "determined" or not out:
+            p = np.linalg.solve(L.T, W[:, k])
+            entry.update(_explain(cal, p, p, grid, checks, planes, M, tolerance_mm))
+        out.append(entry)
+    return out
 
 
 def _explain(cal, subspace, p, grid, checks, planes, M, tolerance_mm=TOLERANCE_MM) -> dict:
