@@ -129,24 +129,105 @@ def test_few_frames_say_the_uncertainty_is_not_trustworthy():
     assert out.diagnostics["confident"] is False
 
 
-@pytest.mark.parametrize("n", [8, 15])
-def test_jackknife_gauss_newton_matches_lm_refits(n):
-    """From the redundancy at which the uncertainty is called trustworthy (8 frames) on."""
-    from planecal.trust.metric import image_grid
-    from planecal.trust.uncertainty import jackknife
-
-    meas, _ = motion_session("freehand", n, seed=6)
-    out = calibrate_sequence(replace(meas, image_size=(640, 480)), options=calibration_options(uncertainty=False))
+def _inlier_data(out, meas):
     fr = {f.id: f for f in meas.frames}
     planes = np.array([fr[f].planes[q] for f, c, q in out.inliers])
     pts = [fr[f].points[c] for f, c, q in out.inliers]
-    frames = np.array([f for f, _, _ in out.inliers])
+    return planes, pts, np.array([f for f, _, _ in out.inliers])
+
+
+def _jackknife_disagreement(a, b, cal, grid):
+    """Largest relative differences between two jackknife results: per-parameter std, mapped-point
+    std (p50, p95) and the worst direction's mapped-point std (what "poorly determined" judges)."""
+    from planecal.trust.metric import mapping_metric
+
+    std = max(abs(a["std"][k] / b["std"][k] - 1) for k in a["std"])
+    point = max(abs(a["point_error_mm"][q] / b["point_error_mm"][q] - 1) for q in ("p50", "p95"))
+    L = np.linalg.cholesky(mapping_metric(cal, grid))
+    worst = [np.linalg.eigvalsh(L.T @ np.asarray(u["cov_local"]) @ L)[-1] for u in (a, b)]
+    return std, point, abs(np.sqrt(worst[0] / worst[1]) - 1)
+
+
+#: The one-step jackknife's agreement with LM refits of every replicate (stated tolerance):
+#: per-parameter std within 5 %, the mapped-point std (p50, p95) and the worst direction within 2 %.
+ONE_STEP_TOLERANCE = {"std": 0.05, "point": 0.02, "worst direction": 0.02}
+
+
+def test_jackknife_one_step_matches_lm_refits():
+    """The default (one Gauss-Newton step per deleted frame from the all-frame blocks, LM refits
+    where the step is not trusted) against a full LM refit of every replicate, on sessions of 6 to
+    20 frames. The switch: the plain step everywhere (no refits) misses the tolerance on the
+    6-frame sessions, where deleting a frame moves the solution far (the check can fail)."""
+    from planecal.trust.metric import image_grid
+    from planecal.trust.uncertainty import jackknife
+
     g = image_grid((640, 480))
-    a = jackknife(out.calibration, planes, pts, frames, g, refit="gauss_newton")
-    b = jackknife(out.calibration, planes, pts, frames, g, refit="lm")
-    # one Newton step from a solution one frame away: the same variance to a few per cent
-    for k in a["std"]:
-        assert a["std"][k] == pytest.approx(b["std"][k], rel=0.05)
+    plain_worst = 0.0
+    for n, seed in [(6, 300), (6, 301), (6, 302), (8, 303), (12, 304), (20, 305), (20, 306)]:
+        meas, _ = motion_session("freehand", n, seed=seed)
+        out = calibrate_sequence(replace(meas, image_size=(640, 480)), options=calibration_options(uncertainty=False))
+        planes, pts, frames = _inlier_data(out, meas)
+        ref = jackknife(out.calibration, planes, pts, frames, g, refit="lm")
+        got = jackknife(out.calibration, planes, pts, frames, g)
+        assert got["n_replicates"] == ref["n_replicates"] and got["failed_frames"] == ref["failed_frames"]
+        for (name, tol), err in zip(ONE_STEP_TOLERANCE.items(), _jackknife_disagreement(got, ref, out.calibration, g)):
+            assert err <= tol, (n, seed, name, err)
+        if n == 6:
+            plain = jackknife(out.calibration, planes, pts, frames, g, refit="gauss_newton")
+            plain_worst = max(plain_worst, max(_jackknife_disagreement(plain, ref, out.calibration, g)))
+    assert plain_worst > 0.1, plain_worst
+
+
+def test_jackknife_lm_on_moments_equals_refine_on_points(monkeypatch):
+    """Every replicate refitted (the step trusted nowhere): the LM on the lines' moments gives the
+    replicates of :func:`planecal.refine.refine` on the points to 1e-5 (both stop at a relative
+    cost decrease of 1e-10)."""
+    import planecal.trust.uncertainty as unc
+    from planecal.trust.metric import image_grid
+
+    g = image_grid((640, 480))
+    meas, _ = motion_session("freehand", 10, seed=307)
+    out = calibrate_sequence(replace(meas, image_size=(640, 480)), options=calibration_options(uncertainty=False))
+    planes, pts, frames = _inlier_data(out, meas)
+    ref = unc.jackknife(out.calibration, planes, pts, frames, g, refit="lm")
+    monkeypatch.setattr(unc, "MAX_STEP", -1.0)
+    got = unc.jackknife(out.calibration, planes, pts, frames, g)
+    assert got["n_refit"] == got["n_replicates"] == ref["n_replicates"]
+    assert max(_jackknife_disagreement(got, ref, out.calibration, g)) < 1e-5
+
+
+def test_line_moments_give_the_refinement_residuals_and_jacobian():
+    """Per line: sum of squares, J^T r and J^T J from the moments against
+    ``residuals_and_jacobian`` on the points (a second implementation), with non-finite points and
+    an unusable plane left out as ``stack_lines`` leaves them out; the vectorised thinning selects
+    the points ``thin`` selects."""
+    from planecal.estimation.refine import residuals_and_jacobian, stack_lines
+    from planecal.simulate.instances import realistic_instance
+    from planecal.trust.line_moments import LineMoments, line_blocks, line_terms, thin, thin_index
+
+    rng = np.random.default_rng(11)
+    inst = realistic_instance(rng, n_frames=12)
+    pts = []
+    for s in inst.segments:  # a whole-line offset and a point scatter
+        m = int(rng.integers(2, 300))
+        pts.append(np.linspace(s[0], s[1], m) + rng.normal(scale=0.5, size=(1, 2)) + rng.normal(scale=0.5, size=(m, 2)))
+    pts[3][5] = np.nan
+    planes = inst.planes.copy()
+    planes[7] = np.nan
+    cal = inst.truth
+    lm = LineMoments.from_points(planes, pts)
+    assert 7 not in lm.index.tolist() and len(lm) == len(planes) - 1
+    cost, grad, H = line_blocks(lm, line_terms(cal, lm))
+    for j, l in enumerate(lm.index):
+        n, d, p = stack_lines(planes[l:l + 1], [pts[l]])
+        r, J = residuals_and_jacobian(cal.rotation, cal.translation, cal.scale, n, d, p)
+        assert lm.k[j] == len(p)
+        assert cost[j] == pytest.approx(r @ r, rel=1e-9)
+        np.testing.assert_allclose(grad[j], J.T @ r, rtol=0, atol=1e-9 * np.abs(J.T @ r).max() + 1e-9)
+        np.testing.assert_allclose(H[j], J.T @ J, rtol=0, atol=1e-12 * np.abs(J.T @ J).max())
+    counts = [len(p) for p in pts]
+    assert np.array_equal(np.concatenate(pts)[thin_index(counts, 40)], np.concatenate([thin(p, 40) for p in pts]),
+                          equal_nan=True)
 
 
 def test_jackknife_covers_the_true_error_and_the_noise_only_covariance_does_not():
@@ -339,3 +420,21 @@ def test_goodness_of_fit_statistic_follows_its_chi_square_at_the_truth():
     # the test uses nu = 2 L - 8 (fitted parameters), so at the truth it is slightly conservative
     assert alarms <= 3
     assert np.mean(xs_wrong) / (2 * L) > 2.0
+
+
+def test_chi_square_tail_and_quantile_match_scipy():
+    """The goodness of fit's chi-square survival function and its inverse (integer degrees of
+    freedom, closed forms) against ``scipy.special`` over the degrees of freedom of 1 to 1000
+    lines and the whole range of the statistic."""
+    from scipy.special import chdtrc, chdtri
+
+    from planecal.trust.fit import chi2_isf, chi2_sf
+
+    for dof in [1, 2, 3, 4, 7, 8, 31, 32, 191, 192, 1991, 1992]:
+        for x in np.concatenate([np.geomspace(1e-6, 1e5, 60), dof + np.linspace(-3, 10, 27) * np.sqrt(2 * dof)]):
+            if x > 0:
+                ref = float(chdtrc(dof, x))
+                assert chi2_sf(dof, x) == pytest.approx(ref, rel=1e-11, abs=1e-300)
+        for alpha in (1e-6, 1e-3, 0.05, 0.5, 0.99):
+            assert chi2_isf(dof, alpha) == pytest.approx(float(chdtri(dof, alpha)), rel=1e-11)
+    assert chi2_sf(5, 0.0) == 1.0 and chi2_sf(5, np.inf) == 0.0
