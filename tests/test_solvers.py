@@ -12,7 +12,12 @@ from planecal import Calibration
 from planecal.geometry import skew
 from planecal.simulate.instances import random_calibration, random_instance, random_segment, realistic_instance
 from planecal.solvers import solve_known_scale, solve_minimal, solve_minimal_batch
+from planecal.solvers.batch_kernel import AVAILABLE as COMPILED_AVAILABLE
 from planecal.solvers.p3p import p3p_signed
+
+#: The batch solver's two paths: the array code (the reference) and the compiled kernel (numba).
+BATCH_PATHS = [pytest.param(False, id="numpy"),
+               pytest.param(True, id="compiled", marks=pytest.mark.skipif(not COMPILED_AVAILABLE, reason="numba not installed"))]
 
 
 def rel_error(a: Calibration, b: Calibration) -> float:
@@ -124,12 +129,13 @@ def test_endpoint_system_equals_eq14_construction():
     assert compared > 300
 
 
-def test_batch_matches_minimal():
+@pytest.mark.parametrize("compiled", BATCH_PATHS)
+def test_batch_matches_minimal(compiled):
     rng = np.random.default_rng(11)
     insts = [random_instance(rng, noise_px=rng.choice([0.0, 0.5])) for _ in range(500)]
     P = np.array([i.planes for i in insts])
     S = np.array([i.segments for i in insts])
-    batch = solve_minimal_batch(P, S)
+    batch = solve_minimal_batch(P, S, compiled=compiled)
     assert batch.rotation.shape == (500, 2, 3, 3)
     assert batch.translation.shape == (500, 2, 3)
     assert batch.scale.shape == (500, 2, 2)
@@ -142,10 +148,12 @@ def test_batch_matches_minimal():
             assert min(rel_error(g, r) for g in got) < 1e-9, k
 
 
-def test_batch_finds_ground_truth():
+@pytest.mark.parametrize("compiled", BATCH_PATHS)
+def test_batch_finds_ground_truth(compiled):
     rng = np.random.default_rng(5)
     insts = [random_instance(rng) for _ in range(2_000)]  # 100,000 in python -m planecal.bench
-    batch = solve_minimal_batch(np.array([i.planes for i in insts]), np.array([i.segments for i in insts]))
+    batch = solve_minimal_batch(np.array([i.planes for i in insts]), np.array([i.segments for i in insts]),
+                                compiled=compiled)
     found = sum(any(rel_error(c, i.truth) < 1e-6 for c in batch.calibrations(k)) for k, i in enumerate(insts))
     assert found / len(insts) >= 0.999
 
@@ -300,7 +308,8 @@ def test_p3p_step_matches_opencv():
         compared += 1
 
 
-def test_inconsistent_data_never_returns_a_non_solution():
+@pytest.mark.parametrize("compiled", BATCH_PATHS)
+def test_inconsistent_data_never_returns_a_non_solution(compiled):
     """Random planes and random segments: whatever is returned solves the equations."""
     rng = np.random.default_rng(77)
     returned = 0
@@ -312,12 +321,53 @@ def test_inconsistent_data_never_returns_a_non_solution():
         for s in solve_minimal(planes, segs):
             check_valid_solution(s, planes, segs)
             returned += 1
-        b = solve_minimal_batch(planes[None], segs[None])
+        b = solve_minimal_batch(planes[None], segs[None], compiled=compiled)
         for s in b.calibrations(0):
             check_valid_solution(s, planes, segs)
     assert returned > 200  # most random instances have real solutions
 
 
-def test_empty_batch():
-    b = solve_minimal_batch(np.zeros((0, 4, 4)), np.zeros((0, 4, 2, 2)))
+@pytest.mark.parametrize("compiled", BATCH_PATHS)
+def test_empty_batch(compiled):
+    b = solve_minimal_batch(np.zeros((0, 4, 4)), np.zeros((0, 4, 2, 2)), compiled=compiled)
     assert b.rotation.shape == (0, 2, 3, 3) and b.valid.shape == (0, 2)
+
+
+def _matrices(sol):
+    M = np.zeros(sol.rotation.shape[:2] + (4, 4))
+    M[..., :3, :2] = sol.h
+    M[..., :3, 2] = sol.rotation[..., :, 2]
+    M[..., :3, 3] = sol.translation
+    M[..., 3, 3] = 1
+    return M
+
+
+@pytest.mark.skipif(not COMPILED_AVAILABLE, reason="numba not installed")
+@pytest.mark.parametrize("on_complex", ["drop", "nearest"])
+def test_compiled_batch_equals_the_array_code(on_complex):
+    """The compiled kernel against the array code (the reference) on random instances, noise-free
+    and with 0.5 px, degenerate and non-finite ones included: the same solution slots, valid and
+    approximate, and the same solutions. Relative difference of the 4x4 matrices: <= 1e-12
+    wherever the array code reproduces the ground truth to 1e-13 (most solutions); elsewhere the
+    two codes' different summation orders (numpy's pairwise sums and BLAS products against
+    sequential sums) are amplified by the conditioning of that root: <= 1e-12 for 98 % of all
+    solutions, <= 1e-7 for every one."""
+    rng = np.random.default_rng(21)
+    insts = [random_instance(rng, noise_px=rng.choice([0.0, 0.5])) for _ in range(4000)]
+    P = np.array([i.planes for i in insts])
+    S = np.array([i.segments for i in insts])
+    P[5, 2] = np.nan  # non-finite
+    S[6, 1, 1] = S[6, 1, 0]  # a zero-length segment
+    P[7, :, :3] = P[7, 0, :3]  # all planes parallel
+    ref = solve_minimal_batch(P, S, on_complex=on_complex, compiled=False)
+    got = solve_minimal_batch(P, S, on_complex=on_complex, compiled=True)
+    assert np.array_equal(got.valid, ref.valid) and np.array_equal(got.approximate, ref.approximate)
+    assert not ref.valid[5:8].any()
+    T = np.array([i.truth.matrix for i in insts])
+    size = np.abs(T).max(axis=(-1, -2))[:, None]
+    diff = (np.abs(_matrices(got) - _matrices(ref)).max(axis=(-1, -2)) / size)[ref.valid]
+    truth_err = (np.abs(_matrices(ref) - T[:, None]).max(axis=(-1, -2)) / size)[ref.valid]
+    assert np.all(np.isnan(got.rotation[~ref.valid]))
+    assert diff[truth_err < 1e-13].max() <= 1e-12
+    assert np.mean(diff <= 1e-12) >= 0.98
+    assert diff.max() <= 1e-7
