@@ -1,5 +1,8 @@
 """Solver and estimator benchmark, PoseLib style: ``python -m planecal.bench``.
 
+Sections (``--sections``, default all): ``solvers``, ``batch_svd``, ``robust``, ``calibration``,
+``growth``, ``checks``.
+
 For each solver, on random noise-free instances (:func:`planecal.simulate.instances.random_instance`):
 solutions per instance, % of instances with at least one solution ("valid"), % in which
 the ground truth is among the solutions (relative matrix error < 1e-6), the median and
@@ -7,6 +10,16 @@ the ground truth is among the solutions (relative matrix error < 1e-6), the medi
 hypothesis for the batch solver). Then the median wall time of a complete robust
 calibration (``ransac`` + ``refine``) on 60 candidates from 40 frames, 40 % of them wrong.
 All timings are single-threaded (BLAS threads pinned to 1).
+
+``batch_svd``: the batch minimal solver against numpy's batched SVD of the same samples' 8x9
+linear systems (the step an SVD-based solver starts with; the systems are built beforehand and
+only the SVD is timed, so the comparison favours the SVD), on one large batch and on RANSAC's
+batches of 32, for the array code and, with numba installed, the compiled kernel.
+``calibration``: the median complete calibration with its diagnostics
+(:func:`planecal.estimation.procedure.calibrate_sequence`, default options, jackknife on) at N = 20
+frames of the default session (the trials study's draws), split into its stages
+(:mod:`planecal.bench.calibration`). ``growth``: the same on synthetic sessions against the number of
+frames (5-200, one candidate each) and of candidates per frame (1-20, 20 frames).
 
 Then the success rates that the test suite checks on a few hundred instances, here on many
 (``--check-instances``): ground truth among the solutions and every returned solution a valid
@@ -22,12 +35,15 @@ import argparse
 import os
 import time
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
 
-import numpy as np  # noqa: E402
+from planecal.simulate.instances import random_instance, realistic_instance
 
-from planecal.simulate.instances import random_instance, realistic_instance  # noqa: E402
+#: Environment of a single-threaded run (read by the BLAS libraries when numpy loads:
+#: :func:`main` re-executes the process when they are not set).
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+SECTIONS = ("solvers", "batch_svd", "robust", "calibration", "growth", "checks")
 
 
 def _rel_error(sol_matrix: np.ndarray, truth_matrix: np.ndarray) -> float:
@@ -92,6 +108,50 @@ def bench_batch(n: int, seed: int):
     return row
 
 
+def endpoint_systems(planes, segments) -> np.ndarray:
+    """The 8x9 systems ``A`` of :func:`planecal.solvers.minimal.endpoint_system` for K samples
+    at once, (K, 8, 9) (unit normals, normalised end points)."""
+    from planecal.solvers.common import image_normalisation
+
+    P = planes / np.linalg.norm(planes[..., :3], axis=-1, keepdims=True)
+    centre, scale = image_normalisation(segments)
+    pts = (segments.reshape(len(P), 8, 2) - centre[:, None, :]) / scale[:, None, None]
+    n = np.repeat(P[..., :3], 2, axis=1)
+    return np.concatenate([pts[..., :1] * n, pts[..., 1:] * n, n], axis=-1)
+
+
+def bench_batch_vs_svd(n: int, seed: int, small: int = 32, repeats: int = 3) -> list[dict]:
+    """Time per sample of ``solve_minimal_batch`` (array code; compiled kernel when numba is
+    installed) against ``numpy.linalg.svd`` of the same samples' 8x9 systems, on one batch of
+    ``n`` samples and on batches of ``small``; CPU time, the best of ``repeats`` runs each."""
+    from planecal.solvers import batch_kernel, solve_minimal_batch
+
+    rng = np.random.default_rng(seed)
+    insts = [random_instance(rng) for _ in range(n)]
+    P = np.array([i.planes for i in insts])
+    S = np.array([i.segments for i in insts])
+    A = endpoint_systems(P, S)
+    n_small = min(n // small, 300) * small
+
+    def per_sample(fn, K, total):
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.process_time()
+            for i in range(0, total, K):
+                fn(i, i + K)
+            best = min(best, time.process_time() - t0)
+        return best / total
+
+    paths = [("array code", False)] + ([("compiled (numba)", True)] if batch_kernel.AVAILABLE else [])
+    rows = []
+    for K, total in ((n, n), (small, n_small)):
+        svd = per_sample(lambda a, b: np.linalg.svd(A[a:b]), K, total)
+        for name, compiled in paths:
+            solver = per_sample(lambda a, b, c=compiled: solve_minimal_batch(P[a:b], S[a:b], compiled=c), K, total)
+            rows.append({"batch": K, "path": name, "solver_us": 1e6 * solver, "svd_us": 1e6 * svd, "speedup": svd / solver})
+    return rows
+
+
 def bench_known_scale(n: int, seed: int):
     from planecal.solvers import solve_known_scale
 
@@ -128,6 +188,7 @@ def bench_robust(runs: int, seed: int, competing: bool = False):
     ``competing``, the competing-model check (:mod:`planecal.estimation.competing`) runs between them,
     as in :func:`planecal.estimation.procedure.calibrate_sequence`."""
     from planecal.estimation.competing import check_competing
+    from planecal.estimation.options import RansacOptions
     from planecal.geometry import rotation_angle_deg
     from planecal.measurements.plane_lines import MeasurementArrays
     from planecal.refine import refine
@@ -145,7 +206,8 @@ def bench_robust(runs: int, seed: int, competing: bool = False):
             n = len(inst.planes)
             arr = MeasurementArrays(inst.planes, inst.segments, inst.frames, np.arange(n), np.zeros(n, int), pts_all,
                                     np.ones(n, bool))
-            comp = check_competing(arr, cal, inliers, threshold_px=3.0, seed=r, min_iterations=20)
+            ro = RansacOptions().replace(threshold_px=3.0, seed=r, min_iterations=20)
+            comp = check_competing(arr, cal, inliers, ransac_options=ro)
             cal, inliers = comp.calibration, comp.inliers
         keep = np.flatnonzero(inliers)
         ref = refine(cal, inst.planes[keep], [pts_all[k] for k in keep])
@@ -248,32 +310,120 @@ def format_table(rows) -> str:
     return "\n".join(out)
 
 
+def single_core() -> str:
+    """Pin this process to one CPU; returns a description."""
+    try:
+        cpu = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpu})
+        return f"one core (CPU {cpu})"
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return "one core not enforced (no sched_setaffinity)"
+
+
+def reexec_single_threaded(argv) -> None:
+    """Re-execute with the BLAS thread variables at 1 when they are not: numpy is already loaded
+    when ``python -m planecal.bench`` runs this module (``planecal`` imports it), too late to set them."""
+    import sys
+
+    if all(os.environ.get(v) == "1" for v in THREAD_VARS) or os.environ.get("PLANECAL_BENCH_CHILD"):
+        return
+    env = dict(os.environ, PLANECAL_BENCH_CHILD="1", **{v: "1" for v in THREAD_VARS})
+    os.execve(sys.executable, [sys.executable, "-m", "planecal.bench", *argv], env)
+
+
+def print_calibration(a) -> None:
+    from planecal.bench.calibration import format_stages, time_calibrations, trial_frame_sets
+    from planecal.bench.sessions import default_session
+
+    meas, where = default_session(a.session_cache)
+    m = meas["single_plane"]
+    print(f"default session: {where}")
+    for n in (20,) + tuple(x for x in a.calibration_frames if x != 20):
+        r = time_calibrations(m, trial_frame_sets(m, n, a.calibration_runs))
+        print(f"complete calibration with diagnostics (calibrate_sequence, default options, jackknife on), N = {n} of the "
+              f"default session's {len(m.frames)} single-plane frames, {r['runs']} trials' draws ({r['failed']} failed): "
+              f"median {r['total_ms']:.1f} ms CPU, p90 {r['p90_ms']:.1f} ms; median per stage (ms): {format_stages(r['stages_ms'])}; "
+              f"jackknife replicates refitted by LM: {100 * r['refit_share']:.0f} %")
+
+
+def print_growth(a) -> None:
+    from planecal.bench.calibration import format_growth, growth
+
+    print("cost per calibration (CPU ms, median of "
+          f"{a.growth_runs} synthetic sessions, all frames, 400 echo points per line) against frames, one candidate each:")
+    print(format_growth(growth(a.growth_frames, runs=a.growth_runs, seed=a.seed), "frames"))
+    print()
+    print("against candidates per frame (20 frames; one true, the others wrong lines):")
+    print(format_growth(growth(a.growth_candidates, frames=20, runs=a.growth_runs, seed=a.seed), "candidates_per_frame"))
+
+
+def print_batch_svd(a) -> None:
+    rows = bench_batch_vs_svd(a.batch_svd_instances, a.seed)
+    print("| batch | path | solver us/sample | batched SVD us/sample | SVD time / solver time |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['batch']} | {r['path']} | {r['solver_us']:.2f} | {r['svd_us']:.2f} | {r['speedup']:.1f}x |")
+
+
 def main(argv=None) -> int:
+    import sys
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    reexec_single_threaded(argv)
     p = argparse.ArgumentParser(prog="python -m planecal.bench", description=__doc__.split("\n\n")[0])
+    p.add_argument("--sections", default=",".join(SECTIONS), help=f"comma-separated, of {', '.join(SECTIONS)}")
     p.add_argument("--instances", type=int, default=100_000, help="instances for the Algorithm 2 solvers")
     p.add_argument("--known-scale-instances", type=int, default=10_000, help="instances for Algorithm 1")
+    p.add_argument("--batch-svd-instances", type=int, default=100_000, help="samples of the batch solver against SVD")
     p.add_argument("--robust-runs", type=int, default=50)
+    p.add_argument("--calibration-runs", type=int, default=50, help="trials' draws timed per N on the default session")
+    p.add_argument("--calibration-frames", type=lambda s: [int(x) for x in s.split(",")], default=[20],
+                   help="N of the default-session calibrations (20 always)")
+    p.add_argument("--session-cache", default="benchmarks/bench_session",
+                   help="where the default session is built when results/sim_default/measurements.json is absent")
+    p.add_argument("--growth-frames", type=lambda s: [int(x) for x in s.split(",")], default=[5, 10, 20, 50, 100, 200])
+    p.add_argument("--growth-candidates", type=lambda s: [int(x) for x in s.split(",")], default=[1, 2, 5, 10, 20])
+    p.add_argument("--growth-runs", type=int, default=3)
     p.add_argument("--check-instances", type=int, default=10_000, help="instances per success-rate check (0: skip)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
-    rows = [
-        bench_minimal(a.instances, a.seed),
-        bench_batch(a.instances, a.seed),
-        bench_known_scale(a.known_scale_instances, a.seed),
-        bench_known_scale_batch(a.known_scale_instances, a.seed),
-    ]
-    print(format_table(rows))
-    print()
-    for competing, what in ((False, "ransac + refine"), (True, "ransac + competing-model check + refine")):
-        rb = bench_robust(a.robust_runs, a.seed, competing=competing)
-        print(
-            f"robust calibration ({what}), {rb['candidates']} candidates ({rb['wrong']} wrong) from 40 frames, "
-            f"{rb['runs']} runs: median {rb['median ms']:.1f} ms, p90 {rb['p90 ms']:.1f} ms; "
-            f"right inlier set in {rb['right inliers %']:.0f} % of runs; median error {rb['median rot err deg']:.3f} deg, "
-            f"{rb['median trans err mm']:.3f} mm"
-        )
-    if a.check_instances > 0:
+    sections = [x.strip() for x in a.sections.split(",") if x.strip()]
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown:
+        p.error(f"unknown sections {unknown}; choose from {', '.join(SECTIONS)}")
+    from planecal.solvers import batch
+
+    print(f"{single_core()}, BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}; batch solver: "
+          f"{'compiled (numba)' if batch.COMPILED else 'array code'} by default")
+    if "solvers" in sections:
+        rows = [
+            bench_minimal(a.instances, a.seed),
+            bench_batch(a.instances, a.seed),
+            bench_known_scale(a.known_scale_instances, a.seed),
+            bench_known_scale_batch(a.known_scale_instances, a.seed),
+        ]
+        print(format_table(rows))
         print()
+    if "batch_svd" in sections:
+        print_batch_svd(a)
+        print()
+    if "robust" in sections:
+        for competing, what in ((False, "ransac + refine"), (True, "ransac + competing-model check + refine")):
+            rb = bench_robust(a.robust_runs, a.seed, competing=competing)
+            print(
+                f"robust calibration ({what}), {rb['candidates']} candidates ({rb['wrong']} wrong) from 40 frames, "
+                f"{rb['runs']} runs: median {rb['median ms']:.1f} ms, p90 {rb['p90 ms']:.1f} ms; "
+                f"right inlier set in {rb['right inliers %']:.0f} % of runs; median error {rb['median rot err deg']:.3f} deg, "
+                f"{rb['median trans err mm']:.3f} mm"
+            )
+        print()
+    if "calibration" in sections:
+        print_calibration(a)
+        print()
+    if "growth" in sections:
+        print_growth(a)
+        print()
+    if "checks" in sections and a.check_instances > 0:
         print(format_checks(success_rates(a.check_instances, a.seed)))
     return 0
 

@@ -112,28 +112,28 @@ class LineMoments:
             sel = thin_index(counts, max_points)
             P, counts = P[sel], np.minimum(counts, max_points)
         x, y = P[:, 0].copy(), P[:, 1].copy()  # columns: numpy reduces a length-2 axis slowly
-        owner = np.repeat(np.arange(len(arrays)), counts)
         nrm = np.linalg.norm(planes[:, :3], axis=1)
         usable = np.all(np.isfinite(planes), axis=1) & (nrm > 1e-12)
-        keep = np.isfinite(x) & np.isfinite(y) & usable[owner]
-        if not keep.all():
+        if not (usable.all() and np.isfinite(x.sum() + y.sum())):  # the common case skips the masks
+            owner = np.repeat(np.arange(len(arrays)), counts)
+            keep = np.isfinite(x) & np.isfinite(y) & usable[owner]
             x, y, owner = x[keep], y[keep], owner[keep]
-        k_all = np.bincount(owner, minlength=len(arrays))
-        lines = np.flatnonzero(k_all > 0)
-        k = k_all[lines]
+            counts = np.bincount(owner, minlength=len(arrays))
+        lines = np.flatnonzero(counts > 0)
+        k = counts[lines]
         if len(k) == 0:
             z, z2, z33 = np.zeros(0), np.zeros((0, 2)), np.zeros((0, 3, 3))
             return cls(lines, np.zeros((0, 3)), z, k, z2, z2, z2, z, z, z, z, z33, z33)
         # the points are grouped by line (concatenated in line order): reduceat sums each line
         start = np.concatenate([[0], np.cumsum(k)[:-1]])
-        pos = np.repeat(np.arange(len(k)), k)
         cx, cy = np.add.reduceat(x, start) / k, np.add.reduceat(y, start) / k
-        ex, ey = x - cx[pos], y - cy[pos]
+        ex, ey = x - np.repeat(cx, k), y - np.repeat(cy, k)
         sxx, sxy, syy = (np.add.reduceat(q, start) for q in (ex * ex, ex * ey, ey * ey))
         phi = 0.5 * np.arctan2(2 * sxy, sxx - syy)  # the major axis of the 2x2 scatter
         ux, uy = np.cos(phi), np.sin(phi)
-        al = ex * ux[pos] + ey * uy[pos]
-        be = ey * ux[pos] - ex * uy[pos]
+        uxp, uyp = np.repeat(ux, k), np.repeat(uy, k)
+        al = ex * uxp + ey * uyp
+        be = ey * uxp - ex * uyp
         half = 0.5 * (np.maximum.reduceat(al, start) - np.minimum.reduceat(al, start))
         s_uu, s_uv, s_vv = (np.add.reduceat(q, start) for q in (al * al, al * be, be * be))
         n = planes[lines, :3] / nrm[lines, None]
