@@ -29,11 +29,13 @@ Local optimisation (LO-RANSAC, Chum, Matas & Kittler 2003): whenever the best sc
 improves, the model is refined by Levenberg-Marquardt on the end points of its inliers at a
 threshold shrinking from 3 T to T, and kept if its score improves.
 
-The module follows its headings: input checks (``check_inputs``), sampling (``_Sampler``),
-the estimator (``_Estimator``: generate hypotheses with the solver, score them, refine the
-best), and the loop (:func:`ransac`). The solver and the sample size are arguments, so that
-Algorithm 1 (known scale, 3 frames) runs in the same loop; ``sample_mask`` keeps demoted
-candidates (:mod:`planecal.measurements.prior`) out of the samples but not out of the score.
+The module holds the known-plane estimator (:class:`MinimalSolverEstimator`: generate
+hypotheses with the solver, score them, refine the best) and :func:`ransac`, which runs it in
+the shared loop :func:`planecal.estimation.robust_loop.run_ransac` (sampling, the stopping
+rule, when to refine, the degenerate bail-out). The solver and the sample size are arguments,
+so that Algorithm 1 (known scale, 3 frames) runs in the same loop; ``sample_mask`` keeps
+demoted candidates (:mod:`planecal.measurements.prior`) out of the samples but not out of the
+score (why a mask and not sampling weights: :mod:`planecal.estimation.robust_loop`).
 """
 
 from __future__ import annotations
@@ -45,8 +47,17 @@ import numpy as np
 from planecal.calibration import Calibration
 from planecal.errors import CalibrationFailedError, DegenerateConfigurationError, InsufficientMeasurementsError
 from planecal.estimation.options import RansacOptions
+from planecal.estimation.robust_loop import (
+    DEGENERATE_BAIL_OUT,
+    FrameSampler,
+    required_iterations,
+    run_ransac,
+)
 from planecal.estimation.scoring import Problem, Scorer, cal_arrays, check_inputs
 from planecal.solvers import solve_minimal_batch
+
+__all__ = ["DEGENERATE_BAIL_OUT", "MinimalSolverEstimator", "RansacResult", "assign_inliers", "ransac",
+           "required_iterations"]
 
 SAMPLE_SIZE = 4  # Algorithm 2
 MIN_REFINE = 4  # measurements the 8-DOF refinement needs at least
@@ -56,13 +67,6 @@ LO_THRESHOLD_SCHEDULE = (3.0, 2.0, 1.5, 1.0, 1.0)
 # on all measurements only if at least PREEMPT_MIN_HITS of a fixed random subset of
 # PREEMPT_SUBSET are within the wide LO threshold. With a 14 % pair inlier rate a model near
 # the truth fails it with probability ~0.6 % (binomial), a random one passes rarely.
-# At most this many local optimisations of models that are not better than the best but
-# would explain more slots at the wide threshold (see the sampling loop).
-PROMISING_LO_BUDGET = 12
-# When this many minimal samples in a row were all degenerate, refuse instead of drawing up to
-# max_iterations: had even 0.1 % of the samples been usable, 5000 degenerate draws in a row
-# would happen with probability 0.7 %, and data that poor is degenerate for practical purposes.
-DEGENERATE_BAIL_OUT = 5000
 PREEMPT_ABOVE = 200
 PREEMPT_SUBSET = 48
 PREEMPT_MIN_HITS = 2
@@ -103,91 +107,38 @@ class RansacResult:
     confident: bool = True
 
 
-def required_iterations(inlier_fraction_per_frame, confidence: float, sample_size: int = SAMPLE_SIZE) -> float:
-    """Samples needed to draw one all-inlier sample with probability ``confidence``.
-
-    Parameters
-    ----------
-    inlier_fraction_per_frame : array_like, shape (F,)
-        ``q_f``: the fraction of frame f's measurements that are inliers.
-    confidence : float in (0, 1)
-    sample_size : int
-        Distinct frames per sample.
-
-    Returns
-    -------
-    float
-        ``ceil(log(1 - confidence) / log(1 - P))`` with ``P = e_m(q) / C(F, m)``; ``inf``
-        when ``P = 0``, 1 when ``P = 1``.
-    """
-    q = np.asarray(inlier_fraction_per_frame, dtype=float)
-    F = len(q)
-    if F < sample_size:
-        return np.inf
-    e = np.zeros(sample_size + 1)
-    e[0] = 1.0
-    for qf in q:
-        e[1:] = e[1:] + e[:-1] * qf
-    from math import comb
-
-    P = e[sample_size] / comb(F, sample_size)
-    if P <= 0:
-        return np.inf
-    if P >= 1:
-        return 1.0
-    return float(np.ceil(np.log(1.0 - confidence) / np.log1p(-P)))
-
-
 def _minimal_nearest(planes, segments):
     """The default solver: Algorithm 2 on (K, 4) samples, complex pairs as their nearest real
     solution (looked up at call time, so that tests can substitute the module's solver)."""
     return solve_minimal_batch(planes, segments, on_complex="nearest")
 
 
-# --- sampling -----------------------------------------------------------------------------
-
-
-class _Sampler:
-    """Minimal samples: ``sample_size`` distinct frames uniformly among the frames holding a
-    sampleable measurement, then one of that frame's sampleable measurements uniformly."""
-
-    def __init__(self, prob: Problem, sample_size: int, rng: np.random.Generator):
-        pool = np.flatnonzero(prob.sampleable)
-        fvals, fidx = np.unique(prob.frame_idx[pool], return_inverse=True)
-        self.frame_of = np.full(prob.n_frames, -1)
-        self.frame_of[fvals] = np.arange(len(fvals))
-        self.n_frames = len(fvals)
-        self.order = pool[np.argsort(fidx, kind="stable")]
-        self.counts = np.bincount(fidx, minlength=self.n_frames)
-        self.starts = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
-        self.m = sample_size
-        self.rng = rng
-
-    def draw(self, B: int) -> np.ndarray:
-        """(B, m) indices into the usable set."""
-        keys = self.rng.random((B, self.n_frames))
-        chosen = np.argpartition(keys, self.m - 1, axis=1)[:, :self.m]
-        within = np.floor(self.rng.random((B, self.m)) * self.counts[chosen]).astype(int)
-        return self.order[self.starts[chosen] + within]
-
-    def required(self, inl: np.ndarray, frame_idx: np.ndarray, confidence: float) -> float:
-        """Samples needed for the inlier set ``inl`` (over the usable set)."""
-        hit = inl & (self.frame_of[frame_idx] >= 0)
-        hit = hit[self.order]
-        q = np.bincount(self.frame_of[frame_idx[self.order]][hit], minlength=self.n_frames) / self.counts
-        return required_iterations(q, confidence, self.m)
-
-
 # --- the estimator: generate, score, refine --------------------------------------------
 
 
-class _Estimator:
-    """Hypotheses from minimal samples, their MSAC scores, and local optimisation."""
+class MinimalSolverEstimator:
+    """The known-plane estimator of :func:`planecal.estimation.robust_loop.run_ransac`:
+    hypotheses from a batch minimal solver, their MSAC scores over (frame, plane) slots, and
+    local optimisation.
 
-    def __init__(self, prob: Problem, threshold_px: float, solver, rng: np.random.Generator):
+    Parameters
+    ----------
+    prob : Problem
+        The measurement set (:func:`planecal.estimation.scoring.check_inputs`).
+    threshold_px : float
+    solver : callable
+        ``solver(planes (K, m, 4), segments (K, m, 2, 2))`` as for :func:`ransac`.
+    rng : numpy.random.Generator
+        Draws the bail-out subset (more than :data:`PREEMPT_ABOVE` measurements).
+    sample_size : int
+    """
+
+    def __init__(self, prob: Problem, threshold_px: float, solver, rng: np.random.Generator,
+                 sample_size: int = SAMPLE_SIZE):
         self.prob = prob
         self.T = float(threshold_px)
         self.solver = solver
+        self.sample_size = int(sample_size)
         self.scorer = Scorer(prob.planes, prob.segments, prob.slot, prob.line, threshold_px)
         self.pre = None
         if len(prob.idx) > PREEMPT_ABOVE:
@@ -225,6 +176,10 @@ class _Estimator:
             wide[valid] = self.scorer.support(r, e, wide_T)
             n += int(valid.sum())
         return cost.reshape(B, J), wide.reshape(B, J), n
+
+    def hypothesis(self, sols, k: int, j: int) -> Calibration:
+        """Solution j of sample k."""
+        return Calibration(sols.rotation[k, j], sols.translation[k, j], sols.scale[k, j])
 
     def evaluate(self, cal: Calibration, T=None):
         """Inlier mask (over the usable set) and MSAC cost of one model at threshold T."""
@@ -327,60 +282,21 @@ def ransac(
     o = options if options is not None else RansacOptions()
     threshold_px = o.threshold_px if threshold_px is None else float(threshold_px)
     seed = o.seed if seed is None else int(seed)
-    confidence, min_iterations, max_iterations = o.confidence, o.min_iterations, o.max_iterations
-    batch_size, local_optimization = o.batch_size, o.local_optimization
-    prob = check_inputs(planes, segments, threshold_px, confidence, frames, line_ids, plane_ids, sample_mask,
+    prob = check_inputs(planes, segments, threshold_px, o.confidence, frames, line_ids, plane_ids, sample_mask,
                          sample_size)
     N, F, frame_idx = prob.n_input, prob.n_frames, prob.frame_idx
     min_support = sample_size + 1 if min_support is None else int(min_support)
     rng = np.random.default_rng(seed)
-    est = _Estimator(prob, threshold_px, _minimal_nearest if solver is None else solver, rng)
-    sampler = _Sampler(prob, sample_size, rng)
+    est = MinimalSolverEstimator(prob, threshold_px, _minimal_nearest if solver is None else solver, rng, sample_size)
+    sampler = FrameSampler(prob.frame_idx, prob.sampleable, sample_size, rng)
     if sampler.n_frames < sample_size:
         raise InsufficientMeasurementsError(
             f"ransac: sampleable measurements come from {sampler.n_frames} distinct frames; "
             f"at least {sample_size} are needed"
         )
-
-    best_cost, best, best_inl = np.inf, None, None
-    k_required = np.inf
-    best_support = 0
-    promising_left = PROMISING_LO_BUDGET
-    iterations = hypotheses = 0
-    while iterations < max_iterations:
-        # larger batches once many samples are known to be needed: less per-batch overhead
-        remaining = max(min_iterations, k_required) - iterations
-        B = batch_size if not np.isfinite(remaining) else int(np.clip(remaining, batch_size, 16 * batch_size))
-        B = int(min(B, max_iterations - iterations))
-        sols = est.generate(sampler.draw(B))
-        hyp_cost, hyp_wide, n_scored = est.score(sols)
-        hypotheses += n_scored
-        stop = False
-        for k in range(B):
-            iterations += 1
-            j = int(np.argmin(hyp_cost[k]))
-            jw = int(np.argmax(hyp_wide[k]))
-            # a minimal model is noisy: one that would explain more slots than the best model
-            # at the first, wide LO threshold deserves local optimisation even if its own
-            # MSAC cost is worse (else RANSAC can settle in a basin that drops a few frames)
-            promising = local_optimization and hyp_wide[k, jw] > best_support and promising_left > 0
-            if hyp_cost[k, j] < best_cost or promising:
-                if not hyp_cost[k, j] < best_cost:
-                    j = jw
-                    promising_left -= 1
-                cal = Calibration(sols.rotation[k, j], sols.translation[k, j], sols.scale[k, j])
-                inl, cost = est.evaluate(cal)
-                if local_optimization:
-                    cal, inl, cost = est.refine(cal, inl, cost)
-                if cost < best_cost:
-                    best_cost, best, best_inl = cost, cal, inl
-                    best_support = int(inl.sum())
-                    k_required = sampler.required(inl, frame_idx, confidence)
-            if iterations >= max(min_iterations, k_required):
-                stop = True
-                break
-        if stop or (hypotheses == 0 and iterations >= DEGENERATE_BAIL_OUT):
-            break
+    run = run_ransac(est, sampler, confidence=o.confidence, min_iterations=o.min_iterations,
+                     max_iterations=o.max_iterations, batch_size=o.batch_size, local_optimization=o.local_optimization)
+    best, best_inl, best_cost, iterations, hypotheses = run.model, run.inliers, run.cost, run.iterations, run.hypotheses
 
     if hypotheses == 0:
         raise DegenerateConfigurationError(
@@ -396,11 +312,10 @@ def ransac(
             f"(best: {n_support}) after {iterations} samples ({N} measurements from {F} frames); "
             "check the plane poses, the line detections and the threshold"
         )
-    return _result(prob, est, best, best_inl, best_cost, iterations, hypotheses,
-                   bool(iterations >= max(min_iterations, k_required)) and F > sample_size)
+    return _result(prob, est, best, best_inl, best_cost, iterations, hypotheses, run.reached and F > sample_size)
 
 
-def _result(prob: Problem, est: _Estimator, best, best_inl, best_cost, iterations, hypotheses, confident):
+def _result(prob: Problem, est: MinimalSolverEstimator, best, best_inl, best_cost, iterations, hypotheses, confident):
     """The RansacResult, with masks and errors over the caller's N measurements."""
     _, e = est.scorer.errors(*cal_arrays(best))
     inliers = np.zeros(prob.n_input, bool)
