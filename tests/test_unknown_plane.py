@@ -150,8 +150,11 @@ def test_hidden_plane_from_simulated_images(tmp_path):
 def test_turns_about_the_normal_do_not_hide_a_one_axis_motion():
     """One-axis tilts plus turns about the plane normal: the poses rotate about two axes (the
     rotation pre-check passes) but the marker-frame normals still lie on one cone, so tz and d
-    trade off exactly; the eigenvalue ratio at the drifted estimate is not small enough to
-    catch it, the frame jackknife is (hundreds of mm)."""
+    trade off exactly. Where the drifted estimate lands depends on RANSAC's seed: at some the
+    eigenvalue ratio catches it, at others it is not small enough and the frame jackknife does
+    (hundreds of mm). Every seed must be refused, and the jackknife must catch at least one
+    estimate the eigenvalue ratio let through (seeds 0-4: the jackknife refused at 0-4 before
+    the shared RANSAC loop, at 2 with it)."""
     from planecal.geometry import make_transform, rotvec_to_matrix
     from planecal.unknown_plane import PoseFrame
 
@@ -162,9 +165,14 @@ def test_turns_about_the_normal_do_not_hide_a_one_axis_motion():
     for f in frames:  # a turn about the normal through a point of the plane leaves every line as it was
         R = rotvec_to_matrix(n * np.radians(rng.uniform(-40, 40)))
         turned.append(PoseFrame(f.id, make_transform(R, p0 - R @ p0) @ f.reference_from_marker, f.segments, f.points))
-    with pytest.raises(DegenerateConfigurationError, match="plane_d") as exc:
-        calibrate_unknown_plane(turned)
-    assert "jackknife" in str(exc.value)
+    from planecal.unknown_plane.options import PlaneUnknownOptions
+
+    by = []
+    for seed in range(5):
+        with pytest.raises(DegenerateConfigurationError, match="plane_d") as exc:
+            calibrate_unknown_plane(turned, options=PlaneUnknownOptions().replace(ransac={"seed": seed}))
+        by.append("jackknife" if "jackknife" in str(exc.value) else "information")
+    assert "jackknife" in by, by
 
 
 def test_iteration_bound_comes_from_the_config_and_its_warning_names_it():
@@ -179,10 +187,10 @@ def test_iteration_bound_comes_from_the_config_and_its_warning_names_it():
     assert opts.unknown_plane.max_iterations == cfg["unknown_plane"]["max_iterations"]
     assert opts.ransac.confidence == cfg["ransac"]["confidence"]
     frames, _, _ = unknown_plane_session(np.random.default_rng(1), 40, noise_px=0.3, outlier_fraction=0.25)
-    # a consistent model, but far below the stopping rule
-    opts = opts.replace(unknown_plane={"max_iterations": 10, "min_iterations": 1})
+    # a consistent model, but far below the stopping rule (about 60 samples on this session)
+    opts = opts.replace(unknown_plane={"max_iterations": 25, "min_iterations": 1})
     out = calibrate_unknown_plane(frames, image_size=(640, 480), options=opts).outcome
-    assert not out.confident and out.iterations == 10
+    assert not out.confident and out.iterations == 25
     bound = [w for w in out.warnings if "iteration bound" in w]
     assert len(bound) == 1 and "unknown_plane.max_iterations" in bound[0] and "ransac.max_iterations" not in bound[0]
     d = out.diagnostics
