@@ -349,6 +349,70 @@ def _print_mask_vs_weights(path):
     print("sim_default true-line rank counts", u["sim_default_true_rank_counts"], "frames without", u["sim_default_frames_without_true"])
 
 
+# --- the trials of the default session ---------------------------------------------------------
+
+
+def cmd_trials(a):
+    """run_trials with CalibrationOptions() for each N (as the pipeline's trials rule), one CSV
+    per N and the CPU time of each calibration (``time.process_time``)."""
+    from planecal.estimation.options import CalibrationOptions
+    from planecal.measurements.plane_lines import load_measurements
+    from planecal.study.trials import TRIAL_COLUMNS, run_trials, write_rows
+
+    meas = load_measurements(MEAS)["single_plane"]
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cpu = {}
+    for n in a.n:
+        ticks = [time.process_time()]
+        rows = run_trials(meas, "sim_default", n, a.count, STUDY_SEED, options=CalibrationOptions(),
+                          progress=lambda ticks=ticks: ticks.append(time.process_time()))
+        write_rows(out / f"N{n}.csv", rows, TRIAL_COLUMNS)
+        cpu[str(n)] = np.diff(ticks).tolist()
+    _dump(out / "cpu_s.json", cpu)
+
+
+def _rows(path):
+    from planecal.study.trials import read_rows
+
+    return {(r["n_frames"], r["trial"]): r for r in read_rows(path)}
+
+
+def cmd_compare_trials(a):
+    """Count the trials whose rows differ, by how much (mm of mapped points against the ground
+    truth and against each other, over the 640 x 480 image), and verdict changes."""
+    from planecal.calibration import Calibration
+    from planecal.estimation.procedure import PARAM_NAMES
+    from planecal.study.trials import TRIAL_COLUMNS
+
+    truth = _truth()
+    cpu = [json.loads((Path(d) / "cpu_s.json").read_text()) for d in (a.before, a.after)]
+    for n in a.n:
+        A, B = _rows(Path(a.before) / f"N{n}.csv"), _rows(Path(a.after) / f"N{n}.csv")
+        differ, cols, verdict, status, d_mm, err = 0, {}, 0, 0, [], []
+        for key in A:
+            x, y = A[key], B[key]
+            diff = [c for c in TRIAL_COLUMNS if str(x.get(c, "")) != str(y.get(c, ""))]
+            if diff:
+                differ += 1
+                for c in diff:
+                    cols[c] = cols.get(c, 0) + 1
+            status += x["status"] != y["status"]
+            verdict += str(x.get("confident")) != str(y.get("confident"))
+            if x["status"] == y["status"] == "ok":
+                cx = Calibration.from_params([float(x[k]) for k in PARAM_NAMES])
+                cy = Calibration.from_params([float(y[k]) for k in PARAM_NAMES])
+                d_mm.append(_map_mm(cx, cy))
+                err.append((_map_mm(cx, truth), _map_mm(cy, truth)))
+        err = np.array(err)
+        big = sorted(cols.items(), key=lambda kv: -kv[1])[:8]
+        print(f"N={n}: {differ}/{len(A)} rows differ (columns: {big}); status changed {status}, confident changed {verdict}; "
+              f"calibrations apart max {max(d_mm):.3g} mm (median {np.median(d_mm):.3g}); vs truth median "
+              f"{np.median(err[:, 0]):.4f} -> {np.median(err[:, 1]):.4f} mm, max |change| "
+              f"{np.abs(err[:, 1] - err[:, 0]).max():.3g} mm; CPU per calibration median "
+              f"{1e3 * np.median(cpu[0][str(n)]):.0f} -> {1e3 * np.median(cpu[1][str(n)]):.0f} ms")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -369,9 +433,18 @@ def main(argv=None):
     s.add_argument("--trials", type=int, default=50)
     s.add_argument("--synthetic", type=int, default=20)
     s.add_argument("--seeds", type=int, default=20)
+    s = sub.add_parser("trials")
+    s.add_argument("--out", required=True)
+    s.add_argument("--n", type=int, nargs="+", default=[10, 20, 30])
+    s.add_argument("--count", type=int, default=50)
+    s = sub.add_parser("compare-trials")
+    s.add_argument("before")
+    s.add_argument("after")
+    s.add_argument("--n", type=int, nargs="+", default=[10, 20, 30])
     a = p.parse_args(argv)
     {"known": cmd_known, "compare-known": cmd_compare_known, "unknown": cmd_unknown,
-     "compare-unknown": cmd_compare_unknown, "mask-vs-weights": cmd_mask_vs_weights}[a.cmd](a)
+     "compare-unknown": cmd_compare_unknown, "mask-vs-weights": cmd_mask_vs_weights, "trials": cmd_trials,
+     "compare-trials": cmd_compare_trials}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -41,6 +41,7 @@ class Scorer:
         self.slot_order = np.argsort(slot, kind="stable")
         self.slot_starts = np.flatnonzero(np.r_[True, np.diff(slot[self.slot_order]) != 0])
         self.slot_sizes = np.diff(np.r_[self.slot_starts, len(slot)])
+        self.slot_rank = np.repeat(np.arange(len(self.slot_starts)), self.slot_sizes)  # slot of each sorted entry
         pair = np.unique(np.stack([line, slot], axis=1), axis=0)
         self.shared_lines = bool(np.any(np.bincount(pair[:, 0]) > 1))
         self.line_order = np.argsort(line, kind="stable")
@@ -95,10 +96,13 @@ class Scorer:
         cost = self._costs(r[None], e[None], T)[0]
         g = cost[self.slot_order]
         best = np.minimum.reduceat(g, self.slot_starts)
+        # each filled slot's first minimum (np.argmin's choice), without a loop over slots
+        pos = np.flatnonzero(g == best[self.slot_rank])
+        first = np.ones(len(pos), bool)
+        first[1:] = self.slot_rank[pos[1:]] != self.slot_rank[pos[:-1]]
+        pos = pos[first]
         inl = np.zeros(len(r), bool)
-        for s0, size, b in zip(self.slot_starts, self.slot_sizes, best):
-            if b < 2.0 * T * T:
-                inl[self.slot_order[s0 + int(np.argmin(g[s0:s0 + size]))]] = True
+        inl[self.slot_order[pos[best[self.slot_rank[pos]] < 2.0 * T * T]]] = True
         return inl, float(best.sum())
 
 
