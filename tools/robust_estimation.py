@@ -413,6 +413,61 @@ def cmd_compare_trials(a):
               f"{1e3 * np.median(cpu[0][str(n)]):.0f} -> {1e3 * np.median(cpu[1][str(n)]):.0f} ms")
 
 
+# --- CPU time of the robust estimation inside a calibration ----------------------------------
+
+
+def cmd_time(a):
+    """CPU time (``time.process_time``, no profiler) of the trials' calibrations at N frames:
+    the whole calibrate_sequence, its first RANSAC, its competing-model check, and the rest
+    (final LM, diagnostics, jackknife); then, with ``--profile``, a cProfile (CPU timer) listing."""
+    import planecal.estimation.procedure as proc
+    from planecal.estimation.options import CalibrationOptions
+    from planecal.measurements.plane_lines import load_measurements
+    from planecal.study.trials import draw_frames, trial_options, trial_seed
+
+    meas = load_measurements(MEAS)["single_plane"]
+    spent = {"ransac": 0.0, "competing": 0.0}
+
+    def timed(fn, key):
+        def wrapper(*args, **kw):
+            t0 = time.process_time()
+            try:
+                return fn(*args, **kw)
+            finally:
+                spent[key] += time.process_time() - t0
+        return wrapper
+
+    proc.ransac = timed(proc.ransac, "ransac")
+    proc.check_competing = timed(proc.check_competing, "competing")
+    draws = [draw_frames(meas.frame_ids, a.n, trial_seed(STUDY_SEED, "sim_default", meas.name, a.n, k))
+             for k in range(a.count)]
+    for k in range(3):  # warm-up (imports, caches)
+        proc.calibrate_sequence(meas, draws[k], options=trial_options(CalibrationOptions(), k))
+    rows = []
+    for rep in range(a.repeat):
+        for k, fr in enumerate(draws):
+            spent.update(ransac=0.0, competing=0.0)
+            t0 = time.process_time()
+            proc.calibrate_sequence(meas, fr, options=trial_options(CalibrationOptions(), k))
+            total = time.process_time() - t0
+            rows.append((total, spent["ransac"], spent["competing"]))
+    r = 1e3 * np.array(rows)
+    med = np.median(r, axis=0)
+    print(f"N={a.n}, {a.count} trials x {a.repeat}: CPU per calibration median {med[0]:.1f} ms "
+          f"(RANSAC {med[1]:.1f} ms, competing-model check {med[2]:.1f} ms, rest {np.median(r[:, 0] - r[:, 1] - r[:, 2]):.1f} ms); "
+          f"mean {r[:, 0].mean():.1f} ms")
+    if a.profile:
+        import cProfile
+        import pstats
+
+        pr = cProfile.Profile(time.process_time)
+        pr.enable()
+        for k, fr in enumerate(draws):
+            proc.calibrate_sequence(meas, fr, options=trial_options(CalibrationOptions(), k))
+        pr.disable()
+        pstats.Stats(pr).sort_stats("cumulative").print_stats(a.profile)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -441,10 +496,15 @@ def main(argv=None):
     s.add_argument("before")
     s.add_argument("after")
     s.add_argument("--n", type=int, nargs="+", default=[10, 20, 30])
+    s = sub.add_parser("time")
+    s.add_argument("--n", type=int, default=20)
+    s.add_argument("--count", type=int, default=10)
+    s.add_argument("--repeat", type=int, default=3)
+    s.add_argument("--profile", type=int, default=0, help="print this many lines of a cProfile listing")
     a = p.parse_args(argv)
     {"known": cmd_known, "compare-known": cmd_compare_known, "unknown": cmd_unknown,
      "compare-unknown": cmd_compare_unknown, "mask-vs-weights": cmd_mask_vs_weights, "trials": cmd_trials,
-     "compare-trials": cmd_compare_trials}[a.cmd](a)
+     "compare-trials": cmd_compare_trials, "time": cmd_time}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -162,7 +162,7 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
             f"sequence {meas.name}, frames {used}: the measurements do not determine the calibration: {problem}. "
             f"Remedy: {remedy} ({exc})") from exc
     comp = check_competing(arr, res.calibration, res.inliers, ransac_options=ro, geometry=meas.geometry,
-                           params=o.competing, solver=solver, sample_size=sample_size)
+                           params=o.competing, solver=solver, sample_size=sample_size, ransac_result=res)
     keep = np.flatnonzero(comp.inliers)
     if o.refine.points == "echo":
         pts = [arr.points[k] if len(arr.points[k]) >= 2 else arr.segments[k] for k in keep]

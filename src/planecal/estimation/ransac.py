@@ -40,13 +40,14 @@ score (why a mask and not sampling weights: :mod:`planecal.estimation.robust_loo
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import CalibrationFailedError, DegenerateConfigurationError, InsufficientMeasurementsError
 from planecal.estimation.options import RansacOptions
+from planecal.estimation.refine import apply_step, residuals_and_jacobian
 from planecal.estimation.robust_loop import (
     DEGENERATE_BAIL_OUT,
     FrameSampler,
@@ -56,17 +57,23 @@ from planecal.estimation.robust_loop import (
 from planecal.estimation.scoring import Problem, Scorer, cal_arrays, check_inputs
 from planecal.solvers import solve_minimal_batch
 
-__all__ = ["DEGENERATE_BAIL_OUT", "MinimalSolverEstimator", "RansacResult", "assign_inliers", "ransac",
+__all__ = ["DEGENERATE_BAIL_OUT", "MinimalSolverEstimator", "RansacResult", "assign_inliers", "default_solver", "ransac",
            "required_iterations"]
 
 SAMPLE_SIZE = 4  # Algorithm 2
 MIN_REFINE = 4  # measurements the 8-DOF refinement needs at least
 LO_THRESHOLD_SCHEDULE = (3.0, 2.0, 1.5, 1.0, 1.0)
+LO_STEPS = 1  # Gauss-Newton steps per pass of the local optimisation
+# A pass whose inlier set is the previous pass's, after a step that moved no residual by more
+# than this (px), would not move the model: it is skipped.
+LO_CONVERGED_PX = 1e-6
 # Bail-out test for large measurement sets (multi-plane data pairs every line with every
 # plane, so most pairs are wrong and most hypotheses are garbage): a hypothesis is scored
 # on all measurements only if at least PREEMPT_MIN_HITS of a fixed random subset of
 # PREEMPT_SUBSET are within the wide LO threshold. With a 14 % pair inlier rate a model near
 # the truth fails it with probability ~0.6 % (binomial), a random one passes rarely.
+# Scored hypotheses the search keeps for the competing-model search (the most supported).
+KEEP_HYPOTHESES = 256
 PREEMPT_ABOVE = 200
 PREEMPT_SUBSET = 48
 PREEMPT_MIN_HITS = 2
@@ -95,6 +102,10 @@ class RansacResult:
     confident : bool
         Whether the stopping rule's confidence was reached (False when ``max_iterations``
         ended the search first).
+    search : MinimalSolverEstimator or None
+        The search's estimator: the measurement set it scored (``prob``) and the hypotheses it
+        kept (``kept_hypotheses``), which the competing-model search reuses
+        (:func:`planecal.estimation.competing.check_competing`).
     """
 
     calibration: Calibration
@@ -105,9 +116,23 @@ class RansacResult:
     hypotheses: int
     inlier_frames: np.ndarray
     confident: bool = True
+    search: MinimalSolverEstimator | None = field(default=None, compare=False, repr=False)
 
 
-def _minimal_nearest(planes, segments):
+def gauss_newton_step(R, t, scale, n, d, p):
+    """One Gauss-Newton step of the point-line distances of
+    :func:`planecal.estimation.refine.residuals_and_jacobian` (points p (m, 2) on planes n (m, 3),
+    d (m,)).
+
+    Returns the new ``(R, t, scale)`` and the largest change of a residual the linearisation
+    predicts, px. Raises ``numpy.linalg.LinAlgError`` on singular normal equations.
+    """
+    r, J = residuals_and_jacobian(R, t, scale, n, d, p)
+    step = -np.linalg.solve(J.T @ J, J.T @ r)
+    return (*apply_step(R, t, scale, step), float(np.max(np.abs(J @ step))))
+
+
+def default_solver(planes, segments):
     """The default solver: Algorithm 2 on (K, 4) samples, complex pairs as their nearest real
     solution (looked up at call time, so that tests can substitute the module's solver)."""
     return solve_minimal_batch(planes, segments, on_complex="nearest")
@@ -136,6 +161,7 @@ class MinimalSolverEstimator:
     def __init__(self, prob: Problem, threshold_px: float, solver, rng: np.random.Generator,
                  sample_size: int = SAMPLE_SIZE):
         self.prob = prob
+        self._kept = []  # (R, t, scale, wide) of scored hypotheses explaining more than their sample
         self.T = float(threshold_px)
         self.solver = solver
         self.sample_size = int(sample_size)
@@ -175,7 +201,25 @@ class MinimalSolverEstimator:
             cost[valid] = self.scorer.scores(r, e)
             wide[valid] = self.scorer.support(r, e, wide_T)
             n += int(valid.sum())
+            self._keep(R, t, s, wide)
         return cost.reshape(B, J), wide.reshape(B, J), n
+
+    def _keep(self, R, t, s, wide):
+        sel = np.flatnonzero(wide > self.sample_size)
+        if len(sel):
+            self._kept.append((R[sel], t[sel], s[sel], wide[sel]))
+            if sum(len(k[3]) for k in self._kept) > 4 * KEEP_HYPOTHESES:
+                self._kept = [self.kept_hypotheses()]
+
+    def kept_hypotheses(self):
+        """Up to :data:`KEEP_HYPOTHESES` of the scored hypotheses that explain more slots at the
+        wide threshold than their own sample, the most explaining first: rotation (K, 3, 3),
+        translation (K, 3), scale (K, 2), wide support (K,)."""
+        if not self._kept:
+            return np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0, int)
+        R, t, s, w = (np.concatenate(x) for x in zip(*self._kept))
+        order = np.argsort(-w, kind="stable")[:KEEP_HYPOTHESES]
+        return R[order], t[order], s[order], w[order]
 
     def hypothesis(self, sols, k: int, j: int) -> Calibration:
         """Solution j of sample k."""
@@ -186,26 +230,48 @@ class MinimalSolverEstimator:
         r, e = self.scorer.errors(*cal_arrays(cal))
         return self.scorer.assign(r[0], e[0], T)
 
-    def refine(self, cal, inl, cost):
-        """Iterated least squares with a threshold shrinking from 3 T to T (Chum, Matas &
-        Kittler's LO-RANSAC): the wider first passes let a model pulled off by a noisy
-        minimal sample recover the inliers it lost. Kept only if the MSAC cost at T falls."""
-        from planecal.estimation.refine import refine
+    def refine(self, cal, inl, cost, *, best_inliers=None):
+        """Local optimisation (Chum, Matas & Kittler's LO-RANSAC) by Gauss-Newton steps on the
+        end points of the inliers at a threshold shrinking from 3 T to T: the wider first passes
+        let a model pulled off by a noisy minimal sample recover the inliers it lost. Each pass
+        re-assigns the inliers and takes :data:`LO_STEPS` steps; the model is kept only if the
+        MSAC cost at T falls. Bounded steps, not a full LM per pass (as PoseLib bounds its LO):
+        the procedure's final refinement converges from the model found.
 
+        ``best_inliers``: the best model's inliers, given for a promising model; its refinement
+        stops when its first pass lands on that inlier set (it would become the best model again).
+        """
         best = (cal, inl, cost)
-        cur = cal
+        R, t, s = cal.rotation, cal.translation, cal.scale
+        r, e = self.scorer.errors(R[None], t[None], s[None])
+        prev, moved = None, np.inf
         for mult in LO_THRESHOLD_SCHEDULE:
-            cur_inl, _ = self.evaluate(cur, mult * self.T)
+            cur_inl, _ = self.scorer.assign(r[0], e[0], mult * self.T)
             if cur_inl.sum() < MIN_REFINE:
                 break
+            if moved < LO_CONVERGED_PX and np.array_equal(cur_inl, prev):
+                continue
+            prev = cur_inl
+            pl = self.prob.planes[cur_inl]
+            n, d = np.repeat(pl[:, :3], 2, axis=0), np.repeat(pl[:, 3], 2)
+            p = self.prob.segments[cur_inl].reshape(-1, 2)
             try:
-                cur = refine(cur, self.prob.planes[cur_inl], list(self.prob.segments[cur_inl]), max_iterations=20).calibration
-            except (DegenerateConfigurationError, InsufficientMeasurementsError, ValueError):
+                for _ in range(LO_STEPS):
+                    R, t, s, moved = gauss_newton_step(R, t, s, n, d, p)
+            except np.linalg.LinAlgError:  # singular normal equations: the model stays
                 break
-            new_inl, new_cost = self.evaluate(cur)
+            if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t)) and np.all(s > 0)):
+                break  # a step to non-finite values or a non-positive scale
+            r, e = self.scorer.errors(R[None], t[None], s[None])
+            new_inl, new_cost = self.scorer.assign(r[0], e[0])
             if new_cost < best[2]:
-                best = (cur, new_inl, new_cost)
-        return best
+                best = ((R, t, s), new_inl, new_cost)
+            if best_inliers is not None and np.array_equal(new_inl, best_inliers):
+                break
+            best_inliers = None  # only the first pass is checked
+        if best[0] is cal:
+            return best
+        return Calibration(*best[0]), best[1], best[2]
 
 
 # --- the loop -----------------------------------------------------------------------------
@@ -287,7 +353,7 @@ def ransac(
     N, F, frame_idx = prob.n_input, prob.n_frames, prob.frame_idx
     min_support = sample_size + 1 if min_support is None else int(min_support)
     rng = np.random.default_rng(seed)
-    est = MinimalSolverEstimator(prob, threshold_px, _minimal_nearest if solver is None else solver, rng, sample_size)
+    est = MinimalSolverEstimator(prob, threshold_px, default_solver if solver is None else solver, rng, sample_size)
     sampler = FrameSampler(prob.frame_idx, prob.sampleable, sample_size, rng)
     if sampler.n_frames < sample_size:
         raise InsufficientMeasurementsError(
@@ -331,6 +397,7 @@ def _result(prob: Problem, est: MinimalSolverEstimator, best, best_inl, best_cos
         hypotheses=hypotheses,
         inlier_frames=np.unique(prob.frames[best_inl]),
         confident=confident,
+        search=est,
     )
 
 

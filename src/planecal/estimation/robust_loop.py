@@ -39,11 +39,14 @@ The interface an estimator implements (duck-typed, see :class:`Estimator`)::
     score(hyps) -> cost (B, J), wide (B, J), n_scored
     hypothesis(hyps, k, j) -> model          # hypothesis j of sample k
     evaluate(model) -> inliers (N,) bool, cost
-    refine(model, inliers, cost) -> model, inliers, cost   # local optimisation
+    refine(model, inliers, cost, best_inliers=None) -> model, inliers, cost   # local optimisation
 
 ``cost`` is the MSAC cost (inf for an invalid or bailed-out hypothesis), ``wide`` the number of
 measurements it explains at the estimator's wide threshold, ``inliers`` a mask over the N
-measurements the sampler draws from.
+measurements the sampler draws from. For a promising model the loop passes the best model's
+inliers as ``best_inliers``: a refinement that lands on them may stop early (it is turning the
+model into the best one again; in the competing-model search of the default session that was
+most local optimisations).
 """
 
 from __future__ import annotations
@@ -110,7 +113,8 @@ class Estimator(Protocol):
 
     def evaluate(self, model) -> tuple[np.ndarray, float]: ...
 
-    def refine(self, model, inliers: np.ndarray, cost: float) -> tuple[Any, np.ndarray, float]: ...
+    def refine(self, model, inliers: np.ndarray, cost: float, *,
+               best_inliers: np.ndarray | None = None) -> tuple[Any, np.ndarray, float]: ...
 
 
 class FrameSampler:
@@ -237,13 +241,14 @@ def run_ransac(estimator, sampler: FrameSampler, *, confidence: float, min_itera
             # (else RANSAC can settle in a basin that drops a few frames)
             promising = local_optimization and hyp_wide[k, jw] > best_support and promising_left > 0
             if hyp_cost[k, j] < best_cost or promising:
+                seen = None
                 if not hyp_cost[k, j] < best_cost:
-                    j = jw
+                    j, seen = jw, best_inl
                     promising_left -= 1
                 model = estimator.hypothesis(hyps, k, j)
                 inl, cost = estimator.evaluate(model)
                 if local_optimization:
-                    model, inl, cost = estimator.refine(model, inl, cost)
+                    model, inl, cost = estimator.refine(model, inl, cost, best_inliers=seen)
                     refinements += 1
                 if cost < best_cost:
                     best_cost, best, best_inl = cost, model, inl

@@ -129,6 +129,16 @@ class Problem:
     line: np.ndarray
     sampleable: np.ndarray
 
+    def subset(self, keep) -> Problem:
+        """The measurements ``keep`` (mask over the usable set), every one sampleable, their ids
+        re-densified in the same order (so that the slot assignment is that of
+        :func:`check_inputs` on those measurements)."""
+        keep = np.asarray(keep, bool)
+        dense = [np.unique(a[keep], return_inverse=True)[1].ravel() for a in (self.frame_idx, self.slot, self.line)]
+        return Problem(self.n_input, self.idx[keep], self.planes[keep], self.segments[keep], self.frames[keep],
+                       dense[0], int(dense[0].max()) + 1 if keep.any() else 0, dense[1], dense[2],
+                       np.ones(int(keep.sum()), bool))
+
 
 def check_inputs(planes, segments, threshold_px, confidence, frames, line_ids, plane_ids, sample_mask,
                   sample_size) -> Problem:

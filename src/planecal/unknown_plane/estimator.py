@@ -162,8 +162,10 @@ class PlaneSearchEstimator:
         cost, choice, _ = self.assign(model)
         return self.inliers(choice), cost
 
-    def refine(self, model, inl, cost):
-        """Local optimisation: bounded LM on the inliers' end points, threshold 3 T down to T."""
+    def refine(self, model, inl, cost, *, best_inliers=None):
+        """Local optimisation: bounded LM on the inliers' end points, threshold 3 T down to T;
+        stopped after the first pass when that lands on ``best_inliers`` (a promising model
+        becoming the best one again)."""
         best = (model, inl, cost)
         cur = model
         for factor in LO_SCHEDULE:
@@ -182,4 +184,7 @@ class PlaneSearchEstimator:
             new_inl, new_cost = self.evaluate(cur)
             if new_cost <= best[2]:
                 best = (cur, new_inl, new_cost)
+            if best_inliers is not None and np.array_equal(new_inl, best_inliers):
+                break
+            best_inliers = None
         return best
