@@ -169,3 +169,45 @@ def test_the_competing_search_uses_ransacs_solver():
     free = np.array([(int(f), int(c)) not in used for f, c in zip(arr.frames, arr.line_ids)])
     assert rec["budget"] == search_budget(arr, free, 20, 0.5, 0.999, sample_size=3)
     assert rec["budget"] < search_budget(arr, free, 20, 0.5, 0.999)
+
+
+@pytest.mark.parametrize("prior", [False, True])
+def test_reusing_ransacs_search_changes_no_decision(prior):
+    """The competing-model search on RANSAC's own measurement set, scorer and kept hypotheses
+    (``ransac_result``) against the same search rebuilt from the measurement arrays: the same
+    competitor and record. Without the prior RANSAC's kept hypotheses hold the front surface,
+    which then seeds the second search; with it they do not (the back-face lines are demoted)."""
+    from planecal.estimation.competing import check_competing
+    from planecal.estimation.options import RansacOptions
+    from planecal.robust import ransac
+
+    from dataclasses import replace
+
+    inst, meas = back_face_session(prior=prior)
+    arr = meas.arrays()
+    # an unusable candidate first (no end points), so that the usable set is not the arrays
+    arr = replace(arr, planes=np.r_[arr.planes[:1], arr.planes], segments=np.r_[np.full((1, 2, 2), np.nan), arr.segments],
+                  frames=np.r_[arr.frames[:1], arr.frames], line_ids=np.r_[9, arr.line_ids],
+                  plane_ids=np.r_[0, arr.plane_ids], points=[np.zeros((0, 2))] + list(arr.points),
+                  sampleable=np.r_[True, arr.sampleable])
+    ro = RansacOptions(threshold_px=3.0)
+    res = ransac(arr.planes, arr.segments, frames=arr.frames, line_ids=arr.line_ids, plane_ids=arr.plane_ids,
+                 sample_mask=arr.sampleable, options=ro)
+    rebuilt = check_competing(arr, res.calibration, res.inliers, ransac_options=ro, geometry=meas.geometry)
+    reused = check_competing(arr, res.calibration, res.inliers, ransac_options=ro, geometry=meas.geometry,
+                             ransac_result=res)
+    for rec in (rebuilt.record, reused.record):
+        assert rec["found"] and [m["kept"] for m in rec["models"]] == ([False, True] if not prior else [True, False])
+    a, b = rebuilt.record, reused.record
+    assert [m["inlier_frames"] for m in a["models"]] == [m["inlier_frames"] for m in b["models"]]
+    np.testing.assert_allclose(a["offset_mm"], b["offset_mm"], atol=1e-3)
+    np.testing.assert_array_equal(rebuilt.inliers, reused.inliers)
+    # the first search's kept hypotheses: nearer the competitor than half the two surfaces'
+    # 4.5 mm (over the image) only without the prior
+    from planecal.calibration import Calibration
+    from planecal.evaluation.accuracy import calibration_error
+
+    comp = Calibration.from_dict([m for m in b["models"] if m["role"] == "competitor"][0])
+    R, t, s, _ = res.search.kept_hypotheses()
+    gap = min(calibration_error(Calibration(*h), comp).mapping_rms_mm for h in zip(R, t, s))
+    assert (gap < BACK_MM / 2) is (not prior), gap

@@ -222,3 +222,32 @@ def test_solver_and_sample_size_are_arguments():
     res = ransac(inst.planes, inst.segments, threshold_px=3.0, seed=0, frames=inst.frames, solver=five, sample_size=5)
     assert sizes == {5}
     np.testing.assert_array_equal(res.inliers, inst.inlier)
+
+
+def test_problem_subset_scores_as_the_subset_checked_afresh():
+    """``Problem.subset`` (the competing-model search's measurement set) against a second
+    construction: ``check_inputs`` on the subset's arrays. Same ids' order, hence the same slot
+    assignment and MSAC cost for any model, with several candidates per frame and two planes."""
+    from planecal.estimation.scoring import Scorer, cal_arrays, check_inputs
+
+    rng = np.random.default_rng(21)
+    inst = realistic_instance(rng, n_frames=20, noise_px=0.3, outlier_fraction=0.5)
+    planes = np.concatenate([inst.planes, inst.planes[::-1]])
+    segs = np.concatenate([inst.segments, inst.segments])
+    frames = np.concatenate([inst.frames, inst.frames])
+    plane_ids = np.r_[np.zeros(len(inst.planes), int), np.ones(len(inst.planes), int)]
+    full = check_inputs(planes, segs, 3.0, 0.99, frames, None, plane_ids, None, 4)
+    keep = rng.random(len(full.idx)) < 0.6
+    sub = full.subset(keep)
+    fresh = check_inputs(planes[full.idx[keep]], segs[full.idx[keep]], 3.0, 0.99, frames[full.idx[keep]], None,
+                         plane_ids[full.idx[keep]], None, 4)
+    for a in ("frame_idx", "slot", "line", "planes", "segments"):
+        np.testing.assert_array_equal(getattr(sub, a), getattr(fresh, a), err_msg=a)
+    assert sub.sampleable.all() and sub.n_frames == fresh.n_frames
+    for cal in (inst.truth, robust.Calibration(inst.truth.rotation, inst.truth.translation + 2.0, inst.truth.scale)):
+        r1, e1 = Scorer(sub.planes, sub.segments, sub.slot, sub.line, 3.0).errors(*cal_arrays(cal))
+        r2, e2 = Scorer(fresh.planes, fresh.segments, fresh.slot, fresh.line, 3.0).errors(*cal_arrays(cal))
+        a = Scorer(sub.planes, sub.segments, sub.slot, sub.line, 3.0).assign(r1[0], e1[0])
+        b = Scorer(fresh.planes, fresh.segments, fresh.slot, fresh.line, 3.0).assign(r2[0], e2[0])
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1] == b[1]

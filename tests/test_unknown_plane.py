@@ -195,3 +195,48 @@ def test_iteration_bound_comes_from_the_config_and_its_warning_names_it():
     assert len(bound) == 1 and "unknown_plane.max_iterations" in bound[0] and "ransac.max_iterations" not in bound[0]
     d = out.diagnostics
     assert d["confident"] is False and bound[0] in d["reasons"] and d["warnings"] == list(out.warnings)
+
+
+def _true_candidates(frames):
+    """Per frame the index of its true line (its segment is its echo points' ends)."""
+    return [next(c for c in range(len(f.segments)) if np.allclose(f.segments[c], f.points[c][[0, -1]])) for f in frames]
+
+
+def test_unknown_plane_ransac_stops_by_the_exact_rule_of_its_sampling(monkeypatch):
+    """A mock normal search returns the truth on all-inlier samples and nothing otherwise, so
+    the first all-inlier sample finds the model. The shared loop must then stop at
+    max(min_iterations, that sample, k) with k the exact requirement e_S(q) / C(F, S) for the
+    sampling used: the detector's first candidate of each frame only (q_f = 1 where it is the
+    true line, 0 where a spurious candidate ranks first), S = 10 frames. Rank > 0 candidates are
+    never drawn, yet a frame whose true line ranks second is an inlier through it."""
+    import math
+
+    import planecal.unknown_plane.estimator as E
+    from planecal.unknown_plane.robust import ransac_unknown_plane
+
+    frames, cal, plane = unknown_plane_session(np.random.default_rng(11), 40, noise_px=0.0, outlier_fraction=0.6)
+    true = _true_candidates(frames)
+    ends = {tuple(np.round(np.asarray(f.segments[c]).ravel(), 9)): (i, c) for i, f in enumerate(frames)
+            for c in range(len(f.segments))}
+    calls = {"n": 0, "first": None, "drawn_ranks": set()}
+
+    def mock(poses, uv, **kw):
+        calls["n"] += 1
+        picked = [ends[tuple(np.round(uv[2 * j:2 * j + 2].ravel(), 9))] for j in range(len(uv) // 2)]
+        calls["drawn_ranks"] |= {c for _, c in picked}
+        if all(true[i] == c for i, c in picked):
+            calls["first"] = calls["first"] or calls["n"]
+            return cal, plane, 0.0
+        return None
+
+    monkeypatch.setattr(E, "search_normal", mock)
+    res = ransac_unknown_plane(frames, seed=3, min_iterations=5, local_optimization=False)
+    # q_f is 0 or 1, so P is hypergeometric: all 10 frames among the I whose first candidate is true
+    n_first_true = sum(t == 0 for t in true)
+    P = math.comb(n_first_true, 10) / math.comb(len(frames), 10)
+    k = math.ceil(math.log(1 - 0.999) / math.log(1 - P))
+    assert len(frames) - n_first_true >= 5 and k > 5  # the mask costs samples here
+    assert res.iterations == max(5, calls["first"], k), (res.iterations, calls["first"], k)
+    assert calls["drawn_ranks"] == {0}
+    np.testing.assert_array_equal(res.choice, true)  # second-ranked true lines still count
+    assert res.confident
