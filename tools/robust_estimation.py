@@ -75,19 +75,34 @@ def cmd_known(a):
     _dump(a.out, out)
 
 
+def _apart_mm(ma, mb, size=(640, 480)):
+    from planecal.calibration import Calibration
+
+    return _map_mm(Calibration.from_matrix(np.asarray(ma, float).reshape(4, 4)),
+                   Calibration.from_matrix(np.asarray(mb, float).reshape(4, 4)), size)
+
+
 def cmd_compare_known(a):
     A, B = (json.loads(Path(p).read_text()) for p in (a.before, a.after))
     same = sum(x == y for x, y in zip(A["ransac"], B["ransac"]))
-    print(f"ransac() on 20 realistic instances: {same}/20 identical (matrix repr, inliers, iterations, score)")
-    for x, y in zip(A["ransac"], B["ransac"]):
-        if x != y:
-            print(f"  iterations {x['iterations']} -> {y['iterations']}, inliers equal {x['inliers'] == y['inliers']}, "
-                  f"map vs truth {x['map_mm_vs_truth']:.4f} -> {y['map_mm_vs_truth']:.4f} mm")
+    apart = [_apart_mm([float(v) for v in x["matrix"]], [float(v) for v in y["matrix"]]) for x, y in zip(A["ransac"], B["ransac"])]
+    inl = sum(x["inliers"] == y["inliers"] for x, y in zip(A["ransac"], B["ransac"]))
+    its = sum(x["iterations"] == y["iterations"] for x, y in zip(A["ransac"], B["ransac"]))
+    dt = [abs(x["map_mm_vs_truth"] - y["map_mm_vs_truth"]) for x, y in zip(A["ransac"], B["ransac"])]
+    print(f"ransac() on 20 realistic instances: {same}/20 byte-identical; inliers identical {inl}/20, iterations {its}/20; "
+          f"models apart max {max(apart):.2e} mm (median {np.median(apart):.2e}); error vs truth changed at most {max(dt):.2e} mm")
     for name in A["sequence"]:
         x, y = dict(A["sequence"][name]), dict(B["sequence"][name])
         cx, cy = x.pop("cpu_s"), y.pop("cpu_s")
         diff = sorted(k for k in set(x) | set(y) if x.get(k) != y.get(k))
-        print(f"calibrate_sequence({name}): {'identical' if not diff else 'differs in ' + ', '.join(diff)}; "
+        extra = ""
+        if diff:
+            dx, dy = x.get("diagnostics", {}), y.get("diagnostics", {})
+            extra = (f"; final calibrations apart {_apart_mm(x['matrix'], y['matrix']):.2e} mm, inliers identical "
+                     f"{x['inliers'] == y['inliers']}, iterations {x['ransac_iterations']} -> {y['ransac_iterations']}, "
+                     f"warnings identical {x['warnings'] == y['warnings']}, confident {dx.get('confident')} -> {dy.get('confident')}, "
+                     f"diagnostics keys differing: {sorted(k for k in set(dx) | set(dy) if dx.get(k) != dy.get(k))}")
+        print(f"calibrate_sequence({name}): {'identical' if not diff else 'differs in ' + ', '.join(diff)}{extra}; "
               f"cpu {cx:.2f} -> {cy:.2f} s")
 
 
@@ -105,7 +120,7 @@ def _sim_as_unknown_plane():
     return frames_from_tracking(track, seg)
 
 
-def _unknown_row(frames, truth, plane, seed, size):
+def _unknown_row(frames, truth, plane, seed, size, label=None):
     from planecal.errors import PlanecalError
     from planecal.unknown_plane import calibrate_unknown_plane
     from planecal.unknown_plane.options import PlaneUnknownOptions
@@ -115,9 +130,10 @@ def _unknown_row(frames, truth, plane, seed, size):
     try:
         up = calibrate_unknown_plane(frames, options=opts, image_size=size, jackknife=False)
     except PlanecalError as exc:
-        return {"seed": seed, "status": type(exc).__name__, "reason": str(exc)[:200], "cpu_s": time.process_time() - t0}
+        return {"seed": seed, "session": label, "status": type(exc).__name__, "reason": str(exc)[:200],
+                "cpu_s": time.process_time() - t0}
     o = up.outcome
-    row = {"seed": seed, "status": "ok", "iterations": o.iterations, "confident_ransac": bool(o.confident),
+    row = {"seed": seed, "session": label, "status": "ok", "iterations": o.iterations, "confident_ransac": bool(o.confident),
            "inlier_frames": len(o.inlier_frames), "cpu_s": time.process_time() - t0}
     if truth is not None:
         row["map_mm_vs_truth"] = _map_mm(o.calibration, truth, size)
@@ -135,7 +151,7 @@ def cmd_unknown(a):
     out = {"session": [], "sim_default": [], "plus": None}
     for seed in range(a.seeds):
         frames, cal, plane = unknown_plane_session(np.random.default_rng(seed), 40, noise_px=0.3, outlier_fraction=0.25)
-        out["session"].append(_unknown_row(frames, cal, plane, 0, (640, 480)))
+        out["session"].append(_unknown_row(frames, cal, plane, 0, (640, 480), label=seed))
     frames = _sim_as_unknown_plane()
     gt = load_ground_truth(SIM)
     from planecal.dataset import load
@@ -389,7 +405,10 @@ def cmd_compare_trials(a):
     cpu = [json.loads((Path(d) / "cpu_s.json").read_text()) for d in (a.before, a.after)]
     for n in a.n:
         A, B = _rows(Path(a.before) / f"N{n}.csv"), _rows(Path(a.after) / f"N{n}.csv")
-        differ, cols, verdict, status, d_mm, err = 0, {}, 0, 0, [], []
+        differ, cols, verdict, status, d_mm, err, d_init = 0, {}, 0, 0, [], [], []
+        discrete = ("status", "n_inlier_frames", "ransac_iterations", "ransac_confident", "confident", "n_warnings",
+                    "unc_trustworthy", "n_measurements")
+        changed_discrete = {}
         for key in A:
             x, y = A[key], B[key]
             diff = [c for c in TRIAL_COLUMNS if str(x.get(c, "")) != str(y.get(c, ""))]
@@ -398,15 +417,21 @@ def cmd_compare_trials(a):
                 for c in diff:
                     cols[c] = cols.get(c, 0) + 1
             status += x["status"] != y["status"]
+            for c in discrete:
+                changed_discrete[c] = changed_discrete.get(c, 0) + (str(x.get(c, "")) != str(y.get(c, "")))
             verdict += str(x.get("confident")) != str(y.get("confident"))
             if x["status"] == y["status"] == "ok":
                 cx = Calibration.from_params([float(x[k]) for k in PARAM_NAMES])
                 cy = Calibration.from_params([float(y[k]) for k in PARAM_NAMES])
                 d_mm.append(_map_mm(cx, cy))
+                ix = Calibration.from_params([float(x["init_" + k]) for k in PARAM_NAMES])
+                iy = Calibration.from_params([float(y["init_" + k]) for k in PARAM_NAMES])
+                d_init.append(_map_mm(ix, iy))
                 err.append((_map_mm(cx, truth), _map_mm(cy, truth)))
         err = np.array(err)
         big = sorted(cols.items(), key=lambda kv: -kv[1])[:8]
-        print(f"N={n}: {differ}/{len(A)} rows differ (columns: {big}); status changed {status}, confident changed {verdict}; "
+        print(f"N={n}: {differ}/{len(A)} rows differ (columns: {big}); discrete columns changed: {changed_discrete}; "
+              f"RANSAC models (init_*) apart max {max(d_init):.3g} mm (median {np.median(d_init):.3g}); "
               f"calibrations apart max {max(d_mm):.3g} mm (median {np.median(d_mm):.3g}); vs truth median "
               f"{np.median(err[:, 0]):.4f} -> {np.median(err[:, 1]):.4f} mm, max |change| "
               f"{np.abs(err[:, 1] - err[:, 0]).max():.3g} mm; CPU per calibration median "
@@ -468,6 +493,100 @@ def cmd_time(a):
         pstats.Stats(pr).sort_stats("cumulative").print_stats(a.profile)
 
 
+# --- competing-model decisions on the default study and held-out sessions ------------------------
+
+# Held-out simulated sessions (not the default seed 0): other seeds, strong plate back faces, and
+# reverberation frames; fewer intrinsics images and one multi-plane and validation frame, as the
+# single-plane sweep is all the check sees.
+HELD_OUT = {
+    "seed1": (1, {}),
+    "seed2": (2, {}),
+    "seed3": (3, {}),
+    "backface_x3_s4": (4, {"surfaces": {"second_surface": 1.05}}),
+    "backface_x5_s5": (5, {"surfaces": {"second_surface": 1.75}}),
+    "reverberation_s6": (6, {"distractors": {"kinds": ["reverberation"], "fraction": 0.5}}),
+}
+SMALL = {"session": {"n_intrinsics_images": 3, "n_multi_plane": 1, "n_validation": 1, "workers": 2}}
+
+
+def _held_out_measurements(root: Path, name: str):
+    """The session's single-plane measurements (simulated, tracked and segmented once, cached)."""
+    from planecal.measurements.plane_lines import load_measurements
+
+    path = root / name / "measurements.json"
+    if not path.exists():
+        from planecal.dataset import load
+        from planecal.measurements import PriorOptions, dataset_measurements, save_measurements
+        from planecal.segmentation.driver import segment_dataset
+        from planecal.simulate import simulate_session
+        from planecal.tracking import track_dataset
+
+        seed, cfg = HELD_OUT[name]
+        cfg = {**cfg, **SMALL}
+        data = simulate_session(root / name / "data", seed=seed, config=cfg, force=True)
+        ds = load(data)
+        meas = dataset_measurements(ds, track_dataset(ds), segment_dataset(ds)["sequences"], prior=PriorOptions())
+        save_measurements(path, meas)
+    return load_measurements(path)["single_plane"]
+
+
+def _decision(out) -> dict:
+    rec = out.diagnostics["competing_models"]
+    models = [(m["role"], bool(m["kept"]), len(m["inlier_frames"])) for m in rec["models"]]
+    return {"searched": bool(rec["searched"]), "found": bool(rec["found"]),
+            "kept": next((r for r, k, _ in models if k), None), "models": models,
+            "depth": rec.get("depth_offset"), "confident": out.diagnostics.get("confident"),
+            "warnings": len(out.warnings)}
+
+
+def _decisions(meas, dataset, sizes, count):
+    from planecal.errors import PlanecalError
+    from planecal.estimation.options import CalibrationOptions
+    from planecal.estimation.procedure import calibrate_sequence
+    from planecal.study.trials import draw_frames, trial_options, trial_seed
+
+    rows = []
+    for n in sizes:
+        for k in range(count):
+            fr = None if n == "all" else draw_frames(meas.frame_ids, n, trial_seed(STUDY_SEED, dataset, meas.name, n, k))
+            if n == "all" and k:
+                break
+            try:
+                out = calibrate_sequence(meas, fr, options=trial_options(CalibrationOptions(), k))
+                rows.append({"n": n, "trial": k, **_decision(out)})
+            except PlanecalError as exc:
+                rows.append({"n": n, "trial": k, "error": type(exc).__name__})
+    return rows
+
+
+def cmd_competing(a):
+    """The competing-model check's decisions (searched, found, which model kept) on the default
+    session's trials and on the held-out sessions (the all-frame calibration and N = 20 trials)."""
+    from planecal.measurements.plane_lines import load_measurements
+
+    out = {"sim_default": _decisions(load_measurements(MEAS)["single_plane"], "sim_default", a.n, a.count)}
+    root = Path(a.sessions)
+    for name in HELD_OUT:
+        meas = _held_out_measurements(root, name)
+        out[name] = _decisions(meas, name, ["all", 20], a.held_out_count)
+    _dump(a.out, out)
+
+
+def cmd_compare_competing(a):
+    A, B = (json.loads(Path(p).read_text()) for p in (a.before, a.after))
+    keys = ("searched", "found", "kept", "error")
+    for name in A:
+        same = sum(all(x.get(k) == y.get(k) for k in keys) for x, y in zip(A[name], B[name]))
+        frames_same = sum(x.get("models") == y.get("models") for x, y in zip(A[name], B[name]))
+        found = sum(bool(x.get("found")) for x in A[name])
+        swaps = sum(x.get("kept") == "competitor" for x in A[name])
+        print(f"{name}: {len(A[name])} calibrations, competitor found in {found} (kept instead of RANSAC's in {swaps}); "
+              f"decisions (searched, found, kept) identical in {same}, models' inlier-frame counts identical in {frames_same}")
+        for x, y in zip(A[name], B[name]):
+            if not all(x.get(k) == y.get(k) for k in keys):
+                print("   differs:", x, "->", y)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -501,10 +620,20 @@ def main(argv=None):
     s.add_argument("--count", type=int, default=10)
     s.add_argument("--repeat", type=int, default=3)
     s.add_argument("--profile", type=int, default=0, help="print this many lines of a cProfile listing")
+    s = sub.add_parser("competing")
+    s.add_argument("--out", required=True)
+    s.add_argument("--sessions", default="/tmp/planecal-held-out", help="cache of the simulated held-out sessions")
+    s.add_argument("--n", type=int, nargs="+", default=[10, 20, 30])
+    s.add_argument("--count", type=int, default=50)
+    s.add_argument("--held-out-count", type=int, default=10)
+    s = sub.add_parser("compare-competing")
+    s.add_argument("before")
+    s.add_argument("after")
     a = p.parse_args(argv)
     {"known": cmd_known, "compare-known": cmd_compare_known, "unknown": cmd_unknown,
      "compare-unknown": cmd_compare_unknown, "mask-vs-weights": cmd_mask_vs_weights, "trials": cmd_trials,
-     "compare-trials": cmd_compare_trials, "time": cmd_time}[a.cmd](a)
+     "compare-trials": cmd_compare_trials, "time": cmd_time, "competing": cmd_competing,
+     "compare-competing": cmd_compare_competing}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,11 @@ candidates the first model left unused) and the unknown-plane calibration
   ``max(min_iterations, ceil(log(1 - confidence) / log(1 - P)))`` samples or at ``max_iterations``;
 - **local optimisation** (LO-RANSAC, Chum, Matas & Kittler 2003) of every model that beats the
   best, and of at most :data:`PROMISING_LO_BUDGET` *promising* minimal models that do not but
-  would explain more measurements than the best at the estimator's wide threshold;
+  would explain more measurements than the best at the estimator's wide threshold. A refined
+  model is kept only if the sampling could have drawn an all-inlier sample of it (its stopping
+  rule is finite): on one of the default session's 150 trials the refinement walked from the
+  surface onto the back face, whose lines are all demoted, and the search then ran to
+  ``max_iterations`` (100 000 samples) unable to confirm it;
 - **the degenerate bail-out**: after :data:`DEGENERATE_BAIL_OUT` samples without one scored
   hypothesis the loop gives up (the caller raises its own named error).
 
@@ -24,13 +28,16 @@ not (a candidate the physics prior :mod:`planecal.measurements.prior` demoted as
 reverberation) is never drawn into a minimal sample but still scored, so it can support a
 model it did not seed. The alternative, drawing it with a small weight (as the unknown-plane
 search did with ``0.2 ** rank``), was measured (``tools/robust_estimation.py mask-vs-weights``,
-figures in ``docs/robust_estimation.md``): with the weight 0.2 the known-plane RANSAC seeds
-models from back faces, whose clean specular lines cost less than the rougher surface, and its
-own model became the back face in most of the back-face sessions where the mask never lets it
-(the prior exists to prevent exactly that); on the unknown-plane sessions the weights bought no
-fewer samples to confidence than the mask of the detector's first candidate, and the mask keeps
-the stopping rule's ``q_f`` a plain count ratio. Each caller decides what is sampleable (the
-known-plane path: the prior; the unknown-plane path: see its module).
+``docs/robust_estimation.md``). Known plane, demoted candidates drawn with weight 0.2: on the
+synthetic back-face sessions of ``tests/test_competing.py`` (20 seeds; the back face is the
+cleaner, cheaper line) RANSAC's own model became the back face in 0, 11 and 19 of 20 runs of
+50, 1000 and 5000 samples, never with the mask (the prior exists to prevent exactly that; the
+longer the search, the surer a weight defeats it); on the default session's trials (N = 20) the
+models were the same either way but the exact stopping rule asked for 21 samples at the true
+inliers instead of 6. Unknown plane (each frame's first candidate as the mask, against
+``0.2 ** rank``): 36 against 189 samples on the default session's detections, 24 against 24 on
+``unknown_plane_session``. Each caller decides what is sampleable (the known-plane path: the
+prior; the unknown-plane path: see its module).
 
 The interface an estimator implements (duck-typed, see :class:`Estimator`)::
 
@@ -248,8 +255,13 @@ def run_ransac(estimator, sampler: FrameSampler, *, confidence: float, min_itera
                 model = estimator.hypothesis(hyps, k, j)
                 inl, cost = estimator.evaluate(model)
                 if local_optimization:
-                    model, inl, cost = estimator.refine(model, inl, cost, best_inliers=seen)
+                    refined = estimator.refine(model, inl, cost, best_inliers=seen)
                     refinements += 1
+                    # a refinement can walk to a model the sampling could never draw (all its
+                    # inliers unsampleable: a surface model pulled onto the demoted back face);
+                    # its stopping rule would never end, and the mask exists to keep it out
+                    if refined[2] < cost and np.isfinite(sampler.required(refined[1], confidence)):
+                        model, inl, cost = refined
                 if cost < best_cost:
                     best_cost, best, best_inl = cost, model, inl
                     best_support = int(inl.sum())
