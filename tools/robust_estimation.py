@@ -137,6 +137,7 @@ def _unknown_row(frames, truth, plane, seed, size, label=None):
            "inlier_frames": len(o.inlier_frames), "cpu_s": time.process_time() - t0}
     if truth is not None:
         row["map_mm_vs_truth"] = _map_mm(o.calibration, truth, size)
+    if plane is not None:
         row["normal_deg"] = float(np.degrees(np.arccos(min(1.0, abs(up.plane[:3] @ plane[:3])))))
     return row
 
@@ -199,6 +200,38 @@ def cmd_compare_unknown(a):
         if p:
             print(f"plus-single-wall {tag}: iterations {p['ransac_iterations']}, confident {p['ransac_confident']}, "
                   f"rms {p['rms_px']:.4f} px, inlier frames {len(p['inlier_frames'])}, t {p['translation']}, s {p['scale']}")
+
+
+def cmd_unknown_ablation(a):
+    """Why the unknown-plane sweep of the default session failed before: the shared loop with its
+    parts switched off, RANSAC seeds 0..seeds-1: one polish level of the normal search (the former
+    hypotheses), no promising-model refinement (the former loop refined improvements only), both,
+    and the former 0.2 ** rank sampling weights instead of the first-candidate mask."""
+    import planecal.estimation.robust_loop as loop
+    import planecal.unknown_plane.estimator as est
+    import planecal.unknown_plane.robust as urobust
+    from planecal.dataset import load_ground_truth
+    from planecal.unknown_plane.estimator import flatten_candidates
+
+    frames = _sim_as_unknown_plane()
+    truth = load_ground_truth(SIM)["calibration_obj"]
+    _, rank, _ = flatten_candidates([f for f in frames if len(f.segments)])
+    defaults = (est.POLISH_LEVELS, loop.PROMISING_LO_BUDGET, urobust.FrameSampler)
+    variants = {"as is": {}, "one polish level": {"polish": 1}, "no promising LO": {"promising": 0},
+                "both off": {"polish": 1, "promising": 0}, "weights 0.2^rank": {"weights": True}}
+    out = {}
+    for name, v in variants.items():
+        est.POLISH_LEVELS = v.get("polish", defaults[0])
+        loop.PROMISING_LO_BUDGET = v.get("promising", defaults[1])
+        urobust.FrameSampler = ((lambda owner, mask, S, rng: WeightedFrameSampler(owner, 0.2 ** rank, S, rng))
+                                if v.get("weights") else defaults[2])
+        rows = [_unknown_row(frames, truth, None, s, (640, 480)) for s in range(a.seeds)]
+        out[name] = rows
+        ok = [r for r in rows if r["status"] == "ok"]
+        print(f"{name}: confident {sum(r['confident_ransac'] for r in ok)}/{len(rows)}, samples "
+              f"{[r['iterations'] for r in ok]}, > 2 mm from the truth in {sum(r['map_mm_vs_truth'] > 2 for r in ok)}")
+    est.POLISH_LEVELS, loop.PROMISING_LO_BUDGET, urobust.FrameSampler = defaults
+    _dump(a.out, out)
 
 
 # --- mask or weights --------------------------------------------------------------------------
@@ -505,7 +538,12 @@ HELD_OUT = {
     "backface_x3_s4": (4, {"surfaces": {"second_surface": 1.05}}),
     "backface_x5_s5": (5, {"surfaces": {"second_surface": 1.75}}),
     "reverberation_s6": (6, {"distractors": {"kinds": ["reverberation"], "fraction": 0.5}}),
+    # no plate back face and no distractor events: the check should find nothing
+    "no_back_face_s7": (7, {"surfaces": {"second_surface": 0.0}, "distractors": {"fraction": 0.0}}),
 }
+# The same simulated data with the physics prior off: RANSAC may take the back face, and the
+# check swap the surface back in.
+NO_PRIOR = {"seed1_no_prior": "seed1", "backface_x5_s5_no_prior": "backface_x5_s5"}
 SMALL = {"session": {"n_intrinsics_images": 3, "n_multi_plane": 1, "n_validation": 1, "workers": 2}}
 
 
@@ -521,11 +559,14 @@ def _held_out_measurements(root: Path, name: str):
         from planecal.simulate import simulate_session
         from planecal.tracking import track_dataset
 
-        seed, cfg = HELD_OUT[name]
-        cfg = {**cfg, **SMALL}
-        data = simulate_session(root / name / "data", seed=seed, config=cfg, force=True)
+        base = NO_PRIOR.get(name, name)
+        data = root / base / "data"
+        if not (data / "dataset.yaml").exists():
+            seed, cfg = HELD_OUT[base]
+            simulate_session(data, seed=seed, config={**cfg, **SMALL}, force=True)
         ds = load(data)
-        meas = dataset_measurements(ds, track_dataset(ds), segment_dataset(ds)["sequences"], prior=PriorOptions())
+        prior = PriorOptions().replace(enabled=name not in NO_PRIOR)
+        meas = dataset_measurements(ds, track_dataset(ds), segment_dataset(ds)["sequences"], prior=prior)
         save_measurements(path, meas)
     return load_measurements(path)["single_plane"]
 
@@ -566,7 +607,7 @@ def cmd_competing(a):
 
     out = {"sim_default": _decisions(load_measurements(MEAS)["single_plane"], "sim_default", a.n, a.count)}
     root = Path(a.sessions)
-    for name in HELD_OUT:
+    for name in [*HELD_OUT, *NO_PRIOR]:
         meas = _held_out_measurements(root, name)
         out[name] = _decisions(meas, name, ["all", 20], a.held_out_count)
     _dump(a.out, out)
@@ -578,10 +619,13 @@ def cmd_compare_competing(a):
     for name in A:
         same = sum(all(x.get(k) == y.get(k) for k in keys) for x, y in zip(A[name], B[name]))
         frames_same = sum(x.get("models") == y.get("models") for x, y in zip(A[name], B[name]))
+        verdict_same = sum(x.get("confident") == y.get("confident") and x.get("warnings") == y.get("warnings")
+                           for x, y in zip(A[name], B[name]))
         found = sum(bool(x.get("found")) for x in A[name])
         swaps = sum(x.get("kept") == "competitor" for x in A[name])
         print(f"{name}: {len(A[name])} calibrations, competitor found in {found} (kept instead of RANSAC's in {swaps}); "
-              f"decisions (searched, found, kept) identical in {same}, models' inlier-frame counts identical in {frames_same}")
+              f"decisions (searched, found, kept) identical in {same}, models' inlier-frame counts identical in {frames_same}, "
+              f"verdict and warning count identical in {verdict_same}")
         for x, y in zip(A[name], B[name]):
             if not all(x.get(k) == y.get(k) for k in keys):
                 print("   differs:", x, "->", y)
@@ -629,11 +673,14 @@ def main(argv=None):
     s = sub.add_parser("compare-competing")
     s.add_argument("before")
     s.add_argument("after")
+    s = sub.add_parser("unknown-ablation")
+    s.add_argument("--out", required=True)
+    s.add_argument("--seeds", type=int, default=10)
     a = p.parse_args(argv)
     {"known": cmd_known, "compare-known": cmd_compare_known, "unknown": cmd_unknown,
      "compare-unknown": cmd_compare_unknown, "mask-vs-weights": cmd_mask_vs_weights, "trials": cmd_trials,
      "compare-trials": cmd_compare_trials, "time": cmd_time, "competing": cmd_competing,
-     "compare-competing": cmd_compare_competing}[a.cmd](a)
+     "compare-competing": cmd_compare_competing, "unknown-ablation": cmd_unknown_ablation}[a.cmd](a)
 
 
 if __name__ == "__main__":
