@@ -177,11 +177,11 @@ def test_reusing_ransacs_search_changes_no_decision(prior):
     (``ransac_result``) against the same search rebuilt from the measurement arrays: the same
     competitor and record. Without the prior RANSAC's kept hypotheses hold the front surface,
     which then seeds the second search; with it they do not (the back-face lines are demoted)."""
+    from dataclasses import replace
+
     from planecal.estimation.competing import check_competing
     from planecal.estimation.options import RansacOptions
     from planecal.robust import ransac
-
-    from dataclasses import replace
 
     inst, meas = back_face_session(prior=prior)
     arr = meas.arrays()

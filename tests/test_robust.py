@@ -251,3 +251,36 @@ def test_problem_subset_scores_as_the_subset_checked_afresh():
         b = Scorer(fresh.planes, fresh.segments, fresh.slot, fresh.line, 3.0).assign(r2[0], e2[0])
         np.testing.assert_array_equal(a[0], b[0])
         assert a[1] == b[1]
+
+
+def test_the_loop_keeps_no_refined_model_the_sampling_cannot_draw():
+    """A refinement that walks onto measurements no sample can draw (here: a refined model
+    whose inliers are all unsampleable, cheaper than anything) is not kept: its stopping rule
+    would be infinite and the search would run to max_iterations. The loop keeps the unrefined
+    model and stops at min_iterations; switching the check off, it runs to the bound."""
+    from planecal.estimation.robust_loop import FrameSampler, run_ransac
+
+    frame_idx = np.repeat(np.arange(10), 2)  # 10 frames, a sampleable and a demoted measurement each
+    sampleable = np.tile([True, False], 10)
+
+    class Fake:
+        sample_size = 4
+
+        def generate(self, samples):
+            return samples
+
+        def score(self, hyps):
+            return np.full((len(hyps), 1), 10.0), np.full((len(hyps), 1), 10), len(hyps)
+
+        def hypothesis(self, hyps, k, j):
+            return "sampled"
+
+        def evaluate(self, model):
+            return sampleable.copy(), 10.0  # the sampled model: every sampleable measurement
+
+        def refine(self, model, inl, cost, best_inliers=None):
+            return "walked", ~sampleable, 1.0  # onto the demoted ones, and cheaper
+
+    run = run_ransac(Fake(), FrameSampler(frame_idx, sampleable, 4, np.random.default_rng(0)), confidence=0.99,
+                     min_iterations=20, max_iterations=500)
+    assert run.model == "sampled" and run.iterations == 20 and run.reached

@@ -33,7 +33,7 @@ class RansacOptions(Options):
     batch_size : int
         Samples solved and scored per vectorised batch, at least.
     local_optimization : bool
-        Refine by LM whenever the best score improves.
+        Refine whenever the best score improves (Gauss-Newton steps on the inliers).
     """
 
     threshold_px: float

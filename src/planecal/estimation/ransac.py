@@ -26,8 +26,9 @@ With more than 200 measurements, hypotheses first pass a bail-out test on a fixe
 subset of 48 (at least 2 within 3 T), in the spirit of Matas & Chum's T(d,d) test.
 
 Local optimisation (LO-RANSAC, Chum, Matas & Kittler 2003): whenever the best score
-improves, the model is refined by Levenberg-Marquardt on the end points of its inliers at a
-threshold shrinking from 3 T to T, and kept if its score improves.
+improves (and for a few promising models), the model is refined by one Gauss-Newton step per
+pass on the end points of its inliers at a threshold shrinking from 3 T to T, and kept if its
+score improves (:meth:`MinimalSolverEstimator.refine`).
 
 The module holds the known-plane estimator (:class:`MinimalSolverEstimator`: generate
 hypotheses with the solver, score them, refine the best) and :func:`ransac`, which runs it in
