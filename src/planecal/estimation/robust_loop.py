@@ -215,7 +215,9 @@ def run_ransac(estimator, sampler: FrameSampler, *, confidence: float, min_itera
         Bounds on the samples drawn.
     batch_size : int
         Samples generated and scored together, at least (while the stopping rule asks for many
-        more, up to 16 x this). Only the work after the stopping sample depends on it.
+        more, up to 16 x this). It changes which random samples are drawn (the generator is
+        consumed batch by batch), not their number or distribution, and the work done after the
+        stopping sample.
     local_optimization : bool
         Refine improving and promising models with ``estimator.refine``.
     initial : (model, inliers, cost), optional

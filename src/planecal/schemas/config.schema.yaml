@@ -82,7 +82,7 @@ properties:
       min_iterations: {type: integer, minimum: 1, default: 50, description: iterations run whatever the stopping rule says}
       max_iterations: {type: integer, minimum: 1, default: 100000, description: a safety bound (the stopping rule ends earlier)}
       seed: {type: integer, minimum: 0, default: 0, description: RANSAC's random seed}
-      batch_size: {type: integer, minimum: 1, default: 32, description: "minimal samples solved and scored per vectorised batch, at least (changes neither the result nor its iteration count, only the work done after the stopping sample)"}
+      batch_size: {type: integer, minimum: 1, default: 32, description: "minimal samples solved and scored per vectorised batch, at least (changes which random samples are drawn, not their number or distribution, and the work done after the stopping sample)"}
       local_optimization: {type: boolean, default: true, description: "refine whenever the best score improves, by Gauss-Newton steps on the inliers (LO-RANSAC)"}
   candidate_prior:
     description: "physics prior on line candidates (planecal.measurements.prior): shadowed candidates are demoted from RANSAC's samples"
