@@ -34,7 +34,7 @@ def plot_alignment(est, path, title: str = "") -> None:
     ax1.plot(v.times - t0, y_raw, color="0.7", lw=1, label="tracker, uncorrected time stamps")
     ax1.plot(t_corr - t0, y_tr, color="C1", lw=1.5, label=f"tracker at video time t {'+' if est.tracker_lag_s >= 0 else '-'} "
              f"{abs(est.tracker_lag_s) * 1000:.1f} ms (aligned)")
-    ax1.plot(v.times - t0, v.values, "o", ms=3, color="C0", label="video: plane line depth")
+    ax1.plot(v.times - t0, v.values, "o", ms=3, color="C0", label="video: depth along the central scan line")
     ax1.set_xlabel("video time (s)")
     ax1.set_ylabel("line depth (px)")
     ax1.invert_yaxis()

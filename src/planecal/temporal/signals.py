@@ -27,6 +27,9 @@ class PositionSignal:
         Source samples not used, with why.
     direction : ndarray, shape (3,), or None
         Tracker signal: the unit direction (reference frame) the probe's position is projected on.
+    lines : ndarray, shape (N, 3), or None
+        Video signal: each frame's detected line ``(a, b, c)`` (for the scan-line timing, see
+        :mod:`planecal.temporal.sweep`).
     """
 
     times: np.ndarray
@@ -35,33 +38,43 @@ class PositionSignal:
     indices: np.ndarray
     dropped: list = field(default_factory=list)
     direction: np.ndarray | None = None
+    lines: np.ndarray | None = None
 
     def subset(self, keep) -> PositionSignal:
         """The samples where ``keep`` (N,) bool is True."""
         keep = np.asarray(keep, bool)
         return PositionSignal(self.times[keep], self.values[keep], self.unit, self.indices[keep],
-                              list(self.dropped), self.direction)
+                              list(self.dropped), self.direction, None if self.lines is None else self.lines[keep])
+
+    def with_values(self, values, times=None) -> PositionSignal:
+        """The same samples with other values (and times), e.g. another scan line's range."""
+        return PositionSignal(self.times if times is None else np.asarray(times, float), np.asarray(values, float),
+                              self.unit, self.indices, list(self.dropped), self.direction, self.lines)
 
 
-def _sorted_signal(times, values, indices, unit, dropped, direction=None) -> PositionSignal:
+def _sorted_signal(times, values, indices, unit, dropped, direction=None, lines=None) -> PositionSignal:
     times, values, indices = (np.asarray(a) for a in (times, values, indices))
     order = np.argsort(times, kind="stable")
     times, values, indices = times[order].astype(float), values[order].astype(float), indices[order].astype(int)
+    lines = None if lines is None else np.asarray(lines, float).reshape(-1, 3)[order]
     dup = np.flatnonzero(np.diff(times) <= 0) + 1
     for k in dup:
         dropped.append((int(indices[k]), f"time stamp {times[k]:.6f} s repeats the previous sample's"))
     keep = np.ones(times.size, bool)
     keep[dup] = False
-    return PositionSignal(times[keep], values[keep], unit, indices[keep], sorted(dropped), direction)
+    return PositionSignal(times[keep], values[keep], unit, indices[keep], sorted(dropped), direction,
+                          None if lines is None else lines[keep])
 
 
-def video_position_signal(images, timestamps, image_valid=None, mask=None, progress=None) -> PositionSignal:
-    """The plane's echo depth in each video frame.
+def video_position_signal(images, timestamps, image_valid=None, mask=None, progress=None, *,
+                          scan_line=None) -> PositionSignal:
+    """The depth of the plane's echo along the central scan line, in each video frame.
 
-    The line is the best candidate of :func:`planecal.segmentation.detect_segments`; its
-    position is the perpendicular distance (px) from the top centre of the image (the middle
-    of a linear transducer) to the line, positive below it. Unlike the row at a fixed column,
-    this distance does not change when the probe only tilts about that point.
+    The line is the best candidate of :func:`planecal.segmentation.detect_segments`; the
+    signal is the range (px) at which it crosses the central scan line
+    (:mod:`planecal.temporal.scanline`): the depth that one scan line measured, at the one
+    instant it was fired. (Measures that mix scan lines, such as the perpendicular distance
+    from a fixed point, mix in the probe's velocity when the scan lines are fired in sequence.)
 
     Parameters
     ----------
@@ -71,24 +84,28 @@ def video_position_signal(images, timestamps, image_valid=None, mask=None, progr
     image_valid : array_like, shape (F,), bool, optional
         False frames (PLUS ``ImageStatus`` not OK) are dropped.
     mask : array_like, shape (H, W), optional
-        Fan mask passed to the detector.
+        Fan mask: passed to the detector, and gives the scan lines.
     progress : callable(done, total), optional
+    scan_line : planecal.temporal.scanline.CentralScanLine, optional
+        Default: from ``mask``, or estimated from the frames.
 
     Returns
     -------
     PositionSignal
-        ``unit = "px"``; frames without a line or a time stamp in ``dropped``.
+        ``unit = "px"``, ``lines`` set; frames without a line, a time stamp, or whose line does
+        not cross the central scan line in ``dropped``.
     """
     from planecal.segmentation import detect_segments
+    from planecal.temporal.scanline import central_scan_line
 
     imgs = np.asarray(images)
     if imgs.ndim != 3 or imgs.shape[0] == 0 or imgs.shape[1] == 0 or imgs.shape[2] == 0:
         raise DatasetError(f"the video has no images (pixel array of shape {imgs.shape}): is it the tracker buffer?")
-    F, H, W = imgs.shape
+    F = imgs.shape[0]
     ts = np.asarray(timestamps, dtype=float)
     iv = np.ones(F, bool) if image_valid is None else np.asarray(image_valid, bool)
-    u0, v0 = 0.5 * (W - 1), 0.0
-    t, y, idx, dropped = [], [], [], []
+    scan_line = central_scan_line(mask, imgs) if scan_line is None else scan_line
+    t, y, idx, lines, dropped = [], [], [], [], []
     for k in range(F):
         if progress is not None:
             progress(k + 1, F)
@@ -102,11 +119,16 @@ def video_position_signal(images, timestamps, image_valid=None, mask=None, progr
         if not cands:
             dropped.append((k, "no line found"))
             continue
-        a, b, c = cands[0].line
+        line = np.asarray(cands[0].line, float)
+        rho = float(scan_line.ranges(line[None])[0])
+        if not np.isfinite(rho):
+            dropped.append((k, "the line does not cross the central scan line"))
+            continue
         t.append(ts[k])
-        y.append(-(a * u0 + b * v0 + c))
+        y.append(rho)
         idx.append(k)
-    return _sorted_signal(t, y, idx, "px", dropped)
+        lines.append(line)
+    return _sorted_signal(t, y, idx, "px", dropped, lines=np.asarray(lines, float).reshape(-1, 3))
 
 
 def tracker_position_signal(timestamps, poses, valid=None, *, direction=None, time_range=None,
