@@ -29,26 +29,30 @@ def add_parser(sub) -> None:
     t.add_argument("--out", required=True, help="output JSON, e.g. lag.json (the plot is written beside it as .png)")
     t.add_argument("--max-lag", type=float, default=None, help="searched lag range ± seconds (default 0.5)")
     t.add_argument("--step", type=float, default=None, help="coarse lag grid step, s (default 0.002)")
+    t.add_argument("--mask", default=None,
+                   help="fan mask PNG (nonzero inside the imaged region); default: estimated from the frames")
     t.add_argument("--direction", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
                    help="project the probe's position on this direction of the reference frame (e.g. the "
                         "plane's normal, once known) instead of its principal direction of motion")
 
 
 def main_temporal(args) -> int:
-    from planecal.pipeline.jobs import setup_logging
+    from planecal.pipeline.jobs import Progress, setup_logging
 
     setup_logging(None)
     logging.getLogger("planecal").handlers[-1].setLevel(logging.INFO)
+    state = {}
 
     def progress(done, total):
-        if done % max(1, total // 10) == 0 or done == total:
-            log.info("line detection: %d/%d frames", done, total)
+        state.setdefault("bar", Progress(total, "line detection", every=max(1, total // 4)))()
 
-    from planecal.temporal.driver import run_temporal, summary
+    from planecal.temporal.driver import run_temporal, summary, summary_details
 
     doc, _ = run_temporal(args.video, args.tracker, args.out, transform=args.transform, max_lag_s=args.max_lag,
-                          step_s=args.step, direction=args.direction, progress=progress)
+                          step_s=args.step, direction=args.direction, mask=args.mask, progress=progress)
     print(summary(doc))
+    for line in summary_details(doc):
+        print(f"  {line}")
     for w in doc["warnings"]:
         print(f"  WARNING: {w}")
     print(f"written {args.out} and {Path(args.out).with_suffix('.png')}", file=sys.stderr)

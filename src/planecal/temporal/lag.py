@@ -92,6 +92,12 @@ class LagEstimate:
     video, tracker : PositionSignal
         The signals used (for plots).
     warnings : list of str
+    scan_line : planecal.temporal.scanline.CentralScanLine or None
+        The scan line the video signal was measured along (set by the driver).
+    sweep : planecal.temporal.sweep.SweepEstimate or None
+        The scan lines' firing times (set by the driver).
+    motion : planecal.temporal.checks.MotionCheck or None
+        The motion's direction and periodicity (set by the driver).
     """
 
     tracker_lag_s: float
@@ -116,6 +122,9 @@ class LagEstimate:
     video: PositionSignal
     tracker: PositionSignal
     warnings: list = field(default_factory=list)
+    scan_line: object = None
+    sweep: object = None
+    motion: object = None
 
     def to_dict(self) -> dict:
         """JSON-ready summary (the body of ``lag.json``)."""
@@ -141,6 +150,10 @@ class LagEstimate:
             "video_dropped": [[int(i), r] for i, r in self.video_dropped],
             "tracker_dropped": [[int(i), r] for i, r in self.tracker_dropped],
             "warnings": list(self.warnings),
+            "video_signal": "range of the plane's echo along the central scan line, px",
+            "scan_line": None if self.scan_line is None else self.scan_line.to_dict(),
+            "scan_line_timing": None if self.sweep is None else self.sweep.to_dict(),
+            "motion": None if self.motion is None else self.motion.to_dict(),
         }
 
 
