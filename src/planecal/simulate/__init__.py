@@ -13,5 +13,6 @@ mapping. See docs/simulation.md.
 
 from planecal.simulate.config import default_config, load_config
 from planecal.simulate.session import Session, main_simulate, simulate_session
+from planecal.simulate.streams import simulate_streams
 
-__all__ = ["Session", "default_config", "load_config", "main_simulate", "simulate_session"]
+__all__ = ["Session", "default_config", "load_config", "main_simulate", "simulate_session", "simulate_streams"]

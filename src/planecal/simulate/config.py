@@ -92,6 +92,16 @@ def _check(cfg: dict, where: str) -> None:
     modes = ("freehand", "translation", "parallel_axis", "point_rotation")
     if cfg["motion"]["mode"] not in modes:
         raise ConfigError(f"{where}: motion.mode: expected one of {', '.join(modes)}, got {cfg['motion']['mode']!r}")
+    for key, allowed in (("first_line", ("left", "right")), ("stamp_at", ("start", "middle", "end"))):
+        if cfg["scanner"][key] not in allowed:
+            raise ConfigError(f"{where}: scanner.{key}: expected one of {', '.join(allowed)}, got {cfg['scanner'][key]!r}")
+    if not cfg["scanner"]["line_sweep_s"] >= 0:
+        raise ConfigError(f"{where}: scanner.line_sweep_s: expected a duration >= 0 s")
+    if cfg["streams"]["motion"] not in ("bounce", "freehand"):
+        raise ConfigError(f"{where}: streams.motion: expected bounce or freehand, got {cfg['streams']['motion']!r}")
+    for key in ("duration_s", "video_hz", "tracker_hz"):
+        if not cfg["streams"][key] > 0:
+            raise ConfigError(f"{where}: streams.{key}: expected a positive number")
     kinds = {"bubble_ringdown", "reverberation", "plate_edge"}
     bad = [k for k in cfg["distractors"]["kinds"] if k not in kinds]
     if bad:

@@ -59,6 +59,10 @@ scanner:                       # the scanner's display and the frame grabber
   sample_mm: 0.1               # RF envelope sampling along each line (display range)
   dynamic_range_db: 55.0       # log compression
   gain_db: 0.0                 # overall gain offset
+  line_sweep_s: 0.085          # first to last scan line of a frame (fired in sequence); acts on moving
+                               # acquisitions only (streams.*); PLUS water-tank recording: 85 ms; 0 = all at once
+  first_line: right            # left | right: the image side fired first (PLUS water-tank recording: right)
+  stamp_at: middle             # start | middle | end: the instant of the sweep a video time stamp marks
 
 beam:                          # point-spread function (FWHM) and elevation beam thickness
   axial_fwhm_near_mm: 0.55     # ~1.5 wavelengths at 3 MHz near the face
@@ -129,6 +133,24 @@ distractors:                   # frames where a spurious structure outshines the
   ringdown_bubble_mm: 0.6      # diameter of the bubble stuck on the probe face
   reverberation_height_mm: [26.0, 34.0]   # probe held close and square to the plane
   plate_edge_share: [0.26, 0.38]   # plate_edge: share of the fan's width still on the plate
+
+streams:                       # a moving acquisition: PLUS video + tracker buffers (planecal.simulate.streams)
+  motion: bounce               # bounce (up and down over the floor: temporal calibration) | freehand (rocking sweep)
+  duration_s: 12.0             # the video's length
+  video_hz: 11.5               # PLUS water-tank recording: 201 frames over 17.4 s
+  tracker_hz: 46.0             # PLUS water-tank recording: 801 samples over 17.4 s
+  tracker_lag_s: -0.065        # tracker stamp minus video stamp of one event (PLUS convention; PLUS: -0.065 s)
+  stamp_jitter_s: 0.002        # video time stamp noise (std)
+  margin_s: 1.5                # tracker samples before and after the video
+  height_mm: 60.0              # probe face to the plate along the central beam, mean
+  amplitude_mm: 13.0           # bounce: half the up-and-down swing (26 mm peak to peak in the PLUS recording)
+  frequency_hz: 1.0            # bounce: main up-and-down frequency (about 1 Hz in the PLUS recording)
+  inplane_tilt_deg: -8.0       # bounce: mean tilt of the floor line in the image (-7.9 deg in the PLUS recording)
+  rock_deg: 1.5                # bounce: rocking about the probe's axes (the PLUS tracker: 0.7-1.8 deg RMS)
+  freehand_tilt_deg: 20.0      # freehand: +- rotation in the scan plane (line tilt)
+  freehand_obliquity_deg: 15.0 # freehand: +- rotation about the lateral axis
+  freehand_heading_deg: 25.0   # freehand: +- rotation about the vertical
+  freehand_period_s: 6.0       # freehand: period of the slowest rocking component
 
 validation:
   tilt_deg: 8.0                # +- probe tilt on the gel surface

@@ -11,7 +11,8 @@ import numpy as np
 from planecal.geometry import make_transform, rotvec_to_matrix
 from planecal.simulate.scene import Setup, rot
 
-__all__ = ["ProbePose", "calibration_poses", "validation_poses", "board_visible", "distractor_schedule"]
+__all__ = ["ProbePose", "calibration_poses", "validation_poses", "board_visible", "distractor_schedule",
+           "face_in_water", "pointing_down", "pose_from"]
 
 
 @dataclass
@@ -23,11 +24,14 @@ class ProbePose:
     event_param: float = 0.0
 
 
-def _base(heading: float) -> np.ndarray:
+def pointing_down(heading: float) -> np.ndarray:
     """Probe pointing straight down (y = -Z), lateral axis x along ``heading``."""
     x = np.array([np.cos(heading), np.sin(heading), 0.0])
     y = np.array([0.0, 0.0, -1.0])
     return np.column_stack([x, y, np.cross(x, y)])
+
+
+_base = pointing_down  # the former name
 
 
 def pose_from(target, h: float, R: np.ndarray, radius: float) -> np.ndarray:
@@ -58,7 +62,7 @@ def board_visible(setup: Setup, camera_from_marker: np.ndarray, board, max_obliq
     return bool(np.all((uv > border_px) & (uv < np.array([w, h]) - border_px)))
 
 
-def _face_ok(setup: Setup, scene, T: np.ndarray) -> bool:
+def face_in_water(setup: Setup, scene, T: np.ndarray) -> bool:
     """Probe face under water and above the floor (water scenes)."""
     if scene.contact:
         return True
@@ -77,7 +81,7 @@ def _face_ok(setup: Setup, scene, T: np.ndarray) -> bool:
 def _accept(setup: Setup, scene, T: np.ndarray) -> bool:
     cam_from_marker = setup.camera_from_tank @ T @ np.linalg.inv(setup.marker_from_probe)
     mo = setup.cfg["motion"]["max_board_obliquity_deg"]
-    return _face_ok(setup, scene, T) and board_visible(setup, cam_from_marker, setup.boards["probe"], mo)
+    return face_in_water(setup, scene, T) and board_visible(setup, cam_from_marker, setup.boards["probe"], mo)
 
 
 def distractor_schedule(n: int, rng: np.random.Generator, cfg: dict, kinds: list[str]) -> list[str | None]:
@@ -123,7 +127,7 @@ def calibration_poses(setup: Setup, scene_name: str, n: int, rng: np.random.Gene
         return np.array([xy[0], xy[1], float(scene.height(np.array(xy[0]), np.array(xy[1])))])
 
     def freehand_R(scale=1.0):
-        return (_base(d2r(rng.uniform(-1, 1) * mo["heading_deg"]))
+        return (pointing_down(d2r(rng.uniform(-1, 1) * mo["heading_deg"]))
                 @ rot("z", d2r(rng.uniform(-1, 1) * mo["inplane_tilt_deg"] * scale))
                 @ rot("x", d2r(rng.uniform(-1, 1) * mo["elevation_tilt_deg"] * scale)))
 
@@ -153,7 +157,7 @@ def calibration_poses(setup: Setup, scene_name: str, n: int, rng: np.random.Gene
                 T = make_transform(Q, P - Q @ P) @ T0
             elif ev == "reverberation":
                 h = rng.uniform(*di["reverberation_height_mm"])
-                R = (_base(d2r(rng.uniform(-1, 1) * mo["heading_deg"])) @ rot("z", d2r(rng.uniform(-2.5, 2.5)))
+                R = (pointing_down(d2r(rng.uniform(-1, 1) * mo["heading_deg"])) @ rot("z", d2r(rng.uniform(-2.5, 2.5)))
                      @ rot("x", d2r(rng.uniform(-2.5, 2.5))))
                 T = pose_from(target(mo["region_mm"]), h, R, R_probe)
             elif ev == "plate_edge":
@@ -164,7 +168,7 @@ def calibration_poses(setup: Setup, scene_name: str, n: int, rng: np.random.Gene
                 half_width = (R_probe + h) * np.tan(np.radians(cfg["probe"]["fan_angle_deg"]) / 2)
                 over = half_width * (1.0 - 2.0 * rng.uniform(*di["plate_edge_share"]))
                 xy = np.array([side * (px + over), rng.uniform(-1, 1) * mo["region_mm"][1]])
-                R = (_base(d2r(rng.uniform(-10, 10))) @ rot("z", d2r(rng.uniform(-8, 8)))
+                R = (pointing_down(d2r(rng.uniform(-10, 10))) @ rot("z", d2r(rng.uniform(-8, 8)))
                      @ rot("x", d2r(rng.uniform(-8, 8))))
                 T = pose_from([xy[0], xy[1], 0.0], h, R, R_probe)
             else:
@@ -192,7 +196,7 @@ def validation_poses(setup: Setup, n: int, rng: np.random.Generator, max_tries: 
     for i in range(n):
         for _ in range(max_tries):
             t = np.radians(v["tilt_deg"])
-            R = _base(rng.uniform(-t, t)) @ rot("z", rng.uniform(-t, t)) @ rot("x", rng.uniform(-t, t))
+            R = pointing_down(rng.uniform(-t, t)) @ rot("z", rng.uniform(-t, t)) @ rot("x", rng.uniform(-t, t))
             contact = np.array([c[0] + rng.uniform(-1, 1) * v["offset_mm"][0],
                                 c[1] + rng.uniform(-1, 1) * v["offset_mm"][1], top])
             # the face touches the gel at its lowest point (the face is convex)

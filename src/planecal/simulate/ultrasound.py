@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from planecal.geometry import invert_rigid, transform_planes
+from planecal.geometry import invert_rigid
 from planecal.simulate.probe import ProbeModel
 from planecal.simulate.scene import Scene
 
@@ -132,19 +132,26 @@ class UltrasoundSimulator:
 
     # ------------------------------------------------------------------ frame
     def simulate(self, scene: Scene, tank_from_probe: np.ndarray, rng: np.random.Generator,
-                 event: str | None = None, event_param: float = 0.0, homogeneous: bool = False) -> FrameResult:
+                 event: str | None = None, event_param: float = 0.0, homogeneous: bool = False,
+                 line_poses: np.ndarray | None = None) -> FrameResult:
         """Form one frame.
 
         Parameters
         ----------
         scene : Scene
         tank_from_probe : ndarray (4, 4)
+            The probe's pose (all scan lines at once, unless ``line_poses`` is given).
         rng : numpy.random.Generator
         event : str, optional
             ``"bubble_ringdown"`` adds a bubble on the probe face at ``event_param`` (fraction
             of the half fan); other events are produced by the pose itself.
         homogeneous : bool
             Ignore surfaces and wires (speckle-statistics checks).
+        line_poses : ndarray (n_beams, 4, 4), optional
+            ``tank_from_probe`` at the instant each scan line (beam ``k``, left to right) is
+            fired, for a probe moving while the scan lines are fired in sequence
+            (:mod:`planecal.simulate.streams`): the surfaces, their echoes, reverberations and
+            shadows are found per scan line. Wires and bubbles use ``tank_from_probe``.
         """
         md = self.cfg["media"]
         c = scene.speed
@@ -165,7 +172,7 @@ class UltrasoundSimulator:
         if homogeneous:
             first, first_kind, first_surface, hits = np.full(nb, np.inf), [""] * nb, [None] * nb, []
         else:
-            first, first_kind, first_surface, hits = self._surface_hits(scene, tank_from_probe, probe_from_tank)
+            first, first_kind, first_surface, hits = self._surface_hits(scene, tank_from_probe, line_poses)
         shadow = np.ones(nb, np.float32)
         if event == "bubble_ringdown":
             structures.append("bubble_ringdown")
@@ -195,9 +202,11 @@ class UltrasoundSimulator:
         return FrameResult(bmode, env, first, first_kind, structures)
 
     # ------------------------------------------------------------------ frame sections
-    def _surface_hits(self, scene: Scene, tank_from_probe, probe_from_tank):
+    def _surface_hits(self, scene: Scene, tank_from_probe, line_poses=None):
         """Where each scan line, integrated over the elevation beam, meets each surface, and
         the first surface per line.
+
+        ``line_poses`` (nb, 4, 4), optional: each scan line's own ``tank_from_probe``.
 
         Returns
         -------
@@ -216,24 +225,30 @@ class UltrasoundSimulator:
         first_kind = [""] * nb
         first_surface = [None] * nb
         hits = []
-        planes_p = transform_planes(probe_from_tank, np.array([s.plane for s in scene.surfaces]))
-        for si, (surf, pl) in enumerate(zip(scene.surfaces, planes_p)):
-            n, d = pl[:3], pl[3]
-            nb_dot = b_dir @ n  # (nb,)
+        poses = np.broadcast_to(tank_from_probe, (nb, 4, 4)) if line_poses is None else np.asarray(line_poses, float)
+        if poses.shape != (nb, 4, 4):
+            raise ValueError(f"line_poses must be ({nb}, 4, 4), one pose per scan line, got {poses.shape}")
+        Rk, tk = poses[:, :3, :3], poses[:, :3, 3]
+        for si, surf in enumerate(scene.surfaces):
+            # the plane in each scan line's probe frame: n_p = R^T n, d_p = n . t + d
+            n = np.einsum("kji,j->ki", Rk, surf.plane[:3])
+            d = tk @ surf.plane[:3] + surf.plane[3]
+            nb_dot = np.einsum("ki,ki->k", b_dir, n)  # (nb,)
+            nz = n[:, 2:3]
             with np.errstate(divide="ignore", invalid="ignore"):
                 r = -(d + R * nb_dot) / nb_dot  # central ray: range from face
             r = np.where(np.isfinite(r), r, -1.0)[:, None] + 0 * self.e_std[None]
             for _ in range(4):  # Newton on n.P(r) + d = 0, P(r) = (R + r) b + e sigma(r) z
                 sig, dsig = self.elevation_sigma(r), self.elevation_sigma_slope(r)
-                f = (R + r) * nb_dot[:, None] + self.e_std[None] * sig * n[2] + d
-                df = nb_dot[:, None] + self.e_std[None] * dsig * n[2]
+                f = (R + r) * nb_dot[:, None] + self.e_std[None] * sig * nz + d[:, None]
+                df = nb_dot[:, None] + self.e_std[None] * dsig * nz
                 with np.errstate(divide="ignore", invalid="ignore"):
                     r = r - np.where(np.abs(df) > 1e-9, f / df, np.nan)
             sig, dsig = self.elevation_sigma(r), self.elevation_sigma_slope(r)
             P = (R + r)[..., None] * b_dir[:, None, :] + (self.e_std[None] * sig)[..., None] * np.array([0, 0, 1.0])
-            Pt = P @ tank_from_probe[:3, :3].T + tank_from_probe[:3, 3]
+            Pt = np.einsum("kij,kej->kei", Rk, P) + tk[:, None, :]
             tang = b_dir[:, None, :] + (self.e_std[None] * dsig)[..., None] * np.array([0, 0, 1.0])
-            cos_t = np.abs(tang @ n) / np.linalg.norm(tang, axis=-1)
+            cos_t = np.abs(np.einsum("kej,kj->ke", tang, n)) / np.linalg.norm(tang, axis=-1)
             theta = np.arccos(np.clip(cos_t, 0, 1))
             valid = np.isfinite(r) & (r > 0.5) & (r < m.depth * c / c0 + 5)
             if surf.kind == "tank_wall":
