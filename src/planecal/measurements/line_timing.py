@@ -1,0 +1,251 @@
+"""Echo points of a moving probe, corrected for the firing times of their scan lines.
+
+A scanner fires its scan lines one after another (:mod:`planecal.temporal.sweep` measures
+the sweep). While the probe moves, the echo point on scan line ``l`` was recorded with the
+probe's pose at ``t_c + k (l - l_c)``, not at the frame's reference time ``t_c`` (the central
+scan line's, which a temporal calibration of the central scan line gives the frame). A
+calibration that pairs every point with the frame's one pose sees a line tilted by the
+motion (on PLUS's water-tank recording, 5.6 deg RMS).
+
+**Where the correction belongs.** Each point's own pose changes only its plane: in the
+frame's marker frame (at ``t_c``) the point ``X = M(p)`` recorded at ``t_i`` lies at
+``Delta_i X``, with ``Delta_i = T(t_c)^-1 T(t_i)`` the marker's motion between the two
+instants (from the tracker, by pose interpolation). The constraint ``n . Delta_i X + d = 0``
+differs from the frame's ``n . X + d = 0`` by ``n . (Delta_i X - X)``, small and smooth; so
+instead of a per-point pose inside RANSAC and Levenberg-Marquardt (a new measurement model
+for every estimator, check and report), each echo point is moved *along its own scan line*
+to where the scan line would have met the plane at ``t_c``: ``p' = p + s e`` with
+``n . M(p + s e) = n . Delta_i M(p)``, i.e.
+
+    s = n . (Delta_i M(p) - M(p)) / (n . R (ax e_u, ay e_v, 0)),
+
+and the corrected measurements go through the unchanged procedure. ``M`` (the calibration)
+is needed; a first calibration of the uncorrected points serves, and the calibration is
+then repeated on the corrected points (:func:`calibrate_with_line_timing`). The correction is
+first order in the motion, so an error ``e`` in the first calibration leaves an error of
+order ``e`` times the correction, i.e. second order; a second correction pass changes the
+result by far less than its uncertainty (measured in docs/real_recordings.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from planecal.geometry import matrix_to_rotvec, rotvec_to_matrix
+
+__all__ = ["LineTiming", "calibrate_with_line_timing", "correct_points", "corrected_sequence",
+           "marker_twists", "sweep_motion_mm"]
+
+DEFAULT_TOLERANCE_MM = 0.2  # a frame moving more than this during its sweep needs the correction
+
+
+@dataclass(frozen=True)
+class LineTiming:
+    """When each pixel's scan line was fired, relative to the frame's reference time.
+
+    Attributes
+    ----------
+    seconds_per_lateral : float
+        ``k`` (:class:`planecal.temporal.sweep.SweepEstimate`): s per lateral unit, positive
+        when the left side is fired first.
+    geometry : planecal.scan_geometry.ScanGeometry
+        The scan lines, in px (spacing 1 x 1), as :class:`planecal.temporal.scanline.CentralScanLine`.
+    lateral_centre : float
+        The central scan line (fired at the reference time).
+    """
+
+    seconds_per_lateral: float
+    geometry: object
+    lateral_centre: float
+
+    @classmethod
+    def from_lag_document(cls, doc: dict) -> LineTiming:
+        """From a ``lag.json`` written by ``planecal temporal`` (its ``scan_line`` and
+        ``scan_line_timing``)."""
+        from planecal.scan_geometry import ScanGeometry
+
+        sl, sw = doc.get("scan_line"), doc.get("scan_line_timing")
+        if sl is None or sw is None:
+            raise ValueError("the lag document has no scan_line / scan_line_timing (written by an older planecal?)")
+        if sl["kind"] == "linear":
+            g = ScanGeometry("linear", np.ones(2), face_row=0.0)
+        else:
+            g = ScanGeometry("curvilinear", np.ones(2), apex_px=np.asarray(sl["apex_px"], float), radius_mm=0.0)
+        return cls(float(sw["seconds_per_lateral"]) if sw["detected"] else 0.0, g, float(sl["lateral"]))
+
+    def offsets(self, uv) -> np.ndarray:
+        """Firing time of each pixel's scan line minus the reference time, s (...)."""
+        lat, _ = self.geometry.scan_coordinates(np.asarray(uv, float))
+        return self.seconds_per_lateral * (lat - self.lateral_centre)
+
+    def directions(self, uv) -> np.ndarray:
+        """Unit direction (..., 2) along each pixel's scan line in the image (away from the probe)."""
+        uv = np.asarray(uv, float)
+        if self.geometry.kind == "linear":
+            return np.broadcast_to(np.array([0.0, 1.0]), uv.shape).copy()
+        d = uv - np.asarray(self.geometry.apex_px, float)
+        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def marker_twists(times, poses, query, *, h: float | None = None):
+    """The marker's velocity in its own frame at ``query`` times: ``(omega, v)`` (Q, 6).
+
+    ``T(t + delta) ~ T(t) exp(delta [omega, v])`` (rotation vector rate, rad/s, and the
+    translation rate, mm/s, both in the marker frame at ``t``), by central differences of
+    the interpolated poses (:func:`planecal.tracking.interpolate.interpolate_poses`) over
+    ``+- h`` (default: the median sampling interval).
+
+    Parameters
+    ----------
+    times : (N,) increasing; poses : (N, 4, 4)
+        ``reference_from_marker`` samples (valid ones only).
+    query : (Q,)
+
+    Returns
+    -------
+    twists : ndarray (Q, 6)
+        NaN where a pose cannot be interpolated.
+    ok : ndarray (Q,) bool
+    """
+    from planecal.tracking.interpolate import interpolate_poses
+
+    t = np.asarray(times, float)
+    q = np.atleast_1d(np.asarray(query, float))
+    h = float(np.median(np.diff(t))) if h is None else float(h)
+    Tc, okc, _ = interpolate_poses(t, poses, q)
+    Tm, okm, _ = interpolate_poses(t, poses, q - h)
+    Tp, okp, _ = interpolate_poses(t, poses, q + h)
+    ok = okc & okm & okp
+    out = np.full((q.size, 6), np.nan)
+    if ok.any():
+        inv = np.linalg.inv(Tc[ok])
+        Dp, Dm = inv @ Tp[ok], inv @ Tm[ok]  # the motions to t + h and to t - h, in the frame at t
+        w = (matrix_to_rotvec(Dp[:, :3, :3]) - matrix_to_rotvec(Dm[:, :3, :3])) / (2 * h)
+        v = (Dp[:, :3, 3] - Dm[:, :3, 3]) / (2 * h)
+        out[ok] = np.concatenate([w, v], axis=1)
+    return out, ok
+
+
+def _delta(twist, dt):
+    """Rigid motions (K, 4, 4) ``exp(dt [omega, v])`` to first order in the translation path."""
+    dt = np.asarray(dt, float)
+    D = np.tile(np.eye(4), (dt.size, 1, 1))
+    D[:, :3, :3] = rotvec_to_matrix(np.outer(dt, twist[:3]))
+    D[:, :3, 3] = np.outer(dt, twist[3:])
+    return D
+
+
+def correct_points(uv, twist, plane, calibration, timing: LineTiming) -> np.ndarray:
+    """Echo points moved along their scan lines to the frame's reference time.
+
+    Parameters
+    ----------
+    uv : array_like (K, 2)
+        Echo points (px) of one frame.
+    twist : array_like (6,)
+        The marker's velocity at the frame's reference time (:func:`marker_twists`).
+    plane : array_like (4,)
+        The plane in the frame's marker frame at the reference time (unit normal).
+    calibration : planecal.calibration.Calibration
+        A calibration good to first order (e.g. one of the uncorrected points).
+    timing : LineTiming
+
+    Returns
+    -------
+    ndarray (K, 2)
+        ``uv`` where the twist or a point is not finite, or a scan line runs along the plane.
+    """
+    p = np.asarray(uv, float).reshape(-1, 2)
+    tw = np.asarray(twist, float)
+    if p.size == 0 or not np.all(np.isfinite(tw)):
+        return p.copy()
+    n = np.asarray(plane, float)[:3]
+    X = p @ calibration.h.T + calibration.translation
+    D = _delta(tw, timing.offsets(p))
+    Xm = np.einsum("kij,kj->ki", D[:, :3, :3], X) + D[:, :3, 3]
+    e = timing.directions(p)
+    den = (e @ calibration.h.T) @ n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = ((Xm - X) @ n) / den
+    s = np.where(np.isfinite(s) & (np.abs(den) > 1e-9), s, 0.0)
+    return p + s[:, None] * e
+
+
+def corrected_sequence(meas, twists: dict, calibration, timing: LineTiming):
+    """A copy of a :class:`~planecal.measurements.SequenceMeasurements` with every candidate's
+    echo points and segment end points corrected (:func:`correct_points`) against each of the
+    frame's planes' first one (the single plane of a plane phantom).
+
+    ``twists`` maps frame id -> (6,); frames without one are left as they are.
+    """
+    frames = []
+    for f in meas.frames:
+        tw = twists.get(f.id)
+        if tw is None or len(f.planes) == 0:
+            frames.append(f)
+            continue
+        pl = f.planes[0]
+        segs = np.array([correct_points(s, tw, pl, calibration, timing) for s in f.segments]).reshape(-1, 2, 2)
+        pts = [correct_points(p, tw, pl, calibration, timing) for p in f.points]
+        frames.append(replace(f, segments=segs, points=pts))
+    return replace(meas, frames=frames)
+
+
+def sweep_motion_mm(meas, twists: dict, calibration, timing: LineTiming) -> dict:
+    """How far each frame's echo points move along their scan lines because of the sweep, mm:
+    ``{frame id: max |s| * scale}`` over the frame's best candidate (what the correction fixes)."""
+    out = {}
+    for f in meas.frames:
+        tw = twists.get(f.id)
+        if tw is None or len(f.planes) == 0 or not len(f.points) or len(f.points[0]) == 0:
+            continue
+        p = np.asarray(f.points[0], float)
+        q = correct_points(p, tw, f.planes[0], calibration, timing)
+        shift = (q - p) * calibration.scale
+        out[f.id] = float(np.max(np.linalg.norm(shift, axis=1)))
+    return out
+
+
+def calibrate_with_line_timing(meas, twists: dict, timing: LineTiming, calibrate, *, passes: int = 2,
+                               tolerance_mm: float = DEFAULT_TOLERANCE_MM):
+    """Calibrate a sequence of frames acquired while moving, with each echo point at its scan
+    line's time.
+
+    Parameters
+    ----------
+    meas : SequenceMeasurements
+    twists : dict
+        Frame id -> the marker's velocity (6,) at the frame's reference time.
+    timing : LineTiming
+    calibrate : callable(SequenceMeasurements) -> CalibrationOutcome
+        The procedure (e.g. ``lambda m: calibrate_sequence(m, options=...)``).
+    passes : int
+        Corrections after the first calibration (each re-calibrates).
+    tolerance_mm : float
+        Frames whose points move more than this during the sweep are counted in the report.
+
+    Returns
+    -------
+    outcome : CalibrationOutcome
+        Of the last pass.
+    report : dict
+        ``passes`` (each pass's calibration parameters and RMS), ``sweep_motion_mm``
+        (percentiles over the frames), ``frames_over_tolerance``.
+    """
+    out = calibrate(meas)
+    history = [{"rms_px": float(out.rms_px), "params": out.calibration.params().tolist()}]
+    for _ in range(passes):
+        out = calibrate(corrected_sequence(meas, twists, out.calibration, timing))
+        history.append({"rms_px": float(out.rms_px), "params": out.calibration.params().tolist()})
+    motion = sweep_motion_mm(meas, twists, out.calibration, timing)
+    vals = np.array(list(motion.values())) if motion else np.zeros(0)
+    report = {
+        "passes": history,
+        "sweep_motion_mm": ({"p50": float(np.median(vals)), "p95": float(np.percentile(vals, 95)),
+                             "max": float(vals.max())} if vals.size else None),
+        "frames_over_tolerance": int(np.sum(vals > tolerance_mm)),
+        "tolerance_mm": float(tolerance_mm),
+    }
+    return out, report
