@@ -1,6 +1,6 @@
 """Rule temporal: the tracker lag of one pair of PLUS streams (lag.json and lag.png)."""
 from planecal.pipeline.jobs import Progress, job
-from planecal.temporal.driver import run_temporal, summary
+from planecal.temporal.driver import run_temporal, summary, summary_details
 
 with job(snakemake, "temporal") as log:
     p = snakemake.params
@@ -12,5 +12,7 @@ with job(snakemake, "temporal") as log:
     doc, _ = run_temporal(snakemake.input.video, snakemake.input.tracker, snakemake.output.json,
                           transform=p.transform, max_lag_s=p.max_lag_s, progress=progress)
     log.info(summary(doc))
+    for line in summary_details(doc):
+        log.info(line)
     for w in doc["warnings"]:
         log.warning("temporal calibration: %s", w)

@@ -16,6 +16,7 @@ from planecal.measurements.line_timing import (
     correct_points,
     marker_twists,
     sweep_motion_mm,
+    unmodelled_motion_warning,
 )
 from planecal.scan_geometry import ScanGeometry
 from planecal.simulate.instances import realistic_calibration
@@ -134,6 +135,11 @@ def test_calibration_of_a_moving_sweep_with_and_without_the_firing_times():
     # a second correction pass changes the calibration by far less than the first
     p = [np.array(x["params"]) for x in report["passes"]]
     assert np.abs(p[2] - p[1]).max() < 0.1 * np.abs(p[1] - p[0]).max()
-    # a still probe (zero twists): nothing to correct
+    # a still probe (zero twists): nothing to correct, and no warning
     still = {i: np.zeros(6) for i in twists}
     assert max(sweep_motion_mm(meas, still, fixed.calibration, TIMING).values()) == pytest.approx(0.0, abs=1e-12)
+    assert unmodelled_motion_warning(meas, still, plain.calibration, TIMING) is None
+    warning = unmodelled_motion_warning(meas, twists, plain.calibration, TIMING)
+    assert warning is not None and f"{len(meas.frames)} of {len(meas.frames)} frames" in warning
+    slow = {i: 0.01 * tw for i, tw in twists.items()}  # 0.6 mm/s: well under the tolerance
+    assert unmodelled_motion_warning(meas, slow, plain.calibration, TIMING) is None

@@ -35,8 +35,8 @@ import numpy as np
 
 from planecal.geometry import matrix_to_rotvec, rotvec_to_matrix
 
-__all__ = ["LineTiming", "calibrate_with_line_timing", "correct_points", "corrected_sequence",
-           "marker_twists", "sweep_motion_mm"]
+__all__ = ["LineTiming", "calibrate_with_line_timing", "correct_points", "corrected_pose_frames",
+           "corrected_sequence", "marker_twists", "sweep_motion_mm", "unmodelled_motion_warning"]
 
 DEFAULT_TOLERANCE_MM = 0.2  # a frame moving more than this during its sweep needs the correction
 
@@ -74,6 +74,13 @@ class LineTiming:
         else:
             g = ScanGeometry("curvilinear", np.ones(2), apex_px=np.asarray(sl["apex_px"], float), radius_mm=0.0)
         return cls(float(sw["seconds_per_lateral"]) if sw["detected"] else 0.0, g, float(sl["lateral"]))
+
+    @classmethod
+    def worst_case(cls, frame_period_s: float, scan_line) -> LineTiming:
+        """A sweep over the whole frame period (the longest a scanner can take), for bounding
+        the motion during a sweep when the timing is unknown; ``scan_line`` is a
+        :class:`planecal.temporal.scanline.CentralScanLine`."""
+        return cls(float(frame_period_s) / scan_line.extent, scan_line.geometry, scan_line.lateral)
 
     def offsets(self, uv) -> np.ndarray:
         """Firing time of each pixel's scan line minus the reference time, s (...)."""
@@ -193,6 +200,25 @@ def corrected_sequence(meas, twists: dict, calibration, timing: LineTiming):
     return replace(meas, frames=frames)
 
 
+def corrected_pose_frames(frames, twists: dict, calibration, plane_reference, timing: LineTiming) -> list:
+    """The same for the frames of an unknown-plane calibration
+    (:class:`planecal.unknown_plane.model.PoseFrame`): the plane is the one estimated in the
+    reference frame (``UnknownPlaneOutcome.plane``), taken into each frame's marker frame.
+    A PLUS recording's own poses give the twists: ``marker_twists(stamps, poses, stamps)``."""
+    from planecal.geometry import invert_rigid, transform_planes
+
+    out = []
+    for f in frames:
+        tw = twists.get(f.id)
+        if tw is None:
+            out.append(f)
+            continue
+        pl = transform_planes(invert_rigid(f.reference_from_marker), np.asarray(plane_reference, float))
+        segs = np.array([correct_points(s, tw, pl, calibration, timing) for s in f.segments]).reshape(-1, 2, 2)
+        out.append(replace(f, segments=segs, points=[correct_points(p, tw, pl, calibration, timing) for p in f.points]))
+    return out
+
+
 def sweep_motion_mm(meas, twists: dict, calibration, timing: LineTiming) -> dict:
     """How far each frame's echo points move along their scan lines because of the sweep, mm:
     ``{frame id: max |s| * scale}`` over the frame's best candidate (what the correction fixes)."""
@@ -206,6 +232,24 @@ def sweep_motion_mm(meas, twists: dict, calibration, timing: LineTiming) -> dict
         shift = (q - p) * calibration.scale
         out[f.id] = float(np.max(np.linalg.norm(shift, axis=1)))
     return out
+
+
+def unmodelled_motion_warning(meas, twists: dict, calibration, timing: LineTiming,
+                              tolerance_mm: float = DEFAULT_TOLERANCE_MM) -> str | None:
+    """The warning for a calibration that pairs every echo point with its frame's one pose
+    although frames moved by more than ``tolerance_mm`` during their sweep (None if none did).
+
+    ``timing`` is the scanner's (``lag.json``), or :meth:`LineTiming.worst_case` of the frame
+    period when it is not known.
+    """
+    motion = sweep_motion_mm(meas, twists, calibration, timing)
+    over = {k: v for k, v in motion.items() if v > tolerance_mm}
+    if not over:
+        return None
+    return (f"{len(over)} of {len(motion)} frames moved by more than {tolerance_mm:g} mm during their sweep (up to "
+            f"{max(over.values()):.2f} mm at the image's edge) and the scan lines' firing times are not modelled: "
+            "the calibration is biased by the motion; calibrate with the sweep's timing (planecal temporal's "
+            "lag.json, scan_line_timing) or record the sweep more slowly")
 
 
 def calibrate_with_line_timing(meas, twists: dict, timing: LineTiming, calibrate, *, passes: int = 2,
