@@ -143,3 +143,28 @@ def test_calibration_of_a_moving_sweep_with_and_without_the_firing_times():
     assert warning is not None and f"{len(meas.frames)} of {len(meas.frames)} frames" in warning
     slow = {i: 0.01 * tw for i, tw in twists.items()}  # 0.6 mm/s: well under the tolerance
     assert unmodelled_motion_warning(meas, slow, plain.calibration, TIMING) is None
+
+
+def test_unknown_plane_calibration_of_a_moving_sweep():
+    """The PLUS-recording path (plane unknown): 40 frames at 30 mm/s and 10 deg/s, 85 ms sweep.
+    Uncorrected the calibration is off by mm (measured 2.8 mm); corrected as for a still probe
+    (0.03 mm, the noise's share)."""
+    from planecal.measurements.line_timing import corrected_pose_frames
+    from planecal.unknown_plane import calibrate_unknown_plane
+    from planecal.unknown_plane.model import PoseFrame
+
+    rng = np.random.default_rng(4)
+    truth = realistic_calibration()
+    frames, twists = [], {}
+    for i in range(40):
+        tw = _twist(rng, 30.0, 10.0)
+        T, _, pts = _frame(rng, truth, tw)
+        pts = pts + rng.normal(0, 0.15, pts.shape)
+        frames.append(PoseFrame(i, T, np.array([pts[0], pts[-1]])[None], [pts]))
+        twists[i] = tw
+    up = calibrate_unknown_plane(frames, jackknife=False)
+    plain = _error_mm(up.calibration, truth)
+    for _ in range(2):
+        up = calibrate_unknown_plane(corrected_pose_frames(frames, twists, up.calibration, up.plane, TIMING),
+                                     jackknife=False)
+    assert plain > 1.0 and _error_mm(up.calibration, truth) < 0.1, (plain, _error_mm(up.calibration, truth))
