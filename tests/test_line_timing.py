@@ -168,3 +168,18 @@ def test_unknown_plane_calibration_of_a_moving_sweep():
         up = calibrate_unknown_plane(corrected_pose_frames(frames, twists, up.calibration, up.plane, TIMING),
                                      jackknife=False)
     assert plain > 1.0 and _error_mm(up.calibration, truth) < 0.1, (plain, _error_mm(up.calibration, truth))
+
+
+def test_timing_from_a_lag_document():
+    """``planecal temporal``'s lag.json gives the timing: on the water-tank recording's numbers
+    (central column 409, 85 ms over 402 columns, right first) the right edge is fired 42.5 ms
+    before the centre; an undetected sweep gives no offsets."""
+    doc = {"scan_line": {"kind": "linear", "lateral": 409.0, "central_column_px": 409.0},
+           "scan_line_timing": {"detected": True, "seconds_per_lateral": -0.085 / 402}}
+    t = LineTiming.from_lag_document(doc)
+    np.testing.assert_allclose(t.offsets(np.array([[409.0, 100.0], [610.0, 50.0], [208.0, 300.0]])),
+                               [0.0, -0.0425, 0.0425])
+    doc["scan_line_timing"]["detected"] = False
+    assert np.all(LineTiming.from_lag_document(doc).offsets(np.array([[610.0, 50.0]])) == 0)
+    with pytest.raises(ValueError, match="scan_line_timing"):
+        LineTiming.from_lag_document({"tracker_lag_s": -0.064})
