@@ -192,6 +192,92 @@ def test_plus_local_time_offset_key_goes_through_one_call_site(monkeypatch):
 
 
 # --------------------------------------------------------------------------- PLUS's real buffers
+def _plus_line_rows(images, n_scanlines=40):
+    """A second implementation of PLUS's video signal (vtkPlusLineSegmentationAlgo, no clip
+    rectangle): 40 vertical scan lines, the centre of gravity of the largest run above half the
+    maximum on each, a line fitted to those points (RANSAC with a 0.5 px band, then total least
+    squares on its inliers), and its row at x = width / 2 (pixel index coordinates)."""
+    F, H, W = images.shape
+    cols = (np.arange(n_scanlines) * (W - 1) / (n_scanlines - 1)).astype(int)
+    rng = np.random.default_rng(0)
+    rows = np.empty(F)
+    for f in range(F):
+        pts = []
+        for x in cols:
+            p = images[f, :, x].astype(float)
+            if p.max() <= 0:
+                continue
+            above = p > 0.5 * p.max()
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], above.astype(int), [0]])))
+            runs = edges.reshape(-1, 2)
+            a, b = max(runs, key=lambda r: p[r[0]:r[1]].sum())
+            k = np.arange(a, b)
+            pts.append((x, (k * p[k]).sum() / p[k].sum()))
+        pts = np.asarray(pts)
+        best = None
+        for _ in range(300):
+            i, j = rng.choice(len(pts), 2, replace=False)
+            d = pts[j] - pts[i]
+            n = np.array([-d[1], d[0]]) / np.hypot(*d)
+            inl = np.abs((pts - pts[i]) @ n) <= 0.5
+            best = inl if best is None or inl.sum() > best.sum() else best
+        c = pts[best].mean(axis=0)
+        direction = np.linalg.svd(pts[best] - c)[2][0]
+        rows[f] = c[1] + (0.5 * W - c[0]) / direction[0] * direction[1]
+    return rows
+
+
+def _plus_alignment(video_t, video_y, tracker_t, tracker_p, max_lag=0.5, resolution=0.001):
+    """A second implementation of vtkPlusTemporalCalibrationAlgo's alignment, literally: the
+    tracker's principal-axis signal over the common range shrunk by the maximum lag, clamped
+    linear interpolation, the video normalised (mean, std) over the frames inside each shifted
+    window, -SSD, a coarse grid of one frame period then ``resolution`` over +-3 periods, both
+    signs of the tracker signal, the smaller |lag| adopted."""
+    lo, hi = max(video_t[0], tracker_t[0]), min(video_t[-1], tracker_t[-1])
+    keep = (video_t >= lo) & (video_t <= hi)
+    tv, yv = video_t[keep], video_y[keep]
+    sel = (tracker_t >= lo + max_lag) & (tracker_t <= hi - max_lag)
+    pos, tt = tracker_p[sel], tracker_t[sel]
+    axis = np.linalg.svd(pos - pos.mean(axis=0), full_matrices=False)[2][0]
+    ym = pos @ axis
+
+    def best(lags, sign):
+        scores = []
+        for off in lags:
+            st = tv + off
+            win = yv[(tv >= st[0]) & (tv <= st[-1])]
+            f = (yv - win.mean()) / win.std(ddof=1)
+            m = np.interp(st, tt, sign * ym)
+            scores.append(-np.sum((f - (m - m.mean()) / m.std(ddof=1)) ** 2))
+        return lags[int(np.argmax(scores))]
+
+    period = (tv[-1] - tv[0]) / (tv.size - 1)
+    out = []
+    for sign in (1.0, -1.0):
+        c = best(np.arange(-max_lag, max_lag + 1e-12, period), sign)
+        out.append(best(np.arange(c - 3 * period, c + 3 * period + 1e-12, resolution), sign))
+    return min(out, key=abs)
+
+
+@pytest.mark.slow
+def test_plus_baseline_reproduced_by_a_second_implementation():
+    """PLUS's line detection and alignment re-implemented reproduce PLUS's baseline on the
+    vendored buffers (-64.827 ms for -64.8266 ms); planecal's alignment of the same video signal
+    is within 1.5 ms of it (measured -63.97 ms): what is left between planecal and PLUS is the
+    alignment, not the signal."""
+    from planecal.io.plus_transforms import resolve_transform
+
+    v = read_sequence(WATER / "WaterTankBottomTranslationVideoBuffer.igs.mha")
+    t = read_sequence(WATER / "WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha")
+    T, ok, _, _ = resolve_transform(t)
+    rows = _plus_line_rows(v.images)
+    plus = _plus_alignment(v.timestamps, rows, t.timestamps[ok], T[ok, :3, 3])
+    assert abs(plus - PLUS_BASELINE_LAG_S) < 2e-4, plus
+    tracker = tracker_position_signal(t.timestamps, T, ok, time_range=(v.timestamps[0] - 0.5, v.timestamps[-1] + 0.5))
+    ours = estimate_lag(PositionSignal(v.timestamps, rows, "px", np.arange(v.n_frames)), tracker).tracker_lag_s
+    assert 0.3e-3 < abs(ours - plus) < 1.5e-3, (ours, plus)
+
+
 @pytest.mark.slow
 def test_real_water_tank_within_plus_tolerance_and_sweep_found(tmp_path):
     """PLUS's own test: TrackerLagSec -0.0648266 s with a 5 ms tolerance. The central scan
