@@ -53,6 +53,7 @@ def _old_signal_lag(est, width=SMALL["scanner"]["image_size"][0]):
 
 
 # --------------------------------------------------------------------------- simulated moving acquisitions
+@pytest.mark.slow
 def test_central_scan_line_recovers_the_lag_and_the_old_signal_is_biased(sweeping):
     """Known lag -65 ms, scan lines fired in sequence: the central scan line's depth recovers it
     within 2 ms; the perpendicular distance from the top centre (the former signal) is off by
@@ -65,6 +66,7 @@ def test_central_scan_line_recovers_the_lag_and_the_old_signal_is_biased(sweepin
     assert abs(old - truth["central_line_lag_s"]) > 4e-3, old
 
 
+@pytest.mark.slow
 def test_sweep_time_direction_and_each_scan_lines_own_time(sweeping):
     """The firing times are measured: 85 ms right to left; each scan line's own lag spans
     tens of ms across the image, and timed by the model they agree with the central one."""
@@ -80,6 +82,7 @@ def test_sweep_time_direction_and_each_scan_lines_own_time(sweeping):
     assert sw.residual_tilt_std_deg < 0.3 * sw.tilt_std_deg
 
 
+@pytest.mark.slow
 def test_without_sequential_firing_the_effect_goes_away(simultaneous):
     """Switch the cause off (all scan lines at once): no sweep is detected, the tilts no longer
     follow the depth rate, and the former signal is no longer biased."""
