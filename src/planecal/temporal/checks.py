@@ -61,9 +61,10 @@ class MotionCheck:
     warnings: list
 
     def to_dict(self) -> dict:
-        return {"plane_normal_estimate": [float(x) for x in self.normal],
-                "motion_share_along_normal": float(self.normal_share),
-                "principal_motion_angle_to_normal_deg": float(self.principal_angle_deg),
+        num = lambda x: float(x) if np.isfinite(x) else None  # noqa: E731
+        return {"plane_normal_estimate": [num(x) for x in self.normal],
+                "motion_share_along_normal": num(self.normal_share),
+                "principal_motion_angle_to_normal_deg": num(self.principal_angle_deg),
                 "cycles": float(self.cycles)}
 
 

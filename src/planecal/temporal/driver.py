@@ -196,13 +196,14 @@ def summary_details(doc: dict) -> list[str]:
     sl, sw = doc.get("scan_line"), doc.get("scan_line_timing")
     if sl is not None:
         where = (f"column {sl['central_column_px']:.1f}" if sl["kind"] == "linear"
-                 else f"angle {sl['lateral']:+.4f} rad from the apex {sl['apex_px']}")
+                 else f"angle {sl['lateral']:+.4f} rad from the apex ({sl['apex_px'][0]:.1f}, {sl['apex_px'][1]:.1f}) px")
         line = f"video signal: the echo's depth along the central scan line ({sl['kind']} probe, {where})"
         if sw is not None and sw["detected"]:
             line += (f"; scan lines fired from the {sw['first_line']} over {sw['sweep_s'] * 1000:.1f} "
                      f"± {sw['sweep_std_s'] * 1000:.1f} ms (the lag refers to the middle of the sweep)")
         elif sw is not None:
-            line += f"; no sequential firing detected (sweep {sw['sweep_s'] * 1000:.1f} ± {sw['sweep_std_s'] * 1000:.1f} ms)"
+            ms = lambda x: "n/a" if x is None else f"{x * 1000:.1f}"  # noqa: E731
+            line += f"; no sequential firing detected (sweep {ms(sw['sweep_s'])} ± {ms(sw['sweep_std_s'])} ms)"
         out.append(line)
     off = doc.get("plus_video_local_time_offset_sec")
     if off is not None:

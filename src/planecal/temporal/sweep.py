@@ -123,22 +123,24 @@ class SweepEstimate:
         return "left" if self.seconds_per_lateral > 0 else "right"
 
     def to_dict(self) -> dict:
+        """JSON-ready (non-finite numbers as None)."""
+        num = lambda x: float(x) if np.isfinite(x) else None  # noqa: E731
         return {
             "detected": bool(self.detected),
-            "sweep_s": float(self.sweep_s),
-            "sweep_std_s": float(self.sweep_std_s),
+            "sweep_s": num(self.sweep_s),
+            "sweep_std_s": num(self.sweep_std_s),
             "first_line": self.first_line,
-            "seconds_per_lateral": float(self.seconds_per_lateral),
+            "seconds_per_lateral": num(self.seconds_per_lateral),
             "lateral_extent": float(self.lateral_extent),
             "from_scan_line_lags": _finite_or_none({
                 "sweep_s": abs(self.lags_seconds_per_lateral) * self.lateral_extent,
                 "sweep_std_s": self.lags_std * self.lateral_extent,
                 "seconds_per_lateral": self.lags_seconds_per_lateral}),
-            "slope_rate_correlation": float(self.correlation),
+            "slope_rate_correlation": num(self.correlation),
             "frames": int(self.n_frames),
-            "tilt_std_deg": float(self.tilt_std_deg),
-            "residual_tilt_std_deg": float(self.residual_tilt_std_deg),
-            "sweep_motion_mm": {k: float(v) for k, v in self.sweep_motion_mm.items()},
+            "tilt_std_deg": num(self.tilt_std_deg),
+            "residual_tilt_std_deg": num(self.residual_tilt_std_deg),
+            "sweep_motion_mm": _finite_or_none(self.sweep_motion_mm),
             "scan_line_lags": self.scan_line_lags,
             "time_reference": "the lag refers to the central scan line, i.e. the middle of the sweep; a frame "
                               "stamped t shows the scan line at lateral l as the tracker saw the probe at "
