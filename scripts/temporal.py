@@ -1,6 +1,6 @@
 """Rule temporal: the tracker lag of one pair of PLUS streams (lag.json and lag.png)."""
 from planecal.pipeline.jobs import Progress, job
-from planecal.temporal.driver import run_temporal, summary
+from planecal.temporal.driver import run_temporal, summary, summary_details
 
 with job(snakemake, "temporal") as log:
     p = snakemake.params
@@ -8,5 +8,7 @@ with job(snakemake, "temporal") as log:
                           transform=p.transform, max_lag_s=p.max_lag_s,
                           progress=Progress(what="line detection"))
     log.info(summary(doc))
+    for line in summary_details(doc):
+        log.info(line)
     for w in doc["warnings"]:
         log.warning("temporal calibration: %s", w)
