@@ -5,8 +5,6 @@ buffers; the recording checks (motion along the normal, cycles) and the PLUS set
 from __future__ import annotations
 
 import json
-import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -183,15 +181,15 @@ def test_motion_checks_pass_up_and_down_refuse_sliding_and_ramps():
 
 
 # --------------------------------------------------------------------------- PLUS's setting
-def test_plus_local_time_offset_key_goes_through_one_call_site(monkeypatch):
+def test_plus_local_time_offset_key_is_the_device_set_exports():
+    """lag.json's PLUS value is the one ``planecal export-plus --lag`` writes (one derivation of the
+    sign: planecal.io.plus_config, tested against a clock model in tests/test_plus_export.py)."""
+    from planecal.io.plus_config import video_local_time_offset_sec
     from planecal.temporal import driver
 
-    fake = types.ModuleType("planecal.io.plus_config")
-    fake.video_local_time_offset_sec = lambda lag: -1000.0 * lag  # a marker value, not PLUS's sign
-    monkeypatch.setitem(sys.modules, "planecal.io.plus_config", fake)
-    assert driver.plus_video_local_time_offset_sec(0.07) == pytest.approx(-70.0)
-    monkeypatch.setitem(sys.modules, "planecal.io.plus_config", None)  # not available: no guessed value
-    assert driver.plus_video_local_time_offset_sec(0.07) is None
+    for lag in (-0.0648, 0.0, 0.137):
+        assert driver.plus_video_local_time_offset_sec(lag) == video_local_time_offset_sec(lag)
+    assert driver.plus_video_local_time_offset_sec(0.07) == pytest.approx(0.07)  # the video device gets +lag
 
 
 # --------------------------------------------------------------------------- PLUS's real buffers
