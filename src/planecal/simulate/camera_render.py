@@ -31,6 +31,19 @@ def _filtered_square(x: np.ndarray, w: np.ndarray, s: float) -> np.ndarray:
     return (_tri_integral(x + w / 2, s) - _tri_integral(x - w / 2, s)) / w
 
 
+def _undistort_to_convergence(pts: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Normalised ray coordinates ``(N, 1, 2)`` of pixel positions ``pts`` ``(N, 1, 2)``.
+
+    Iterates the distortion inversion until it converges (40 iterations, 1e-13), not OpenCV's
+    default of 5 fixed iterations. OpenCV 4 offers this as ``undistortPointsIter``; OpenCV 5
+    dropped that name and takes ``criteria=`` in ``undistortPoints`` (which OpenCV 4 refuses).
+    """
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-13)
+    if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
+        return cv2.undistortPointsIter(pts, K, dist, None, None, criteria)
+    return cv2.undistortPoints(pts, K, dist, criteria=criteria)
+
+
 class CameraRenderer:
     """Renders the stationary camera's images.
 
@@ -56,8 +69,7 @@ class CameraRenderer:
         self.margin = margin_squares
         v, u = np.mgrid[0 : self.h, 0 : self.w].astype(np.float64)
         pts = np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2)
-        und = cv2.undistortPoints(pts, self.K, self.dist,
-                                  criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-13))
+        und = _undistort_to_convergence(pts, self.K, self.dist)
         self.rays = und.reshape(self.h, self.w, 2)  # normalised (x/z, y/z) of each pixel's ray
         self.background = self._background(background_rng)
         yy, xx = np.mgrid[0 : self.h, 0 : self.w].astype(np.float32)
