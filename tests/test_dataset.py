@@ -4,86 +4,24 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
-import yaml
+from builders import valid_doc, write_dataset
 
 import planecal
 from planecal import dataset as pds
 from planecal.errors import DatasetError
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def _png(path: Path, w=24, h=16):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), np.zeros((h, w), np.uint8))
-
-
-def _valid_doc() -> dict:
-    fr = lambda seq, i: {"id": i, "ultrasound": f"us/{seq}/{i:04d}.png", "camera": f"camera/{seq}/{i:04d}.png"}
-    return {
-        "format_version": 1,
-        "name": "mini",
-        "description": "a tiny hand-written dataset",
-        "tracking": "camera",
-        "camera": {
-            "image_size": [64, 48],
-            "calibration": {"board": {"rows": 7, "columns": 10, "square_mm": 20.0},
-                            "images": [f"camera/intrinsics/{k:03d}.png" for k in range(3)]},
-        },
-        "markers": {
-            "probe": {"rows": 5, "columns": 6, "square_mm": 8.0},
-            "floor": {"rows": 7, "columns": 8, "square_mm": 15.0},
-            "wedge": {"rows": 5, "columns": 8, "square_mm": 12.0},
-            "wires": {"rows": 4, "columns": 5, "square_mm": 10.0},
-        },
-        "ultrasound": {"image_size": [24, 16], "nominal_spacing_mm": [0.25, 0.27], "depth_mm": 130, "mask": "us_mask.png"},
-        "speed_of_sound_m_s": {"scanner": 1540, "calibration_medium": 1482, "validation_medium": 1527},
-        "phantoms": {
-            "floor": {"marker": "floor", "pose_image": "camera/floor_marker.png", "planes": [[0, 0, 2.0, -4.0]]},
-            "wedge": {"marker": "wedge", "pose_image": "camera/wedge_marker.png",
-                      "planes": [[0, 0, 1, 0], [0.5, 0, 0.866, 1], [-0.5, 0, 0.866, 1]]},
-            "wires": {"marker": "wires", "pose_image": "camera/wires_marker.png",
-                      "wires": [{"id": "W1", "point": [0, 10, -20], "direction": [2, 0, 0]},
-                                {"id": "W2", "point": [0, 10, -30], "direction": [1, 0, 0]}]},
-        },
-        "sequences": {
-            "single_plane": {"phantom": "floor", "frames": [fr("single_plane", i) for i in range(4)]},
-            "multi_plane": {"phantom": "wedge", "frames": [fr("multi_plane", i) for i in range(2)]},
-        },
-        "validation": {"phantom": "wires", "frames": [fr("validation", i) for i in range(2)]},
-    }
-
-
-def _referenced_files(doc: dict) -> list[str]:
-    files = list(doc.get("camera", {}).get("calibration", {}).get("images", []))
-    files += [doc["ultrasound"]["mask"]] if "mask" in doc["ultrasound"] else []
-    files += [p["pose_image"] for p in doc["phantoms"].values() if "pose_image" in p]
-    for s in list(doc["sequences"].values()) + [doc["validation"]]:
-        for f in s.get("frames", []):
-            files += [f[k] for k in ("ultrasound", "camera") if k in f]
-    return files
-
-
-def write_dataset(root: Path, doc: dict, files_from: dict | None = None) -> Path:
-    root.mkdir(parents=True, exist_ok=True)
-    for rel in _referenced_files(files_from or doc):
-        _png(root / rel, *((64, 48) if rel.startswith("camera/") else (24, 16)))
-    (root / "dataset.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
-    return root
-
 
 @pytest.fixture
 def mini(tmp_path) -> Path:
-    return write_dataset(tmp_path / "mini", _valid_doc())
+    return write_dataset(tmp_path / "mini", valid_doc())
 
 
 def _refused(tmp_path, mutate, *fragments, files_from_valid=True):
-    doc = _valid_doc()
+    doc = valid_doc()
     mutate(doc)
-    root = write_dataset(tmp_path / "bad", doc, files_from=_valid_doc() if files_from_valid else None)
+    root = write_dataset(tmp_path / "bad", doc, files_from=valid_doc() if files_from_valid else None)
     with pytest.raises(DatasetError) as exc:
         pds.load(root)
     msg = str(exc.value)
@@ -94,12 +32,6 @@ def _refused(tmp_path, mutate, *fragments, files_from_valid=True):
 
 
 # --------------------------------------------------------------------------- valid
-def test_schema_copies_are_byte_identical():
-    a = (REPO / "src/planecal/schemas/dataset.schema.json").read_bytes()
-    b = (REPO / "workflow/schemas/dataset.schema.json").read_bytes()
-    assert a == b
-
-
 def test_load_valid_dataset_gives_typed_objects(mini):
     ds = pds.load(mini)
     assert ds.root == mini and ds.name == "mini" and ds.tracking == "camera"
@@ -147,7 +79,7 @@ def test_load_never_reads_ground_truth(mini):
 
 
 def test_tracker_mode_with_poses_and_plus(tmp_path):
-    doc = _valid_doc()
+    doc = valid_doc()
     doc["tracking"] = "tracker"
     del doc["camera"], doc["markers"]
     T = np.eye(4).tolist()
@@ -169,7 +101,7 @@ def test_tracker_mode_with_poses_and_plus(tmp_path):
 
 
 def test_yaml_exponent_floats_are_numbers(tmp_path):
-    doc = _valid_doc()
+    doc = valid_doc()
     root = write_dataset(tmp_path / "e", doc)
     text = (root / "dataset.yaml").read_text().replace("square_mm: 8.0", "square_mm: 8e0")
     (root / "dataset.yaml").write_text(text)
@@ -178,7 +110,7 @@ def test_yaml_exponent_floats_are_numbers(tmp_path):
 
 # --------------------------------------------------------------------------- invalid
 def test_missing_image_is_named(tmp_path):
-    doc = _valid_doc()
+    doc = valid_doc()
     root = write_dataset(tmp_path / "bad", doc)
     (root / "us/single_plane/0003.png").unlink()
     with pytest.raises(DatasetError) as exc:
@@ -243,7 +175,7 @@ def test_reference_and_rule_errors(tmp_path):
 
 
 def test_loader_writes_nothing(tmp_path):
-    doc = _valid_doc()
+    doc = valid_doc()
     doc["ultrasound"]["depth_mm"] = -1
     root = write_dataset(tmp_path / "bad", doc)
     before = sorted(p.relative_to(root) for p in root.rglob("*"))

@@ -10,18 +10,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from test_dataset import _valid_doc, write_dataset
+from builders import REPO, snakemake, tiny_config, valid_doc, write_config, write_dataset
 
 from planecal import dataset as pds
 from planecal.errors import DatasetError
 
-REPO = Path(__file__).resolve().parents[1]
-
 
 def _load_mutated(tmp_path, mutate, name="bad"):
-    doc = _valid_doc()
+    doc = valid_doc()
     mutate(doc)
-    root = write_dataset(tmp_path / name, doc, files_from=_valid_doc())
+    root = write_dataset(tmp_path / name, doc, files_from=valid_doc())
     return root, lambda: pds.load(root)
 
 
@@ -101,7 +99,7 @@ def test_config_numbers_must_be_finite(tmp_path):
 
 # --------------------------------------------------------------------------- 4. duplicate keys
 def test_duplicate_key_in_dataset_is_refused(tmp_path):
-    root = write_dataset(tmp_path / "dup", _valid_doc())
+    root = write_dataset(tmp_path / "dup", valid_doc())
     text = (root / "dataset.yaml").read_text()
     lines = text.splitlines()
     k = next(i for i, line in enumerate(lines) if line.strip().startswith("nominal_spacing_mm"))
@@ -138,10 +136,21 @@ def _truncate(path: Path) -> None:
     path.write_bytes(data[: len(data) // 2])
 
 
-def test_bad_ultrasound_and_camera_images_drop_their_frames(tiny_session, tmp_path, monkeypatch):
+@pytest.fixture(scope="module")
+def ten_frame_session(tmp_path_factory):
+    """A simulated session with 10 single-plane frames (1 multi-plane, 1 validation frame):
+    after two bad frames the remaining 8 still determine the calibration (the tiny session's
+    4 would not: a minimal set, whose exact solutions RANSAC cannot tell apart)."""
+    from planecal.simulate import simulate_session
+
+    cfg = {"session": {"n_intrinsics_images": 6, "n_single_plane": 10, "n_multi_plane": 1, "n_validation": 1, "workers": 2}}
+    return simulate_session(tmp_path_factory.mktemp("sim10") / "sim10", seed=7, config=cfg)
+
+
+def test_bad_ultrasound_and_camera_images_drop_their_frames(ten_frame_session, tmp_path, monkeypatch):
     from planecal.cli import main
 
-    root = _copy_session(tiny_session, tmp_path / "sess")
+    root = _copy_session(ten_frame_session, tmp_path / "sess")
     ds0 = pds.load(root)
     f_us, f_cam = ds0.sequences["single_plane"].frames[1], ds0.sequences["single_plane"].frames[3]
     _truncate(f_us.ultrasound)
@@ -160,12 +169,14 @@ def test_bad_ultrasound_and_camera_images_drop_their_frames(tiny_session, tmp_pa
     dropped = dict((i, why) for i, why in doc["dropped_frames"])
     assert {f_us.id, f_cam.id} <= set(dropped), dropped
     assert "corrupt" in dropped[f_us.id] and f_us.id not in doc["frames_used"] and f_cam.id not in doc["frames_used"]
+    # the rest is still used: every frame is either used or dropped with its reason
+    assert sorted(doc["frames_used"] + list(dropped)) == sorted(frames), (doc["frames_used"], dropped)
 
 
 def test_wrong_image_size_drops_the_frame_and_all_bad_is_refused(tmp_path):
     import cv2
 
-    doc = _valid_doc()
+    doc = valid_doc()
     root = write_dataset(tmp_path / "sz", doc)
     cv2.imwrite(str(root / "us/single_plane/0002.png"), np.zeros((10, 10), np.uint8))
     f = pds.load(root).sequences["single_plane"].frames[2]
@@ -177,7 +188,7 @@ def test_wrong_image_size_drops_the_frame_and_all_bad_is_refused(tmp_path):
 
 
 def _tracker_doc(poses) -> dict:
-    doc = _valid_doc()
+    doc = valid_doc()
     doc["tracking"] = "tracker"
     del doc["camera"], doc["markers"]
     for p in doc["phantoms"].values():
@@ -253,8 +264,6 @@ def test_same_pose_in_every_frame_is_refused(tmp_path):
 
 # --------------------------------------------------------------------------- 7. the pipeline
 def test_unplain_data_folders_are_named_and_skipped(tmp_path):
-    from test_pipeline import snakemake, tiny_config, write_config
-
     write_config(tmp_path, tiny_config(tmp_path))
     for bad in ("my data", "donn\u00e9es"):
         (tmp_path / "data" / bad).mkdir(parents=True)
@@ -328,8 +337,6 @@ def test_transposed_probe_board_is_refused_with_the_convention(tiny_session, tmp
 
 @pytest.mark.parametrize("section", ["simulate", "temporal"])
 def test_config_dataset_names_cannot_leave_the_working_folder(tmp_path, section):
-    from test_pipeline import snakemake, tiny_config, write_config
-
     cfg = tiny_config(tmp_path)
     # '..' would write data/../dataset.yaml and results/../ (simulate), reports/../lag.json (temporal)
     if section == "temporal":

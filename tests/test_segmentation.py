@@ -247,7 +247,8 @@ def test_tiny_image_with_a_line():
     img = np.zeros((24, 32), np.uint8)
     img[11:13, 2:30] = 200
     cands = detect_segments(img)
-    # too short to count as a plane echo at this size? Either way, no crash and no wrong line
+    # a 28 px line across a 32 px wide image is found, and no wrong line with it
+    assert cands, "the line was not detected"
     for c in cands:
         assert rms_to(np.array([0.0, 1.0, -11.5]), c.points) < 1.0
 

@@ -1,7 +1,7 @@
 """Loading and validating a drop-in dataset (``data/<name>/dataset.yaml``).
 
 The format is fixed by ``docs/dataset_format.md``; its JSON schema ships as
-``planecal/schemas/dataset.schema.json`` (a byte-identical copy is in ``workflow/schemas/``).
+``planecal/schemas/dataset.schema.json``.
 :func:`load` validates the file against the schema, then enforces the rules the schema cannot
 express (files exist, references resolve, board parity, finite numbers in plausible ranges,
 ...), and returns a frozen, typed :class:`Dataset`. A bad *frame* (a corrupt or wrongly sized
