@@ -2,8 +2,8 @@
 import json
 from pathlib import Path
 
-from planecal.pipeline import rerun_log as rd
 from planecal.dataset import load
+from planecal.pipeline import rerun_log as rd
 from planecal.pipeline.jobs import job
 from planecal.tracking import TrackingResult
 
