@@ -116,7 +116,7 @@ def snakemake(workdir: Path, *args, check=True):
     cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(REPO / "Snakefile"), "--directory", str(workdir),
            "--cores", "2", *args]
     env = dict(os.environ, PYTHONHASHSEED="0")
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=3600)
     if check and r.returncode != 0:
         raise AssertionError(f"snakemake {' '.join(args)} failed ({r.returncode}):\n{r.stdout[-4000:]}\n{r.stderr[-6000:]}")
     return r

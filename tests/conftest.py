@@ -1,6 +1,11 @@
-"""Shared fixtures: a tiny simulated session (session-scoped, reused by other test files)."""
+"""Shared fixtures: a tiny simulated session (made once per test run, shared by the xdist
+workers), and ``calibration_options`` for tests that build options from flat keywords."""
 
 from __future__ import annotations
+
+import fcntl
+import os
+from contextlib import contextmanager
 
 import pytest
 
@@ -10,17 +15,40 @@ TINY_CONFIG = {
 TINY_SEED = 7
 
 
+@contextmanager
+def _exclusive(lock_file):
+    """Hold an exclusive lock on ``lock_file`` (created) for the ``with`` block."""
+    with open(lock_file, "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def shared_temp_dir(tmp_path_factory):
+    """A folder common to every xdist worker of this test run (the base temporary folder
+    without ``-n``)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
 @pytest.fixture(scope="session")
 def tiny_session(tmp_path_factory):
     """Path of a tiny simulated dataset folder (dataset.yaml + ground_truth.yaml + images).
 
-    6 intrinsics images, 6 single-plane, 4 multi-plane and 3 validation frames, seed 7.
-    Treat it as read-only: other tests share it.
+    6 intrinsics images, 6 single-plane, 4 multi-plane and 3 validation frames, seed 7. Made
+    by the first worker that asks for it (the others wait on a lock, then reuse it). Treat it
+    as read-only: other tests share it.
     """
     from planecal.simulate import simulate_session
 
-    out = tmp_path_factory.mktemp("sim") / "sim_tiny"
-    return simulate_session(out, seed=TINY_SEED, config=TINY_CONFIG)
+    root = shared_temp_dir(tmp_path_factory)
+    out = root / "shared" / "sim_tiny"
+    with _exclusive(root / "sim_tiny.lock"):
+        if not (out / "dataset.yaml").is_file():  # simulate_session writes the folder whole or not at all
+            simulate_session(out, seed=TINY_SEED, config=TINY_CONFIG)
+    return out
 
 
 _SECTION_OF = {
