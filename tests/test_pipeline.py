@@ -2,63 +2,62 @@
 
 A working directory is set up in a temporary folder (its own config/ and data/); the
 repository's Snakefile runs there with ``--directory``. The simulated session is tiny (few
-frames), N in {8, 10} with 3 trials each, so that a full run takes well under a minute.
+frames), N in {8, 10} with 3 trials each. The workflow runs once per test session: every
+test of this module is in one xdist group (``--dist loadgroup``), so one worker builds the
+module's ``run`` fixture and runs them all; tests that change a working folder work on a copy.
 """
 
 from __future__ import annotations
 
-import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from builders import snakemake, tiny_config, write_config
 
-REPO = Path(__file__).resolve().parents[1]
-
-SIM_OVERRIDES = {
-    "session": {"n_intrinsics_images": 8, "n_single_plane": 12, "n_multi_plane": 10, "n_validation": 3, "workers": 2},
-}
+pytestmark = [pytest.mark.xdist_group("pipeline"), pytest.mark.slow]
 
 
-def tiny_config(workdir: Path) -> dict:
-    cfg = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
-    (workdir / "config").mkdir(parents=True, exist_ok=True)
-    (workdir / "config" / "sim_tiny.yaml").write_text(yaml.safe_dump(SIM_OVERRIDES))
-    cfg["simulate"] = [{"name": "sim_tiny", "seed": 3, "config": str(workdir / "config" / "sim_tiny.yaml")}]
-    cfg["trials"] = {"n_frames": [8, 10], "count": 3, "seed": 1}
-    cfg["report"] = {"table_rows": [8, 10]}
-    cfg["rerun"] = {"max_frames": 3}
-    cfg["error_budget"] = {**cfg.get("error_budget", {}), "n_frames": [8, 10], "count": 2}
-    cfg["temporal"] = []  # the water-tank lag is not part of the tiny run (its data are not in workdir)
-    return cfg
-
-
-def write_config(workdir: Path, cfg: dict) -> None:
-    (workdir / "config" / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-
-
-def snakemake(workdir: Path, *args, check=True):
-    cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(REPO / "Snakefile"), "--directory", str(workdir),
-           "--cores", "2", *args]
-    env = dict(os.environ, PYTHONHASHSEED="0")
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
-    if check and r.returncode != 0:
-        raise AssertionError(f"snakemake {' '.join(args)} failed ({r.returncode}):\n{r.stdout[-4000:]}\n{r.stderr[-6000:]}")
-    return r
+def single_plane_only(src: Path, dst: Path) -> None:
+    """A drop-in variant of a session: one single-plane sequence, no wire phantom, no
+    validation frames, no ground truth (what a user with only a plane phantom has)."""
+    shutil.copytree(src, dst)
+    (dst / "ground_truth.yaml").unlink()
+    d = yaml.safe_load((dst / "dataset.yaml").read_text())
+    d.pop("validation")
+    d["sequences"].pop("multi_plane")
+    for name in ("wedge", "wires"):
+        d["phantoms"].pop(name)
+        d["markers"].pop(name)
+    d["speed_of_sound_m_s"].pop("validation_medium")
+    d["name"] = dst.name
+    (dst / "dataset.yaml").write_text(yaml.safe_dump(d, sort_keys=False))
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    """One full run of the tiny configuration (shared by the tests of this module)."""
+    """One full run of the tiny configuration, shared by the tests of this module: the
+    simulated session ``sim_tiny`` and ``dropped_in``, a single-plane-only copy of it dropped
+    into data/ once the session exists (no validation, no ground truth).
+
+    Returns (working folder, dry run of the empty folder, dry run once ``dropped_in`` is there).
+    """
     wd = tmp_path_factory.mktemp("pipeline")
     write_config(wd, tiny_config(wd))
     dry = snakemake(wd, "-n")
+    snakemake(wd, "data/sim_tiny/dataset.yaml")  # the acquire rule alone
+    single_plane_only(wd / "data" / "sim_tiny", wd / "data" / "dropped_in")
+    dry_drop_in = snakemake(wd, "-n")
     snakemake(wd)
-    return wd, dry
+    return wd, dry, dry_drop_in
+
+
+def copy_of(wd: Path, dst: Path) -> Path:
+    """A copy of a built working folder (times kept, so that Snakemake sees it up to date)."""
+    shutil.copytree(wd, dst, symlinks=True)
+    return dst
 
 
 REPORT_FILES = [
@@ -82,7 +81,7 @@ GT_REPORT_FILES = ["limit.csv", "fig_limit.png", "error_budget.csv", "fig_error_
 
 
 def test_full_run_writes_every_output(run):
-    wd, dry = run
+    wd, dry, _ = run
     assert "acquire" in dry.stdout and "trials" in dry.stdout
     for f in REPORT_FILES + GT_REPORT_FILES:
         p = wd / "reports" / "sim_tiny" / f
@@ -104,7 +103,7 @@ def test_full_run_writes_every_output(run):
 
 def test_all_frame_calibration_is_close_to_truth(run):
     """The fully automatic calibration of the tiny session, against its ground truth."""
-    wd, _ = run
+    wd, _, _ = run
     import json
 
     from planecal import Calibration
@@ -119,13 +118,13 @@ def test_all_frame_calibration_is_close_to_truth(run):
 
 
 def test_second_run_has_nothing_to_do(run):
-    wd, _ = run
+    wd, _, _ = run
     r = snakemake(wd, "-n")
     assert "Nothing to be done" in (r.stdout + r.stderr)
 
 
 def test_debug_recording_holds_the_expected_entities(run):
-    wd, _ = run
+    wd, _, _ = run
     import rerun.chunk as rc
 
     reader = rc.RrdReader(str(wd / "reports" / "sim_tiny" / "debug.rrd"))
@@ -151,52 +150,57 @@ def test_debug_recording_holds_the_expected_entities(run):
     assert not missing, f"missing {missing}; have {sorted(paths)[:60]}"
 
 
-def single_plane_only(src: Path, dst: Path) -> None:
-    """A drop-in variant of a session: one single-plane sequence, no wire phantom, no
-    validation frames, no ground truth (what a user with only a plane phantom has)."""
-    shutil.copytree(src, dst)
-    (dst / "ground_truth.yaml").unlink()
-    d = yaml.safe_load((dst / "dataset.yaml").read_text())
-    d.pop("validation")
-    d["sequences"].pop("multi_plane")
-    for name in ("wedge", "wires"):
-        d["phantoms"].pop(name)
-        d["markers"].pop(name)
-    d["speed_of_sound_m_s"].pop("validation_medium")
-    d["name"] = dst.name
-    (dst / "dataset.yaml").write_text(yaml.safe_dump(d, sort_keys=False))
+DETERMINISTIC = [  # outputs of the forced rules below, compared byte for byte
+    "results/sim_tiny/segments.json",
+    "results/sim_tiny/measurements.json",
+    "results/sim_tiny/calibration_all.json",
+    "results/sim_tiny/trials/N8.csv",
+    "results/sim_tiny/trials/N10.csv",
+    "results/sim_tiny/pra_points.csv",
+    "reports/sim_tiny/calibration.json",
+    "reports/sim_tiny/trials.csv",
+    "reports/sim_tiny/table1_pra_by_depth.csv",
+    "reports/sim_tiny/table1_pra_by_depth.md",
+]
 
 
-def test_rerun_is_deterministic_and_drop_in_is_processed(run, tmp_path):
-    """A second working directory with the same session reruns from scratch to identical
-    tables, and a dataset dropped in beside it (single plane, no validation, no ground
-    truth) is processed to every report."""
-    wd, _ = run
-    wd2 = tmp_path / "again"
-    wd2.mkdir()
-    shutil.copytree(wd / "config", wd2 / "config")
-    shutil.copytree(wd / "data", wd2 / "data")
-    single_plane_only(wd / "data" / "sim_tiny", wd2 / "data" / "dropped_in")
-    dry = snakemake(wd2, "-n")
+def test_rerun_is_deterministic(run, tmp_path):
+    """The rules that draw random numbers or split work over processes (segmentation,
+    RANSAC of the all-frame calibration and of every trial) and those that tabulate their
+    results, forced to run again in another working folder on the built results, write
+    the same bytes."""
+    wd, _, _ = run
+    wd2 = copy_of(wd, tmp_path / "again")
+    before = {f: (wd / f).read_bytes() for f in DETERMINISTIC}
+    r = snakemake(wd2, "reports/sim_tiny/table1_pra_by_depth.csv",
+                  "--forcerun", "segment", "measurements", "calibrate_all", "trials", "evaluate", "report")
+    log = r.stdout + r.stderr
+    for rule in ("segment", "measurements", "calibrate_all", "trials", "evaluate", "report"):
+        assert f"rule {rule}:" in log, f"{rule} did not run again:\n{log[-3000:]}"
+    for f in DETERMINISTIC:
+        assert (wd2 / f).stat().st_mtime > (wd / f).stat().st_mtime, f"{f} was not rewritten"
+        assert (wd2 / f).read_bytes() == before[f], f
+
+
+def test_dropped_in_dataset_is_processed(run):
+    """A dataset dropped in beside the session (single plane, no validation, no ground truth)
+    is found and processed to every report, and gives the session's calibration."""
+    wd, _, dry = run
     assert "dropped_in" in dry.stdout
-    snakemake(wd2)
-    for f in ("table1_pra_by_depth.csv", "table1_pra_by_depth.md", "trials.csv", "calibration.json"):
-        a = (wd / "reports" / "sim_tiny" / f).read_bytes()
-        assert (wd2 / "reports" / "sim_tiny" / f).read_bytes() == a, f
     for f in REPORT_FILES:
-        assert (wd2 / "reports" / "dropped_in" / f).is_file(), f
+        assert (wd / "reports" / "dropped_in" / f).is_file(), f
     for f in GT_REPORT_FILES:  # no ground truth: no limit, no error budget
-        assert not (wd2 / "reports" / "dropped_in" / f).exists(), f
-    assert "no validation" in (wd2 / "reports" / "dropped_in" / "table1_pra_by_depth.md").read_text()
+        assert not (wd / "reports" / "dropped_in" / f).exists(), f
+    assert "no validation" in (wd / "reports" / "dropped_in" / "table1_pra_by_depth.md").read_text()
     import json
 
-    cal = json.loads((wd2 / "reports" / "dropped_in" / "calibration.json").read_text())
-    ref = json.loads((wd2 / "reports" / "sim_tiny" / "calibration.json").read_text())
+    cal = json.loads((wd / "reports" / "dropped_in" / "calibration.json").read_text())
+    ref = json.loads((wd / "reports" / "sim_tiny" / "calibration.json").read_text())
     np.testing.assert_allclose(cal["matrix"], ref["matrix"], rtol=1e-9, atol=1e-9)  # same frames, same answer
 
 
 def test_invalid_dataset_is_refused_before_any_job(run, tmp_path):
-    wd, _ = run
+    wd, _, _ = run
     wd3 = tmp_path / "bad"
     shutil.copytree(wd / "config", wd3 / "config")
     bad = wd3 / "data" / "broken"
@@ -211,7 +215,7 @@ def test_invalid_dataset_is_refused_before_any_job(run, tmp_path):
 
 
 def test_invalid_config_is_refused(run, tmp_path):
-    wd, _ = run
+    wd, _, _ = run
     wd4 = tmp_path / "badcfg"
     shutil.copytree(wd / "config", wd4 / "config")
     cfg = yaml.safe_load((wd4 / "config" / "config.yaml").read_text())
@@ -238,7 +242,7 @@ def _undecodable_png(png: bytes) -> bytes:
 
 
 def test_failing_job_names_dataset_frame_and_step_and_leaves_nothing(run, tmp_path):
-    wd, _ = run
+    wd, _, _ = run
     wd5 = tmp_path / "corrupt"
     shutil.copytree(wd / "config", wd5 / "config")
     ds = wd5 / "data" / "corrupt_ds"
@@ -269,7 +273,7 @@ def test_measurement_quality_against_ground_truth(run):
     2 px RMS of the true echo in >= 95 % of the frames where the plane is visible; wire blobs
     are found to a fraction of a pixel and must never be assigned to the wrong wire.
     """
-    wd, _ = run
+    wd, _, _ = run
     import json
 
     from planecal.dataset import load_ground_truth
@@ -307,7 +311,7 @@ def test_trust_report_and_per_trial_uncertainty(run):
     them against the simulated ground truth; the diagnostics report names its checks."""
     import csv
 
-    wd, _ = run
+    wd, _, _ = run
     rows = list(csv.DictReader(open(wd / "reports/sim_tiny/trials.csv")))
     ok = [r for r in rows if r["status"] == "ok"]
     assert ok and all(r["unc_cov_local"].strip() and float(r["unc_point_p95_mm"]) > 0 for r in ok)
