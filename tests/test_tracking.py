@@ -29,6 +29,7 @@ from scipy.spatial.transform import Rotation
 from planecal.dataset import Board, load, load_ground_truth
 from planecal.errors import DatasetError, InsufficientMeasurementsError
 from planecal.geometry import invert_rigid, make_transform, rotation_angle_deg, transform_planes
+from planecal.simulate.camera_render import undistort_to_convergence
 from planecal.tracking import (
     Intrinsics,
     TrackingResult,
@@ -56,8 +57,7 @@ def _ideal_samples(size, ss, step=8):
     gu = np.arange(-4 * step, w + 5 * step, step, dtype=float)
     gv = np.arange(-4 * step, h + 5 * step, step, dtype=float)
     U, V = np.meshgrid(gu, gv)
-    und = cv2.undistortPoints(np.stack([U, V], -1).reshape(-1, 1, 2), K, DIST,
-                              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
+    und = undistort_to_convergence(np.stack([U, V], -1).reshape(-1, 1, 2), K, DIST, max_iter=50, eps=1e-12)
     und = und.reshape(len(gv), len(gu), 2)
     off = (np.arange(ss) + 0.5) / ss - 0.5
     V, U = np.meshgrid((np.arange(h)[:, None] + off).ravel(), (np.arange(w)[:, None] + off).ravel(), indexing="ij")

@@ -43,7 +43,7 @@ def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
 
 def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) -> rotation vectors (..., 3), angle in [0, pi]."""
-    R = np.asarray(R, dtype=float)
+    R = np.array(R, dtype=float)  # a writable copy: SciPy 1.13's Rotation refuses read-only arrays
     from scipy.spatial.transform import Rotation
 
     flat = R.reshape(-1, 3, 3)

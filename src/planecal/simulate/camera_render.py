@@ -14,7 +14,7 @@ import numpy as np
 
 from planecal.dataset import Board
 
-__all__ = ["CameraRenderer"]
+__all__ = ["CameraRenderer", "undistort_to_convergence"]
 
 _BLACK, _WHITE = 0.05, 0.86  # albedo of the printed squares and of the paper
 
@@ -31,14 +31,15 @@ def _filtered_square(x: np.ndarray, w: np.ndarray, s: float) -> np.ndarray:
     return (_tri_integral(x + w / 2, s) - _tri_integral(x - w / 2, s)) / w
 
 
-def _undistort_to_convergence(pts: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+def undistort_to_convergence(pts: np.ndarray, K: np.ndarray, dist: np.ndarray, max_iter: int = 40,
+                             eps: float = 1e-13) -> np.ndarray:
     """Normalised ray coordinates ``(N, 1, 2)`` of pixel positions ``pts`` ``(N, 1, 2)``.
 
-    Iterates the distortion inversion until it converges (40 iterations, 1e-13), not OpenCV's
-    default of 5 fixed iterations. OpenCV 4 offers this as ``undistortPointsIter``; OpenCV 5
+    Iterates the distortion inversion until it converges (``max_iter`` iterations or a step
+    below ``eps``), not OpenCV's default of 5 fixed iterations. OpenCV 4 offers this as ``undistortPointsIter``; OpenCV 5
     dropped that name and takes ``criteria=`` in ``undistortPoints`` (which OpenCV 4 refuses).
     """
-    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-13)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, max_iter, eps)
     if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4.x
         return cv2.undistortPointsIter(pts, K, dist, None, None, criteria)
     return cv2.undistortPoints(pts, K, dist, criteria=criteria)
@@ -69,7 +70,7 @@ class CameraRenderer:
         self.margin = margin_squares
         v, u = np.mgrid[0 : self.h, 0 : self.w].astype(np.float64)
         pts = np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2)
-        und = _undistort_to_convergence(pts, self.K, self.dist)
+        und = undistort_to_convergence(pts, self.K, self.dist)
         self.rays = und.reshape(self.h, self.w, 2)  # normalised (x/z, y/z) of each pixel's ray
         self.background = self._background(background_rng)
         yy, xx = np.mgrid[0 : self.h, 0 : self.w].astype(np.float32)
