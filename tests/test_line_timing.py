@@ -147,8 +147,9 @@ def test_calibration_of_a_moving_sweep_with_and_without_the_firing_times():
 
 def test_unknown_plane_calibration_of_a_moving_sweep():
     """The PLUS-recording path (plane unknown): 40 frames at 30 mm/s and 10 deg/s, 85 ms sweep.
-    Uncorrected the calibration is off by mm (measured 2.8 mm); corrected as for a still probe
-    (0.03 mm, the noise's share)."""
+    Uncorrected the calibration is off by the motion (measured 0.72 mm with the shared RANSAC loop,
+    2.8 mm with the earlier unknown-plane search, which stopped elsewhere in the weak direction);
+    corrected as for a still probe (0.03 mm, the noise's share)."""
     from planecal.measurements.line_timing import corrected_pose_frames
     from planecal.unknown_plane import calibrate_unknown_plane
     from planecal.unknown_plane.model import PoseFrame
@@ -167,7 +168,8 @@ def test_unknown_plane_calibration_of_a_moving_sweep():
     for _ in range(2):
         up = calibrate_unknown_plane(corrected_pose_frames(frames, twists, up.calibration, up.plane, TIMING),
                                      jackknife=False)
-    assert plain > 1.0 and _error_mm(up.calibration, truth) < 0.1, (plain, _error_mm(up.calibration, truth))
+    fixed = _error_mm(up.calibration, truth)
+    assert plain > 0.5 and fixed < 0.1 and plain > 10 * fixed, (plain, fixed)
 
 
 def test_timing_from_a_lag_document():
