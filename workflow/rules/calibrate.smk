@@ -5,6 +5,7 @@ rule calibrate_all:
     input:
         dataset=dataset_yaml,
         measurements="results/{dataset}/measurements.json",
+        tracking="results/{dataset}/tracking.json",
     output:
         all="results/{dataset}/calibration_all.json",
         json="reports/{dataset}/calibration.json",

@@ -36,6 +36,8 @@ def _build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default=None, help="output JSON (default: ./<dataset name>_calibration.json)")
     c.add_argument("--threshold-px", type=float, default=None, help="RANSAC inlier threshold (px)")
     c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--accept-inconsistent", action="store_true",
+                   help="exit 0 on a calibration inconsistent with its data (default: written, exit status 3)")
     c.add_argument("--transform", default=None,
                    help="PLUS recording: the probe pose (default ProbeToReference, composed from ProbeToTracker "
                         "and ReferenceToTracker when the file has only those)")

@@ -4,6 +4,11 @@ Runs tracking, segmentation and the calibration procedure (RANSAC over all candi
 LM) in-process, prints the calibration with its uncertainty, and writes
 ``<name>_calibration.json`` in the current folder (or ``--out``; its keys are described in
 docs/calibration_document.md) and the same transform in PLUS XML beside it.
+
+Exit status: 0 when written; 2 when refused (bad input, undetermined calibration: nothing is
+written); 3 (:data:`planecal.trust.verdict.EXIT_INCONSISTENT`) when the calibration was written
+for inspection but is known to be inconsistent with its data (the goodness-of-fit test failed,
+or the data contradict a declared plane or board), unless ``--accept-inconsistent``.
 """
 
 from __future__ import annotations
@@ -22,6 +27,9 @@ from planecal.geometry import matrix_to_rotvec
 from planecal.io.calibration_document import plus_xml_path, write_calibration
 from planecal.measurements import dataset_measurements
 from planecal.segmentation.driver import segment_dataset
+from planecal.trust.declared import declared_geometry
+from planecal.trust.report import competing_line, consistency_lines, sensitivity_lines
+from planecal.trust.verdict import EXIT_INCONSISTENT
 
 log = logging.getLogger("planecal")
 
@@ -60,6 +68,8 @@ def format_diagnostics(out) -> list[str]:
         lines.append(f"  misfit-aware uncertainty ({u['method']}): mapped points p50 {pe['p50']:.3f} mm, "
                      f"p95 {pe['p95']:.3f} mm over the image"
                      + ("" if u.get("trustworthy", True) else " (NOT trustworthy: too few frames)"))
+        if out.sensitivity:
+            lines.append("    (errors in the declared numbers, shared by every frame, are not in it: see the sensitivity)")
     obs = d.get("observability")
     if obs and obs.get("directions"):
         worst = obs["directions"][0]
@@ -79,8 +89,13 @@ def format_diagnostics(out) -> list[str]:
         lines.append(f"  goodness of fit: residuals {g['ratio']:.2f} x the reported noise (critical {g['critical_ratio']:.2f}; "
                      f"rms {g['rms_px']:.2f} px, expected {g['expected_rms_px']:.2f} px) -> "
                      + ("consistent" if g["consistent"] else "INCONSISTENT"))
+    lines += sensitivity_lines(out.sensitivity, bullet="  ")
+    lines += consistency_lines(d.get("consistency"), bullet="  ")
+    lines += competing_line(d.get("competing_models"), bullet="  ")
     if "confident" in d:
         lines.append("  confident: " + ("yes" if d["confident"] else "NO (see the warnings)"))
+    if d.get("consistent") is False:
+        lines.append("  consistent with its data: NO (" + "; ".join(d.get("inconsistencies") or []) + ")")
     return lines
 
 
@@ -106,14 +121,29 @@ def main_calibrate(args) -> int:
     if name not in meas:
         raise DatasetError(f"{ds.file}: --sequence {name!r}: no such calibration sequence (have: {', '.join(meas)})")
     options = CalibrationOptions().replace(ransac=ransac_overrides(args))  # the schema's defaults, as the pipeline's
-    out = calibrate_sequence(meas[name], options=options)
+    out = calibrate_sequence(meas[name], options=options, declared=declared_geometry(ds, tracking, name))
     print(format_calibration(out, f"{ds.name}/{name}"))
     for w in out.warnings:
         print(f"  WARNING: {w}")
     target = _target(args, ds)
     write_calibration(target, out, dataset=ds.name, sequence=name, kind=meas[name].kind, dropped=meas[name].dropped)
     print(f"written {target} and {plus_xml_path(target)}", file=sys.stderr)
-    return 0
+    return inconsistent_status(out, args)
+
+
+def inconsistent_status(out, args) -> int:
+    """0, or :data:`EXIT_INCONSISTENT` (with a message) for a calibration inconsistent with its data."""
+    d = out.diagnostics or {}
+    if d.get("consistent") is not False:
+        return 0
+    if getattr(args, "accept_inconsistent", False):
+        print("planecal calibrate: the calibration is inconsistent with its data; accepted (--accept-inconsistent)",
+              file=sys.stderr)
+        return 0
+    print(f"planecal calibrate: the calibration is INCONSISTENT with its data ({'; '.join(d.get('inconsistencies') or [])}): "
+          f"written for inspection only, exit status {EXIT_INCONSISTENT}; correct dataset.yaml or the acquisition "
+          "(see the warnings), or give --accept-inconsistent to accept it", file=sys.stderr)
+    return EXIT_INCONSISTENT
 
 
 def _calibrate_unknown_plane(args, ds, tracking, segments) -> int:

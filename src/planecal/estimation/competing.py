@@ -7,8 +7,9 @@ After RANSAC, this check runs a second RANSAC on the candidates the first model 
 (all of them, including those the physics prior demoted). When the second model explains
 at least ``min_frame_fraction`` of the frames and maps the image at least ``min_offset_mm``
 away from the first, the data hold two surfaces: the one the physics favours is kept (the
-shallower along the scan lines: the phantom's surface is the first echo), a warning says
-so, and both are recorded.
+shallower along the scan lines: the phantom's surface is the first echo) and both are
+recorded. Whether that choice is the physics' or a guess (a note or a warning) is judged by
+:mod:`planecal.trust.competing`.
 
 The second search is bounded: its sample budget is what the stopping rule asks to find, with
 the configured confidence, a model with one inlier in each of ``min_frame_fraction`` of the
@@ -35,7 +36,8 @@ class CompetingResult:
 
     ``calibration`` and ``inliers`` (over the measurement arrays) are the model to refine:
     RANSAC's, or the competitor when it is the shallower surface. ``record`` is the JSON-ready
-    ``diagnostics["competing_models"]``; ``warning`` is None when no competitor was found.
+    ``diagnostics["competing_models"]``. ``warning`` is kept for compatibility and is always
+    None: the judgement and its texts are :func:`planecal.trust.competing.judge_competitor`'s.
     """
 
     calibration: Calibration
@@ -157,16 +159,6 @@ def check_competing(arr, calibration: Calibration, inliers: np.ndarray, *, ransa
     unit = "mm" if geometry is not None else "px"
     record.update(found=True, models=[first, second], offset_mm=offset,
                   depth_offset=abs(depth) if np.isfinite(depth) else None, depth_unit=unit)
-    k_frames, r_frames = (second, first) if swap else (first, second)
-    gap = f"{abs(depth):.1f} {unit}" if np.isfinite(depth) else "an unknown distance"
-    what = "RANSAC's best model was the deeper one and was replaced: " if swap else ""
-    warning = (
-        f"two consistent surfaces: {what}a second model explains {len(r_frames['inlier_frames'])} of {n_frames} frames "
-        f"with lines {gap} behind the kept one's along the scan lines ({offset:.1f} mm apart over the image); "
-        f"kept the shallower ({len(k_frames['inlier_frames'])} inlier frames), as the phantom's surface is the first echo. "
-        "The deeper lines are likely the plate's back face or a reverberation; if the phantom's surface really is the "
-        "deeper echo, check the phantom and its plane pose"
-    )
     if swap:
-        return CompetingResult(res2.calibration, inl_b, record, warning)
-    return CompetingResult(calibration, inliers, record, warning)
+        return CompetingResult(res2.calibration, inl_b, record)
+    return CompetingResult(calibration, inliers, record)

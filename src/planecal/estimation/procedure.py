@@ -18,8 +18,10 @@ from planecal.estimation.ransac import ransac
 from planecal.estimation.refine import refine
 from planecal.measurements.plane_lines import SequenceMeasurements
 from planecal.trust.assess import assess
+from planecal.trust.competing import judge_competitor
 from planecal.trust.conditions import explain_measurements
-from planecal.trust.verdict import competitor_resolved, plausibility_warnings, verdict
+from planecal.trust.declared_checks import check_declared
+from planecal.trust.verdict import consistency_verdict, plausibility_warnings, verdict
 
 PARAM_NAMES = ("rx", "ry", "rz", "tx", "ty", "tz", "ax", "ay")
 
@@ -57,6 +59,10 @@ class CalibrationOutcome:
     initial : Calibration or None
         The model the LM refinement started from: RANSAC's, or the competing model the
         physics favours (not written to the document).
+    sensitivity : dict or None
+        How far the calibration moves per stated error of each declared number
+        (:func:`planecal.trust.sensitivity.sensitivity`), written as ``sensitivity`` when
+        computed (``calibrate_sequence(..., declared=...)``).
     """
 
     calibration: Calibration
@@ -73,6 +79,7 @@ class CalibrationOutcome:
     diagnostics: dict = field(default_factory=dict)
     uncertainty: dict | None = None
     initial: Calibration | None = None
+    sensitivity: dict | None = None
 
     @property
     def std(self) -> np.ndarray:
@@ -98,6 +105,8 @@ class CalibrationOutcome:
             d["diagnostics"] = self.diagnostics
         if self.uncertainty is not None:
             d["uncertainty"] = self.uncertainty
+        if self.sensitivity is not None:
+            d["sensitivity"] = self.sensitivity
         return d
 
     @classmethod
@@ -116,11 +125,12 @@ class CalibrationOutcome:
             warnings=tuple(d.get("warnings", ())),
             diagnostics=dict(d.get("diagnostics", {})),
             uncertainty=d.get("uncertainty"),
+            sensitivity=d.get("sensitivity"),
         )
 
 
 def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: CalibrationOptions | None = None,
-                       solver=None, sample_size: int = 4) -> CalibrationOutcome:
+                       solver=None, sample_size: int = 4, declared=None) -> CalibrationOutcome:
     """RANSAC + LM calibration from the candidates of the chosen frames, with its diagnostics.
 
     Parameters
@@ -138,6 +148,13 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
     solver, sample_size
         RANSAC's hypothesis generator and its sample size (default: the 4-frame minimal
         solver; see :func:`planecal.robust.ransac`).
+    declared : planecal.trust.declared.DeclaredGeometry, optional
+        The sequence's declared numbers with its tracked poses
+        (:func:`planecal.trust.declared.declared_geometry`). With it, the calibration's
+        sensitivity to each of them and their consistency with the data are checked
+        (:func:`planecal.trust.declared_checks.check_declared`; ``outcome.sensitivity``,
+        ``diagnostics["consistency"]``); a contradicted plane or board makes the calibration
+        not confident and not consistent. The all-frame calibration passes it; the trials do not.
 
     Raises
     ------
@@ -185,6 +202,7 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
     diagnostics, unc, diag_warnings = assess(
         ref.calibration, arr.planes[keep], pts, in_frames, where=where, image_size=image_size, rms_px=ref.rms_px,
         tolerance_mm=dg.tolerance_mm, tracking_noise_mm=dg.tracking_noise_mm, uncertainty=dg.uncertainty)
+    competing, comp_warning = judge_competitor(comp.record, arr, comp.inliers)
     out = CalibrationOutcome(
         calibration=ref.calibration,
         covariance=ref.covariance,
@@ -197,15 +215,29 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
         n_measurements=len(arr.planes),
         confident=res.confident,
         initial=comp.calibration,
-        diagnostics={"competing_models": comp.record, **diagnostics},
+        diagnostics={"competing_models": {**comp.record, **competing}, **diagnostics},
         uncertainty=unc,
     )
-    warnings = (plausibility_warnings(out, meas.nominal_spacing_mm) + ((comp.warning,) if comp.warning else ())
-                + tuple(diag_warnings))
+    checked = None
+    if declared is not None:
+        checked = check_declared(ref.calibration, declared, in_frames, arr.plane_ids[keep], arr.planes[keep], pts,
+                                 image_size if image_size is not None else _extent(pts),
+                                 uncertainty=unc, covariance=ref.covariance,
+                                 goodness_of_fit=diagnostics.get("goodness_of_fit"))
+        out.diagnostics["consistency"] = checked.consistency
+    notes = tuple(checked.notes) if checked else ()
+    warnings = (plausibility_warnings(out, meas.nominal_spacing_mm) + ((comp_warning,) if comp_warning else ())
+                + tuple(diag_warnings) + (tuple(checked.warnings) if checked else ()) + notes)
     out.diagnostics["warnings"] = list(warnings)
-    resolved = comp.warning is not None and competitor_resolved(comp.record)
-    out.diagnostics.update(verdict(res.confident, warnings, informational=(comp.warning,) if resolved else ()))
-    return replace(out, warnings=warnings)
+    out.diagnostics.update(verdict(res.confident, warnings, informational=notes))
+    out.diagnostics.update(consistency_verdict(out.diagnostics.get("goodness_of_fit"), out.diagnostics.get("consistency")))
+    return replace(out, warnings=warnings, sensitivity=checked.sensitivity if checked else None)
+
+
+def _extent(points) -> tuple:
+    """The points' extent (w, h) px, as :func:`planecal.trust.assess.assess` takes it without an image size."""
+    allp = np.concatenate([np.asarray(p, float).reshape(-1, 2) for p in points])
+    return (float(np.ceil(allp[:, 0].max())) + 1, float(np.ceil(allp[:, 1].max())) + 1)
 
 
 def primary_sequence(meas: dict) -> str:

@@ -1,6 +1,77 @@
-"""The diagnostics of a dataset's calibrations as a Markdown report section."""
+"""The diagnostics of a dataset's calibrations as a Markdown report section, and as text lines.
+
+:func:`verdict_lines` words the verdict of one calibration (inconsistent, not confident,
+confident) for the top of the report and for ``planecal calibrate``'s summary;
+:func:`sensitivity_lines` and :func:`consistency_lines` the checks of the declared numbers.
+"""
 
 from __future__ import annotations
+
+from planecal.trust.verdict import EXIT_INCONSISTENT
+
+
+def verdict_line(name: str, dg: dict) -> str:
+    """One line: the sequence's verdict, what to do."""
+    if dg.get("consistent") is False:
+        why = "; ".join(dg.get("inconsistencies") or [])
+        return (f"**{name}: INCONSISTENT** ({why}): the calibration was written for inspection only; "
+                f"`planecal calibrate` exits with status {EXIT_INCONSISTENT} on it. Do not use it: read the warnings, "
+                "correct dataset.yaml or the acquisition and calibrate again")
+    if dg.get("confident") is False:
+        return f"**{name}: not confident**: {len(dg.get('reasons') or [])} reason(s), see the warnings below"
+    if dg.get("confident"):
+        return f"**{name}: confident**: no check failed"
+    return f"**{name}**: no verdict recorded"
+
+
+def sensitivity_lines(sens: dict | None, bullet: str = "- ") -> list[str]:
+    """The sensitivity to each declared number, largest first, with the advice."""
+    if not sens or not sens.get("numbers"):
+        return []
+    parts = [f"{e['number']} {e['perturbation']}: {e['moves_mm']['rms']:.2g} mm" for e in sens["numbers"]]
+    lines = [f"{bullet}sensitivity to the declared numbers (mapped points moved, RMS over the image, for the stated "
+             f"error; not in the uncertainty above): " + "; ".join(parts)]
+    if sens.get("not_used"):
+        lines.append(f"{bullet}not used by the calibration: " + ", ".join(e["number"] for e in sens["not_used"]))
+    if sens.get("advice"):
+        lines.append(f"{bullet}largest: {sens['advice']}")
+    return lines
+
+
+def consistency_lines(cons: dict | None, bullet: str = "- ") -> list[str]:
+    """What the data say about the declared planes (and speeds), one line each."""
+    if not cons:
+        return []
+    lines = []
+    pl = cons.get("planes") or {}
+    if pl and not pl.get("determined"):
+        lines.append(f"{bullet}declared planes vs the data: not tested ({pl.get('reason', 'not determined')})")
+    for e in pl.get("planes", []):
+        side = "towards" if e["towards_probe"] else "away from"
+        verdict = "CONTRADICTED" if e["contradicted"] else "consistent"
+        p = "n/a" if e.get("p_value") is None else f"{e['p_value']:.2g}"
+        lines.append(f"{bullet}declared vs the data: {e['plane']}: offset {abs(e['offset_mm']):.2f} +- "
+                     f"{e['offset_std_mm']:.2f} mm {side} the probe, tilt {e['tilt_deg']:.2f} +- {e['tilt_std_deg']:.2f} deg "
+                     f"({e['n_frames']} frames; p = {p}): {verdict}")
+    for pw in cons.get("power") or []:
+        b = "; ".join(f"{x['number']} {100 * x['relative']:.1f} %"
+                      + ("" if x["moves_mm"] is None else f" (moving the calibration {x['moves_mm']:.1f} mm)")
+                      for x in pw["boards"])
+        lines.append(f"{bullet}power of that test: it catches a plane offset of {pw['detectable_offset_mm']:.1f} mm with "
+                     "95 % probability" + (f", i.e. board errors of {b}; smaller ones go unseen" if b else ""))
+    sp = cons.get("speed_of_sound")
+    if sp:
+        lines.append(f"{bullet}axial scale vs the declared speeds and nominal spacing: {sp['ratio']:.3f} x predicted "
+                     f"(the data put the calibration medium at {sp['implied_calibration_medium_m_s']:.0f} +- "
+                     f"{sp['implied_std_m_s']:.0f} m/s, declared {sp['declared_calibration_medium_m_s']:g})")
+    return lines
+
+
+def competing_line(rec: dict | None, bullet: str = "- ") -> list[str]:
+    """The competing surface the physics resolved (information, not a warning)."""
+    if rec and rec.get("found") and rec.get("resolved") and rec.get("note"):
+        return [f"{bullet}competing surface (information): {rec['note']}"]
+    return []
 
 
 def diagnostics_markdown(sequences: dict, dataset: str) -> str:
@@ -12,13 +83,17 @@ def diagnostics_markdown(sequences: dict, dataset: str) -> str:
         ``{sequence: calibration dict}`` as ``calibration_all.json`` holds them
         (:meth:`CalibrationOutcome.to_dict` plus ``kind``).
     """
-    L = [f"# Calibration diagnostics: {dataset}", "",
-         "Checks of each sequence's all-frame calibration (`diagnostics` and `uncertainty` in calibration.json). "
-         "Directions are the independent parameter combinations, with the RMS standard deviation (mm) of the "
-         "mapped points over the image they leave: noise-only (from the refinement's information matrix) and "
-         "misfit-aware (jackknife over frames). A direction above the tolerance is not determined (noise-only: "
-         "the calibration is refused) or poorly determined (jackknife: a warning). Section 4.3 checks: 0 means "
-         "the degenerate configuration.", ""]
+    L = [f"# Calibration diagnostics: {dataset}", "", "## Verdict", ""]
+    for name, d in sequences.items():
+        L.append(f"- {verdict_line(name, d.get('diagnostics') or {})}")
+    L += ["", "Checks of each sequence's all-frame calibration (`diagnostics`, `uncertainty` and `sensitivity` in "
+          "calibration.json). Directions are the independent parameter combinations, with the RMS standard deviation "
+          "(mm) of the mapped points over the image they leave: noise-only (from the refinement's information matrix) "
+          "and misfit-aware (jackknife over frames). A direction above the tolerance is not determined (noise-only: "
+          "the calibration is refused) or poorly determined (jackknife: a warning). Section 4.3 checks: 0 means the "
+          "degenerate configuration. The uncertainty does not contain errors in the declared numbers (square sizes, "
+          "planes), which every frame shares: the sensitivity says how much each would move the calibration, and the "
+          "consistency test what the data say about them.", ""]
     for name, d in sequences.items():
         dg, u = d.get("diagnostics") or {}, d.get("uncertainty")
         L.append(f"## {name}")
@@ -27,7 +102,8 @@ def diagnostics_markdown(sequences: dict, dataset: str) -> str:
             L += ["no diagnostics recorded", ""]
             continue
         obs, c, g = dg.get("observability", {}), dg.get("section_4_3", {}), dg.get("goodness_of_fit", {})
-        L.append(f"- confident: **{'yes' if dg.get('confident') else 'no'}**")
+        L.append(f"- confident: **{'yes' if dg.get('confident') else 'no'}**; consistent with the data: "
+                 f"**{'no' if dg.get('consistent') is False else 'yes'}**")
         if obs.get("directions"):
             w = obs["directions"][0]
             L.append(f"- worst direction (noise-only): {w.get('text', '')}: {w['std_mm']:.3g} mm "
@@ -38,7 +114,8 @@ def diagnostics_markdown(sequences: dict, dataset: str) -> str:
         if u and "point_error_mm" in u:
             pe = u["point_error_mm"]
             L.append(f"- misfit-aware mapped-point std: p50 {pe['p50']:.3f} mm, p95 {pe['p95']:.3f} mm "
-                     f"({u['n_replicates']} replicates; trustworthy: {'yes' if u.get('trustworthy') else 'no'})")
+                     f"({u['n_replicates']} replicates; trustworthy: {'yes' if u.get('trustworthy') else 'no'}; "
+                     "errors in the declared numbers are not in it)")
         if c.get("line_angle_spread_deg") is not None:
             cp = c.get("common_point_angle_deg")
             L.append(f"- section 4.3: image-line directions spread {c['line_angle_spread_deg']:.2f} deg; normals out of a "
@@ -48,6 +125,9 @@ def diagnostics_markdown(sequences: dict, dataset: str) -> str:
             L.append(f"- goodness of fit: residuals {g['ratio']:.2f} x the reported noise (critical {g['critical_ratio']:.2f}, "
                      f"chi-square {g['chi2']:.1f} on {g['dof']} dof, p = {g['p_value']:.2g}): "
                      f"{'consistent' if g['consistent'] else 'INCONSISTENT'}")
+        L += sensitivity_lines(d.get("sensitivity"))
+        L += consistency_lines(dg.get("consistency"))
+        L += competing_line(dg.get("competing_models"))
         for w in dg.get("warnings", []):
             L.append(f"- WARNING: {w}")
         L.append("")

@@ -1,14 +1,22 @@
-"""The verdict: is a calibration ``confident``, and why not.
+"""The verdict: is a calibration ``confident``, is it ``consistent``, and why not.
 
 :func:`plausibility_warnings` are the checks of a result RANSAC and LM did produce (inlier
-share, scales against the nominal spacing, the iteration bound); :func:`competitor_resolved`
-decides whether a competing surface is a reason; :func:`verdict` turns the warnings into
-``confident`` and ``reasons``.
+share, scales against the nominal spacing, the iteration bound); :func:`verdict` turns the
+warnings into ``confident`` and ``reasons``; :func:`consistency_verdict` says whether the
+data contradict the model or the declared numbers (the goodness-of-fit test, the declared
+planes and boards of :mod:`planecal.trust.consistency`): a known-inconsistent calibration,
+which ``planecal calibrate`` writes for inspection but exits non-zero on. Whether a competing
+surface is a reason is :mod:`planecal.trust.competing`'s judgement.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+#: ``planecal calibrate``'s exit status for a calibration written but known to be inconsistent
+#: with its data (``diagnostics.consistent`` false: the goodness-of-fit test failed or a declared
+#: plane or board is contradicted); ``--accept-inconsistent`` makes it 0.
+EXIT_INCONSISTENT = 3
 
 
 def verdict(ransac_confident: bool, warnings, informational=()) -> dict:
@@ -17,9 +25,10 @@ def verdict(ransac_confident: bool, warnings, informational=()) -> dict:
     That is: RANSAC reached its confidence before its iteration bound, every direction of the
     calibration is determined to the tolerance by the misfit-aware uncertainty, the residuals
     pass the goodness-of-fit test, the redundancy suffices for the uncertainty to be
-    trustworthy, and no plausibility check (inlier share, scales) failed. ``reasons`` lists
-    what failed. ``informational`` warnings are reported but are not reasons (a second surface
-    that the first-echo rule resolved: the choice is made by the physics, not guessed).
+    trustworthy, no plausibility check (inlier share, scales) failed, no competing surface
+    leaves the choice open and no declared plane or board is contradicted by the data.
+    ``reasons`` lists what failed. ``informational`` warnings are reported but are not reasons
+    (a declared speed of sound the calibration does not use).
     """
     reasons = [w for w in warnings if w not in set(informational)]
     if not ransac_confident and not any("iteration bound" in w for w in reasons):
@@ -27,19 +36,30 @@ def verdict(ransac_confident: bool, warnings, informational=()) -> dict:
     return {"confident": not reasons, "reasons": reasons}
 
 
-def competitor_resolved(record: dict | None) -> bool:
-    """Whether a competing surface (``diagnostics["competing_models"]``) leaves the
-    calibration confident: only when RANSAC's own best model was kept as the shallower one,
-    the depth of the other is known, and the other explains fewer frames. When RANSAC's best
-    model was replaced (the swap), or the competitor is at least as well supported, the data
-    do not single out the surface and the competing surface is a reason not to be confident."""
-    rec = record or {}
-    models = rec.get("models") or []
-    kept = [m for m in models if m.get("kept")]
-    other = [m for m in models if not m.get("kept")]
-    if rec.get("depth_offset") is None or len(kept) != 1 or len(other) != 1:
-        return False
-    return kept[0].get("role") == "ransac" and len(other[0]["inlier_frames"]) < len(kept[0]["inlier_frames"])
+def consistency_verdict(goodness_of_fit: dict | None, consistency: dict | None) -> dict:
+    """``consistent``: False when the data contradict the calibration's model or numbers.
+
+    Parameters
+    ----------
+    goodness_of_fit : dict or None
+        ``diagnostics.goodness_of_fit`` (its ``consistent`` is False when the test failed).
+    consistency : dict or None
+        ``diagnostics.consistency`` (its ``planes.planes[*].contradicted``).
+
+    Returns
+    -------
+    dict
+        ``consistent`` (bool) and ``inconsistencies`` (list of str: what contradicts what).
+    """
+    out = []
+    g = goodness_of_fit or {}
+    if g.get("consistent") is False:
+        out.append(f"goodness of fit: residuals {g['ratio']:.2f} x the reported noise (critical {g['critical_ratio']:.2f})")
+    for e in ((consistency or {}).get("planes") or {}).get("planes", []):
+        if e.get("contradicted"):
+            out.append(f"declared geometry: {e['plane']} is {e['offset_mm']:+.1f} +- {e['offset_std_mm']:.1f} mm, "
+                       f"{e['tilt_deg']:.2f} +- {e['tilt_std_deg']:.2f} deg from where the data put it")
+    return {"consistent": not out, "inconsistencies": out}
 
 
 #: What can legitimately make a pixel scale differ from the scanner's nominal spacing:
