@@ -97,7 +97,10 @@ def test_short_session_calibrates_to_the_front_face(short):
         rec = out.diagnostics["competing_models"]
         if check:  # the back-face model is found and recorded, 4.5 mm behind
             assert rec["found"] and rec["depth_offset"] == pytest.approx(4.6, abs=0.4)
-            assert any("two consistent surfaces" in w for w in out.warnings)
+            # with the prior RANSAC's own model is the front face: resolved, information only;
+            # without it RANSAC took the back face and was overruled: a warning (the choice was open)
+            assert rec["resolved"] is prior
+            assert any("two consistent surfaces" in w for w in out.warnings) is (not prior)
 
 
 @pytest.fixture(scope="module")
@@ -118,3 +121,8 @@ def test_long_session_calibrates_to_the_front_face_and_records_the_back_face(lon
     assert rec["found"] and kept[0]["role"] == "ransac"
     assert rec["depth_offset"] == pytest.approx(4.6, abs=0.4) and rec["offset_mm"] == pytest.approx(4.5, abs=0.5)
     assert len([m for m in rec["models"] if not m["kept"]][0]["inlier_frames"]) >= 8
+    # the first-echo rule resolved it: a note, not a warning, and not a reason (the issue: every
+    # strong-back-face calibration was "not confident" although 0.27-0.88 mm from the truth)
+    assert rec["resolved"] is True and rec["line_angle_deg"] < 1.0
+    assert not any("two consistent surfaces" in w for w in out.warnings)
+    assert out.diagnostics["confident"] is True, out.diagnostics["reasons"]

@@ -25,8 +25,8 @@ def test_every_written_key_is_documented():
     documented = set(re.findall(r"^\| `([a-z_]+)` \|", top, flags=re.M))
     documented |= set(re.findall(r"^### `([a-z_]+)`", text, flags=re.M))
     unknown_plane = {"method": "unknown_plane", "plane": [0, 0, 1, 0], "residuals": {}, "source": {}, "frame_residuals": []}
-    doc = calibration_document(_outcome(diagnostics={"x": 1}, uncertainty={"method": "m"}), dataset="d", sequence="s",
-                               kind="single_plane", extra=unknown_plane)
+    doc = calibration_document(_outcome(diagnostics={"x": 1}, uncertainty={"method": "m"}, sensitivity={"numbers": []}),
+                               dataset="d", sequence="s", kind="single_plane", extra=unknown_plane)
     missing = set(doc) - documented
     assert not missing, f"keys written but not described in {DOC.name}: {sorted(missing)}"
     stale = documented - set(doc)
@@ -34,8 +34,9 @@ def test_every_written_key_is_documented():
 
 
 def test_document_round_trips():
-    out = _outcome(warnings=("w",))
+    out = _outcome(warnings=("w",), sensitivity={"numbers": [{"number": "markers.probe.square_mm"}]})
     doc = calibration_document(out, dataset="d", sequence="s")
     back = CalibrationOutcome.from_dict(doc)
     np.testing.assert_array_equal(back.calibration.matrix, out.calibration.matrix)
     assert back.inliers == out.inliers and back.warnings == out.warnings
+    assert back.sensitivity == out.sensitivity

@@ -69,3 +69,25 @@ def test_calibrate_command_routes_an_unknown_plane_folder(tmp_path, capsys):
                                  image_size=tuple(ds.ultrasound.image_size))
     np.testing.assert_allclose(d["scale"], up.calibration.scale, rtol=1e-5)
     np.testing.assert_allclose(d["plane"]["normal"], up.plane[:3], atol=1e-5)
+
+
+def test_an_inconsistent_calibration_is_written_and_exits_3(tiny_session, tmp_path, capsys):
+    """A probe board declared 11 mm instead of its printed 10: the goodness of fit fails, the
+    document is written for inspection, the exit status is 3; --accept-inconsistent gives 0.
+    Switch: the right square exits 0 (the first test)."""
+    import re
+
+    ds = tmp_path / "ds"
+    shutil.copytree(tiny_session, ds)
+    text = (ds / "dataset.yaml").read_text()
+    edited = re.sub(r"(\n  probe:\n(?:    \w+: \S+\n)*?    square_mm: )10\.0\n", r"\g<1>11.0\n", text, count=1)
+    assert edited != text
+    (ds / "dataset.yaml").write_text(edited)
+    assert main(["calibrate", str(ds), "--out", str(tmp_path / "cal.json")]) == 3
+    captured = capsys.readouterr()
+    assert "INCONSISTENT" in captured.err and "--accept-inconsistent" in captured.err
+    d = json.loads((tmp_path / "cal.json").read_text())
+    assert d["diagnostics"]["consistent"] is False and d["diagnostics"]["confident"] is False
+    assert d["diagnostics"]["inconsistencies"] and "sensitivity" in d
+    assert "sensitivity to the declared numbers" in captured.out
+    assert main(["calibrate", str(ds), "--out", str(tmp_path / "cal2.json"), "--accept-inconsistent"]) == 0

@@ -72,7 +72,13 @@ def test_check_keeps_the_shallower_surface_and_records_both(prior):
     assert rec["depth_offset"] == pytest.approx(BACK_MM, abs=0.3) and rec["depth_unit"] == "mm"
     np.testing.assert_allclose(np.array(other[0]["translation"]) - np.array(kept[0]["translation"]),
                                -BACK_MM * inst.truth.rotation[:, 1], atol=0.4)
-    assert any("two consistent surfaces" in w for w in out.warnings)
+    assert rec["line_angle_deg"] < 0.5  # the back face runs parallel to the surface
+    if prior:  # RANSAC's own model is the front face: the physics confirms it, information only
+        assert rec["resolved"] is True and "a back face or a reverberation" in rec["note"]
+        assert not any("two consistent surfaces" in w for w in out.warnings)
+    else:  # RANSAC's own model was the back face: the data left the choice open
+        assert rec["resolved"] is False
+        assert any(w.startswith("two consistent surfaces: RANSAC's best model was the deeper one") for w in out.warnings)
 
 
 def test_no_competitor_among_random_wrong_lines():
@@ -91,11 +97,12 @@ def test_no_competitor_among_random_wrong_lines():
     np.testing.assert_array_equal(sorted(out.inlier_frames), np.unique(inst.frames[inst.inlier]))
 
 
-def test_a_consistent_echo_above_the_surface_is_taken_but_announced():
+def test_a_consistent_echo_above_the_surface_is_taken_and_recorded():
     """The prior's known limit: a consistent, strong, parallel echo 3 mm *above* the true
-    surface in every frame (a membrane over the phantom) is taken for the surface. The user is
-    told (two consistent surfaces, both recorded), and the remedy the warning's documentation
-    gives, switching the prior and the check off, returns the true plane."""
+    surface in every frame (a membrane over the phantom) is taken for the surface. To the data
+    it is a surface with its back face, so it is recorded as information (the note in the
+    record and the report), not warned about; the remedy the documentation gives, switching the
+    prior and the check off, returns the true plane."""
     rng = np.random.default_rng(5)
     inst = realistic_instance(rng, n_frames=20, noise_px=0.0)
     geo = ScanGeometry("linear", inst.truth.scale.copy(), face_row=0.0)
@@ -109,34 +116,84 @@ def test_a_consistent_echo_above_the_surface_is_taken_but_announced():
     meas = SequenceMeasurements("s", "single_plane", frames, geometry=geo)
     out = calibrate_sequence(meas, options=calibration_options(refine_points="endpoints", threshold_px=3.0))
     assert offset_along_rows(out.calibration, inst.truth) == pytest.approx(3.0, abs=0.3)  # the membrane
-    assert any("two consistent surfaces" in w for w in out.warnings)
-    assert out.diagnostics["competing_models"]["depth_offset"] == pytest.approx(3.0, abs=0.3)
+    rec = out.diagnostics["competing_models"]
+    assert rec["depth_offset"] == pytest.approx(3.0, abs=0.3)
+    assert rec["resolved"] is True and "3.0 mm deeper" in rec["note"]
     plain = SequenceMeasurements("s", "single_plane", [
         FrameMeasurements(f.id, f.planes, f.segments, f.scores, f.points) for f in frames], geometry=geo)
     off = calibrate_sequence(plain, options=calibration_options(refine_points="endpoints", threshold_px=3.0, competing=CompetingOptions(enabled=False)))
     assert abs(offset_along_rows(off.calibration, inst.truth)) < 0.2
 
 
-def test_a_competing_surface_lowers_confidence_unless_ransac_kept_the_better_supported_one():
-    """Three branches of :func:`planecal.estimation.procedure.competitor_resolved`: RANSAC's model replaced
-    by the shallower competitor (no prior: RANSAC takes the cheaper back face), RANSAC's front
-    face kept but the back face explains as many frames (prior, back face everywhere): the data
-    do not single out the surface, not confident; RANSAC's front face kept and the back face in
-    only 14 of 20 frames: the first-echo rule resolved it, informational only."""
+def oblique_surface_session(seed: int = 6, n_frames: int = 20, angle_deg: float = 15.0, deeper_mm: float = 4.0):
+    """Every frame shows the true surface (a clean line) and a second, noisier line that is the
+    same plane under another calibration: the true one turned by ``angle_deg`` in the image
+    plane about the image centre and moved ``deeper_mm`` along its rows. Both are fully
+    consistent models; the second is deeper but not parallel to the first: not a back face
+    or a reverberation."""
+    from planecal.calibration import Calibration
+    from planecal.geometry import clip_line_to_image, rotvec_to_matrix
+
+    rng = np.random.default_rng(seed)
+    inst = realistic_instance(rng, n_frames=n_frames, noise_px=0.0)
+    T = inst.truth
+    R = T.rotation @ rotvec_to_matrix(np.radians(angle_deg) * np.array([0.0, 0.0, 1.0]))
+    centre = T.image_to_marker(np.array([[320.0, 240.0]]))[0]
+    other = Calibration(R, T.translation, T.scale)
+    other = Calibration(R, T.translation + centre - other.image_to_marker(np.array([[320.0, 240.0]]))[0]
+                        - deeper_mm * T.rotation[:, 1], T.scale)  # the plane's image moves down
+    geo = ScanGeometry("linear", T.scale.copy(), face_row=0.0)
+    frames = []
+    for i, (plane, seg) in enumerate(zip(inst.planes, inst.segments)):
+        S, w = [seg], [1.4]
+        b = clip_line_to_image(other.plane_to_image_line(plane), (640, 480), margin=5.0)
+        if b is not None:
+            S.append(b + rng.normal(scale=0.6, size=(2, 2)))
+            w.append(1.0)
+        S, w = np.array(S), np.array(w)
+        pts = [s[0] + np.linspace(0, 1, 20)[:, None] * (s[1] - s[0]) for s in S]
+        frames.append(FrameMeasurements(i, plane[None], S, w, pts, shadowing(S, w, geo)[0]))
+    return inst, SequenceMeasurements("s", "single_plane", frames, geometry=geo)
+
+
+def test_a_competing_surface_is_a_reason_only_when_the_data_leave_the_choice_open():
+    """The branches of :func:`planecal.trust.competing.judge_competitor`. Resolved (a note, not
+    a warning, confident): RANSAC's own front face kept and the back face deeper and parallel,
+    whether it explains all 20 frames ("tie") or 14 ("fewer"). Open (a warning and a reason):
+    RANSAC's own model was the back face and was replaced ("swap", no prior), or the other
+    surface is deeper but 15 deg off parallel ("oblique"); switch: with a near-parallel bound of
+    30 deg the oblique one counts as resolved."""
+    from planecal.trust.competing import judge_competitor
+
     kw = dict(refine_points="endpoints", threshold_px=3.0, uncertainty=False)
     cases = {"swap": back_face_session(prior=False)[1], "tie": back_face_session(prior=True)[1],
-             "fewer": back_face_session(prior=True, back_frames=set(range(14)))[1]}
+             "fewer": back_face_session(prior=True, back_frames=set(range(14)))[1],
+             "oblique": oblique_surface_session()[1]}
     out = {k: calibrate_sequence(m, options=calibration_options(**kw)) for k, m in cases.items()}
     roles = {k: [(x["role"], x["kept"], len(x["inlier_frames"])) for x in o.diagnostics["competing_models"]["models"]]
-             for k, o in out.items()}
+             for k, o in out.items() if k != "oblique"}
     assert roles == {"swap": [("ransac", False, 20), ("competitor", True, 20)],
                      "tie": [("ransac", True, 20), ("competitor", False, 20)],
                      "fewer": [("ransac", True, 20), ("competitor", False, 14)]}
-    for k in ("swap", "tie"):
+    for k in ("swap", "oblique"):
+        rec = out[k].diagnostics["competing_models"]
+        assert rec["found"] and rec["resolved"] is False
         assert out[k].diagnostics["confident"] is False
-        assert any("two consistent surfaces" in r for r in out[k].diagnostics["reasons"])
-    assert any("two consistent surfaces" in w for w in out["fewer"].warnings)
-    assert out["fewer"].diagnostics["confident"] is True, out["fewer"].diagnostics["reasons"]
+        assert any(r.startswith("two consistent surfaces") for r in out[k].diagnostics["reasons"])
+    assert "RANSAC's best model was the deeper one" in out["swap"].diagnostics["competing_models"]["open_because"]
+    rec = out["oblique"].diagnostics["competing_models"]
+    assert rec["models"][0]["kept"] and 10.0 < rec["line_angle_deg"] < 20.0
+    assert "not a back face or a reverberation" in rec["open_because"]
+    for k in ("tie", "fewer"):
+        rec = out[k].diagnostics["competing_models"]
+        assert rec["resolved"] is True and rec["note"]
+        assert not any("two consistent surfaces" in w for w in out[k].warnings)
+        assert out[k].diagnostics["confident"] is True, out[k].diagnostics["reasons"]
+    arr = cases["oblique"].arrays()
+    inl = np.array([(int(f), int(c)) in {(a, b) for a, b, _ in out["oblique"].inliers}
+                    for f, c in zip(arr.frames, arr.line_ids)])
+    base = {k: v for k, v in rec.items() if k not in ("resolved", "line_angle_deg", "open_because", "note")}
+    assert judge_competitor(base, arr, inl, max_angle_deg=30.0)[0]["resolved"] is True
 
 
 def test_the_competing_search_uses_ransacs_solver():

@@ -120,3 +120,25 @@ def test_consistency_cost_is_small_against_the_calibration():
     frames, pids, planes, pts = inlier_measurements(out, meas)
     c = plane_consistency(out.calibration, decl, frames, pids, pts, meas.image_size)
     assert c["iterations"] <= 8
+
+
+def test_the_report_opens_with_the_verdict():
+    """diagnostics.md: the verdict first (INCONSISTENT, with what planecal calibrate does), then
+    the sensitivity and what the data say about the declared numbers. Switch: the right
+    numbers give "confident" there."""
+    from planecal.trust.report import diagnostics_markdown
+
+    def page(**kw):
+        meas, decl, _ = declared_session(30, 24, **kw)
+        out = calibrate_sequence(meas, declared=decl)
+        return diagnostics_markdown({"single_plane": {"kind": "single_plane", **out.to_dict()}}, "d")
+
+    md = page(phantom=1.01)
+    head = md[: md.index("## single_plane")]
+    assert "## Verdict" in head and "**single_plane: INCONSISTENT**" in head and "exits with status 3" in head
+    body = md[md.index("## single_plane"):]
+    assert "sensitivity to the declared numbers" in body and "not in the uncertainty above" in body
+    assert "declared vs the data: phantoms.floor.planes[0]" in body and "CONTRADICTED" in body
+    assert "power of that test" in body
+    ok = page()
+    assert "**single_plane: confident**" in ok[: ok.index("## single_plane")] and "CONTRADICTED" not in ok

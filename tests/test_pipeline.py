@@ -326,3 +326,8 @@ def test_trust_report_and_per_trial_uncertainty(run):
     doc = __import__("json").loads((wd / "reports/sim_tiny/calibration.json").read_text())
     assert {"observability", "section_4_3", "goodness_of_fit", "confident"} <= set(doc["diagnostics"])
     assert doc["uncertainty"]["point_error_mm"]["p95"] > 0
+    # the all-frame calibration carries the checks of the declared numbers (from tracking.json),
+    # and the page opens with the verdict
+    assert doc["sensitivity"]["numbers"] and "consistent" in doc["diagnostics"]
+    assert "consistency" in doc["diagnostics"]
+    assert md.index("## Verdict") < md.index("## single_plane")

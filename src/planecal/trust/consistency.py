@@ -47,7 +47,7 @@ from planecal.estimation.lm import lm_iteration
 from planecal.estimation.refine import apply_step
 from planecal.trust.declared import DeclaredGeometry, plane_derivatives
 from planecal.trust.metric import image_grid, mapping_metric
-from planecal.trust.sensitivity import number_columns, plane_jacobian, stack_measurements
+from planecal.trust.sensitivity import least_squares_response, number_columns, plane_jacobian, stack_measurements
 
 #: Plane offset (mm) and tilt (deg) the test allows for the 8-DOF model's misfit (module docstring).
 OFFSET_ALLOWANCE_MM = 1.0
@@ -57,13 +57,16 @@ JACKKNIFE_INFLATION = 1.5
 
 
 def _pivots(cal, decl, frames, plane_ids, points) -> dict:
-    """Per plane, the centroid of its mapped echo points (phantom frame) projected onto it."""
+    """Per plane, the centroid of its mapped echo points (phantom frame) projected onto it
+    (the map is affine per measurement: the centroid of each measurement's points is mapped)."""
     out = {}
+    pts = [np.asarray(p, float).reshape(-1, 2) for p in points]
+    pts = [p[np.all(np.isfinite(p), axis=1)] for p in pts]
     for i in sorted(set(int(p) for p in plane_ids)):
-        k = [j for j, p in enumerate(plane_ids) if int(p) == i]
-        X = np.concatenate([cal.image_to_marker(np.asarray(points[j], float).reshape(-1, 2)) for j in k])
-        F = np.concatenate([np.full(len(np.asarray(points[j]).reshape(-1, 2)), frames[j]) for j in k])
-        c = decl.phantom_from_points(F, X).mean(axis=0)
+        k = [j for j, p in enumerate(plane_ids) if int(p) == i and len(pts[j])]
+        w = np.array([len(pts[j]) for j in k], float)
+        X = cal.image_to_marker(np.array([pts[j].mean(axis=0) for j in k]))
+        c = (w @ decl.phantom_from_points(np.asarray(frames)[k], X)) / w.sum()
         n, d = decl.planes[i, :3], decl.planes[i, 3]
         out[i] = c - (n @ c + d) * n
     return out
@@ -76,11 +79,14 @@ def _tilted(plane, E, alpha, pivot, offset) -> np.ndarray:
     return np.concatenate([n, [-(n @ pivot) + (plane[:3] @ pivot + plane[3]) + offset]])
 
 
-def _system(cal, decl, frames, plane_ids, points, pivots):
-    planes_k = decl.marker_planes(frames, plane_ids)
-    n, d, p, owner = stack_measurements(planes_k, points)
+def _system(cal, decl, frames, plane_ids, stacked, pivots):
+    """Residuals, augmented Jacobian, owners, derivatives and points at ``(cal, decl)``;
+    ``stacked`` = ``(p, owner)`` of :func:`stack_measurements` (the points do not change)."""
+    p, owner = stacked
+    planes_k = decl.marker_planes(frames, plane_ids)[owner]
+    nrm = np.linalg.norm(planes_k[:, :3], axis=1)
     deriv = plane_derivatives(decl, frames, plane_ids, scales=False, pivots=pivots)
-    r, J, Jn, Jd = plane_jacobian(cal, n, d, p)
+    r, J, Jn, Jd = plane_jacobian(cal, planes_k[:, :3] / nrm[:, None], planes_k[:, 3] / nrm, p)
     return r, np.hstack([J, number_columns(Jn, Jd, deriv, owner)]), owner, deriv, p
 
 
@@ -128,7 +134,9 @@ def fit_planes(cal: Calibration, decl: DeclaredGeometry, frames, plane_ids, poin
     plane_ids = np.asarray(plane_ids, int)
     pivots = _pivots(cal, decl, frames, plane_ids, points)
     state = (cal, decl)
-    r, A, owner, deriv, p = _system(cal, decl, frames, plane_ids, points, pivots)
+    _, _, p0, owner0 = stack_measurements(decl.marker_planes(frames, plane_ids), points)
+    stacked = (p0, owner0)
+    r, A, owner, deriv, p = _system(cal, decl, frames, plane_ids, stacked, pivots)
     cost, lam, it = float(r @ r), 1e-6, 0
     for it in range(1, max_iterations + 1):
         def trial(step, state=state, deriv=deriv):
@@ -141,7 +149,7 @@ def fit_planes(cal: Calibration, decl: DeclaredGeometry, frames, plane_ids, poin
                 q = step[8 + 3 * j: 11 + 3 * j]
                 planes[i] = _tilted(planes[i], deriv.tilt_axes[i], q[:2], pivots[i], q[2])
             new = (Calibration(R, t, s), replace(d0, planes=planes))
-            sysn = _system(*new, frames, plane_ids, points, pivots)
+            sysn = _system(*new, frames, plane_ids, stacked, pivots)
             return (new, sysn), float(sysn[0] @ sysn[0])
 
         JtJ = A.T @ A
@@ -222,7 +230,8 @@ def plane_consistency(cal: Calibration, decl: DeclaredGeometry, frames, plane_id
     ok = np.all(np.isfinite(steps), axis=1)
     F = int(ok.sum())
     out["n_failed"] = int((~ok).sum())
-    if F < min_frames or np.linalg.matrix_rank(A) < A.shape[1]:
+    ev = np.linalg.eigvalsh(A.T @ A)
+    if F < min_frames or ev[0] <= 1e-12 * ev[-1]:
         out["reason"] = (f"the plane(s) and the calibration are not determined together from {len(np.unique(frame_of))} "
                          "frames (too few, or too little rotation)")
         return out
@@ -314,7 +323,7 @@ def board_levers(fit: PlaneFit, frames, plane_ids) -> dict:
     nrm = np.linalg.norm(pk[:, :3], axis=1)
     _, _, Jn, Jd = plane_jacobian(fit.calibration, pk[:, :3] / nrm[:, None], pk[:, 3] / nrm, fit.points)
     K = number_columns(Jn, Jd, deriv, fit.owner)[:, scales]
-    resp = np.linalg.lstsq(fit.jacobian, K, rcond=None)[0]  # = -(d state / d e): the fit undoes the fault
+    resp = least_squares_response(fit.jacobian, K)  # = -(d state / d e): the fit undoes the fault
     names = {"probe_scale": f"markers.{decl.probe_marker}.square_mm",
              "phantom_scale": f"markers.{decl.phantom_marker}.square_mm"}
     out = {}

@@ -70,9 +70,15 @@ def number_columns(Jn, Jd, deriv, owner) -> np.ndarray:
     return np.einsum("mi,miq->mq", Jn, deriv.dn[owner]) + Jd[:, None] * deriv.dd[owner]
 
 
+def least_squares_response(J, K) -> np.ndarray:
+    """``(J^T J)^-1 J^T K`` (P, Q) from the normal equations (J is tall: m >> P)."""
+    H = J.T @ J
+    return np.linalg.lstsq(H, J.T @ K, rcond=None)[0] if np.linalg.cond(H) > 1e14 else np.linalg.solve(H, J.T @ K)
+
+
 def calibration_response(J, K) -> np.ndarray:
     """``d theta / d q`` (8, Q): the optimum's move per unit of each number."""
-    return -np.linalg.lstsq(J, K, rcond=None)[0]
+    return -least_squares_response(J, K)
 
 
 def _move(D, M, G) -> tuple[float, float]:
