@@ -29,10 +29,10 @@ the medium is at the scanner's 1540 m/s, where the map is affine). The tests are
 for any such bias up to the allowance.
 
 The jackknife standard deviation of the offset is itself uncertain from session to session:
-on 42 motion-level sessions of 20 frames with right numbers (the simulator's motion and truth,
-no model misfit) the offset over its jackknife std had an RMS of 1.42 instead of 1 (up to 3.9),
-on 30 sessions of 30 frames 0.94 (up to 2.4). The stated standard deviations and the tests use
-the jackknife's times :data:`JACKKNIFE_INFLATION` (1.5).
+on 82 motion-level sessions of 20 frames with right numbers (the simulator's motion and truth,
+no model misfit) the offset over its jackknife std had an RMS of 1.20 instead of 1 (up to 3.9),
+on 60 sessions of 30 frames 0.88 (up to 2.4). The stated standard deviations and the tests use
+the jackknife's times :data:`JACKKNIFE_INFLATION` (1.2).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ from planecal.trust.sensitivity import least_squares_response, number_columns, p
 OFFSET_ALLOWANCE_MM = 1.0
 TILT_ALLOWANCE_DEG = 0.1
 #: Factor on the jackknife standard deviations (module docstring).
-JACKKNIFE_INFLATION = 1.5
+JACKKNIFE_INFLATION = 1.2
 
 
 def _pivots(cal, decl, frames, plane_ids, points) -> dict:

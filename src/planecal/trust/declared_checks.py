@@ -151,9 +151,13 @@ def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, point
     sens = sensitivity(cal, decl, frames, plane_ids, planes, points, image_size)
     cons = plane_consistency(cal, decl, frames, plane_ids, points, image_size, alpha=alpha)
     warnings, notes = [], []
-    for e in cons["planes"]:
-        if e["contradicted"]:
-            warnings.append(plane_warning(e, cons.get("calibration_move_mm")))
+    hit = sorted((e for e in cons["planes"] if e["contradicted"]), key=lambda e: e["p_value"])
+    if hit:  # one warning: the most significant plane, and the others of the phantom with it
+        text = plane_warning(hit[0], cons.get("calibration_move_mm"))
+        if len(hit) > 1:
+            also = ", ".join(f"{e['plane']} ({e['offset_mm']:+.1f} mm, {e['tilt_deg']:.2f} deg)" for e in hit[1:])
+            text = text.replace("; a ", f"; so do {also}; a ", 1) if "; a " in text else text + f"; so do {also}"
+        warnings.append(text)
     speed = speed_consistency(cal, uncertainty, covariance if covariance is not None else np.zeros((8, 8)), decl)
     judged = (goodness_of_fit or {}).get("consistent") is not False and not cons["contradicted"]
     if speed is not None:
