@@ -20,6 +20,7 @@ Fault classes (the issue's, plus frame counts):
 - ``back_face``: ``surfaces.second_surface: 0.9``; ``reverberation``: every distracting event a
   reverberation (``distractors.kinds: [reverberation]``, fraction 0.4);
 - ``rotation_quarter`` / ``rotation_tenth``: the probe's rotation ranges scaled by 1/4, 1/10;
+- ``good_15``: the first and the last 15 frames of each good session (two calibrations each);
 - ``frames_5`` ... ``frames_8``: the first k frames of the good sessions;
 - ``floor_+1%`` ... ``probe_-2%``: a board's ``square_mm`` in dataset.yaml declared that much larger
   or smaller than printed; ``plane_tilt_0.5`` ... ``plane_tilt_2``: the floor plane's normal turned
@@ -290,6 +291,10 @@ def run(out: Path, quick: bool, verify: bool) -> list:
             if cname != "good":
                 continue
             ids = [f.id for f in tracking.sequences[next(iter(ds.sequences))].frames]
+            if not quick:
+                for part, sub in (("first 15", ids[:15]), ("last 15", ids[15:30])):
+                    add(calibrate_case(ds, tracking, segments, truth, grid, frame_ids=sub),
+                        **{"class": "good_15", "seed": seed, "variant": part})
             for k in counts:
                 add(calibrate_case(ds, tracking, segments, truth, grid, frame_ids=ids[:k]),
                     **{"class": f"frames_{k}", "seed": seed, "variant": f"first {k}"})
