@@ -20,7 +20,8 @@ Subcommands
     Replay a PLUS recording or a dataset folder as an OpenIGTLink server.
 
 Exit status: 0 on success, 2 on refused input or a refused calibration (one line on stderr
-naming the file and the cause), 130 when interrupted (Ctrl-C).
+naming the file and the cause), 3 when ``calibrate`` wrote a calibration that is inconsistent with
+its data (``--accept-inconsistent``: 0), 130 when interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from planecal.errors import PlanecalError
 DESCRIPTION = ("planecal: fully automatic spatial calibration of freehand 3D ultrasound with a plane phantom. "
                "Run 'planecal COMMAND --help' for a command's options.")
 EPILOG = ("exit status: 0 success; 2 refused input or calibration (the message names the file and the cause); "
+          "3 calibration written but inconsistent with its data (calibrate; --accept-inconsistent: 0); "
           "130 interrupted (Ctrl-C)")
 
 
@@ -72,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--threshold-px", type=float, default=None,
                    help=f"RANSAC inlier threshold, px (default: {threshold:g}, the configuration's ransac.threshold_px)")
     c.add_argument("--seed", type=int, default=seed, help=f"RANSAC random seed (default: {seed})")
+    c.add_argument("--accept-inconsistent", action="store_true",
+                   help="exit 0 on a calibration inconsistent with its data (default: written, exit status 3)")
     c.add_argument("--transform", default=None,
                    help="PLUS recording: the probe pose (default: ProbeToReference, composed from ProbeToTracker "
                         "and ReferenceToTracker when the file has only those)")

@@ -10,7 +10,12 @@ One module per concern:
 - :mod:`~planecal.trust.fit`: the goodness-of-fit test;
 - :mod:`~planecal.trust.uncertainty`: the delete-one-frame jackknife;
 - :mod:`~planecal.trust.assess`: all of the above on one refined calibration;
-- :mod:`~planecal.trust.verdict`: plausibility checks and ``confident``;
+- :mod:`~planecal.trust.competing`: whether a competing surface is information or a warning;
+- :mod:`~planecal.trust.declared`: the numbers typed into dataset.yaml behind the planes;
+- :mod:`~planecal.trust.sensitivity`: how far each of them moves the calibration;
+- :mod:`~planecal.trust.consistency`: what the data say about the declared planes;
+- :mod:`~planecal.trust.declared_checks`: both, with their warnings;
+- :mod:`~planecal.trust.verdict`: plausibility checks, ``confident`` and ``consistent``;
 - :mod:`~planecal.trust.report`: the Markdown report section;
 - :mod:`~planecal.trust.options`: :class:`DiagnosticsOptions` (config section ``diagnostics``).
 """
