@@ -77,9 +77,11 @@ def _terminal_stream():
         if (isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler)
                 and h.level <= logging.INFO):
             stream = getattr(h, "stream", None)
-            isatty = getattr(stream, "isatty", None)
-            if isatty is not None and isatty():
-                return stream
+            try:
+                if stream is not None and not stream.closed and stream.isatty():
+                    return stream
+            except (AttributeError, ValueError):  # no isatty, or a closed stream: not a terminal
+                continue
     return None
 
 

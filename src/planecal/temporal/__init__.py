@@ -6,9 +6,27 @@
 - :mod:`~planecal.temporal.plot`: the figure.
 """
 
-from planecal.temporal.driver import run_temporal, temporal_calibration
-from planecal.temporal.lag import LagEstimate, estimate_lag, split_half_lags, split_lags
-from planecal.temporal.signals import PositionSignal, tracker_position_signal, video_position_signal
+_EXPORTS = {
+    "run_temporal": "planecal.temporal.driver",
+    "temporal_calibration": "planecal.temporal.driver",
+    "LagEstimate": "planecal.temporal.lag",
+    "estimate_lag": "planecal.temporal.lag",
+    "split_half_lags": "planecal.temporal.lag",
+    "split_lags": "planecal.temporal.lag",
+    "PositionSignal": "planecal.temporal.signals",
+    "tracker_position_signal": "planecal.temporal.signals",
+    "video_position_signal": "planecal.temporal.signals",
+}
 
-__all__ = ["LagEstimate", "PositionSignal", "estimate_lag", "run_temporal", "split_half_lags", "split_lags",
-           "temporal_calibration", "tracker_position_signal", "video_position_signal"]
+
+def __getattr__(name: str):
+    # re-exports are imported on first use, so that importing one submodule of this package
+    # does not import the others (and the packages they import: no cycle through __init__)
+    if name in _EXPORTS:
+        from importlib import import_module
+
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = sorted(_EXPORTS)

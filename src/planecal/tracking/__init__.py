@@ -11,26 +11,33 @@ Dataset-level driver::
     result = track_dataset(dataset)                 # TrackingResult (JSON: save/load, to_dict/from_dict)
 """
 
-from planecal.tracking.board import canonical_order, detect_board, find_board, refine_corners
-from planecal.tracking.driver import DEFAULT_MAX_RMS_PX, track_dataset
-from planecal.tracking.intrinsics import Intrinsics, calibrate_intrinsics
-from planecal.tracking.pose import Pose, estimate_pose, reprojection_residuals
-from planecal.tracking.result import FrameTrack, PhantomPose, SequenceTrack, TrackingResult
+_EXPORTS = {
+    "canonical_order": "planecal.tracking.board",
+    "detect_board": "planecal.tracking.board",
+    "find_board": "planecal.tracking.board",
+    "refine_corners": "planecal.tracking.board",
+    "DEFAULT_MAX_RMS_PX": "planecal.tracking.driver",
+    "track_dataset": "planecal.tracking.driver",
+    "Intrinsics": "planecal.tracking.intrinsics",
+    "calibrate_intrinsics": "planecal.tracking.intrinsics",
+    "Pose": "planecal.tracking.pose",
+    "estimate_pose": "planecal.tracking.pose",
+    "reprojection_residuals": "planecal.tracking.pose",
+    "FrameTrack": "planecal.tracking.result",
+    "PhantomPose": "planecal.tracking.result",
+    "SequenceTrack": "planecal.tracking.result",
+    "TrackingResult": "planecal.tracking.result",
+}
 
-__all__ = [
-    "DEFAULT_MAX_RMS_PX",
-    "FrameTrack",
-    "Intrinsics",
-    "PhantomPose",
-    "Pose",
-    "SequenceTrack",
-    "TrackingResult",
-    "calibrate_intrinsics",
-    "canonical_order",
-    "detect_board",
-    "estimate_pose",
-    "find_board",
-    "refine_corners",
-    "reprojection_residuals",
-    "track_dataset",
-]
+
+def __getattr__(name: str):
+    # re-exports are imported on first use, so that importing one submodule of this package
+    # does not import the others (and the packages they import: no cycle through __init__)
+    if name in _EXPORTS:
+        from importlib import import_module
+
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = sorted(_EXPORTS)
