@@ -1,11 +1,10 @@
 """The pipeline's defaults live in one place: workflow/schemas/config.schema.yaml.
 
 Every key there has a ``default:`` and a ``description:``; snakemake's ``validate`` fills the
-defaults in, so an empty configuration becomes the shipped ``config/config.yaml``, and the
-library's own defaults (depth bands, speed-of-sound method) are the schema's.
+defaults in, so an empty configuration becomes the shipped ``config/config.yaml``; the
+library takes its defaults from the same schema (``planecal.options``), so it has no copies.
 """
 
-import inspect
 from pathlib import Path
 
 import pytest
@@ -55,27 +54,22 @@ def test_the_shipped_config_holds_the_defaults():
     assert cfg["temporal"] == []
 
 
-def test_library_defaults_are_the_schema_defaults():
-    from planecal.evaluation.bands import DEFAULT_BANDS_MM
-    from planecal.study.evaluate import sound_speed_correction
-
-    ev = yaml.safe_load(SCHEMA.read_text())["properties"]["evaluation"]["properties"]
-    assert [tuple(map(float, b)) for b in ev["depth_bands_mm"]["default"]] == list(DEFAULT_BANDS_MM)
-    sig = inspect.signature(sound_speed_correction).parameters
-    assert sig["method"].default == ev["speed_of_sound_correction"]["default"]
-    assert sig["axes"].default == ev["speed_of_sound_axes"]["default"]
-
-
-def test_temporal_defaults_are_the_schema_defaults():
-    from planecal.temporal.lag import DEFAULT_MAX_LAG_S
-
-    item = yaml.safe_load(SCHEMA.read_text())["properties"]["temporal"]["items"]["properties"]
-    assert item["max_lag_s"]["default"] == DEFAULT_MAX_LAG_S
-
-
 def test_invalid_value_is_refused():
     from snakemake.exceptions import WorkflowError
     from snakemake.utils import validate
 
     with pytest.raises(WorkflowError, match="count"):
         validate({"trials": {"count": 0}}, str(SCHEMA))
+
+
+def test_the_schemas_ship_in_the_package():
+    """``planecal.options`` reads the configuration schema at import: a wheel without it would
+    not import. Every file of ``src/planecal/schemas/`` matches a ``package-data`` glob."""
+    import fnmatch
+    import tomllib
+
+    globs = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["planecal"]
+    src = REPO / "src" / "planecal"
+    for p in (src / "schemas").iterdir():
+        rel = p.relative_to(src).as_posix()
+        assert any(fnmatch.fnmatch(rel, g) for g in globs), f"{rel} is not in [tool.setuptools.package-data]"

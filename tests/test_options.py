@@ -61,7 +61,8 @@ def test_a_class_and_its_schema_section_cannot_disagree():
 def test_every_calibrating_rule_script_builds_its_options_alike():
     """Each rule script that calibrates builds CalibrationOptions from its rule's
     ``calibration`` param, and the rule gives it from ``calibration_config()``."""
-    callers = ("calibrate_sequence(", "run_trials(", "estimate_methods(", "run_source(")
+    callers = ("calibrate_all_sequences(", "dataset_trials(", "dataset_methods(", "error_budget_rows(",
+               "budget_base_trials(")
     calibrating = [p for p in sorted((REPO / "scripts").glob("*.py")) if any(c in p.read_text() for c in callers)]
     assert {p.name for p in calibrating} >= {"calibrate_all.py", "trials.py", "methods.py", "error_budget.py",
                                              "error_budget_trials.py"}
@@ -73,3 +74,39 @@ def test_every_calibrating_rule_script_builds_its_options_alike():
         assert mine, p.name
         for b in mine:
             assert "calibration=calibration_config()" in b, p.name
+
+
+def test_an_entry_of_a_list_section_has_its_required_keys_and_the_schemas_defaults():
+    """``section("temporal[]")``: one entry of the ``temporal`` list; its required keys have no
+    default (a missing one is named), the others take the schema's."""
+    from planecal.temporal.lag import DEFAULT_MAX_LAG_S
+    from planecal.temporal.options import TemporalOptions
+
+    item = config_schema()["properties"]["temporal"]["items"]
+    entry = TemporalOptions.from_config({"name": "a", "video": "v.mha", "tracker": "t.mha"})
+    assert entry.transform is None and entry.max_lag_s == item["properties"]["max_lag_s"]["default"] == DEFAULT_MAX_LAG_S
+    with pytest.raises(ConfigError, match=r"temporal\[2\]: missing key 'video' \(required: name, video, tracker\)"):
+        TemporalOptions.from_config({"name": "a", "tracker": "t.mha"}, where="temporal[2]")
+    with pytest.raises(ConfigError, match=r"unknown key 'max_lag'; did you mean 'max_lag_s'"):
+        TemporalOptions.from_config({"name": "a", "video": "v", "tracker": "t", "max_lag": 1.0})
+    with pytest.raises(TypeError, match=r"no schema default for \['seed'\]"):  # required only where the schema says so
+        @section("temporal[]")
+        class Bad(Options):
+            name: str
+            video: str
+            tracker: str
+            transform: str
+            max_lag_s: float
+            seed: int
+
+
+def test_smk_files_read_no_defaults_and_scripts_build_options():
+    """The defaults live in the schema only: no ``.get(key, default)`` in the workflow's rules;
+    the rule scripts turn their params into options objects (``XOptions.from_config``)."""
+    for p in [REPO / "Snakefile", *(REPO / "workflow" / "rules").glob("*.smk")]:
+        assert not re.search(r"\.get\(", p.read_text()), p.name
+    readers = {"trials.py": "TrialsOptions", "report.py": "ReportOptions", "evaluate.py": "EvaluationOptions",
+               "rerun_log.py": "RerunOptions", "debug_recording.py": "RerunOptions", "track.py": "TrackingOptions",
+               "temporal.py": "TemporalOptions", "error_budget.py": "ErrorBudgetOptions"}
+    for script, cls in readers.items():
+        assert f"{cls}.from_config(snakemake.params." in (REPO / "scripts" / script).read_text(), script

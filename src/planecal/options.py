@@ -45,12 +45,20 @@ def config_schema() -> dict:
     return yaml.safe_load(config_schema_path().read_text(encoding="utf-8"))
 
 
-def section_properties(name: str) -> dict:
-    """``properties`` of a top-level section of the configuration schema (``{key: schema}``)."""
+def section_schema(name: str) -> dict:
+    """The schema of a top-level section; ``"name[]"``: of one entry of a list section
+    (e.g. ``"temporal[]"``, one pair of PLUS streams)."""
     props = config_schema()["properties"]
-    if name not in props:
+    key, entry = (name[:-2], True) if name.endswith("[]") else (name, False)
+    if key not in props or (entry and "items" not in props[key]):
         raise KeyError(f"the configuration schema has no section {name!r}")
-    return props[name].get("properties", {})
+    return props[key]["items"] if entry else props[key]
+
+
+def section_properties(name: str) -> dict:
+    """``properties`` of a section of the configuration schema (``{key: schema}``; see
+    :func:`section_schema` for the names)."""
+    return section_schema(name).get("properties", {})
 
 
 def nearest_key(key: str, valid) -> str | None:
@@ -85,13 +93,18 @@ class Options:
 
         Missing keys take the schema's default; an unknown key raises
         :class:`~planecal.errors.ConfigError` naming ``where`` (default: the section), the key and
-        the nearest valid key.
+        the nearest valid key, and so does a missing required key (entries of list sections).
         """
         values = dict(values or {})
-        names = [f.name for f in dataclasses.fields(cls)]
+        fields = dataclasses.fields(cls)
+        names = [f.name for f in fields]
         for key in values:
             if key not in names:
                 raise ConfigError(unknown_key_message(where or cls.SECTION, key, names))
+        absent = [f.name for f in fields if f.default is dataclasses.MISSING and f.name not in values]
+        if absent:
+            raise ConfigError(f"{where or cls.SECTION}: missing key '{absent[0]}' (required: "
+                              f"{', '.join(f.name for f in fields if f.default is dataclasses.MISSING)})")
         return cls(**{k: _frozen(v) for k, v in values.items()})
 
     def to_dict(self) -> dict:
@@ -112,21 +125,25 @@ class Options:
 def section(name: str):
     """Class decorator: a frozen dataclass of the schema section ``name``, defaults from the schema.
 
-    Every annotated field must be a key of the section with a ``default``; a key of the section
-    that is not a field is an error too (both at import time: the schema and the class cannot
-    drift apart).
+    Every annotated field must be a key of the section with a ``default``, or a key the section
+    lists as ``required`` (a field without a default: declare those first); a key of the
+    section that is not a field is an error too (both at import time: the schema and the class
+    cannot drift apart). ``name`` may be ``"section[]"``: one entry of a list section.
     """
 
     def decorate(cls):
-        props = section_properties(name)
+        schema = section_schema(name)
+        props = schema.get("properties", {})
+        required = set(schema.get("required", []))
         own = [k for k in cls.__dict__.get("__annotations__", {}) if not k.isupper() and k != "SECTION"]
-        missing = [k for k in own if "default" not in props.get(k, {})]
+        missing = [k for k in own if "default" not in props.get(k, {}) and not (k in props and k in required)]
         extra = [k for k in props if k not in own]
         if missing or extra:
             raise TypeError(f"{cls.__name__}: schema section {name!r} and fields disagree: "
                             f"no schema default for {missing}, no field for {extra}")
         for k in own:
-            setattr(cls, k, _frozen(props[k]["default"]))
+            if "default" in props[k]:
+                setattr(cls, k, _frozen(props[k]["default"]))
         cls.SECTION = name
         return dataclasses.dataclass(frozen=True)(cls)
 

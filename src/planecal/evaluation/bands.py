@@ -2,8 +2,8 @@
 
 The one place that spells a band: its label ``"0-40 mm"`` (Table 1's columns, the points'
 ``band`` field) and its column ``pra_0_40_mm`` (trials.csv). The pipeline's bands come from
-``evaluation.depth_bands_mm`` of the configuration, whose schema default is
-:data:`DEFAULT_BANDS_MM`.
+``evaluation.depth_bands_mm`` of the configuration; :data:`DEFAULT_BANDS_MM` is its schema
+default (:class:`planecal.evaluation.options.EvaluationOptions`).
 
 Depth is the paper's: distance from the probe face along the point's scan line
 (:meth:`planecal.scan_geometry.ScanGeometry.depth_mm`). A point deeper than the last band
@@ -15,7 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-DEFAULT_BANDS_MM = ((0.0, 40.0), (40.0, 80.0), (80.0, 120.0))
+from planecal.evaluation.options import EvaluationOptions
+
+DEFAULT_BANDS_MM = EvaluationOptions().bands
+"""The schema's default bands (``evaluation.depth_bands_mm``), ``(lo, hi)`` mm."""
 
 TOTAL = "total"
 """Label of the all-points column of Table 1 (every point, in a band or not)."""

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planecal.calibration import Calibration
+from planecal.evaluation.options import EvaluationOptions
 
 
 def speed_of_sound_corrected(cal: Calibration, c_calibration: float, c_validation: float, axes: str = "both") -> Calibration:
@@ -50,13 +51,13 @@ class SoundSpeedCorrection:
     geometry : ScanGeometry or None
         Needed by ``scanline``.
     axes : {"both", "axial"}
-        ``scale`` only: which scales change.
+        ``scale`` only: which scales change (default: the schema's ``evaluation.speed_of_sound_axes``).
     """
 
     ratio: float
-    method: str = "scanline"
+    method: str
     geometry: object | None = None
-    axes: str = "both"
+    axes: str = EvaluationOptions.speed_of_sound_axes
 
     def __post_init__(self):
         if self.method not in ("scanline", "scale", "none"):

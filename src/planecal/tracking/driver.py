@@ -13,6 +13,7 @@ from planecal.geometry import invert_rigid, pose_problem, transform_planes
 from planecal.io.images import read_image
 from planecal.tracking.board import find_board
 from planecal.tracking.intrinsics import Intrinsics, calibrate_intrinsics
+from planecal.tracking.options import TrackingOptions
 from planecal.tracking.pose import estimate_pose
 from planecal.tracking.result import FrameTrack, PhantomPose, SequenceTrack, TrackingResult
 
@@ -22,7 +23,7 @@ log = logging.getLogger("planecal.tracking")
 
 # Clean detections reproject at 0.05-0.3 px; a mis-detected grid or a smeared board at
 # several px. 1 px keeps every honest frame and rejects the broken ones.
-DEFAULT_MAX_RMS_PX = 1.0
+DEFAULT_MAX_RMS_PX = TrackingOptions().max_rms_px  # the schema's tracking.max_rms_px
 
 
 def _rel(ds, p) -> str | None:
