@@ -12,7 +12,19 @@
 """
 
 from planecal.estimation.options import CalibrationOptions, CompetingOptions, RansacOptions, RefineOptions
-from planecal.estimation.procedure import CalibrationOutcome, calibrate_sequence, primary_sequence
 
 __all__ = ["CalibrationOptions", "CalibrationOutcome", "CompetingOptions", "RansacOptions", "RefineOptions",
            "calibrate_sequence", "primary_sequence"]
+
+_PROCEDURE = ("CalibrationOutcome", "calibrate_sequence", "primary_sequence")
+
+
+def __getattr__(name):
+    # Re-exported on first use: the procedure runs planecal.trust's checks, and planecal.trust
+    # uses this package's refinement; importing it here would make "import planecal.trust"
+    # (before anything else) a circular import.
+    if name in _PROCEDURE:
+        from planecal.estimation import procedure
+
+        return getattr(procedure, name)
+    raise AttributeError(f"module 'planecal.estimation' has no attribute {name!r}")

@@ -1,0 +1,30 @@
+"""Every package of planecal imports on its own, first, in a fresh interpreter: no import
+cycle between packages (a module-level check, tests/test_architecture.py, misses one that goes
+through a package's ``__init__``)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "planecal"
+
+PROBE = """
+import importlib, sys
+failed = []
+for name in sys.argv[1:]:
+    for m in [m for m in sys.modules if m == "planecal" or m.startswith("planecal.")]:
+        del sys.modules[m]
+    try:
+        importlib.import_module(name)
+    except Exception as exc:
+        failed.append(f"{name}: {type(exc).__name__}: {exc}")
+print("\\n".join(failed))
+"""
+
+
+def test_every_package_imports_first():
+    packages = sorted(f"planecal.{p.parent.name}" for p in SRC.glob("*/__init__.py"))
+    assert "planecal.trust" in packages and "planecal.estimation" in packages
+    r = subprocess.run([sys.executable, "-c", PROBE, *packages], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "", r.stdout
