@@ -41,6 +41,7 @@ from planecal.io.plus_header import (
     Header,
     parse_metaimage,
     parse_nrrd,
+    transform_names,
 )
 
 __all__ = ["PlusSequence", "read_sequence", "write_sequence"]
@@ -176,9 +177,7 @@ def _assemble(p: Path, m: Header) -> PlusSequence:
     images = _to_mf(p, images, orient_raw)
 
     frame_fields = [dict(m.frames.get(k, {})) for k in range(F)]
-    names = sorted(
-        {f[: -len("Transform")] for fr in frame_fields for f in fr if f.endswith("Transform")}
-    )
+    names = transform_names(dict(enumerate(frame_fields)))
     transforms, valid, reasons = {}, {}, {}
     for name in names:
         T = np.full((F, 4, 4), np.nan)

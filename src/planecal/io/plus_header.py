@@ -75,7 +75,9 @@ def _split_header_lines(p: Path, raw: bytes, is_end):
             return lines, pos
 
 
-def parse_metaimage(p: Path, raw: bytes) -> Header:
+def parse_metaimage(p: Path, raw: bytes, pixels: bool = True) -> Header:
+    """A MetaImage file's header and (``pixels``) its decoded pixel block; with ``pixels``
+    False, ``raw`` may end after the header and :attr:`Header.pixels` is None."""
     lines, data_offset = _split_header_lines(
         p, raw, lambda t: t.split("=", 1)[0].strip().lower() == "elementdatafile"
     )
@@ -119,6 +121,8 @@ def parse_metaimage(p: Path, raw: bytes) -> Header:
     if get("BinaryData", "True").lower() != "true":
         raise DatasetError(f"{p}: BinaryData = {get('BinaryData')}: ASCII pixel data is not supported")
     compressed = parse_bool(p, "CompressedData", get("CompressedData", "False"))
+    if not pixels:
+        return Header(header, frames, width, height, n_frames, channels, dtype, None)
 
     data_file = get("ElementDataFile")
     if data_file.upper() == "LOCAL":
@@ -167,7 +171,9 @@ def raw_block(where: str, block: bytes, expected: int, what: str) -> bytes:
     return block
 
 
-def parse_nrrd(p: Path, raw: bytes) -> Header:
+def parse_nrrd(p: Path, raw: bytes, pixels: bool = True) -> Header:
+    """A NRRD file's header and (``pixels``) its decoded pixel block; with ``pixels`` False,
+    ``raw`` may end after the header and :attr:`Header.pixels` is None."""
     lines, data_offset = _split_header_lines(p, raw, lambda t: t.strip() == "")
     magic = lines[0][1].strip()
     if not re.fullmatch(r"NRRD000\d", magic):
@@ -220,6 +226,9 @@ def parse_nrrd(p: Path, raw: bytes) -> Header:
     encoding = (get("encoding") or "").lower()
     if encoding not in ("raw", "gzip", "gz"):
         raise DatasetError(f"{p}: unsupported NRRD encoding {get('encoding')!r} (supported: raw, gzip)")
+    if not pixels:
+        header.setdefault("UltrasoundImageOrientation", header.get("ultrasound image orientation", "MF"))
+        return Header(header, frames, width, height, n_frames, channels, dtype, None)
     data_file = get("data file") or get("datafile")
     if data_file:
         block, where = _read_detached(p, data_file)
@@ -300,3 +309,51 @@ def frame_dims(p: Path, name: str, dims: list[int]) -> tuple[int, int, int]:
     raise DatasetError(
         f"{p}: {name} = {' '.join(map(str, dims))}: expected 2D frames (W H F, or W H 1 F)"
     )
+
+
+def read_header(path) -> Header:
+    """The header of a PLUS sequence file (MetaImage or NRRD), without reading its pixels.
+
+    Only the bytes up to the header's last line are read (the ``ElementDataFile`` line of a
+    MetaImage, the blank line of a NRRD), so this is cheap on a large recording: a check of
+    the file's per-frame fields (its transforms, its frame count) before any pixel is decoded.
+
+    Returns
+    -------
+    Header
+        With ``pixels`` None.
+
+    Raises
+    ------
+    DatasetError
+        The file is missing, unreadable or its header is malformed (as :func:`parse_metaimage`
+        and :func:`parse_nrrd` say).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise DatasetError(f"{p}: PLUS sequence file not found")
+    chunks = []
+    try:
+        with open(p, "rb") as fh:
+            first = fh.readline()
+            nrrd = first.startswith(b"NRRD")
+            line = first
+            while line:
+                chunks.append(line)
+                text = line.rstrip(b"\r\n")
+                if (nrrd and len(chunks) > 1 and not text.strip()) or (
+                        not nrrd and text.split(b"=", 1)[0].strip().lower() == b"elementdatafile"):
+                    break
+                line = fh.readline()
+    except OSError as exc:
+        raise DatasetError(f"{p}: cannot read the PLUS sequence file ({exc})") from exc
+    raw = b"".join(chunks)
+    if not raw:
+        raise DatasetError(f"{p}: empty file, not a PLUS sequence file")
+    return parse_nrrd(p, raw, pixels=False) if nrrd else parse_metaimage(p, raw, pixels=False)
+
+
+def transform_names(frames: dict) -> list[str]:
+    """The per-frame transforms of a header's frame fields (``<From>To<To>``, without the
+    ``Transform`` suffix), sorted."""
+    return sorted({f[: -len("Transform")] for fr in frames.values() for f in fr if f.endswith("Transform")})

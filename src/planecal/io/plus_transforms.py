@@ -15,7 +15,7 @@ import numpy as np
 from planecal.errors import DatasetError
 from planecal.geometry import invert_rigid
 
-__all__ = ["DEFAULT_TRANSFORM", "resolve_transform"]
+__all__ = ["DEFAULT_TRANSFORM", "missing_transform_message", "resolve_transform", "transform_factors"]
 
 DEFAULT_TRANSFORM = "ProbeToReference"
 
@@ -26,6 +26,40 @@ def _splits(name: str):
         a, b = name[: m.start()], name[m.end():]
         if a and b:
             yield a, b
+
+
+def transform_factors(available, name: str | None = None) -> tuple[str, ...] | None:
+    """How the pose ``name`` comes out of the transforms a PLUS file has (no pose is read).
+
+    Parameters
+    ----------
+    available : iterable of str
+        The file's transforms (``<From>To<To>`` without the ``Transform`` suffix).
+    name : str, optional
+        Default ``ProbeToReference``.
+
+    Returns
+    -------
+    tuple of str or None
+        ``(name,)`` when stored; ``(first, second)`` when composed as ``inv(second) @ first``
+        through a common frame (``AToC``, ``BToC`` for ``AToB``); None when neither.
+    """
+    name = name or DEFAULT_TRANSFORM
+    available = set(available)
+    if name in available:
+        return (name,)
+    for a, b in _splits(name):
+        for other in sorted(available):
+            for a2, common in _splits(other):
+                if a2 == a and f"{b}To{common}" in available:
+                    return f"{a}To{common}", f"{b}To{common}"
+    return None
+
+
+def missing_transform_message(name: str | None, available) -> str:
+    """Why ``name`` cannot be had from the transforms ``available`` (the end of an error message)."""
+    return (f"no transform {(name or DEFAULT_TRANSFORM)!r} in the file and none to compose it from "
+            f"(available: {', '.join(sorted(available)) or 'none'})")
 
 
 def resolve_transform(seq, name: str | None = None):
@@ -56,26 +90,20 @@ def resolve_transform(seq, name: str | None = None):
         lists the transforms the file has).
     """
     name = name or DEFAULT_TRANSFORM
-    if name in seq.transforms:
+    factors = transform_factors(seq.transforms, name)
+    if factors is None:
+        raise DatasetError(f"{seq.path}: {missing_transform_message(name, seq.transforms)}; pass the name of the "
+                           f"probe's pose, e.g. --transform ProbeToTracker")
+    if len(factors) == 1:
         return (np.asarray(seq.transforms[name], float), np.asarray(seq.valid[name], bool), name,
                 {i: f"{name} {r}" for i, r in seq.dropped(name)})
-    for a, b in _splits(name):
-        for other in sorted(seq.transforms):
-            for a2, common in _splits(other):
-                if a2 != a or f"{b}To{common}" not in seq.transforms:
-                    continue
-                first, second = f"{a}To{common}", f"{b}To{common}"
-                A, B = seq.transforms[first], seq.transforms[second]
-                ok = seq.valid[first] & seq.valid[second]
-                T = np.full(A.shape, np.nan)
-                T[ok] = invert_rigid(B[ok]) @ A[ok]
-                reasons: dict[int, str] = {}
-                for n in (second, first):
-                    for i, r in seq.dropped(n):
-                        reasons.setdefault(i, f"{n} {r}")
-                return T, ok, f"inv({second}) @ {first}", reasons
-    raise DatasetError(
-        f"{seq.path}: no transform {name!r} in the file and none to compose it from "
-        f"(available: {', '.join(sorted(seq.transforms)) or 'none'}); pass the name of the "
-        f"probe's pose, e.g. --transform ProbeToTracker"
-    )
+    first, second = factors
+    A, B = seq.transforms[first], seq.transforms[second]
+    ok = seq.valid[first] & seq.valid[second]
+    T = np.full(A.shape, np.nan)
+    T[ok] = invert_rigid(B[ok]) @ A[ok]
+    reasons: dict[int, str] = {}
+    for n in (second, first):
+        for i, r in seq.dropped(n):
+            reasons.setdefault(i, f"{n} {r}")
+    return T, ok, f"inv({second}) @ {first}", reasons
