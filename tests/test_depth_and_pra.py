@@ -67,7 +67,7 @@ def test_bands_beyond_the_last_and_the_total_counts_every_point():
         {"sequence": "s", "n_frames": "10", "trial": "0", "band": b, "pra_mm": str(p), "true_crossing_mm": str(t)}
         for b, p, t in [("0-40 mm", 1.0, 2.0), ("80-120 mm", 2.0, 3.0), ("> 120 mm", 6.0, 7.0), ("", 3.0, "nan")]
     ]
-    row = table1(pts, "s", rows=(10,))[0]
+    row = table1(pts, "s", rows=(10,), paper=True)[0]
     assert row["0-40 mm"][:2] == (1.0, 0.0) and row["> 120 mm"] == (6.0, 0.0, 1)
     assert row["total"][0] == pytest.approx(3.0) and row["total"][2] == 4  # every point
     assert row["true total"][0] == pytest.approx(4.0) and row["true total"][2] == 3  # where there is truth

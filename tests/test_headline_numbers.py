@@ -187,7 +187,7 @@ def test_table1_from_hand_made_rows():
         _point(10, 0, "0-40 mm", 50.0, sequence="multi_plane"),  # another sequence
     ]
     trials = [{"sequence": "single_plane", "n_frames": "10", "status": s} for s in ("ok", "ok", "failed")]
-    tab = table1(pts, "single_plane", rows=(10, 20), trials=trials)
+    tab = table1(pts, "single_plane", rows=(10, 20), trials=trials, paper=True)
     r10, r20 = tab
     assert (r10["n_frames"], r10["trials"], r10["points"]) == (10, 2, 5)
     # 0-40: {1, 3}: mean 2, sample std sqrt(((1-2)^2 + (3-2)^2) / 1) = sqrt(2)
@@ -206,6 +206,21 @@ def test_table1_from_hand_made_rows():
     assert csv[0].startswith('n_frames,trials,points,"0-40 mm mean","0-40 mm std","0-40 mm n","40-80 mm mean"')
     assert csv[1].startswith("10,2,5,2.0000,1.4142,2,2.0000,0.0000,1,5.0000,0.0000,1,,,0,22.2000,43.5167,5,")
     assert csv[1].endswith(",2.27,2.02,1.99,2.02,2.35,1.87,2.20,1.97")
+
+
+def test_table1_shows_the_papers_values_only_when_asked():
+    """``paper``: a dataset that reproduces the paper's set-up; otherwise (a user's acquisition)
+    no column, no cell and no sentence of the paper's Table 1."""
+    pts = [_point(10, 0, "0-40 mm", 1.0), _point(10, 1, "40-80 mm", 2.0)]
+    with_paper, without = (table1(pts, "single_plane", rows=(10,), paper=p) for p in (True, False))
+    assert "2.27" in table1_csv(with_paper) and "paper 0-40 mm mean" in table1_csv(with_paper)
+    md = table1_markdown(with_paper, "t")
+    assert "(paper)" in md and "Vasconcelos" in md and "2.27 ± 2.02" in md
+    assert not any(k.startswith("paper") for k in without[0])
+    assert "paper" not in table1_csv(without) and "2.27" not in table1_csv(without)
+    md = table1_markdown(without, "t")
+    assert "(paper)" not in md and "Vasconcelos" not in md and "| N | 0-40 mm | 40-80 mm | 80-120 mm | total |" in md
+    assert table1_csv(without).splitlines()[1] == table1_csv(with_paper).splitlines()[1].rsplit(",", 8)[0]
 
 
 def test_table1_note_counts_the_trials_left_out():

@@ -34,10 +34,32 @@ import uuid
 
 import numpy as np
 
+from planecal.options import Options, section
+
 APP_ID = "planecal"
 INLIER = (40, 200, 80)
 OUTLIER = (230, 60, 50)
 REPROJECTED = (255, 200, 0)
+
+
+@section("rerun")
+class RerunOptions(Options):
+    """The Rerun debug recording (config section ``rerun``; descriptions in the schema).
+
+    Attributes
+    ----------
+    max_frames : int
+        Frames per sequence logged with their images.
+    analytics : bool
+        Let the ``rerun`` command write and send Rerun's usage analytics.
+    """
+
+    max_frames: int
+    analytics: bool
+
+
+STAGES = ("tracking", "segmentation", "calibration", "evaluation")
+"""The stages of the debug recording, one ``.rrd`` each, in order."""
 
 
 def recording(dataset: str, path):
@@ -51,7 +73,7 @@ def recording(dataset: str, path):
     return rec
 
 
-def rerun_command_env(analytics: bool = False) -> dict:
+def rerun_command_env(analytics: bool = RerunOptions.analytics) -> dict:
     """The environment for a ``rerun`` command: the current one, with analytics off unless
     ``analytics`` (rerun 0.41 turns them off when ``CI`` is set, unless
     ``FORCE_RERUN_ANALYTICS`` is)."""
@@ -62,7 +84,7 @@ def rerun_command_env(analytics: bool = False) -> dict:
     return env
 
 
-def merge_recordings(inputs, output, *, analytics: bool = False) -> str:
+def merge_recordings(inputs, output, *, analytics: bool = RerunOptions.analytics) -> str:
     """Merge ``.rrd`` files into one with ``rerun rrd merge`` (atomically), analytics off by
     default (see the module docstring). Returns the command's output; raises
     ``subprocess.CalledProcessError`` (with that output) if it fails."""
@@ -125,7 +147,7 @@ def _frames_subset(ids, max_frames):
 
 
 # --------------------------------------------------------------------------- stages
-def log_tracking(rec, ds, tracking, max_frames: int | None = 30) -> None:
+def log_tracking(rec, ds, tracking, max_frames: int | None = RerunOptions.max_frames) -> None:
     """Camera frames with the board corners and axes; the 3D scene of poses and phantoms."""
     import cv2
     import rerun as rr
@@ -186,7 +208,7 @@ def log_tracking(rec, ds, tracking, max_frames: int | None = 30) -> None:
             rec.log(f"camera/{name}/dropped", rr.TextLog(f"frame {fid} dropped: {why}", level="WARN"))
 
 
-def log_segmentation(rec, ds, segments: dict, wires: dict, tracking, calibration_all: dict, max_frames: int | None = 30) -> None:
+def log_segmentation(rec, ds, segments: dict, wires: dict, tracking, calibration_all: dict, max_frames: int | None = RerunOptions.max_frames) -> None:
     """Ultrasound frames with every candidate, coloured by the final RANSAC's label, and the
     plane line(s) re-projected by the all-frame calibration; validation blobs and matches."""
     import rerun as rr
@@ -234,7 +256,7 @@ def log_segmentation(rec, ds, segments: dict, wires: dict, tracking, calibration
                                                                  radii=2.5, colors=[INLIER]))
 
 
-def log_calibration(rec, ds, tracking, calibration_all: dict, max_frames: int | None = 30) -> None:
+def log_calibration(rec, ds, tracking, calibration_all: dict, max_frames: int | None = RerunOptions.max_frames) -> None:
     """Each ultrasound image placed in 3D (in its marker frame) by the all-frame calibration."""
     import cv2
     import rerun as rr
@@ -310,3 +332,44 @@ def log_evaluation(rec, ds, tracking, wires: dict, calibration_all: dict, trials
                 rec.set_time("n_frames", sequence=n)
                 for q, x in zip(("p25", "median", "p75"), np.percentile(v, [25, 50, 75])):
                     rec.log(f"study/{seq}/{col}/{q}", rr.Scalars(float(x)))
+
+
+def log_stage(stage: str, path, ds, tracking, *, calibration_all: dict | None = None, segments: dict | None = None,
+              wires: dict | None = None, trials: list[dict] | None = None, options: RerunOptions | None = None,
+              evaluation=None) -> None:
+    """Write one stage's recording (``results/<dataset>/rerun/<stage>.rrd``).
+
+    Parameters
+    ----------
+    stage : str
+        One of :data:`STAGES`.
+    path : path-like
+        The ``.rrd`` to write.
+    ds, tracking
+        The dataset and its :class:`~planecal.tracking.TrackingResult`.
+    calibration_all, segments, wires : dict, optional
+        What the stage shows (``calibration_all.json``, ``segments.json``, ``wires.json``):
+        every stage but ``tracking`` needs the calibration, ``segmentation`` the segments and
+        wires, ``evaluation`` the wires.
+    trials : list of dict, optional
+        ``evaluation``: the evaluated trials of the study (none: the all-frame calibration only).
+    options : RerunOptions, optional
+    evaluation : EvaluationOptions, optional
+        ``evaluation``: the speed-of-sound correction.
+    """
+    options = RerunOptions() if options is None else options
+    if stage not in STAGES:
+        raise ValueError(f"unknown stage {stage!r} (stages: {', '.join(STAGES)})")
+    rec = recording(ds.name, path)
+    if stage == "tracking":
+        rec.send_blueprint(blueprint(list(ds.sequences)))
+        log_tracking(rec, ds, tracking, options.max_frames)
+    elif stage == "segmentation":
+        log_segmentation(rec, ds, segments, wires, tracking, calibration_all, options.max_frames)
+    elif stage == "calibration":
+        log_calibration(rec, ds, tracking, calibration_all, options.max_frames)
+    else:
+        from planecal.study.evaluate import sound_speed_correction
+
+        log_evaluation(rec, ds, tracking, wires, calibration_all, trials or [], sound_speed_correction(ds, evaluation))
+    rec.flush()

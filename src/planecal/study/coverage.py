@@ -134,3 +134,13 @@ def coverage_markdown(table: list[dict], dataset: str) -> str:
                  f"{f(r.get('confident_share'))} | {f(r.get('true_mapping_rms_mm_confident'), '{:.3f}')} | "
                  f"{f(r.get('true_mapping_rms_mm_not_confident'), '{:.3f}')} |")
     return "\n".join(L) + "\n"
+
+
+def dataset_coverage(rows: list[dict], ds, ground_truth: dict | None) -> tuple[list[dict], str]:
+    """The coverage table of a dataset's trials and its Markdown (the ``uncertainty_coverage``
+    rule); without ground truth an empty table and a note saying so."""
+    if ground_truth is None:
+        return [], (f"# Uncertainty coverage: {ds.name}\n\nNo ground truth for this dataset: coverage is measured on "
+                    "simulated datasets only.\n")
+    table = coverage_table(rows, Calibration.from_dict(ground_truth["calibration"]), tuple(ds.ultrasound.image_size))
+    return table, coverage_markdown(table, ds.name)

@@ -26,14 +26,17 @@ Each source moves one condition of a simulated session from planecal's towards t
 
 from __future__ import annotations
 
+import logging
 import zlib
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
 from planecal.options import Options, section
 from planecal.simulate.instances import wrong_line
+
+log = logging.getLogger("planecal.study")
 
 
 @section("error_budget")
@@ -222,3 +225,194 @@ def run_source(meas: SequenceMeasurements, dataset: str, n_frames, count: int, s
         rows = run_trials(meas, dataset, int(n), count, study_seed, options=options)
         out[int(n)] = [calibration_from_row(r) for r in rows if r["status"] == "ok"]
     return out
+
+
+# --------------------------------------------------------------------------- the budget's sources
+@dataclass(frozen=True)
+class BudgetSession:
+    """What the error budget needs of one simulated session.
+
+    Attributes
+    ----------
+    image_height : int
+        Rows of the ultrasound images (the click error grows towards the bottom).
+    meas : SequenceMeasurements
+        The primary sequence's measurements.
+    points : planecal.study.evaluate.ValidationPoints
+        The detected wire points.
+    frames : dict
+        :func:`planecal.study.limit.session_frames` of the primary sequence (each frame's
+        candidate on the true echo, and its true line).
+    """
+
+    image_height: int
+    meas: SequenceMeasurements
+    points: object
+    frames: dict
+
+    def with_outliers(self, fraction: float, seed: int) -> SequenceMeasurements:
+        """:func:`with_outliers` of this session's measurements, its true candidates and lines."""
+        return with_outliers(self.meas, {k: f["candidate"] for k, f in self.frames.items()},
+                             {k: f["line"] for k, f in self.frames.items()}, float(fraction), seed)
+
+    def clicked(self, budget: ErrorBudgetOptions, seed: int):
+        """The wire points as clicked by hand (:func:`click_points`)."""
+        return replace(self.points, uv=click_points(self.points.uv, self.image_height, float(budget.click_px),
+                                                    float(budget.click_growth), seed))
+
+
+def budget_session(ds, ground_truth: dict, tracking, wires: dict, segments: dict, measurements: dict) -> BudgetSession:
+    """A :class:`BudgetSession` from a session's dataset, ground truth, tracking, wire detections,
+    segments and measurements (by sequence)."""
+    from planecal.estimation.procedure import primary_sequence
+    from planecal.study.evaluate import validation_points
+    from planecal.study.limit import session_frames
+
+    seq = primary_sequence(measurements)
+    return BudgetSession(int(ds.ultrasound.image_size[1]), measurements[seq],
+                         validation_points(ds, tracking, wires, ground_truth),
+                         session_frames(ds, ground_truth, tracking, segments, seq))
+
+
+def budget_corrections(ds, evaluation) -> dict:
+    """The speed-of-sound corrections the budget compares: ``ours`` (the configured one),
+    ``scale`` (the paper's, on the configured axes) and ``scale_axial`` (ay only)."""
+    from planecal.study.evaluate import sound_speed_correction
+
+    return {"ours": sound_speed_correction(ds, evaluation),
+            "scale": sound_speed_correction(ds, evaluation.replace(speed_of_sound_correction="scale")),
+            "scale_axial": sound_speed_correction(ds, evaluation.replace(speed_of_sound_correction="scale",
+                                                                         speed_of_sound_axes="axial"))}
+
+
+def error_budget_rows(session: BudgetSession, base_trials: list[dict], dataset: str, corrections: dict, *,
+                      budget: ErrorBudgetOptions, seed: int, options, paper_tracking: BudgetSession | None = None) -> list[dict]:
+    """Every row of the error budget (``reports/<dataset>/error_budget.csv``), source by source.
+
+    Parameters
+    ----------
+    session : BudgetSession
+        The simulated session.
+    base_trials : list of dict
+        The session's own trials at the budget's N (``results/<dataset>/error_budget/trials.csv``).
+    dataset : str
+        The dataset's name (seeds the trials of the modified sessions).
+    corrections : dict
+        :func:`budget_corrections` of the session's dataset.
+    budget : ErrorBudgetOptions
+    seed : int
+        The study's seed (``trials.seed``): frame draws and the sources' noise.
+    options : CalibrationOptions
+        The trials' calibration options.
+    paper_tracking : BudgetSession, optional
+        The session re-rendered with the paper-like tracking (``budget.full``).
+
+    Returns
+    -------
+    list of dict
+        :data:`BUDGET_COLUMNS` rows: per source (in the order of the module docstring) and N.
+    """
+    ns, count = [int(n) for n in budget.n_frames], budget.trials
+    ours, scale, scale_axial = corrections["ours"], corrections["scale"], corrections["scale_axial"]
+    pts, clicked = session.points, session.clicked(budget, seed)
+    log.info("%d validation points; %d of %d frames with a candidate on the echo", len(pts), len(session.frames),
+             len(session.meas.frames))
+
+    def run(meas):
+        return run_source(meas, dataset, ns, count, seed, options)
+
+    rows = []
+    base = calibrations_by_n(base_trials, session.meas.name, ns, count)
+    rows += summarize("ours", "the session as simulated; planecal's evaluation", trial_pra(base, pts, ours))
+    rows += summarize("click", f"wire points clicked by hand ({budget.click_px} px std, x{1 + budget.click_growth} at the bottom)",
+                      trial_pra(base, clicked, ours))
+    rows += summarize("sos_scale", "speed of sound: ax, ay scaled by 1.03 (the paper's correction)", trial_pra(base, pts, scale))
+    rows += summarize("sos_scale_axial", "speed of sound: ay only scaled by 1.03 (a linear probe's correction)",
+                      trial_pra(base, pts, scale_axial))
+    for f in budget.outlier_fractions:
+        cals = run(session.with_outliers(f, seed))
+        rows += summarize(f"outliers_{round(100 * f)}", f"one line per frame, {round(100 * f)} % of frames a brighter wrong line",
+                          trial_pra(cals, pts, ours))
+        log.info("outliers %.2f done", f)
+    for s in budget.line_noise_px:
+        cals = run(with_line_noise(session.meas, float(s), seed))
+        rows += summarize(f"line_noise_{s:g}", f"line points + {s:g} px Gaussian noise", trial_pra(cals, pts, ours))
+        log.info("line noise %g done", s)
+    f30 = float(budget.all_outlier_fraction)
+    cals = run(session.with_outliers(f30, seed))
+    rows += summarize(f"click+outliers_{round(100 * f30)}", "click and one line per frame with outliers, nothing else",
+                      trial_pra(cals, clicked, ours))
+    rows += summarize(f"click+outliers_{round(100 * f30)}+sos_axial", "the same with the axial speed-of-sound scaling",
+                      trial_pra(cals, clicked, scale_axial))
+    every, desc = session, "click + sos_scale + outliers + line noise"
+    if budget.full:
+        if paper_tracking is None:
+            raise ValueError("error_budget.full needs the paper-tracking session")
+        cals = run(paper_tracking.meas)
+        rows += summarize("paper_tracking", "the paper-like camera set-up, rendered", trial_pra(cals, paper_tracking.points, ours))
+        every, desc = paper_tracking, "paper_tracking + " + desc
+    m = with_line_noise(every.with_outliers(f30, seed), float(budget.all_line_noise_px), seed)
+    rows += summarize("all", desc, trial_pra(run(m), every.clicked(budget, seed), scale))
+    return rows
+
+
+def budget_title(dataset: str, budget: ErrorBudgetOptions) -> str:
+    """The error budget figure's title."""
+    return f"{dataset}: error budget ({'full' if budget.full else 'small'})"
+
+
+def budget_base_trials(meas: SequenceMeasurements, dataset: str, main_rows: list[dict], *, budget: ErrorBudgetOptions,
+                       trials, options) -> list[dict]:
+    """The session's own trials at the budget's N: the main study's rows where it ran that N
+    (with at least as many trials), the same trials run here otherwise.
+
+    Parameters
+    ----------
+    meas : SequenceMeasurements
+        The primary sequence's measurements.
+    dataset : str
+    main_rows : list of dict
+        The main study's trial rows at the budget's N (any sequences).
+    budget : ErrorBudgetOptions
+    trials : planecal.study.options.TrialsOptions
+        The main study's trials (its count and seed).
+    options : CalibrationOptions
+    """
+    from planecal.study.trials import run_trials
+
+    count = budget.trials
+    have = {}
+    for r in main_rows:
+        if r["sequence"] == meas.name and r["trial"] != "" and int(r["trial"]) < count:
+            have.setdefault(int(r["n_frames"]), []).append(r)
+    rows = []
+    for n in budget.n_frames:
+        n = int(n)
+        if n in have and len(have[n]) >= min(count, int(trials.count)):
+            rows += have[n]
+            log.info("N=%d: %d trials reused from the main study", n, len(have[n]))
+        else:
+            rows += run_trials(meas, dataset, n, count, int(trials.seed), options=options)
+            log.info("N=%d: %d trials run", n, count)
+    return rows
+
+
+def render_paper_tracking(out, seed: int, base_config, overrides) -> None:
+    """Render a session again with the paper-like camera set-up (the ``paper_tracking`` source).
+
+    The same seed as the session, and its probe poses drawn with its own configuration
+    (``base_config``, a simulation YAML or None), so that the ultrasound images are the same
+    and only the tracking differs; ``overrides`` (``error_budget.paper_tracking``) changes the
+    camera and boards. Written into the folder ``out``.
+    """
+    from pathlib import Path
+
+    import yaml
+
+    from planecal.simulate import simulate_session
+    from planecal.simulate.config import load_config, merge_config
+
+    base_cfg = yaml.safe_load(Path(base_config).read_text()) if base_config else {}
+    over = yaml.safe_load(Path(overrides).read_text()) or {}
+    variant = merge_config(load_config(base_cfg), over, where=str(overrides))
+    simulate_session(out, seed=int(seed), config=variant, pose_config=base_cfg, force=True)

@@ -3,6 +3,7 @@ against the all-frame calibration and (simulated datasets) against ground truth.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +20,11 @@ from planecal.evaluation import (
     point_errors,
     pra,
 )
+from planecal.evaluation.bands import band_columns
+from planecal.evaluation.options import EvaluationOptions
+from planecal.study.trials import TRIAL_COLUMNS
+
+log = logging.getLogger("planecal.study")
 
 
 @dataclass(frozen=True)
@@ -266,18 +272,22 @@ POINT_COLUMNS = (
 )
 
 
-def sound_speed_correction(ds, method: str = "scanline", axes: str = "both") -> SoundSpeedCorrection:
+def sound_speed_correction(ds, options: EvaluationOptions | None = None) -> SoundSpeedCorrection:
     """The correction from the dataset's calibration medium to its validation medium.
 
-    For ``scanline`` the scan geometry is read off the dataset's fan mask, or, without one,
-    off the validation frames (pixels that are nonzero in any frame). A dataset without
-    validation frames needs no correction (method ``none``).
+    ``options`` (:class:`~planecal.evaluation.options.EvaluationOptions`, default the schema's)
+    give the method (``speed_of_sound_correction``) and the axes of ``scale``. For ``scanline``
+    the scan geometry is read off the dataset's fan mask, or, without one, off the validation
+    frames (pixels that are nonzero in any frame). A dataset without validation frames needs
+    no correction (method ``none``).
 
     Raises
     ------
     DatasetError
         ``scanline`` without a fan mask or validation images to read the geometry from.
     """
+    options = EvaluationOptions() if options is None else options
+    method, axes = options.speed_of_sound_correction, options.speed_of_sound_axes
     if ds.validation is None or ds.speed_of_sound.validation_medium is None:
         return SoundSpeedCorrection(ratio=1.0, method="none")
     ratio = float(ds.speed_of_sound.validation_medium) / float(ds.speed_of_sound.calibration_medium)
@@ -314,3 +324,70 @@ def dataset_scan_geometry(ds, needed_for: str = "the depth of the validation poi
             f"(or validation images showing the fan); give one{', ' + remedy if remedy else ''}"
         )
     return estimate_scan_geometry(mask, ds.ultrasound.nominal_spacing_mm)
+
+
+#: Columns the evaluation adds to a trial row (before the per-band ones: see :func:`evaluated_trial_columns`).
+EVALUATION_COLUMNS = ("pra_mm", "reprojection_px")
+REFERENCE_COLUMNS = ("pra_true_mm", "true_crossing_mm", "pra_alt_mm", "d_rx_deg", "d_ry_deg", "d_rz_deg", "d_tx_mm",
+                     "d_ty_mm", "d_tz_mm", "ref_rotation_deg", "ref_translation_mm", "ref_mapping_mm")
+TRUTH_COLUMNS = ("gt_rotation_deg", "gt_translation_mm", "gt_scale_x_pct", "gt_scale_y_pct", "gt_mapping_mm")
+
+
+def evaluated_trial_columns(bands=DEFAULT_BANDS_MM, with_truth: bool = False) -> list[str]:
+    """The columns of ``reports/<dataset>/trials.csv``: a trial row's, then the evaluation's
+    (mean PRA and reprojection, the mean PRA per band, errors against the references) and,
+    ``with_truth``, the errors against the ground-truth calibration."""
+    cols = list(TRIAL_COLUMNS) + list(EVALUATION_COLUMNS) + band_columns(bands) + list(REFERENCE_COLUMNS)
+    return cols + list(TRUTH_COLUMNS) if with_truth else cols
+
+
+def evaluate_dataset(ds, tracking, wires: dict, calibration_all: dict, rows: list[dict], ground_truth: dict | None,
+                     options: EvaluationOptions | None = None):
+    """Every trial of a dataset evaluated on its wire phantom (the ``evaluate`` rule).
+
+    Parameters
+    ----------
+    ds : planecal.dataset.Dataset
+    tracking : planecal.tracking.TrackingResult
+    wires : dict
+        The wire detections (``results/<dataset>/wires.json``).
+    calibration_all : dict
+        The all-frame calibrations (``results/<dataset>/calibration_all.json``): the references.
+    rows : list of dict
+        Trial rows (:data:`planecal.study.trials.TRIAL_COLUMNS`).
+    ground_truth : dict or None
+        :func:`planecal.dataset.load_ground_truth` of a simulated dataset.
+    options : EvaluationOptions, optional
+        Bands and speed-of-sound correction (default the schema's). ``pra_alt_mm`` is the PRA
+        with the other correction (``scale`` against ``scanline``), where it can be built.
+
+    Returns
+    -------
+    trial_rows, point_rows : lists of dict
+    trial_columns : list of str
+        :func:`evaluated_trial_columns` of these bands (with the ground-truth columns when given).
+    """
+    from planecal.errors import DatasetError
+    from planecal.estimation.procedure import CalibrationOutcome
+
+    options = EvaluationOptions() if options is None else options
+    truth = Calibration.from_dict(ground_truth["calibration"]) if ground_truth else None
+    own = {k: CalibrationOutcome.from_dict(v).calibration for k, v in calibration_all["sequences"].items()}
+    refs = {"own": own, "common": own[calibration_all["primary"]]}
+    correction = sound_speed_correction(ds, options)
+    if correction.geometry is not None:
+        log.info("scan geometry from the fan mask: %s", correction.geometry.to_dict())
+    pts = validation_points(ds, tracking, wires, ground_truth, geometry=correction.geometry)
+    log.info("%d validation points from %d frames; depth from the probe face %.1f-%.1f mm", len(pts),
+             len(set(pts.frame.tolist())), *((pts.depth_mm.min(), pts.depth_mm.max()) if len(pts) else (0, 0)))
+    method = options.speed_of_sound_correction
+    try:  # the other method, for comparison (pra_alt_mm), where it can be built
+        alternative = sound_speed_correction(ds, options.replace(
+            speed_of_sound_correction="scale" if method != "scale" else "scanline"))
+    except DatasetError as exc:
+        log.info("no alternative speed-of-sound correction: %s", exc)
+        alternative = None
+    bands = options.bands
+    trial_rows, point_rows = evaluate_trials(rows, pts, correction, refs, truth, bands=bands,
+                                             image_size=tuple(ds.ultrasound.image_size), alternative=alternative)
+    return trial_rows, point_rows, evaluated_trial_columns(bands, truth is not None)

@@ -21,6 +21,7 @@ Noise measured on the session (evaluation code: it reads ``ground_truth.yaml``):
 
 from __future__ import annotations
 
+import logging
 from dataclasses import replace
 
 import numpy as np
@@ -42,6 +43,8 @@ from planecal.evaluation.limit import (
 )
 from planecal.evaluation.quality import LINE_TOL_PX, segment_rms_to_echo
 from planecal.geometry import invert_rigid, transform_planes
+
+log = logging.getLogger("planecal.study")
 
 LIMIT_COLUMNS = ("sequence", "n_frames", "trials", "metric", "bound", "bound_with_phantom", "bound_line_only",
                  "refined_rms", "initial_rms", "refined_median")
@@ -282,3 +285,41 @@ def plot_limit(rows: list[dict], path, title: str = "", image_map=None) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
+
+
+def limit_study(ds, ground_truth: dict, tracking, segments: dict, trials: list[dict]):
+    """The accuracy limit of a simulated dataset's single-plane sequences (the ``limit`` rule).
+
+    For each single-plane sequence with ground truth: the noise measured on the session
+    (:func:`session_noise`), the bound per N beside the trials' errors (:func:`limit_rows`), and
+    for the first one the bound's map over the image (:func:`bound_map`).
+
+    Returns
+    -------
+    rows : list of dict
+        :data:`LIMIT_COLUMNS` rows.
+    noise : dict
+        Per sequence, the measured noise and its model (``results/<dataset>/limit_noise.json``).
+    image_map : tuple or None
+        ``(u, v, rms, label)`` for :func:`plot_limit`.
+    title : str
+        The figure's title.
+    """
+    seqs = [s for s in ds.sequences if ds.sequence_kind(s) == "single_plane" and s in ground_truth.get("sequences", {})]
+    rows, noise_info, image_map = [], {}, None
+    size = tuple(ds.ultrasound.image_size)
+    truth = ground_truth["calibration_obj"]
+    for seq in seqs:
+        frames = session_frames(ds, ground_truth, tracking, segments, seq)
+        try:
+            noise, info = session_noise(ground_truth, tracking, frames, seq)
+        except ValueError as exc:  # no candidate on the echo: nothing to measure the noise on
+            log.warning("%s: no bound: %s", seq, exc)
+            continue
+        log.info("%s noise: %s", seq, info)
+        noise_info[seq] = {**info, "model": noise.to_dict()}
+        rows += limit_rows(trials, frames, noise, truth, seq, size)
+        if image_map is None:
+            u, v, rms = bound_map(frames, noise, truth, size)
+            image_map = (u, v, rms, f"bound, all {len(frames)} frames on the echo")
+    return rows, noise_info, image_map, f"{ds.name}: accuracy limit ({', '.join(seqs)})"

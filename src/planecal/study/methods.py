@@ -22,7 +22,9 @@ evaluates them against ground truth and on the wire phantom.
 
 from __future__ import annotations
 
+import logging
 import time
+from collections import Counter
 
 import numpy as np
 
@@ -33,6 +35,8 @@ METHODS = ("minimal_ransac", "known_scale_ransac", "linear_all", "lm_all", "line
 METHOD_COLUMNS = ("method", "N", "trial", "rotation_error_deg", "translation_error_mm", "pra_mm", "time_ms")
 # What the estimation step writes per (method, trial): the calibration and its cost.
 ESTIMATE_COLUMNS = ("method", "N", "trial", "status", "reason", "time_ms") + PARAM_NAMES
+
+log = logging.getLogger("planecal.study")
 
 
 def true_candidates(meas, ground_truth_sequence: dict | None, tol_px: float | None = None) -> dict:
@@ -203,3 +207,58 @@ def summary_lines(rows: list[dict]) -> list[str]:
             out.append(f"{m:>18s} N={n:<3d} median rotation {rot:.3f} deg, translation {tr:.3f} mm, PRA {p:.3f} mm, "
                        f"time {ms:.1f} ms ({k} of {total} trials with an error against truth)")
     return out
+
+
+def dataset_methods(meas: dict, trial_rows: list[dict], time_rows: list[dict], ground_truth: dict | None, *,
+                    options=None) -> list[dict]:
+    """Every method on the primary sequence's trials of one N (the ``methods`` rule), logged.
+
+    Parameters
+    ----------
+    meas : dict of str to SequenceMeasurements
+        The dataset's measurements by sequence.
+    trial_rows, time_rows : list of dict
+        The trials of this N (``results/<dataset>/trials/N<n>.csv``) and their times.
+    ground_truth : dict or None
+        ``ground_truth.yaml`` (simulated datasets): only tells the oracle methods which
+        candidates are true.
+    options : CalibrationOptions, optional
+
+    Returns
+    -------
+    list of dict
+        :data:`ESTIMATE_COLUMNS` rows.
+    """
+    from planecal.estimation.procedure import primary_sequence
+
+    primary = primary_sequence(meas)
+    rows = [r for r in trial_rows if r["sequence"] == primary]
+    times = {int(r["trial"]): float(r["time_ms"]) for r in time_rows if r["sequence"] == primary}
+    oracle = true_candidates(meas[primary], ground_truth.get("sequences", {}).get(primary)) if ground_truth else None
+    if oracle is not None:
+        log.info("%s: %d of %d candidate-plane pairs on the true echo", primary, sum(oracle.values()), len(oracle))
+    est = estimate_methods(meas[primary], rows, oracle=oracle, options=options, times=times)
+    failed = Counter(e["method"] for e in est if e["status"] != "ok")
+    for m, k in sorted(failed.items()):
+        log.warning("%s N=%s: %d trials failed, e.g. %s", m, rows[0]["n_frames"] if rows else "?", k,
+                    next(e["reason"] for e in est if e["method"] == m and e["status"] != "ok"))
+    return est
+
+
+def dataset_method_rows(ds, tracking, wires: dict, estimates: list[dict], ground_truth: dict | None,
+                        evaluation=None) -> list[dict]:
+    """:func:`method_rows` of a dataset's estimates (the ``methods_report`` rule), summary logged.
+
+    ``evaluation``: :class:`~planecal.evaluation.options.EvaluationOptions` (the
+    speed-of-sound correction; default the schema's).
+    """
+    from planecal.calibration import Calibration
+    from planecal.study.evaluate import sound_speed_correction, validation_points
+
+    truth = Calibration.from_dict(ground_truth["calibration"]) if ground_truth else None
+    correction = sound_speed_correction(ds, evaluation)
+    pts = validation_points(ds, tracking, wires, ground_truth, geometry=correction.geometry)
+    rows = method_rows(estimates, pts, correction, truth, tuple(ds.ultrasound.image_size))
+    for line in summary_lines(rows):
+        log.info("%s", line)
+    return rows

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from planecal.evaluation import mean_std
 from planecal.evaluation.bands import DEFAULT_BANDS_MM, TOTAL, band_labels, beyond_label
+from planecal.study.options import ReportOptions
 
 # Table 1 of the seed paper: PRA (mm), mean +- std, real data (TITAN SONOSITE, 2-4 MHz).
 PAPER_TABLE1 = {
@@ -11,6 +12,9 @@ PAPER_TABLE1 = {
     20: {"0-40 mm": (1.17, 0.66), "40-80 mm": (1.20, 0.80), "80-120 mm": (1.42, 0.66), "total": (1.26, 0.72)},
     30: {"0-40 mm": (0.92, 0.47), "40-80 mm": (0.99, 0.65), "80-120 mm": (1.25, 0.37), "total": (1.06, 0.53)},
 }
+
+#: The paper's mean PRA over all depths per N (Table 1, "Total"), mm.
+PAPER_TOTALS = {n: v["total"][0] for n, v in PAPER_TABLE1.items()}
 
 
 def as_float(x):
@@ -30,7 +34,12 @@ def _labels(bands):
     return band_labels(bands) + [beyond_label(bands), TOTAL]
 
 
-def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=DEFAULT_BANDS_MM, trials=None):
+def _has_paper(table) -> bool:
+    return any(f"paper {TOTAL}" in r for r in table)
+
+
+def table1(points: list[dict], sequence: str, rows=ReportOptions.table_rows, bands=DEFAULT_BANDS_MM, trials=None,
+           paper: bool = False):
     """PRA by depth band: pooled over all trials and validation points of each N.
 
     Bands are those of :mod:`planecal.evaluation.bands`; points deeper than the last band
@@ -44,7 +53,9 @@ def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=DEFAULT_B
         One per N: ``n_frames``, ``trials``, ``points``, and per band, beyond and ``total``
         the ``(mean, std, n)`` of the paper's PRA (key: the label) and of the distance to
         the true wire crossing (key: ``"true " + label``; n = 0 without ground truth);
-        with the paper's values (``"paper " + label``) where it has them.
+        with ``paper``, the paper's values (``"paper " + label``, None where it has none):
+        only for a dataset that reproduces the paper's set-up (its ``study: paper``,
+        docs/pipeline.md), whose CSV and Markdown then show them beside ours.
     """
     out = []
     labels = _labels(bands)
@@ -63,7 +74,8 @@ def table1(points: list[dict], sequence: str, rows=(10, 20, 30), bands=DEFAULT_B
             in_band = [p for p in sel if lab == TOTAL or p["band"] == lab]
             for column, prefix in TABLE1_METRICS:
                 row[prefix + lab] = mean_std([as_float(p.get(column)) for p in in_band])
-            row[f"paper {lab}"] = PAPER_TABLE1.get(int(n), {}).get(lab)
+            if paper:
+                row[f"paper {lab}"] = PAPER_TABLE1.get(int(n), {}).get(lab)
         out.append(row)
     return out
 
@@ -74,8 +86,9 @@ def table1_csv(table, bands=DEFAULT_BANDS_MM) -> str:
     for _, prefix in TABLE1_METRICS:
         for lab in labels:
             head += [f"{prefix}{lab} mean", f"{prefix}{lab} std", f"{prefix}{lab} n"]
+    paper = _has_paper(table)
     for lab in labels:
-        if lab != beyond_label(bands):
+        if paper and lab != beyond_label(bands):
             head += [f"paper {lab} mean", f"paper {lab} std"]
     lines = [",".join(f'"{h}"' if (" " in h or ">" in h) else h for h in head)]
     for r in table:
@@ -85,7 +98,7 @@ def table1_csv(table, bands=DEFAULT_BANDS_MM) -> str:
                 m, s, k = r[prefix + lab]
                 vals += ["", "", "0"] if k == 0 else [f"{m:.4f}", f"{s:.4f}", str(k)]
         for lab in labels:
-            if lab != beyond_label(bands):
+            if paper and lab != beyond_label(bands):
                 p = r[f"paper {lab}"]
                 vals += [f"{p[0]:.2f}", f"{p[1]:.2f}"] if p else ["", ""]
         lines.append(",".join(vals))
@@ -102,14 +115,17 @@ def table1_markdown(table, title: str, bands=DEFAULT_BANDS_MM, note: str = "") -
     beyond = beyond_label(bands)
     # the beyond column only when some point lies there
     shown = [lab for lab in labels if lab != beyond or any(r[beyond][2] for r in table)]
-    paper = [lab for lab in labels if lab != beyond]
+    paper = [lab for lab in labels if lab != beyond] if _has_paper(table) else []
     out = [f"# {title}", ""]
-    out.append("| N | " + " | ".join(f"{l} (ours)" for l in shown) + " | " + " | ".join(f"{l} (paper)" for l in paper) + " |")
+    if paper:
+        out.append("| N | " + " | ".join(f"{l} (ours)" for l in shown) + " | " + " | ".join(f"{l} (paper)" for l in paper) + " |")
+    else:
+        out.append("| N | " + " | ".join(shown) + " |")
     out.append("|---" * (1 + len(shown) + len(paper)) + "|")
     for r in table:
         ours = [_cell(r[lab]) for lab in shown]
         pp = [f"{r[f'paper {lab}'][0]:.2f} ± {r[f'paper {lab}'][1]:.2f}" if r[f"paper {lab}"] else "" for lab in paper]
-        out.append(f"| {r['n_frames']} | " + " | ".join(ours) + " | " + " | ".join(pp) + " |")
+        out.append(f"| {r['n_frames']} | " + " | ".join(ours + pp) + " |")
     out.append("")
     out.append(
         "Ours: PRA (mm), the paper's in-plane metric (reconstructed wire point to the tracked wire's "
@@ -119,7 +135,7 @@ def table1_markdown(table, title: str, bands=DEFAULT_BANDS_MM, note: str = "") -
         "fan's virtual apex minus the face radius, on the scanner's display scale). Bands include their "
         f"lower end; the last one also its upper end. Points deeper than {bands[-1][1]:g} mm are in no band of "
         f"the paper's: they have their own column ({beyond}) when there are any, and the total counts every "
-        "point. Paper: Table 1 of Vasconcelos et al. (real data), reproduced for reference."
+        "point." + (" Paper: Table 1 of Vasconcelos et al. (real data), reproduced for reference." if paper else "")
     )
     if any(r[f"true {TOTAL}"][2] for r in table):
         out += ["", "## Distance to the true wire crossing (ground truth)", ""]

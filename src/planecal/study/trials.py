@@ -8,6 +8,7 @@ calibration procedure runs on all their candidates.
 
 from __future__ import annotations
 
+import logging
 import time
 import zlib
 
@@ -17,6 +18,9 @@ from planecal.errors import DegenerateConfigurationError, PlanecalError, PoorlyD
 from planecal.estimation.options import CalibrationOptions
 from planecal.estimation.procedure import PARAM_NAMES, calibrate_sequence
 from planecal.measurements.plane_lines import SequenceMeasurements
+from planecal.study.options import TrialsOptions
+
+log = logging.getLogger("planecal.study")
 
 TRIAL_COLUMNS = (
     "dataset",
@@ -176,6 +180,45 @@ def run_trials(
         rows.append(row)
         if progress:
             progress()
+    return rows
+
+
+def dataset_trials(meas: dict, dataset: str, n: int, trials: TrialsOptions | None = None, *, options=None,
+                   progress=None) -> list[dict]:
+    """The trials of N frames on every sequence of a dataset (the ``trials`` rule), logged.
+
+    Parameters
+    ----------
+    meas : dict of str to SequenceMeasurements
+        The dataset's measurements by sequence.
+    dataset : str
+    n : int
+        Frames per trial.
+    trials : TrialsOptions, optional
+        How many trials and the seed of the draws (default the schema's).
+    options : CalibrationOptions, optional
+        As for :func:`run_trials`.
+    progress : callable, optional
+        ``progress(total, label)`` gives the callback of one sequence's trials (e.g.
+        :class:`planecal.pipeline.jobs.Progress`).
+
+    Returns
+    -------
+    list of dict
+        :func:`run_trials` rows of every sequence, in the order of ``meas``.
+    """
+    trials = TrialsOptions() if trials is None else trials
+    rows = []
+    for name, m in meas.items():
+        rows += run_trials(m, dataset, n, int(trials.count), int(trials.seed), options=options,
+                           progress=progress(int(trials.count), f"trials {name} N={n}") if progress else None)
+    failed = [r for r in rows if r["status"] == "failed"]
+    for r in rows:
+        if r["status"] in ("skipped", "refused"):
+            log.warning("%s N=%s #%s %s: %s", r["sequence"], n, r["trial"], r["status"], r["reason"])
+    for r in failed:
+        log.warning("trial %s N=%s #%s failed: %s", r["sequence"], n, r["trial"], r["reason"])
+    log.info("%d trials, %d failed, %d refused", len(rows), len(failed), sum(r["status"] == "refused" for r in rows))
     return rows
 
 

@@ -13,7 +13,7 @@ from planecal.io.atomic import write_text
 from planecal.io.calibration_document import write_calibration
 from planecal.unknown_plane.procedure import UnknownPlaneOutcome, calibrate_unknown_plane, frames_from_tracking
 
-__all__ = ["unknown_plane_sequence", "calibrate_dataset_unknown_plane",
+__all__ = ["unknown_plane_sequence", "calibrate_dataset_unknown_plane", "dataset_repeatability",
            "write_unknown_plane_outputs"]
 
 
@@ -77,3 +77,37 @@ def write_unknown_plane_outputs(path, ds, name: str, up: UnknownPlaneOutcome, *,
             f"{r['frame']},{r['candidate']},{r['points']},{r['rms_px']:.4f},{r['rms_mm']:.4f}" for r in up.frame_residuals]
         write_text(residuals_csv, "\n".join(rows) + "\n")
     return out
+
+
+def dataset_repeatability(ds, tracking, segments: dict, *, options=None, progress=None) -> dict:
+    """The split-half repeatability of a dataset's unknown-plane sequence (the pipeline's
+    ``unknown_plane_repeatability``): :func:`planecal.unknown_plane.repeatability.split_half`
+    with progress, its summary logged.
+
+    Parameters
+    ----------
+    ds, tracking, segments
+        As for :func:`calibrate_dataset_unknown_plane`.
+    options : PlaneUnknownOptions, optional
+    progress : callable, optional
+        ``progress(total, label)`` gives the callback of the halves (e.g.
+        :class:`planecal.pipeline.jobs.Progress`).
+    """
+    import logging
+
+    from planecal.unknown_plane.options import PlaneUnknownOptions
+    from planecal.unknown_plane.repeatability import split_half
+
+    log = logging.getLogger("planecal.unknown_plane")
+    options = PlaneUnknownOptions() if options is None else options
+    name = unknown_plane_sequence(ds)
+    if name is None:
+        raise DatasetError(f"{ds.file}: no sequence is on a plane with 'pose: unknown'")
+    n = options.unknown_plane.repeatability_halves
+    rep = split_half(frames_from_tracking(tracking.sequences[name], segments[name]), options=options,
+                     image_size=ds.ultrasound.image_size,
+                     progress=progress(n, f"split-half {ds.name}/{name}") if progress else None)
+    log.info("%d/%d halves; points %.3f mm RMS spread", rep["n_calibrated"], rep["n_halves"], rep["points"]["rms_mm"])
+    for f in rep["failed"]:
+        log.warning("%s", f)
+    return rep

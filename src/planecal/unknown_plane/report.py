@@ -185,3 +185,14 @@ def repeatability_figure(path, rep: dict, doc: dict, nominal_mm) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
+
+
+def dataset_spacing(ds, doc: dict, rep: dict) -> dict:
+    """:func:`spacing_comparison` of a dataset's unknown-plane calibration against its nominal
+    spacing (the speeds of sound from the dataset), with its reading (:func:`spacing_reading`)
+    under ``"reading"`` (the pipeline's ``spacing.json``)."""
+    sos = ds.speed_of_sound
+    spacing = spacing_comparison(doc, rep, ds.ultrasound.nominal_spacing_mm, c_scanner=sos.scanner,
+                                 c_medium=sos.calibration_medium, image_size=ds.ultrasound.image_size)
+    spacing["reading"] = spacing_reading(spacing)
+    return spacing

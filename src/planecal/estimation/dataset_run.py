@@ -1,0 +1,59 @@
+"""The all-frame calibration of every sequence of a dataset (the pipeline's ``calibrate_all``).
+
+Each sequence of a known-plane dataset is calibrated from all its frames with
+:func:`~planecal.estimation.procedure.calibrate_sequence`; the primary one
+(:func:`~planecal.estimation.procedure.primary_sequence`) is *the* calibration of the dataset.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from planecal.errors import PlanecalError
+from planecal.estimation.options import CalibrationOptions
+from planecal.estimation.procedure import calibrate_sequence, primary_sequence
+
+__all__ = ["calibrate_all_sequences"]
+
+log = logging.getLogger("planecal.estimation")
+
+
+def calibrate_all_sequences(meas: dict, dataset: str, *, options=None):
+    """Calibrate every sequence from all its frames, logging each result and its warnings.
+
+    Parameters
+    ----------
+    meas : dict of str to SequenceMeasurements
+        The dataset's measurements by sequence.
+    dataset : str
+        The dataset's name (in a refusal's message).
+    options : CalibrationOptions, optional
+
+    Returns
+    -------
+    document : dict
+        ``{"format_version": 1, "primary": name, "sequences": {name: {"kind", **outcome}}}``
+        (``results/<dataset>/calibration_all.json``).
+    outcomes : dict of str to CalibrationOutcome
+    primary : str
+
+    Raises
+    ------
+    PlanecalError
+        A sequence's calibration refused (the message names the dataset and the sequence).
+    """
+    options = CalibrationOptions() if options is None else options
+    results, outcomes = {}, {}
+    for name, m in meas.items():
+        try:
+            out = calibrate_sequence(m, options=options)
+        except PlanecalError as exc:  # a refusal fails the job, naming dataset and sequence
+            raise type(exc)(f"dataset {dataset}: {exc}") from exc
+        log.info("%s: %s; rms %.3f px; %d/%d frames inliers", name, out.calibration, out.rms_px, len(out.inlier_frames),
+                 len(out.frames_used))
+        for w in out.warnings:
+            log.warning("%s: %s", name, w)
+        results[name] = {"kind": m.kind, **out.to_dict()}
+        outcomes[name] = out
+    primary = primary_sequence(meas)
+    return {"format_version": 1, "primary": primary, "sequences": results}, outcomes, primary
