@@ -1,12 +1,20 @@
-# planecal: single-plane calibration of freehand 3D ultrasound, end to end.
+# planecal: single-plane calibration of freehand 3D ultrasound, end to end (docs/pipeline.md).
 #   snakemake --cores 2            every dataset under data/ (and the simulated default)
 #   snakemake --cores 2 --report report.html
 from snakemake.utils import min_version, validate
+
+from planecal.pipeline.config import check_config_files
 
 min_version("9.0")
 
 
 configfile: "config/config.yaml"
+
+
+# Before validate: a misspelt key gets one line naming the file, the key and the nearest valid
+# key (validate would print the whole schema); duplicates and .nan, which Snakemake's loading
+# lets through, are refused too.
+check_config_files(workflow.configfiles)
 
 
 validate(config, "workflow/schemas/config.schema.yaml")
@@ -26,8 +34,16 @@ include: "workflow/rules/unknown_plane.smk"
 include: "workflow/rules/temporal.smk"
 
 
+onsuccess:
+    print_skipped()
+
+
+onerror:
+    print_skipped()
+
+
 rule all:
     input:
-        all_outputs(),
-        temporal_outputs(),
+        dataset_targets(),
+        temporal_targets(),
     default_target: True

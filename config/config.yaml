@@ -1,7 +1,8 @@
 # planecal pipeline configuration (validated against workflow/schemas/config.schema.yaml).
 
 # Which datasets under data/ to process: "auto" takes every data/*/dataset.yaml (sorted)
-# plus the simulated sessions below; or give a list of folder names.
+# plus the simulated sessions below; or give a list of folder names. A dataset that fails its
+# checks is skipped (one line naming its file and field) and the others run (docs/pipeline.md).
 datasets: auto
 exclude: []
 
@@ -10,6 +11,12 @@ simulate:
   - name: sim_default
     seed: 0
     config: null          # optional YAML of simulation overrides (see docs/simulation.md)
+    study: paper          # the paper's trial study, Table 1 beside the paper's (the simulator renders its set-up)
+
+# What a dataset gets, by folder name, overriding its dataset.yaml's `study` (default none:
+# its calibration, diagnostics and report): trials (also the paper's trial study) or paper
+# (the same with the paper's Table 1 beside ours). E.g. {mine: trials}.
+study: {}
 
 tracking:
   max_rms_px: 1.0         # drop a frame whose board reprojection RMS exceeds this

@@ -3,30 +3,18 @@
 from pathlib import Path
 
 from planecal.dataset import load
-from planecal.errors import PlanecalError
+from planecal.estimation.dataset_run import calibrate_all_sequences
 from planecal.estimation.options import CalibrationOptions
-from planecal.estimation.procedure import calibrate_sequence, primary_sequence
 from planecal.io.atomic import write_json
 from planecal.io.calibration_document import write_calibration
 from planecal.measurements.plane_lines import load_measurements
 from planecal.pipeline.jobs import job
 
-with job(snakemake, "calibrate_all") as log:
+with job(snakemake, "calibrate_all"):
     ds = load(Path(snakemake.input.dataset).parent)
-    options = CalibrationOptions.from_config(snakemake.params.calibration)
     meas = load_measurements(snakemake.input.measurements)
-    results, outcomes = {}, {}
-    for name, m in meas.items():
-        try:
-            out = calibrate_sequence(m, options=options)
-        except PlanecalError as exc:  # a refusal fails the job, naming dataset and sequence
-            raise type(exc)(f"dataset {ds.name}: {exc}") from exc
-        log.info("%s: %s; rms %.3f px; %d/%d frames inliers", name, out.calibration, out.rms_px, len(out.inlier_frames), len(out.frames_used))
-        for w in out.warnings:
-            log.warning("%s: %s", name, w)
-        results[name] = {"kind": m.kind, **out.to_dict()}
-        outcomes[name] = out
-    primary = primary_sequence(meas)
-    write_json(snakemake.output.all, {"format_version": 1, "primary": primary, "sequences": results})
+    doc, outcomes, primary = calibrate_all_sequences(meas, ds.name,
+                                                     options=CalibrationOptions.from_config(snakemake.params.calibration))
+    write_json(snakemake.output.all, doc)
     write_calibration(snakemake.output.json, outcomes[primary], dataset=ds.name, sequence=primary,
                       kind=meas[primary].kind, xml_path=snakemake.output.xml, dropped=meas[primary].dropped)

@@ -1,16 +1,17 @@
 """Rule temporal: the tracker lag of one pair of PLUS streams (lag.json and lag.png)."""
+from planecal.pipeline.datasets import TemporalOptions
 from planecal.pipeline.jobs import Progress, job
 from planecal.temporal.driver import run_temporal, summary
 
 with job(snakemake, "temporal") as log:
-    p = snakemake.params
+    entry = TemporalOptions.from_config(snakemake.params.entry)
     state = {}
 
     def progress(done, total):
         state.setdefault("bar", Progress(total, "line detection"))()
 
     doc, _ = run_temporal(snakemake.input.video, snakemake.input.tracker, snakemake.output.json,
-                          transform=p.transform, max_lag_s=p.max_lag_s, progress=progress)
+                          transform=entry.transform, max_lag_s=entry.max_lag_s, progress=progress)
     log.info(summary(doc))
     for w in doc["warnings"]:
         log.warning("temporal calibration: %s", w)

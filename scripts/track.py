@@ -5,10 +5,11 @@ from planecal.dataset import load
 from planecal.io.atomic import write_json
 from planecal.pipeline.jobs import job
 from planecal.tracking import track_dataset
+from planecal.tracking.options import TrackingOptions
 
 with job(snakemake, "track") as log:
     ds = load(Path(snakemake.input.dataset).parent)
-    result = track_dataset(ds, max_rms_px=float(snakemake.params.max_rms_px), progress=log.info)
+    result = track_dataset(ds, max_rms_px=TrackingOptions.from_config(snakemake.params.tracking).max_rms_px, progress=log.info)
     for seq, fid, why in result.dropped:
         log.warning("dropped %s frame %s: %s", seq, fid, why)
     write_json(snakemake.output[0], result.to_dict())

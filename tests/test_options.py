@@ -79,8 +79,8 @@ def test_every_calibrating_rule_script_builds_its_options_alike():
 def test_an_entry_of_a_list_section_has_its_required_keys_and_the_schemas_defaults():
     """``section("temporal[]")``: one entry of the ``temporal`` list; its required keys have no
     default (a missing one is named), the others take the schema's."""
+    from planecal.pipeline.datasets import TemporalOptions
     from planecal.temporal.lag import DEFAULT_MAX_LAG_S
-    from planecal.temporal.options import TemporalOptions
 
     item = config_schema()["properties"]["temporal"]["items"]
     entry = TemporalOptions.from_config({"name": "a", "video": "v.mha", "tracker": "t.mha"})

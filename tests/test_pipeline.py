@@ -170,7 +170,7 @@ def single_plane_only(src: Path, dst: Path) -> None:
 def test_rerun_is_deterministic_and_drop_in_is_processed(run, tmp_path):
     """A second working directory with the same session reruns from scratch to identical
     tables, and a dataset dropped in beside it (single plane, no validation, no ground
-    truth) is processed to every report."""
+    truth, no ``study`` key) gets its calibration and report, not the trial study."""
     wd, _ = run
     wd2 = tmp_path / "again"
     wd2.mkdir()
@@ -183,11 +183,13 @@ def test_rerun_is_deterministic_and_drop_in_is_processed(run, tmp_path):
     for f in ("table1_pra_by_depth.csv", "table1_pra_by_depth.md", "trials.csv", "calibration.json"):
         a = (wd / "reports" / "sim_tiny" / f).read_bytes()
         assert (wd2 / "reports" / "sim_tiny" / f).read_bytes() == a, f
-    for f in REPORT_FILES:
+    from planecal.pipeline.datasets import CALIBRATION_FILES, GROUND_TRUTH_STUDY_FILES, STUDY_FILES
+
+    for f in CALIBRATION_FILES:
         assert (wd2 / "reports" / "dropped_in" / f).is_file(), f
-    for f in GT_REPORT_FILES:  # no ground truth: no limit, no error budget
+    for f in STUDY_FILES + GROUND_TRUTH_STUDY_FILES:  # no study asked for: no trials, no Table 1
         assert not (wd2 / "reports" / "dropped_in" / f).exists(), f
-    assert "no validation" in (wd2 / "reports" / "dropped_in" / "table1_pra_by_depth.md").read_text()
+    assert not (wd2 / "results" / "dropped_in" / "trials").exists()
     import json
 
     cal = json.loads((wd2 / "reports" / "dropped_in" / "calibration.json").read_text())
@@ -195,7 +197,9 @@ def test_rerun_is_deterministic_and_drop_in_is_processed(run, tmp_path):
     np.testing.assert_allclose(cal["matrix"], ref["matrix"], rtol=1e-9, atol=1e-9)  # same frames, same answer
 
 
-def test_invalid_dataset_is_refused_before_any_job(run, tmp_path):
+def test_invalid_dataset_is_skipped_before_any_job(run, tmp_path):
+    """An invalid dataset is reported in one line (its file and field) and skipped; the
+    simulated session still runs."""
     wd, _ = run
     wd3 = tmp_path / "bad"
     shutil.copytree(wd / "config", wd3 / "config")
@@ -203,10 +207,10 @@ def test_invalid_dataset_is_refused_before_any_job(run, tmp_path):
     shutil.copytree(wd / "data" / "sim_tiny", bad)
     text = (bad / "dataset.yaml").read_text()
     (bad / "dataset.yaml").write_text(text.replace("ultrasound:\n", "ultrasound:\n  colour_depth: 8\n", 1))
-    r = snakemake(wd3, "-n", check=False)
-    assert r.returncode != 0
-    msg = r.stdout + r.stderr
-    assert "broken" in msg and "colour_depth" in msg
+    r = snakemake(wd3, "-n")
+    line = next(x for x in r.stderr.splitlines() if "broken" in x)
+    assert "skipped" in line and "dataset.yaml" in line and "colour_depth" in line
+    assert "dataset=broken" not in r.stdout and "dataset=sim_tiny" in r.stdout
     assert not (wd3 / "results").exists()
 
 

@@ -6,7 +6,7 @@ rule acquire:
         "data/{dataset}/dataset.yaml",
     params:
         seed=lambda wc: SIMULATED[wc.dataset]["seed"],
-        config=lambda wc: SIMULATED[wc.dataset].get("config"),
+        config=lambda wc: SIMULATED[wc.dataset]["config"],
     log:
         "logs/{dataset}/acquire.log",
     benchmark:

@@ -1,68 +1,81 @@
-# Dataset discovery and validation, before any job runs.
-import glob
-import os
+# Which datasets run and what each gets, decided before any job (planecal.pipeline.datasets):
+# every data/*/dataset.yaml and simulated session is loaded and checked; one that fails is
+# skipped with one line naming its file and field, and the others run. The input functions
+# of the rules are here too.
+import re
 import sys
 
 from snakemake.exceptions import WorkflowError
 
-from planecal.dataset import load as load_dataset
-from planecal.dataset.names import plain_name_problem
-from planecal.errors import ConfigError, DatasetError
-from planecal.pipeline.config import check_config_file
+from planecal.errors import ConfigError
+from planecal.pipeline.datasets import discover, discover_temporal, processed
+from planecal.pipeline.rerun_log import STAGES
+from planecal.study.options import ErrorBudgetOptions, TrialsOptions
 
-# Snakemake keeps the last of two equal keys and lets .nan pass the schema: check each file.
-for _f in workflow.configfiles:
-    try:
-        check_config_file(_f)
-    except ConfigError as _exc:
-        raise WorkflowError(f"config refused: {_exc}") from None
-
+CONFIG_NAME = ", ".join(workflow.configfiles) or "config"
+try:
+    DISCOVERY = discover(config, ".", where=CONFIG_NAME)
+    TEMPORAL, TEMPORAL_SKIPPED = discover_temporal(config, ".", where=CONFIG_NAME)
+except ConfigError as _exc:
+    raise WorkflowError(f"config refused: {_exc}") from None
+PLANS = DISCOVERY.plans
+SKIPPED = {**DISCOVERY.skipped, **TEMPORAL_SKIPPED}
 SIMULATED = {s["name"]: s for s in config["simulate"]}
-_names = list(SIMULATED) + ([] if config["datasets"] == "auto" else list(config["datasets"]))
-for _n in _names + [t["name"] for t in config.get("temporal", [])]:
-    if plain_name_problem(_n):  # the schema's pattern lets '.' and '..' through
-        raise WorkflowError(f"config: dataset name {plain_name_problem(_n)}")
+UNKNOWN_PLANE_RE = "|".join(re.escape(n) for n in DISCOVERY.unknown_plane) or "(?!)"
+TRIALS = TrialsOptions.from_config(config["trials"])
+EB = ErrorBudgetOptions.from_config(config["error_budget"])
 
 
-def _discover():
-    found = sorted(os.path.basename(os.path.dirname(p)) for p in glob.glob("data/*/dataset.yaml"))
-    # A folder name becomes part of every output path: refuse the ones that are not plain
-    # names (spaces, non-ASCII letters, ...) by name, and run the others.
-    for n in [n for n in found if plain_name_problem(n)]:
-        print(f"planecal: data/{n}/ skipped: folder name {plain_name_problem(n)}; rename the folder to process it",
-              file=sys.stderr)
-    found = [n for n in found if not plain_name_problem(n)]
-    found = [n for n in found if "__" not in n]  # <dataset>__<variant>: inputs of the error budget
-    if config["datasets"] == "auto":
-        names = sorted(set(found) | set(SIMULATED))
-    else:
-        names = list(config["datasets"])
-        for n in names:
-            if n not in found and n not in SIMULATED:
-                raise WorkflowError(
-                    f"config/config.yaml: datasets: '{n}' has no data/{n}/dataset.yaml and is not in 'simulate'"
-                )
-    return [n for n in names if n not in set(config["exclude"])]
+def print_skipped():
+    for line in SKIPPED.values():
+        print(f"planecal: {line}", file=sys.stderr)
 
 
-DATASETS = _discover()
+print_skipped()
+if SKIPPED and not PLANS and not TEMPORAL:
+    raise WorkflowError("nothing to process: every dataset was skipped (see above)")
 
-# A drop-in dataset is refused here, before any job runs; a simulated one is validated by
-# the track rule once the acquire rule has written it (and here, if it already exists).
-UNKNOWN_PLANE_DATASETS = []  # a sequence on a 'pose: unknown' plane and no validation frames
-for _name in DATASETS:
-    if os.path.exists(f"data/{_name}/dataset.yaml"):
-        try:
-            _ds = load_dataset(f"data/{_name}")
-        except DatasetError as _exc:
-            raise WorkflowError(f"dataset '{_name}' refused: {_exc}") from None
-        if _ds.validation is None and any(_ds.sequence_kind(k) == "unknown_plane" for k in _ds.sequences):
-            UNKNOWN_PLANE_DATASETS.append(_name)
+# `snakemake --report` reads what a run wrote: a dataset not processed yet is left out of it.
+REPORTING = any(a == "--report" or a.startswith("--report=") for a in sys.argv)
+
+
+def temporal_files(name):
+    return [f"reports/{name}/{f}" for f in ("lag.json", "lag.png")]
+
+
+def reported(names, files):
+    if not REPORTING:
+        return list(names)
+    ready = [n for n in names if processed(files(n))]
+    for n in names:
+        if n not in ready:
+            print(f"planecal: {n} is not processed yet: not in the report (run `snakemake --cores 2` first)", file=sys.stderr)
+    return ready
+
+
+REPORTED = reported(PLANS, lambda n: PLANS[n].outputs())
+REPORTED_TEMPORAL = reported(TEMPORAL, temporal_files)
+if REPORTING and not REPORTED and not REPORTED_TEMPORAL:
+    raise WorkflowError("nothing processed yet: run `snakemake --cores 2` first, then `snakemake --report report.html`")
 
 
 wildcard_constraints:
     dataset="[A-Za-z0-9_.-]+",
     n=r"\d+",
+
+
+def dataset_targets():
+    return [f for n in REPORTED for f in PLANS[n].outputs()]
+
+
+def temporal_targets():
+    return [f for n in REPORTED_TEMPORAL for f in temporal_files(n)]
+
+
+def plan(wildcards):
+    if wildcards.dataset not in PLANS:
+        raise WorkflowError(f"dataset '{wildcards.dataset}' is not processed: not under data/, excluded or skipped")
+    return PLANS[wildcards.dataset]
 
 
 def calibration_config():
@@ -80,49 +93,45 @@ def dataset_yaml(wildcards):
 
 
 def trial_outputs(wildcards):
-    return [f"results/{wildcards.dataset}/trials/N{n}.csv" for n in config["trials"]["n_frames"]]
+    return [f"results/{wildcards.dataset}/trials/N{n}.csv" for n in TRIALS.n_frames]
 
 
-REPORT_FILES = [
-    "table1_pra_by_depth.csv",
-    "table1_pra_by_depth.md",
-    "fig09_parameters.png",
-    "fig11_pra_reprojection.png",
-    "fig12_single_vs_multi_plane.png",
-    "calibration.json",
-    "calibration_plus.xml",
-    "trials.csv",
-    "measurement_quality.md",
-    "diagnostics.md",
-    "uncertainty_coverage.md",
-    "uncertainty_coverage.csv",
-    "debug.rrd",
-    "methods.csv",
-    "fig_methods.png",
-]
+def method_outputs(wildcards):
+    return [f"results/{wildcards.dataset}/methods/N{n}.csv" for n in TRIALS.n_frames]
 
 
-UNKNOWN_PLANE_REPORT_FILES = [
-    "calibration.json",
-    "calibration_plus.xml",
-    "residuals.csv",
-    "repeatability.json",
-    "repeatability.png",
-    "spacing.json",
-    "summary.md",
-]
-
-# reports of datasets with ground truth (simulated) only
-GT_REPORT_FILES = ["limit.csv", "fig_limit.png", "error_budget.csv", "fig_error_budget.png"]
-
-
-def has_ground_truth(d):
-    return d in SIMULATED or os.path.exists(f"data/{d}/ground_truth.yaml")
+def rerun_inputs(wildcards):
+    d = f"results/{wildcards.dataset}"
+    base = {"dataset": dataset_yaml(wildcards), "tracking": f"{d}/tracking.json"}
+    calibration = {"calibration": f"{d}/calibration_all.json"}
+    study = {"trials": f"reports/{wildcards.dataset}/trials.csv"} if plan(wildcards).trials else {}
+    extra = {
+        "tracking": {},
+        "segmentation": {"segments": f"{d}/segments.json", "wires": f"{d}/wires.json", **calibration},
+        "calibration": calibration,
+        "evaluation": {"wires": f"{d}/wires.json", **calibration, **study},
+    }[wildcards.stage]
+    return {**base, **extra}
 
 
-def all_outputs():
-    return [f"reports/{d}/{f}" for d in DATASETS
-            for f in (UNKNOWN_PLANE_REPORT_FILES if d in UNKNOWN_PLANE_DATASETS else REPORT_FILES)] + [
-        f"reports/{d}/{f}" for d in DATASETS if d not in UNKNOWN_PLANE_DATASETS and has_ground_truth(d)
-        for f in GT_REPORT_FILES
-    ]
+def error_budget_inputs(wildcards):
+    d = wildcards.dataset
+    out = {
+        "dataset": f"data/{d}/dataset.yaml",
+        "tracking": f"results/{d}/tracking.json",
+        "wires": f"results/{d}/wires.json",
+        "segments": f"results/{d}/segments.json",
+        "measurements": f"results/{d}/measurements.json",
+        "trials": f"results/{d}/error_budget/trials.csv",
+    }
+    if EB.full:
+        p = f"{d}__paper_tracking"
+        out.update(pt_dataset=f"data/{p}/dataset.yaml", pt_tracking=f"results/{p}/tracking.json",
+                   pt_wires=f"results/{p}/wires.json", pt_segments=f"results/{p}/segments.json",
+                   pt_measurements=f"results/{p}/measurements.json")
+    return out
+
+
+def budget_main_trials(wildcards):
+    # the main study's trial files at the budget's N, where it has them (reused, not rerun)
+    return [f"results/{wildcards.dataset}/trials/N{n}.csv" for n in EB.n_frames if n in set(TRIALS.n_frames)]

@@ -1,10 +1,7 @@
 # The error budget of simulated datasets: one error source at a time towards the paper's.
 # With error_budget.full, the paper-like tracking is rendered as its own session
 # (data/<dataset>__paper_tracking, same seed and probe motion) and run through the
-# tracking, segmentation and wire rules.
-
-EB = config.get("error_budget", {})
-EB_FULL = bool(EB.get("full", False))
+# tracking, segmentation and wire rules. Input functions: common.smk.
 
 
 rule acquire_paper_tracking:
@@ -12,8 +9,8 @@ rule acquire_paper_tracking:
         "data/{dataset}__paper_tracking/dataset.yaml",
     params:
         seed=lambda wc: SIMULATED[wc.dataset]["seed"],
-        config=lambda wc: SIMULATED[wc.dataset].get("config"),
-        overrides=EB.get("paper_tracking", "config/error_budget/paper_tracking.yaml"),
+        config=lambda wc: SIMULATED[wc.dataset]["config"],
+        overrides=EB.paper_tracking,
     wildcard_constraints:
         dataset="|".join(SIMULATED) if SIMULATED else "^$",
     log:
@@ -26,30 +23,6 @@ rule acquire_paper_tracking:
         "../../scripts/acquire_paper_tracking.py"
 
 
-def error_budget_inputs(wildcards):
-    d = wildcards.dataset
-    out = {
-        "dataset": f"data/{d}/dataset.yaml",
-        "tracking": f"results/{d}/tracking.json",
-        "wires": f"results/{d}/wires.json",
-        "segments": f"results/{d}/segments.json",
-        "measurements": f"results/{d}/measurements.json",
-        "trials": f"results/{d}/error_budget/trials.csv",
-    }
-    if EB_FULL:
-        p = f"{d}__paper_tracking"
-        out.update(pt_dataset=f"data/{p}/dataset.yaml", pt_tracking=f"results/{p}/tracking.json",
-                   pt_wires=f"results/{p}/wires.json", pt_segments=f"results/{p}/segments.json",
-                   pt_measurements=f"results/{p}/measurements.json")
-    return out
-
-
-def budget_main_trials(wildcards):
-    # the main study's trial files at the budget's N, where it has them (reused, not rerun)
-    main = set(config["trials"]["n_frames"])
-    return [f"results/{wildcards.dataset}/trials/N{n}.csv" for n in EB.get("n_frames", [10, 20, 30]) if n in main]
-
-
 rule error_budget_base_trials:
     input:
         dataset="data/{dataset}/dataset.yaml",
@@ -60,7 +33,7 @@ rule error_budget_base_trials:
     params:
         calibration=calibration_config(),
         trials=config["trials"],
-        budget=EB,
+        budget=config["error_budget"],
     log:
         "logs/{dataset}/error_budget_base_trials.log",
     threads: 1
@@ -83,10 +56,11 @@ rule error_budget:
             labels={"figure": "error budget"},
         ),
     params:
-        budget=EB,
+        budget=config["error_budget"],
         trials=config["trials"],
         calibration=calibration_config(),
         evaluation=config["evaluation"],
+        paper=lambda wc: plan(wc).paper,
     log:
         "logs/{dataset}/error_budget.log",
     benchmark:

@@ -29,7 +29,7 @@ rule methods_report:
         dataset=dataset_yaml,
         tracking="results/{dataset}/tracking.json",
         wires="results/{dataset}/wires.json",
-        estimates=lambda wc: [f"results/{wc.dataset}/methods/N{n}.csv" for n in config["trials"]["n_frames"]],
+        estimates=method_outputs,
     output:
         csv="reports/{dataset}/methods.csv",
         fig=report(

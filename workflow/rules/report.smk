@@ -1,4 +1,5 @@
-# Tables, figures (with captions for `snakemake --report`) and the Rerun recording.
+# Tables, figures (with captions for `snakemake --report`), the diagnostics and the Rerun
+# recording. Input functions: common.smk.
 
 
 rule report:
@@ -32,8 +33,9 @@ rule report:
             labels={"figure": "Fig. 12"},
         ),
     params:
-        rows=config["report"]["table_rows"],
-        bands=config["evaluation"]["depth_bands_mm"],
+        report=config["report"],
+        evaluation=config["evaluation"],
+        paper=lambda wc: plan(wc).paper,
     log:
         "logs/{dataset}/report.log",
     threads: 1
@@ -69,28 +71,16 @@ rule measurement_quality:
         "../../scripts/measurement_quality.py"
 
 
-def rerun_inputs(wildcards):
-    d = f"results/{wildcards.dataset}"
-    base = {"dataset": dataset_yaml(wildcards), "tracking": f"{d}/tracking.json"}
-    extra = {
-        "tracking": {},
-        "segmentation": {"segments": f"{d}/segments.json", "wires": f"{d}/wires.json", "calibration": f"{d}/calibration_all.json"},
-        "calibration": {"calibration": f"{d}/calibration_all.json"},
-        "evaluation": {"wires": f"{d}/wires.json", "calibration": f"{d}/calibration_all.json", "trials": f"reports/{wildcards.dataset}/trials.csv"},
-    }[wildcards.stage]
-    return {**base, **extra}
-
-
 rule rerun_stage:
     input:
         unpack(rerun_inputs),
     output:
         "results/{dataset}/rerun/{stage}.rrd",
     params:
-        max_frames=config["rerun"]["max_frames"],
+        rerun=config["rerun"],
         evaluation=config["evaluation"],
     wildcard_constraints:
-        stage="tracking|segmentation|calibration|evaluation",
+        stage="|".join(STAGES),
     log:
         "logs/{dataset}/rerun_{stage}.log",
     threads: 1
@@ -103,11 +93,11 @@ rule rerun_stage:
 
 rule debug_recording:
     input:
-        expand("results/{{dataset}}/rerun/{stage}.rrd", stage=["tracking", "segmentation", "calibration", "evaluation"]),
+        expand("results/{{dataset}}/rerun/{stage}.rrd", stage=STAGES),
     output:
         "reports/{dataset}/debug.rrd",
     params:
-        analytics=config["rerun"]["analytics"],
+        rerun=config["rerun"],
     log:
         "logs/{dataset}/debug_recording.log",
     threads: 1
@@ -122,7 +112,6 @@ rule trust_report:
     input:
         dataset=dataset_yaml,
         calibration="results/{dataset}/calibration_all.json",
-        trials="reports/{dataset}/trials.csv",
     output:
         diagnostics=report(
             "reports/{dataset}/diagnostics.md",
@@ -130,13 +119,6 @@ rule trust_report:
             category="{dataset}",
             labels={"figure": "diagnostics"},
         ),
-        coverage_md=report(
-            "reports/{dataset}/uncertainty_coverage.md",
-            caption="../report/uncertainty_coverage.rst",
-            category="{dataset}",
-            labels={"figure": "uncertainty coverage"},
-        ),
-        coverage_csv="reports/{dataset}/uncertainty_coverage.csv",
     log:
         "logs/{dataset}/trust_report.log",
     threads: 1
@@ -145,3 +127,25 @@ rule trust_report:
         runtime=5,
     script:
         "../../scripts/trust_report.py"
+
+
+rule uncertainty_coverage:
+    input:
+        dataset=dataset_yaml,
+        trials="reports/{dataset}/trials.csv",
+    output:
+        coverage_md=report(
+            "reports/{dataset}/uncertainty_coverage.md",
+            caption="../report/uncertainty_coverage.rst",
+            category="{dataset}",
+            labels={"figure": "uncertainty coverage"},
+        ),
+        coverage_csv="reports/{dataset}/uncertainty_coverage.csv",
+    log:
+        "logs/{dataset}/uncertainty_coverage.log",
+    threads: 1
+    resources:
+        mem_mb=500,
+        runtime=5,
+    script:
+        "../../scripts/uncertainty_coverage.py"

@@ -1,25 +1,18 @@
-# Temporal calibration (tracker lag) of the pairs of PLUS streams listed under `temporal:`.
-
+# Temporal calibration (tracker lag) of the pairs of PLUS streams listed under `temporal:`
+# (TEMPORAL: the entries that passed the checks before any job, common.smk).
 import re
-
-TEMPORAL = {t["name"]: t for t in config["temporal"]}
-
-
-def temporal_outputs():
-    return [f"reports/{n}/{f}" for n in TEMPORAL for f in ("lag.json", "lag.png")]
 
 
 rule temporal:
     input:
-        video=lambda wc: TEMPORAL[wc.name]["video"],
-        tracker=lambda wc: TEMPORAL[wc.name]["tracker"],
+        video=lambda wc: TEMPORAL[wc.name].video,
+        tracker=lambda wc: TEMPORAL[wc.name].tracker,
     output:
         json="reports/{name}/lag.json",
         png=report("reports/{name}/lag.png", caption="../report/temporal.rst", category="{name}",
                    labels={"figure": "tracker lag"}),
     params:
-        transform=lambda wc: TEMPORAL[wc.name]["transform"],
-        max_lag_s=lambda wc: TEMPORAL[wc.name]["max_lag_s"],
+        entry=lambda wc: TEMPORAL[wc.name].to_dict(),
     wildcard_constraints:
         name="|".join(re.escape(n) for n in TEMPORAL) or "(?!)",
     log:

@@ -7,7 +7,7 @@ rule track:
     output:
         "results/{dataset}/tracking.json",
     params:
-        max_rms_px=config["tracking"]["max_rms_px"],
+        tracking=config["tracking"],
     log:
         "logs/{dataset}/track.log",
     benchmark:

@@ -1,10 +1,6 @@
 # Datasets whose plane phantom has 'pose: unknown' (a water-tank floor): the plane is estimated
-# with the calibration (docs/unknown_plane.md). They get these outputs instead of the study.
-
-import re
-
-UNKNOWN_PLANE_RE = "|".join(re.escape(n) for n in UNKNOWN_PLANE_DATASETS) or "(?!)"
-
+# with the calibration (docs/unknown_plane.md). They get these outputs instead of the study
+# (UNKNOWN_PLANE_RE: those datasets, common.smk).
 
 # The document has the same keys as every dataset's; for these datasets it comes from here.
 ruleorder: calibrate_unknown_plane > calibrate_all

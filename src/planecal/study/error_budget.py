@@ -33,44 +33,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
-from planecal.options import Options, section
 from planecal.simulate.instances import wrong_line
+from planecal.study.options import ErrorBudgetOptions
 
 log = logging.getLogger("planecal.study")
 
-
-@section("error_budget")
-class ErrorBudgetOptions(Options):
-    """The error budget (config section ``error_budget``; descriptions in the schema).
-
-    Attributes
-    ----------
-    full : bool
-    n_frames : tuple of int
-    count, full_count : int
-        Trials per N and source (``full_count`` with ``full``): see :attr:`trials`.
-    click_px, click_growth : float
-    outlier_fractions, line_noise_px : tuple of float
-    all_outlier_fraction, all_line_noise_px : float
-    paper_tracking : str
-    """
-
-    full: bool
-    n_frames: tuple
-    count: int
-    full_count: int
-    click_px: float
-    click_growth: float
-    outlier_fractions: tuple
-    line_noise_px: tuple
-    all_outlier_fraction: float
-    all_line_noise_px: float
-    paper_tracking: str
-
-    @property
-    def trials(self) -> int:
-        """Trials per N and source."""
-        return int(self.full_count if self.full else self.count)
+__all__ = ["BUDGET_COLUMNS", "BudgetSession", "ErrorBudgetOptions", "budget_base_trials", "budget_corrections",
+           "budget_session", "budget_title", "calibrations_by_n", "click_points", "error_budget_rows", "plot_budget",
+           "render_paper_tracking", "run_source", "summarize", "trial_pra", "with_line_noise", "with_outliers"]
 
 BUDGET_COLUMNS = ("source", "N", "pra_mean_mm", "pra_std_mm", "pra_median_mm", "reprojection_mean_px", "trials", "description")
 

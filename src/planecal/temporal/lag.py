@@ -39,12 +39,12 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from planecal.errors import CalibrationFailedError, DatasetError, InsufficientMeasurementsError
-from planecal.temporal.options import TemporalOptions
+from planecal.options import schema_default
 from planecal.temporal.signals import PositionSignal
 
 log = logging.getLogger("planecal.temporal")
 
-DEFAULT_MAX_LAG_S = TemporalOptions.max_lag_s  # the schema's temporal[].max_lag_s (PLUS's default maximum moving lag)
+DEFAULT_MAX_LAG_S = schema_default("temporal[]", "max_lag_s")  # the schema's (PLUS's default maximum moving lag)
 DEFAULT_STEP_S = 0.002
 MIN_SAMPLES = 20  # video samples needed in the common time range
 OUTLIER_SIGMA = 4.0

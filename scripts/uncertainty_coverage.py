@@ -1,0 +1,17 @@
+"""Rule uncertainty_coverage: the coverage of the trials' stated uncertainty against ground
+truth (simulated datasets; a note without ground truth)."""
+from pathlib import Path
+
+from planecal.dataset import load, load_ground_truth
+from planecal.io.atomic import write_text
+from planecal.pipeline.jobs import job
+from planecal.study.coverage import COVERAGE_COLUMNS, dataset_coverage
+from planecal.study.trials import read_rows, write_rows
+
+with job(snakemake, "uncertainty_coverage") as log:
+    ds = load(Path(snakemake.input.dataset).parent)
+    gt = load_ground_truth(ds.root) if (ds.root / "ground_truth.yaml").exists() else None
+    table, md = dataset_coverage(read_rows(snakemake.input.trials), ds, gt)
+    log.info("coverage over %d (sequence, N) groups", len(table))
+    write_rows(snakemake.output.coverage_csv, table, COVERAGE_COLUMNS)
+    write_text(snakemake.output.coverage_md, md)

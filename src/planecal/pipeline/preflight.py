@@ -1,0 +1,109 @@
+"""What a dry run can check of a dataset beyond :func:`planecal.dataset.load`, before any job.
+
+:func:`planecal.dataset.load` validates ``dataset.yaml`` and that every file it names exists;
+what it does not open are the PLUS sequence files. :func:`check_plus_sources` reads their
+headers (never their pixels, see :func:`planecal.io.plus_header.read_header`) and checks what a
+job would otherwise find out with a traceback: the header parses, the listed frame indices
+exist, and the probe's pose (``plus.transform``) is one of the file's transforms or composes
+from them (:func:`planecal.io.plus_transforms.transform_factors`). :func:`temporal_problem`
+does the same for an entry of the configuration's ``temporal`` list.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from planecal.errors import DatasetError
+from planecal.io.plus_header import read_header, transform_names
+from planecal.io.plus_transforms import DEFAULT_TRANSFORM, missing_transform_message, transform_factors
+
+__all__ = ["check_plus_sources", "temporal_problem", "transform_problem"]
+
+SUFFIX = "Transform"
+
+
+def transform_problem(name: str | None, available, file_name: str) -> str:
+    """Why the pose ``name`` cannot be had from a file's transforms ``available``, or ``""``.
+
+    The message names the file and the transforms it has, and what a name looks like; a
+    name given with PLUS's field suffix (``ProbeToReferenceTransform``) is told to drop it.
+    """
+    if transform_factors(available, name) is not None:
+        return ""
+    name = name or DEFAULT_TRANSFORM
+    hint = ("; drop the 'Transform' suffix" if name.endswith(SUFFIX) and transform_factors(available, name[: -len(SUFFIX)])
+            else "; expected <From>To<To> without the 'Transform' suffix, e.g. ProbeToReference, or a pose composed "
+                 "through a common frame (ProbeToTracker and ReferenceToTracker give ProbeToReference)")
+    return f"{file_name}: {missing_transform_message(name, available)}{hint}"
+
+
+def check_plus_sources(ds) -> None:
+    """Check every PLUS source of a loaded dataset from its files' headers.
+
+    Parameters
+    ----------
+    ds : planecal.dataset.Dataset
+
+    Raises
+    ------
+    DatasetError
+        Naming the dataset file and the field (``sequences.<name>.plus.transform``,
+        ``.frames``, ``.file``, ``.tracker``) and what was expected: a header that does not
+        parse, a frame index beyond the file's frames, a pose the file neither has nor composes
+        (listing the transforms it has).
+    """
+    for key, seq in ds.sequences.items():
+        src = seq.plus
+        if src is None:
+            continue
+        fp = f"sequences.{key}.plus"
+        headers = {}
+        for field, path in (("file", src.file), ("tracker", src.tracker)):
+            if path is None:
+                continue
+            try:
+                headers[field] = read_header(path)
+            except DatasetError as exc:
+                raise DatasetError(f"{ds.file}: {fp}.{field}: {exc}") from None
+        n = headers["file"].n_frames
+        if src.frames != "all":
+            bad = [i for i in src.frames if not 0 <= int(i) < n]
+            if bad:
+                raise DatasetError(f"{ds.file}: {fp}.frames: frame index {bad[0]} is out of range: "
+                                   f"{Path(src.file).name} has {n} frame(s), indices 0 to {n - 1}")
+        field = "tracker" if src.tracker is not None else "file"
+        why = transform_problem(src.transform, transform_names(headers[field].frames), Path(src.tracker or src.file).name)
+        if why:
+            raise DatasetError(f"{ds.file}: {fp}.transform: {why}")
+
+
+def temporal_problem(entry, where: str, root=".") -> str:
+    """Why an entry of the configuration's ``temporal`` list cannot run, or ``""``.
+
+    Parameters
+    ----------
+    entry : planecal.pipeline.datasets.TemporalOptions
+    where : str
+        How to name the entry (e.g. ``"config/config.yaml: temporal[0]"``).
+    root : path-like
+        The working directory the paths are relative to.
+
+    Returns
+    -------
+    str
+        One line naming the entry, the field and what was expected; "" when the files exist,
+        their headers parse and the tracker file has (or composes) the transform.
+    """
+    root = Path(root)
+    headers = {}
+    for field in ("video", "tracker"):
+        rel = getattr(entry, field)
+        path = Path(rel) if Path(rel).is_absolute() else root / rel
+        if not path.is_file():
+            return f"{where}.{field}: file not found: {rel!r}"
+        try:
+            headers[field] = read_header(path)
+        except DatasetError as exc:
+            return f"{where}.{field}: {exc}"
+    why = transform_problem(entry.transform, transform_names(headers["tracker"].frames), Path(entry.tracker).name)
+    return f"{where}.transform: {why}" if why else ""
