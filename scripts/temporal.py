@@ -1,12 +1,12 @@
 """Rule temporal: the tracker lag of one pair of PLUS streams (lag.json and lag.png)."""
+from planecal.pipeline.datasets import TemporalOptions
 from planecal.pipeline.jobs import Progress, job
 from planecal.temporal.driver import run_temporal, summary, summary_details
 
 with job(snakemake, "temporal") as log:
-    p = snakemake.params
+    entry = TemporalOptions.from_config(snakemake.params.entry)
     doc, _ = run_temporal(snakemake.input.video, snakemake.input.tracker, snakemake.output.json,
-                          transform=p.transform, max_lag_s=p.max_lag_s,
-                          progress=Progress(what="line detection"))
+                          transform=entry.transform, max_lag_s=entry.max_lag_s, progress=Progress(what="line detection"))
     log.info(summary(doc))
     for line in summary_details(doc):
         log.info(line)

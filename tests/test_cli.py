@@ -147,14 +147,14 @@ def test_pipeline_config_typo_names_file_key_and_nearest(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     text = (root / "config" / "config.yaml").read_text()
-    for typo, where, near in ((text.replace("\nransac:", "\nransca:"), "top level", "ransac"),
-                              (text.replace("  threshold_px: 4.0", "  treshold_px: 4.0"), "ransac", "threshold_px")):
+    for typo, where, near in ((text.replace("\nransac:", "\nransca:"), "", "ransac"),
+                              (text.replace("  threshold_px: 4.0", "  treshold_px: 4.0"), "ransac: ", "threshold_px")):
         cfg = tmp_path / "config.yaml"
         cfg.write_text(typo)
         with pytest.raises(ConfigError) as exc:
             check_config_file(cfg)
         msg = str(exc.value)
-        assert msg.startswith(f"{cfg}: {where}: unknown key") and f"did you mean '{near}'?" in msg and "\n" not in msg
+        assert msg.startswith(f"{cfg}: {where}unknown key") and f"did you mean '{near}'?" in msg and "\n" not in msg
     assert check_config_file(root / "config" / "config.yaml")["ransac"]["threshold_px"] == 4.0
 
 

@@ -184,15 +184,18 @@ def test_rerun_is_deterministic(run, tmp_path):
 
 
 def test_dropped_in_dataset_is_processed(run):
-    """A dataset dropped in beside the session (single plane, no validation, no ground truth)
-    is found and processed to every report, and gives the session's calibration."""
+    """A dataset dropped in beside the session (single plane, no validation, no ground truth,
+    no ``study`` key) is found and gets its calibration and report, not the trial study, and
+    gives the session's calibration."""
+    from planecal.pipeline.datasets import CALIBRATION_FILES, GROUND_TRUTH_STUDY_FILES, STUDY_FILES
+
     wd, _, dry = run
     assert "dropped_in" in dry.stdout
-    for f in REPORT_FILES:
+    for f in CALIBRATION_FILES:
         assert (wd / "reports" / "dropped_in" / f).is_file(), f
-    for f in GT_REPORT_FILES:  # no ground truth: no limit, no error budget
+    for f in STUDY_FILES + GROUND_TRUTH_STUDY_FILES:  # no study asked for: no trials, no Table 1
         assert not (wd / "reports" / "dropped_in" / f).exists(), f
-    assert "no validation" in (wd / "reports" / "dropped_in" / "table1_pra_by_depth.md").read_text()
+    assert not (wd / "results" / "dropped_in" / "trials").exists()
     import json
 
     cal = json.loads((wd / "reports" / "dropped_in" / "calibration.json").read_text())
@@ -200,7 +203,9 @@ def test_dropped_in_dataset_is_processed(run):
     np.testing.assert_allclose(cal["matrix"], ref["matrix"], rtol=1e-9, atol=1e-9)  # same frames, same answer
 
 
-def test_invalid_dataset_is_refused_before_any_job(run, tmp_path):
+def test_invalid_dataset_is_skipped_before_any_job(run, tmp_path):
+    """An invalid dataset is reported in one line (its file and field) and skipped; the
+    simulated session still runs."""
     wd, _, _ = run
     wd3 = tmp_path / "bad"
     shutil.copytree(wd / "config", wd3 / "config")
@@ -208,10 +213,10 @@ def test_invalid_dataset_is_refused_before_any_job(run, tmp_path):
     shutil.copytree(wd / "data" / "sim_tiny", bad)
     text = (bad / "dataset.yaml").read_text()
     (bad / "dataset.yaml").write_text(text.replace("ultrasound:\n", "ultrasound:\n  colour_depth: 8\n", 1))
-    r = snakemake(wd3, "-n", check=False)
-    assert r.returncode != 0
-    msg = r.stdout + r.stderr
-    assert "broken" in msg and "colour_depth" in msg
+    r = snakemake(wd3, "-n")
+    line = next(x for x in r.stderr.splitlines() if "broken" in x)
+    assert "skipped" in line and "dataset.yaml" in line and "colour_depth" in line
+    assert "dataset=broken" not in r.stdout and "dataset=sim_tiny" in r.stdout
     assert not (wd3 / "results").exists()
 
 

@@ -15,7 +15,7 @@ from planecal.dataset.yaml_schema import load_yaml, non_finite_numbers
 from planecal.errors import ConfigError
 from planecal.options import config_schema, unknown_key_message
 
-__all__ = ["check_config_file"]
+__all__ = ["check_config_file", "check_config_files"]
 
 
 def check_config_file(path) -> dict:
@@ -44,10 +44,11 @@ def check_config_file(path) -> dict:
     if unknown:
         where, key, valid = unknown[0]
         more = f" (and {len(unknown) - 1} more unknown key(s))" if len(unknown) > 1 else ""
-        raise ConfigError(unknown_key_message(f"{path}: {where}", key, valid) + more)
+        raise ConfigError(unknown_key_message(f"{path}: {where}" if where else str(path), key, valid) + more)
     bad = non_finite_numbers(cfg)
     if bad:
         raise ConfigError(f"{path}: {bad[0][0]}: expected a finite number, got {bad[0][1]}")
+    unknown_keys(cfg, config_schema(), str(path))
     return cfg if cfg is not None else {}
 
 
@@ -55,7 +56,7 @@ def unknown_keys(value, schema: dict, where: str = "") -> list[tuple[str, str, l
     """Every mapping key of ``value`` that ``schema`` (JSON schema, objects with
     ``additionalProperties: false``) does not allow, as ``(section, key, valid keys)``.
 
-    Sections are dotted paths (``"ransac"``, ``"simulate[0]"``; ``"top level"`` for the root).
+    Sections are dotted paths (``"ransac"``, ``"simulate[0]"``; ``""`` for the root).
     Alternatives (``oneOf``) are not descended into: Snakemake's validation reports those.
     """
     out = []
@@ -66,8 +67,25 @@ def unknown_keys(value, schema: dict, where: str = "") -> list[tuple[str, str, l
                 sub = f"{where}.{k}" if where else str(k)
                 out += unknown_keys(v, props[k], sub)
             elif schema.get("additionalProperties") is False:
-                out.append((where or "top level", str(k), list(props)))
+                out.append((where, str(k), list(props)))
     elif isinstance(value, list) and isinstance(schema, dict) and isinstance(schema.get("items"), dict):
         for i, v in enumerate(value):
             out += unknown_keys(v, schema["items"], f"{where}[{i}]")
     return out
+
+
+def check_config_files(paths) -> None:
+    """:func:`check_config_file` on each of the workflow's config files, stopping the workflow
+    with one line (the file, the key, what was expected) on the first problem.
+
+    Raises
+    ------
+    SystemExit
+        ``"planecal: config refused: <file>: ..."``: Snakemake prints the message alone, where an
+        exception would come with its traceback.
+    """
+    for path in paths:
+        try:
+            check_config_file(path)
+        except ConfigError as exc:
+            raise SystemExit(f"planecal: config refused: {exc}") from None
