@@ -48,22 +48,27 @@ def format_parameter_std(std: dict) -> str:
 def main_calibrate_plus(args) -> int:
     from planecal.cli.calibrate import format_calibration, ransac_overrides, written
     from planecal.io.plus import read_sequence
-    from planecal.io.plus_transforms import DEFAULT_TRANSFORM
+    from planecal.io.plus_transforms import DEFAULT_TRANSFORM, resolve_transform
     from planecal.pipeline.jobs import Progress, setup_logging
     from planecal.unknown_plane import calibrate_unknown_plane
     from planecal.unknown_plane.options import PlaneUnknownOptions
     from planecal.unknown_plane.plus_recording import frames_from_plus
+    from planecal.unknown_plane.procedure import check_motion
 
     setup_logging(None)
     path = Path(args.dataset)
     seq = read_sequence(path)
     log.info("read %s: %d frames of %dx%d px", path, seq.n_frames, seq.images.shape[2], seq.images.shape[1])
+    options = PlaneUnknownOptions().replace(ransac=ransac_overrides(args))
+    # the motion first: a recording whose poses cannot determine the calibration is refused before line detection
+    poses, valid, _, _ = resolve_transform(seq, args.transform or DEFAULT_TRANSFORM)
+    if valid.sum() >= 12:
+        check_motion(poses[valid], options=options, name=path.name)
     prog = Progress(seq.n_frames, f"detecting lines in {path.name}")
     frames, dropped, used = frames_from_plus(seq, args.transform or DEFAULT_TRANSFORM, progress=prog)
     prog.finish()
     log.info("poses: %s", used)
     nominal = tuple(args.nominal_spacing) if getattr(args, "nominal_spacing", None) else None
-    options = PlaneUnknownOptions().replace(ransac=ransac_overrides(args))
     log.info("calibrating (plane unknown, %d frames) ...", len(frames))
     up = calibrate_unknown_plane(frames, options=options, nominal_spacing_mm=nominal, dropped=dropped,
                                  image_size=(seq.images.shape[2], seq.images.shape[1]), name=path.name)

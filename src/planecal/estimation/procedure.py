@@ -19,6 +19,7 @@ from planecal.estimation.refine import refine
 from planecal.measurements.plane_lines import SequenceMeasurements
 from planecal.trust.assess import assess
 from planecal.trust.conditions import explain_measurements
+from planecal.trust.motion import known_plane_motion, require_motion
 from planecal.trust.verdict import competitor_resolved, plausibility_warnings, verdict
 
 PARAM_NAMES = ("rx", "ry", "rz", "tx", "ty", "tz", "ax", "ay")
@@ -151,6 +152,10 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
     used = sorted(set(arr.frames.tolist())) if frame_ids is None else sorted(int(i) for i in frame_ids)
     # demoted candidates do not seed models, unless too few frames keep one that may
     sample_mask = arr.sampleable if len(np.unique(arr.frames[arr.sampleable])) >= sample_size else None
+    enough = len(np.unique(arr.frames)) >= sample_size  # else RANSAC says how many are missing
+    motion = known_plane_motion(arr.planes, arr.frames, sigma_mm=dg.tracking_noise_mm) if enough else None
+    if motion is not None:  # before any sampling: a motion that cannot determine the calibration is refused as such
+        require_motion(motion, f"sequence {meas.name}, frames {used}")
     try:
         res = ransac(arr.planes, arr.segments, frames=arr.frames, line_ids=arr.line_ids, plane_ids=arr.plane_ids,
                      sample_mask=sample_mask, options=ro, solver=solver, sample_size=sample_size)
@@ -197,7 +202,7 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
         n_measurements=len(arr.planes),
         confident=res.confident,
         initial=comp.calibration,
-        diagnostics={"competing_models": comp.record, **diagnostics},
+        diagnostics={"competing_models": comp.record, "motion": motion and motion.to_dict(), **diagnostics},
         uncertainty=unc,
     )
     warnings = (plausibility_warnings(out, meas.nominal_spacing_mm) + ((comp.warning,) if comp.warning else ())

@@ -38,6 +38,26 @@ ADVICE = {
         "scan other regions of the plane: move the probe across the plane and change its height, "
         "not only rotate it about one point",
     ),
+    # the plane unknown (its pose estimated with the calibration; planecal.trust.motion)
+    "translation_only": (
+        "the probe only translates (it kept one orientation): with the plane unknown this determines neither the "
+        "plane nor the calibration",
+        "tilt the probe about two different axes parallel to the plane (rock it sideways and front-to-back by 15-30 "
+        "degrees) at several heights above the plane",
+    ),
+    "one_axis": (
+        "the probe rotates about one axis only: with the plane unknown, the image's position along that axis and the "
+        "plane's distance cannot be told apart",
+        "tilt the probe about a second axis parallel to the plane as well (rock it sideways and front-to-back by "
+        "15-30 degrees) at several heights above the plane; turns about the plane's normal do not count",
+    ),
+    "small_tilts": (
+        "the probe's tilts are too small: with the plane unknown, the depth of the image below the marker is told "
+        "from the plane's distance only through the tilts, to second order in the tilt angle",
+        "tilt the probe about two different axes parallel to the plane by 15-30 degrees (rock it sideways and "
+        "front-to-back) at several heights above the plane; moving it up and down or turning it about the plane's "
+        "normal does not help",
+    ),
     "unknown": (
         "the measurements constrain this combination weakly (no section 4.3 condition is met)",
         "vary the probe's rotation about all three axes and scan different regions of the plane (section 4.3)",

@@ -94,36 +94,6 @@ def weak_warning(obs: dict) -> str | None:
             f"deviations; to strengthen it {ADVICE}")
 
 
-def rotation_spread_deg(poses) -> np.ndarray:
-    """RMS spread (3,) of the poses' rotations about their principal axes, degrees, descending."""
-    from scipy.spatial.transform import Rotation
-
-    R = np.asarray(poses, float)[:, :3, :3]
-    mean = Rotation.from_matrix(R).mean().as_matrix()
-    rv = Rotation.from_matrix(np.einsum("fij,kj->fik", R, mean)).as_rotvec()
-    return np.degrees(np.linalg.svd(rv - rv.mean(axis=0), compute_uv=False) / np.sqrt(len(rv)))
-
-
-def check_motion(poses, min_spread_deg: float = 0.5, where: str = "unknown-plane calibration") -> np.ndarray:
-    """Refuse poses whose rotations span fewer than two axes (docs/unknown_plane.md, cases 1-3).
-
-    With translations only, the line's direction never changes; with rotations about one
-    axis only, the calibration translation along that axis (in the marker frame) trades
-    exactly against the plane offset ``d``. Returns the spread (3,) when it passes.
-    """
-    s = rotation_spread_deg(poses)
-    if s[0] < min_spread_deg:
-        raise DegenerateConfigurationError(
-            f"{where}: the probe only translates (rotation spread {s[0]:.2f} deg RMS): with the plane unknown "
-            f"this determines neither the plane nor the calibration; {ADVICE}")
-    if s[1] < min_spread_deg:
-        raise DegenerateConfigurationError(
-            f"{where}: the probe rotates about one axis only (rotation spreads {s[0]:.1f}, {s[1]:.2f}, "
-            f"{s[2]:.2f} deg RMS): with the plane unknown the calibration translation along that axis and the "
-            f"plane offset d cannot be told apart; {ADVICE}")
-    return s
-
-
 # Refuse when the frame jackknife puts the reconstructed points' standard deviation above this
 # (mm, RMS over a 5 x 5 grid over the image). The eigenvalue ratio is scale-free but is
 # evaluated at the estimate: on an exactly degenerate motion (one-axis tilts plus turns about

@@ -15,10 +15,10 @@ import numpy as np
 from planecal.errors import InsufficientMeasurementsError
 from planecal.estimation.procedure import PARAM_NAMES as CAL_NAMES
 from planecal.estimation.procedure import CalibrationOutcome
+from planecal.trust.motion import require_motion, unknown_plane_motion
 from planecal.trust.verdict import plausibility_warnings, verdict
 from planecal.unknown_plane.model import PARAM_NAMES, PoseFrame, to_reference
 from planecal.unknown_plane.observability import (
-    check_motion,
     observability,
     require_determined,
     require_repeatable,
@@ -96,6 +96,22 @@ def _decimate(pts, max_points):
     return pts[np.round(np.linspace(0, len(pts) - 1, max_points)).astype(int)]
 
 
+def check_motion(poses, *, options: PlaneUnknownOptions | None = None, name: str = "sequence"):
+    """Refuse, before any line is detected or sampled, poses that cannot determine the plane and
+    the calibration (:mod:`planecal.trust.motion`, at the most favourable plane orientation;
+    limit ``unknown_plane.max_point_std_mm``). Returns the :class:`~planecal.trust.motion.MotionAnalysis`.
+
+    Raises
+    ------
+    DegenerateConfigurationError
+        Naming ``name``, the rotation spreads about the probe's axes and the motion to add.
+    """
+    o = options if options is not None else PlaneUnknownOptions()
+    motion = unknown_plane_motion(poses, limit_mm=o.unknown_plane.max_point_std_mm)
+    require_motion(motion, f"{name} (unknown plane)")
+    return motion
+
+
 def calibrate_unknown_plane(
     frames,
     *,
@@ -134,9 +150,10 @@ def calibrate_unknown_plane(
     InsufficientMeasurementsError, CalibrationFailedError
         Too few frames with lines; no consistent model.
     DegenerateConfigurationError
-        The motion does not determine plane and calibration jointly: rotations about fewer
-        than two axes, a singular information matrix, or a jackknife point spread above
-        ``max_point_std_mm`` (the message names the undetermined combination and what to
+        The motion does not determine plane and calibration jointly: before any sampling,
+        rotations about fewer than two axes or tilts too small for any plane orientation
+        (:mod:`planecal.trust.motion`); after the fit, a singular information matrix or a
+        jackknife point spread above ``max_point_std_mm`` (the message names the undetermined combination and what to
         record instead).
     """
     o = options if options is not None else PlaneUnknownOptions()
@@ -149,7 +166,7 @@ def calibrate_unknown_plane(
         raise InsufficientMeasurementsError(
             f"{name}: {len(with_lines)} frames with a line candidate; at least {max(sample_frames, 12)} are needed "
             "for the plane and the calibration (11 unknowns)")
-    spread = check_motion([f.reference_from_marker for f in with_lines], where=f"{name} (unknown plane)")
+    motion = check_motion([f.reference_from_marker for f in with_lines], options=o, name=name)
     res = ransac_unknown_plane(frames, threshold_px=threshold_px, seed=o.ransac.seed, sample_frames=sample_frames,
                                confidence=confidence, min_iterations=up.min_iterations, max_iterations=max_iterations)
     used = [f.id for f in frames]
@@ -188,7 +205,8 @@ def calibrate_unknown_plane(
     diagnostics = {
         "method": "unknown_plane",
         "observability": obs,
-        "rotation_spread_deg": [float(x) for x in spread],
+        "rotation_spread_deg": [float(x) for x in motion.spread_deg],
+        "motion": motion.to_dict(),
         "parameters": list(PARAM_NAMES),
         "formal_std": {k: float(v) for k, v in zip(PARAM_NAMES, sd)},
         "inlier_frames": len(inl),

@@ -19,8 +19,10 @@ from __future__ import annotations
 import numpy as np
 
 from planecal.calibration import Calibration
+from planecal.errors import PlanecalError
 from planecal.geometry import left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
-from planecal.unknown_plane.refine import N_PARAMS, residuals_jacobian
+from planecal.unknown_plane.model import tangent_basis
+from planecal.unknown_plane.refine import N_PARAMS, refine_unknown_plane, residuals_jacobian
 
 
 def jackknife_steps(result, poses_per_point, uv, frame_of_point) -> np.ndarray:
@@ -39,6 +41,39 @@ def jackknife_steps(result, poses_per_point, uv, frame_of_point) -> np.ndarray:
             out[j] = np.linalg.solve(H - Jk.T @ Jk, Jk.T @ rk)
         except np.linalg.LinAlgError:
             out[j] = np.nan
+    return out
+
+
+def local_offset(result, other) -> np.ndarray:
+    """``other - result`` (11,) in :func:`jackknife_steps`' local increments: rotation increment
+    (``R_other = exp([delta]x) R``), t, scales, the normal's move in the tilt basis of ``result``'s normal (as
+    :func:`jackknife_steps`), d."""
+    c, o = result.calibration, other.calibration
+    n, n2 = result.plane[:3], other.plane[:3]
+    d2 = other.plane[3]
+    if n2 @ n < 0:
+        n2, d2 = -n2, -d2
+    return np.concatenate([matrix_to_rotvec(o.rotation @ c.rotation.T), o.translation - c.translation,
+                           o.scale - c.scale, tangent_basis(n).T @ (n2 - n), [d2 - result.plane[3]]])
+
+
+def jackknife_refits(result, poses, points, *, max_iterations: int = 20) -> np.ndarray:
+    """Replicate offsets (F, 11) as :func:`jackknife_steps`, each by a full LM refit without
+    one measurement (frame), from the all-frame solution; NaN rows where a refit fails.
+
+    The one-step replicates are the refit to first order; far from linear (weakly determined
+    data) they are not, and this is the reference they are checked against
+    (``tools/unknown_plane_coverage.py``).
+    """
+    out = np.full((len(poses), N_PARAMS), np.nan)
+    for k in range(len(poses)):
+        keep = [i for i in range(len(poses)) if i != k]
+        try:
+            sub = refine_unknown_plane(result.calibration, result.plane, [poses[i] for i in keep],
+                                       [points[i] for i in keep], max_iterations=max_iterations)
+        except (PlanecalError, np.linalg.LinAlgError):
+            continue
+        out[k] = local_offset(result, sub)
     return out
 
 
