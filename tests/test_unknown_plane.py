@@ -187,3 +187,96 @@ def test_iteration_bound_comes_from_the_config_and_its_warning_names_it():
     assert len(bound) == 1 and "unknown_plane.max_iterations" in bound[0] and "ransac.max_iterations" not in bound[0]
     d = out.diagnostics
     assert d["confident"] is False and bound[0] in d["reasons"] and d["warnings"] == list(out.warnings)
+
+
+def _tracked(frames, rng, rot_deg=0.03, trans_mm=0.1):
+    """Frames whose poses carry a tracking error (rotation and translation RMS per axis)."""
+    from planecal.geometry import make_transform, rotvec_to_matrix
+    from planecal.unknown_plane import PoseFrame
+
+    return [PoseFrame(f.id, f.reference_from_marker @ make_transform(
+        rotvec_to_matrix(np.radians(rng.normal(scale=rot_deg, size=3))), rng.normal(scale=trans_mm, size=3)),
+        f.segments, f.points) for f in frames]
+
+
+def _true_and_stated(out, truth):
+    from planecal.trust.metric import image_grid, point_std_mm, to_local
+
+    grid = image_grid((640, 480))
+    err = np.linalg.norm(out.calibration.image_to_marker(grid) - truth.image_to_marker(grid), axis=1)
+    cov = to_local(out.calibration, np.asarray(out.outcome.uncertainty["covariance"])[:8, :8])
+    return err, point_std_mm(out.calibration, cov, grid)
+
+
+def test_jackknife_covers_the_true_error_on_tracked_sessions():
+    """Coverage over 12 sessions (seeds 20-31, 40 frames, +-15 and +-25 deg tilts, 0.3 px points,
+    0.1 mm / 0.03 deg tracking error, a quarter of the frames with a spurious candidate) against
+    the truth. A calibrated Gaussian error is within 2 stated sigma 95.4-99.3 % of the time; the
+    jackknife from 40 frames has ~39 degrees of freedom: required >= 85 % pooled over the 9 x 9
+    grid, and the true mean square error over the stated one, pooled over the sessions, within
+    [0.5, 1.3]^2 (one session's ratio is a draw of |z| along one or two weak directions, its
+    median ~0.7 for a calibrated uncertainty; measured: docs/unknown_plane.md)."""
+    inside, sq_err, sq_sd = [], [], []
+    for k, seed in enumerate(range(20, 32)):
+        rng = np.random.default_rng(seed)
+        frames, truth, _ = unknown_plane_session(rng, 40, max_tilt_deg=(15.0, 25.0)[k % 2], outlier_fraction=0.25)
+        out = calibrate_unknown_plane(_tracked(frames, rng), image_size=(640, 480))
+        assert out.outcome.uncertainty["trustworthy"] is True
+        err, sd = _true_and_stated(out, truth)
+        inside.append(np.mean(err <= 2 * sd))
+        sq_err.append(np.mean(err**2))
+        sq_sd.append(np.mean(sd**2))
+    pooled = np.sqrt(np.sum(sq_err) / np.sum(sq_sd))
+    print("coverage", np.round(inside, 3), "pooled true/stated", pooled)
+    assert np.mean(inside) >= 0.85, inside
+    assert 0.5 <= pooled <= 1.3, pooled
+
+
+def test_one_step_jackknife_matches_full_refits_on_weakly_determined_data():
+    """+-10 deg tilts and a tracking error: the information matrix's weak direction (depth
+    against the plane's offset) is far from the 25 deg of the test above; the one-step
+    replicates still give the full refits' mapped-point spread to 5 %."""
+    from planecal.unknown_plane.uncertainty import jackknife_covariance, jackknife_refits, worst_direction_std_mm
+
+    rng = np.random.default_rng(9)
+    frames, _, _ = unknown_plane_session(rng, 40, max_tilt_deg=10.0)
+    frames = _tracked(frames, rng)
+    poses = [f.reference_from_marker for f in frames]
+    pts = [f.points[0] for f in frames]
+    full = refine_unknown_plane(*unknown_plane_session(np.random.default_rng(9), 40, max_tilt_deg=10.0)[1:], poses, pts)
+    P, uv, owner = stack_points(poses, pts, with_owner=True)
+    g = np.array([[0.0, 0.0], [639.0, 479.0], [320.0, 240.0], [0.0, 479.0]])
+    one = worst_direction_std_mm(full.calibration, jackknife_covariance(jackknife_steps(full, P, uv, owner),
+                                                                        full.calibration.rotation)[:8, :8], g)
+    refit = worst_direction_std_mm(full.calibration, jackknife_covariance(jackknife_refits(full, poses, pts),
+                                                                          full.calibration.rotation)[:8, :8], g)
+    assert one > 1.0  # weakly determined indeed
+    assert one == pytest.approx(refit, rel=0.05)
+
+
+def test_poorly_determined_direction_is_a_warning_and_not_confident():
+    """+-10 deg tilts over 40 frames with a tracking error: determined (not refused) but the
+    jackknife's worst direction is several mm: warned, not confident. The +-25 deg sessions of
+    test_hidden_plane_and_calibration_recovered carry no warning."""
+    rng = np.random.default_rng(2)
+    frames, _, _ = unknown_plane_session(rng, 40, max_tilt_deg=10.0)
+    out = calibrate_unknown_plane(_tracked(frames, rng), image_size=(640, 480)).outcome
+    worst = out.uncertainty["worst_direction_std_mm"]
+    assert worst > 1.0
+    w = [x for x in out.warnings if x.startswith("poorly determined")]
+    assert len(w) == 1 and f"{worst:.2f} mm > 1 mm" in w[0] and "tilt the probe" in w[0]
+    assert out.diagnostics["confident"] is False and w[0] in out.diagnostics["reasons"]
+
+
+def test_uncertainty_is_not_trustworthy_when_ransac_did_not_converge():
+    frames, _, _ = unknown_plane_session(np.random.default_rng(1), 40, noise_px=0.3, outlier_fraction=0.25)
+    from planecal.unknown_plane.options import PlaneUnknownOptions
+
+    opts = PlaneUnknownOptions().replace(unknown_plane={"max_iterations": 10, "min_iterations": 1})
+    out = calibrate_unknown_plane(frames, image_size=(640, 480), options=opts).outcome
+    assert out.uncertainty["trustworthy"] is False
+    trust = out.diagnostics["uncertainty_trust"]
+    assert trust["trustworthy"] is False and "did not reach its confidence" in trust["reasons"][0]
+    assert any(w.startswith("the stated uncertainty is not trustworthy") for w in out.warnings)
+    good = calibrate_unknown_plane(frames, image_size=(640, 480)).outcome  # the switch: the default bound
+    assert good.uncertainty["trustworthy"] is True and good.diagnostics["uncertainty_trust"]["reasons"] == []

@@ -76,7 +76,8 @@ def run_one(frames, truth, *, image_size=(640, 480), refits: bool = True, name="
     out = up.outcome
     cov = np.asarray(out.uncertainty["covariance"])[:8, :8]
     row = {"status": "ok", "confident": bool(out.diagnostics["confident"]), "frames": len(out.inlier_frames),
-           "motion_bound_mm": bound, "jk_rms_mm": out.uncertainty["mapped_point_std_mm"]["rms_mm"]}
+           "motion_bound_mm": bound, "jk_rms_mm": out.uncertainty["mapped_point_std_mm"]["rms_mm"],
+           "trustworthy": bool(out.uncertainty.get("trustworthy", True)), "warnings": list(out.warnings)}
     row.update({f"gn_{k}": v for k, v in judge(up.calibration, cov, truth).items()})
     if refits:
         fr = {f.id: f for f in frames}
@@ -187,32 +188,41 @@ def plus_rows(roots, *, refits=True, workdir=None, rot_deg=0.0, trans_mm=0.0) ->
 
 
 def summarise(rows, keys=("tilt", "n")) -> list[dict]:
-    """One line per group: counts, median coverage and ratio for both jackknives."""
+    """One line per group: counts; pooled point coverage, median and largest true/stated ratio
+    of the stated (one-step) jackknife over the trustworthy statements, the same of the
+    full-refit jackknife, and the coverage of the statements flagged not trustworthy."""
     groups = {}
     for r in rows:
         groups.setdefault(tuple(r[k] for k in keys), []).append(r)
     out = []
     for g, rs in groups.items():
         ok = [r for r in rs if r["status"] == "ok"]
-        line = dict(zip(keys, g), sessions=len(rs), refused=len(rs) - len(ok),
+        good = [r for r in ok if r.get("trustworthy", True)]
+        flagged = [r for r in ok if not r.get("trustworthy", True)]
+        line = dict(zip(keys, g), sessions=len(rs), refused=len(rs) - len(ok), trustworthy=len(good),
                     confident=sum(r["confident"] for r in ok))
         for m in ("gn", "refit"):
-            if ok and f"{m}_cover" in ok[0]:
-                line[f"{m}_cover"] = float(np.mean([r[f"{m}_cover"] for r in ok]))
-                line[f"{m}_ratio_median"] = float(np.median([r[f"{m}_ratio"] for r in ok]))
-                line[f"{m}_ratio_max"] = float(np.max([r[f"{m}_ratio"] for r in ok]))
-                line[f"{m}_missed"] = int(sum(r[f"{m}_cover"] < 0.5 for r in ok))
-        if ok:
-            line["stated_p95_median"] = float(np.median([r["gn_stated_p95"] for r in ok]))
-            line["true_p95_median"] = float(np.median([r["gn_true_p95"] for r in ok]))
+            if good and f"{m}_cover" in good[0]:
+                line[f"{m}_cover"] = float(np.mean([r[f"{m}_cover"] for r in good]))
+                line[f"{m}_ratio_median"] = float(np.median([r[f"{m}_ratio"] for r in good]))
+                line[f"{m}_ratio_max"] = float(np.max([r[f"{m}_ratio"] for r in good]))
+        if flagged:
+            line["flagged_cover"] = float(np.mean([r["gn_cover"] for r in flagged]))
+            line["flagged_ratio_max"] = float(np.max([r["gn_ratio"] for r in flagged]))
+        if good:
+            line["stated_p95_median"] = float(np.median([r["gn_stated_p95"] for r in good]))
+            line["true_p95_median"] = float(np.median([r["gn_true_p95"] for r in good]))
         out.append(line)
     return out
 
 
+COLUMNS = ("sessions", "refused", "trustworthy", "confident", "gn_cover", "gn_ratio_median", "gn_ratio_max",
+           "refit_cover", "refit_ratio_median", "refit_ratio_max", "stated_p95_median", "true_p95_median",
+           "flagged_cover", "flagged_ratio_max")
+
+
 def markdown(summary, keys=("tilt", "n")) -> str:
-    cols = list(keys) + ["sessions", "refused", "confident", "gn_cover", "gn_ratio_median", "gn_ratio_max", "gn_missed",
-                         "refit_cover", "refit_ratio_median", "refit_ratio_max", "refit_missed", "stated_p95_median",
-                         "true_p95_median"]
+    cols = list(keys) + list(COLUMNS)
     L = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for s in summary:
         L.append("| " + " | ".join(f"{s[c]:.3g}" if isinstance(s.get(c), float) else str(s.get(c, "")) for c in cols) + " |")

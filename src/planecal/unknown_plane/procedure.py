@@ -27,7 +27,16 @@ from planecal.unknown_plane.observability import (
 from planecal.unknown_plane.options import PlaneUnknownOptions
 from planecal.unknown_plane.refine import refine_unknown_plane, stack_points
 from planecal.unknown_plane.robust import ransac_unknown_plane
-from planecal.unknown_plane.uncertainty import image_grid, jackknife_covariance, jackknife_point_spread, jackknife_steps
+from planecal.unknown_plane.uncertainty import (
+    EXCLUDED,
+    image_grid,
+    jackknife_covariance,
+    jackknife_point_spread,
+    jackknife_steps,
+    uncertainty_trust,
+    uncertainty_warnings,
+    worst_direction_std_mm,
+)
 
 
 @dataclass(frozen=True)
@@ -237,6 +246,10 @@ def calibrate_unknown_plane(
         }
         require_repeatable(uncertainty["mapped_point_std_mm"]["rms_mm"], obs, up.max_point_std_mm,
                            f"{name} (unknown plane)")
+        trust = uncertainty_trust(res.confident, len(inl), len(with_lines))
+        uncertainty.update(trustworthy=trust["trustworthy"], excludes=EXCLUDED,
+                           worst_direction_std_mm=worst_direction_std_mm(ref.calibration, cj[:8, :8], grid))
+        diagnostics["uncertainty_trust"] = trust
     inlier_ids = [f.id for f, _ in inl]
     out = CalibrationOutcome(
         calibration=ref.calibration,
@@ -258,6 +271,7 @@ def calibrate_unknown_plane(
         warnings += (f"RANSAC stopped at its iteration bound ({max_iterations} hypotheses) before reaching its "
                      f"confidence {confidence:g} (raise unknown_plane.max_iterations)",)
     warnings += (weak,) if weak else ()
+    warnings += uncertainty_warnings(uncertainty, diagnostics.get("uncertainty_trust"), obs)
     # the known-plane document's verdict keys: any warning (weak direction, RANSAC bound,
     # implausible scales, few inliers) is a reason not to be confident
     diagnostics["warnings"] = list(warnings)

@@ -21,7 +21,9 @@ import numpy as np
 from planecal.calibration import Calibration
 from planecal.errors import PlanecalError
 from planecal.geometry import left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
+from planecal.trust.options import TOLERANCE_MM
 from planecal.unknown_plane.model import tangent_basis
+from planecal.unknown_plane.observability import ADVICE, describe
 from planecal.unknown_plane.refine import N_PARAMS, refine_unknown_plane, residuals_jacobian
 
 
@@ -124,3 +126,65 @@ def jackknife_point_spread(cal: Calibration, steps, grid) -> dict:
     var = (F - 1) / F * np.sum((X - X.mean(axis=0)) ** 2, axis=0)  # (k, 3)
     sd = np.sqrt(var.sum(axis=1))
     return {"rms_mm": float(np.sqrt(np.mean(sd**2))), "max_mm": float(sd.max()), "per_point_mm": sd.tolist()}
+
+
+def worst_direction_std_mm(cal: Calibration, cov_rotvec, grid) -> float:
+    """RMS mapped-point std (mm, over ``grid``) of the least determined direction of a
+    calibration covariance (8, 8) over ``(rotvec, t, ax, ay)``, as the known plane's
+    ``misfit_directions`` (:mod:`planecal.trust.observability`) measure it."""
+    from planecal.trust.metric import mapping_metric, to_local
+
+    L = np.linalg.cholesky(mapping_metric(cal, grid))
+    C = to_local(cal, np.asarray(cov_rotvec, float))
+    return float(np.sqrt(max(np.linalg.eigvalsh(L.T @ C @ L)[-1], 0.0)))
+
+
+def uncertainty_trust(ransac_confident: bool, n_inlier_frames: int, n_frames: int,
+                      min_inlier_fraction: float = 0.5) -> dict:
+    """Whether the jackknife's statement can be trusted, and why not.
+
+    The jackknife takes the inlier set as given: it measures how the frames scatter about the
+    model, not whether the model chose the right candidate in each frame. When a wrong
+    candidate (a plate's back face, a reverberation) is an inlier in several frames, those
+    frames share an error the jackknife cannot see: measured on PLUS sweeps written from
+    simulated sessions, stated 9.5 mm where the truth was 22 mm (docs/unknown_plane.md). The
+    sign that the choice is in doubt is RANSAC stopping at its iteration bound before its
+    confidence (a better-supported model may exist), or fewer than ``min_inlier_fraction`` of
+    the frames with a line fitting the model.
+
+    Returns
+    -------
+    dict
+        ``trustworthy`` (bool), ``reasons`` (list of str), ``n_inlier_frames``, ``n_frames``.
+    """
+    reasons = []
+    if not ransac_confident:
+        reasons.append("RANSAC did not reach its confidence, so the choice of candidates it was measured on may be wrong")
+    if n_inlier_frames < min_inlier_fraction * n_frames:
+        reasons.append(f"only {n_inlier_frames} of {n_frames} frames with a line fit the model")
+    return {"trustworthy": not reasons, "reasons": reasons, "n_inlier_frames": int(n_inlier_frames),
+            "n_frames": int(n_frames)}
+
+
+#: What the stated uncertainty does not contain (written with it in the document).
+EXCLUDED = ("errors common to all frames (the image's departure from the 8-parameter model, e.g. a curvilinear "
+            "probe's speed-of-sound remap; a tracker's scale error) and a wrong choice of candidates "
+            "(see trustworthy)")
+
+
+def uncertainty_warnings(uncertainty: dict | None, trust: dict | None, obs: dict,
+                         tolerance_mm: float = TOLERANCE_MM) -> tuple:
+    """The warnings the jackknife gives: a direction poorly determined (its misfit-aware std
+    above ``tolerance_mm``, as for the known plane) and a statement not to be trusted."""
+    if uncertainty is None:
+        return ()
+    out = []
+    worst = uncertainty.get("worst_direction_std_mm")
+    if worst is not None and worst > tolerance_mm:
+        out.append(f"poorly determined: the least determined direction of the calibration has a misfit-aware "
+                   f"(jackknife) mapped-point std of {worst:.2f} mm > {tolerance_mm:g} mm (the information matrix's "
+                   f"weakest combination: {describe(obs['weakest_direction'])}); to determine it {ADVICE}")
+    if trust is not None and not trust["trustworthy"]:
+        out.append("the stated uncertainty is not trustworthy: " + "; ".join(trust["reasons"])
+                   + " (it counts only the frames' scatter about the chosen model and may be far too small)")
+    return tuple(out)
