@@ -280,3 +280,79 @@ def test_uncertainty_is_not_trustworthy_when_ransac_did_not_converge():
     assert any(w.startswith("the stated uncertainty is not trustworthy") for w in out.warnings)
     good = calibrate_unknown_plane(frames, image_size=(640, 480)).outcome  # the switch: the default bound
     assert good.uncertainty["trustworthy"] is True and good.diagnostics["uncertainty_trust"]["reasons"] == []
+
+
+def test_motion_floor_against_a_perturbed_calibration():
+    """The floor's map from the offset unknowns (tau, e L, d') to the 11 parameters, checked
+    independently: each unknown applied to the calibration and the plane as what it is (a
+    translation, a scaling of the image about the marker origin, a plane offset) moves every
+    frame's image points off the plane by exactly its design row; the same moves, read back as
+    parameter offsets (local_offset), give the floor's covariance."""
+    from types import SimpleNamespace
+
+    from planecal.calibration import Calibration
+    from planecal.geometry import left_jacobian_inverse, matrix_to_rotvec
+    from planecal.trust.conditions import LEVER_MM
+    from planecal.trust.motion import offset_covariance
+    from planecal.unknown_plane.model import to_reference
+    from planecal.unknown_plane.uncertainty import local_offset, motion_floor
+
+    frames, cal, plane = unknown_plane_session(np.random.default_rng(6), 20, noise_px=0.0)
+    poses = [f.reference_from_marker for f in frames]
+    res = SimpleNamespace(calibration=cal, plane=plane)
+
+    def moved(x):
+        e = x[3] / LEVER_MM
+        c = Calibration(cal.rotation, cal.translation + x[:3] + e * cal.translation, cal.scale * (1 + e))
+        return SimpleNamespace(calibration=c, plane=np.append(plane[:3], plane[3] + x[4] + e * plane[3]))
+
+    cols = []
+    for k in range(5):
+        x = np.zeros(5)
+        x[k] = 1e-4
+        m = moved(x)
+        for f in frames:  # the design row of offset_covariance, to first order
+            T = f.reference_from_marker
+            dist = to_reference(m.calibration, np.repeat(T[None], len(f.points[0]), 0), f.points[0]) @ plane[:3] + m.plane[3]
+            row = np.concatenate([T[:3, :3].T @ plane[:3], [-(plane[:3] @ T[:3, 3]) / LEVER_MM, 1.0]])
+            np.testing.assert_allclose(dist, row @ x, atol=1e-9)
+        cols.append(local_offset(res, m) / 1e-4)
+    J = np.array(cols).T
+    T = np.eye(11)
+    T[:3, :3] = left_jacobian_inverse(matrix_to_rotvec(cal.rotation))
+    expected = T @ J @ offset_covariance(poses, plane[:3], sigma_mm=0.15) @ J.T @ T.T
+    np.testing.assert_allclose(motion_floor(res, poses, sigma_mm=0.15), expected, rtol=1e-4, atol=1e-12)
+
+
+def test_covariance_max_is_above_both_and_unit_free():
+    from planecal.unknown_plane.uncertainty import covariance_max
+
+    rng = np.random.default_rng(0)
+    A = (lambda M: M @ M.T)(rng.normal(size=(5, 5)))
+    B = (lambda M: M @ M.T)(rng.normal(size=(5, 2)))  # rank 2, as a floor of few directions
+    C = covariance_max(A, B)
+    assert np.linalg.eigvalsh(C - A).min() > -1e-9 and np.linalg.eigvalsh(C - B).min() > -1e-9
+    S = np.diag([1e-3, 1.0, 1e2, 1.0, 1e-1])  # other units
+    np.testing.assert_allclose(covariance_max(S @ A @ S, S @ B @ S), S @ C @ S, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(covariance_max(A, 0.0 * B), A, rtol=1e-9)  # no floor: the jackknife
+
+
+def test_floor_raises_a_jackknife_below_what_the_motion_allows(monkeypatch):
+    """15 frames, +-15 deg: the one session in ten whose jackknife (0.93 mm) fell below what the
+    motion allows at its per-frame error (floor 2.0 mm) while the truth was 3.8 mm. Floored, the
+    truth is within 2 stated sigma; switched off, it is 4 x the statement."""
+    import planecal.unknown_plane.uncertainty as unc
+
+    def run():
+        rng = np.random.default_rng(8)
+        frames, truth, _ = unknown_plane_session(rng, 15, max_tilt_deg=15.0, outlier_fraction=0.25)
+        out = calibrate_unknown_plane(_tracked(frames, rng), image_size=(640, 480))
+        err, sd = _true_and_stated(out, truth)
+        return np.sqrt(np.mean(err**2) / np.mean(sd**2)), np.mean(err <= 2 * sd), out.outcome.uncertainty
+
+    ratio, inside, u = run()
+    assert u["motion_floor"]["raised"] and u["motion_floor"]["sigma_mm"] < u["motion_floor"]["tracking_noise_mm"]
+    assert ratio < 2.0 and inside == 1.0
+    monkeypatch.setattr(unc, "covariance_max", lambda a, b: a)
+    ratio_off, inside_off, _ = run()
+    assert ratio_off > 3.0 and inside_off < 0.5

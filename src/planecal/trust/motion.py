@@ -283,6 +283,20 @@ def unknown_plane_motion(poses, *, sigma_mm: float = TRACKING_NOISE_MM, limit_mm
     return MotionAnalysis(False, F, spread, axes, float(s[0]), float(sigma_mm), v[0], best, cause, None, float(limit_mm))
 
 
+def offset_covariance(poses, normal, *, sigma_mm: float = TRACKING_NOISE_MM) -> np.ndarray:
+    """Covariance (5, 5) of ``(tau, e L, d')`` that the line offsets alone leave, with the
+    plane's normal ``normal`` (reference frame) known: ``sigma^2 (A^T A)^-1``, rows
+    ``(R_i^T n, -n . p_i / L, 1)``; ``d' = delta d - e d`` (``d`` the plane's offset). The
+    floor of the unknown-plane calibration's uncertainty at its estimated normal (see
+    :func:`planecal.unknown_plane.uncertainty.motion_floor`); huge where singular."""
+    T = np.asarray(poses, float)
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    A = np.column_stack([np.einsum("fji,j->fi", T[:, :3, :3], n), -(T[:, :3, 3] @ n) / LEVER_MM, np.ones(len(T))])
+    w, V = np.linalg.eigh(A.T @ A)
+    w = np.maximum(w, 1e-12 * max(w[-1], 1e-300))
+    return sigma_mm**2 * (V / w) @ V.T
+
+
 def describe_spread(a: MotionAnalysis) -> str:
     """The measured spreads in words, with the axes (marker frame)."""
     # the axis of a nil spread is arbitrary: not shown

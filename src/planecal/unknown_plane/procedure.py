@@ -13,7 +13,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from planecal.errors import InsufficientMeasurementsError
-from planecal.estimation.procedure import PARAM_NAMES as CAL_NAMES
 from planecal.estimation.procedure import CalibrationOutcome
 from planecal.trust.motion import require_motion, unknown_plane_motion
 from planecal.trust.verdict import plausibility_warnings, verdict
@@ -28,14 +27,11 @@ from planecal.unknown_plane.options import PlaneUnknownOptions
 from planecal.unknown_plane.refine import refine_unknown_plane, stack_points
 from planecal.unknown_plane.robust import ransac_unknown_plane
 from planecal.unknown_plane.uncertainty import (
-    EXCLUDED,
     image_grid,
-    jackknife_covariance,
-    jackknife_point_spread,
     jackknife_steps,
+    stated_uncertainty,
     uncertainty_trust,
     uncertainty_warnings,
-    worst_direction_std_mm,
 )
 
 
@@ -228,27 +224,12 @@ def calibrate_unknown_plane(
     uncertainty = None
     if jackknife:
         steps = jackknife_steps(ref, P, uv, owner)
-        cj = jackknife_covariance(steps, ref.calibration.rotation)
-        sj = np.sqrt(np.clip(np.diag(cj), 0, None))
-        spread_pts = jackknife_point_spread(ref.calibration, steps, grid)
-        uncertainty = {
-            "method": "delete-one-frame jackknife (one Gauss-Newton step per replicate)",
-            "frames": len(inl),
-            "std": {k: float(v) for k, v in zip(CAL_NAMES, sj[:8])},
-            "plane": {"std_normal_deg": float(np.degrees(np.hypot(sj[8], sj[9]))), "std_d_mm": float(sj[10])},
-            "mapped_point_std_mm": {k: v for k, v in spread_pts.items() if k != "per_point_mm"},
-            # the known-plane document's key (planecal.trust.uncertainty), over this grid's points
-            "point_error_mm": {"p50": float(np.percentile(spread_pts["per_point_mm"], 50)),
-                               "p95": float(np.percentile(spread_pts["per_point_mm"], 95)),
-                               "max": float(np.max(spread_pts["per_point_mm"]))},
-            "ratio_to_formal": {k: float(a / b) if b > 0 else None for k, a, b in zip(PARAM_NAMES, sj, sd)},
-            "covariance": cj.tolist(),
-        }
+        offsets = np.bincount(owner, weights=dist_mm) / np.bincount(owner)
+        uncertainty = stated_uncertainty(ref, steps, poses, grid, formal_std=sd, frame_offsets_mm=offsets)
         require_repeatable(uncertainty["mapped_point_std_mm"]["rms_mm"], obs, up.max_point_std_mm,
                            f"{name} (unknown plane)")
         trust = uncertainty_trust(res.confident, len(inl), len(with_lines))
-        uncertainty.update(trustworthy=trust["trustworthy"], excludes=EXCLUDED,
-                           worst_direction_std_mm=worst_direction_std_mm(ref.calibration, cj[:8, :8], grid))
+        uncertainty["trustworthy"] = trust["trustworthy"]
         diagnostics["uncertainty_trust"] = trust
     inlier_ids = [f.id for f, _ in inl]
     out = CalibrationOutcome(

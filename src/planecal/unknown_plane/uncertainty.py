@@ -21,8 +21,10 @@ import numpy as np
 from planecal.calibration import Calibration
 from planecal.errors import PlanecalError
 from planecal.geometry import left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
-from planecal.trust.options import TOLERANCE_MM
-from planecal.unknown_plane.model import tangent_basis
+from planecal.trust.conditions import LEVER_MM
+from planecal.trust.motion import offset_covariance
+from planecal.trust.options import TOLERANCE_MM, TRACKING_NOISE_MM
+from planecal.unknown_plane.model import PARAM_NAMES, tangent_basis
 from planecal.unknown_plane.observability import ADVICE, describe
 from planecal.unknown_plane.refine import N_PARAMS, refine_unknown_plane, residuals_jacobian
 
@@ -188,3 +190,133 @@ def uncertainty_warnings(uncertainty: dict | None, trust: dict | None, obs: dict
         out.append("the stated uncertainty is not trustworthy: " + "; ".join(trust["reasons"])
                    + " (it counts only the frames' scatter about the chosen model and may be far too small)")
     return tuple(out)
+
+
+def motion_floor(result, poses, *, sigma_mm: float = TRACKING_NOISE_MM) -> np.ndarray:
+    """The covariance (11, 11, over ``(rotvec, t, ax, ay, tilts, d)``) that the motion leaves
+    at the estimated plane normal with a tracking error ``sigma_mm`` per frame, from the line
+    offsets alone (:func:`planecal.trust.motion.offset_covariance`): a lower bound of the true
+    covariance, which the jackknife over few frames can fall below.
+
+    The offsets determine ``(tau, e L, d')``: a translation ``tau`` and a scaling ``e`` of the
+    image about the marker origin (``t -> t + tau + e t``, scales ``-> (1 + e)``) and the plane's
+    offset (``d -> d + d' + e d``).
+    """
+    cal, d = result.calibration, float(result.plane[3])
+    J = np.zeros((N_PARAMS, 5))
+    J[3:6, :3] = np.eye(3)
+    J[3:6, 3] = cal.translation / LEVER_MM
+    J[6:8, 3] = np.asarray(cal.scale) / LEVER_MM
+    J[10, 3] = d / LEVER_MM
+    J[10, 4] = 1.0
+    C = J @ offset_covariance(poses, result.plane[:3], sigma_mm=sigma_mm) @ J.T
+    T = np.eye(N_PARAMS)
+    T[:3, :3] = left_jacobian_inverse(matrix_to_rotvec(cal.rotation))
+    return T @ C @ T.T
+
+
+def covariance_max(A, B) -> np.ndarray:
+    """A covariance at least ``A`` and at least ``B`` in every direction: in the basis that
+    diagonalises both (``A^-1/2 B A^-1/2 = U diag(lambda) U^T``), ``A`` raised to ``B`` where
+    ``lambda > 1``: ``A^1/2 U diag(max(1, lambda)) U^T A^1/2``. Independent of the parameters'
+    units. ``A`` is regularised at 1e-12 of its largest eigenvalue."""
+    w, V = np.linalg.eigh(np.asarray(A, float))
+    w = np.maximum(w, 1e-12 * max(w[-1], 1e-300))
+    half, ihalf = (V * np.sqrt(w)) @ V.T, (V / np.sqrt(w)) @ V.T
+    lam, U = np.linalg.eigh(ihalf @ np.asarray(B, float) @ ihalf)
+    C = half @ (U * np.maximum(lam, 1.0)) @ U.T @ half
+    return 0.5 * (C + C.T)
+
+
+def floor_sigma_mm(frame_offsets_mm, n_params: int = N_PARAMS, budget_mm: float = TRACKING_NOISE_MM) -> tuple:
+    """The per-frame error (mm along the plane normal) the floor of :func:`stated_uncertainty`
+    assumes, and the frames' own estimate of it.
+
+    The frames' mean offsets from the fitted plane estimate the per-frame error, ``s^2 =
+    sum m_i^2 / (F - 11)``; with few frames the fit absorbs much of it along the weak direction
+    (measured: 0.04 mm where the error was 0.12 mm), so the data cannot rule out more than the
+    upper 95 % bound ``s sqrt(nu / chi2_0.05(nu))``, ``nu = F - 11``. The floor takes that bound,
+    but not more than the configured tracking budget: ``min(budget, upper)``. With many frames
+    the data decide (the PLUS single-wall sweep: s = 0.021 mm over 100 frames, far below the
+    0.15 mm budget).
+
+    Returns ``(sigma_used, s)``.
+    """
+    from scipy.stats import chi2
+
+    m = np.asarray(frame_offsets_mm, float)
+    nu = max(len(m) - n_params, 1)
+    s = float(np.sqrt(np.sum(m**2) / nu))
+    return float(min(budget_mm, s * np.sqrt(nu / chi2.ppf(0.05, nu)))), s
+
+
+def stated_uncertainty(result, steps, poses, grid, *, formal_std, frame_offsets_mm,
+                       budget_mm: float = TRACKING_NOISE_MM) -> dict:
+    """The uncertainty the calibration states: the frame jackknife, floored by the motion.
+
+    The delete-one-frame jackknife (``steps``, :func:`jackknife_steps`) estimates the spread from
+    the frames themselves; with few frames its estimate along the weak direction (the image's
+    depth against the plane's offset) can fall far below what the motion allows at the frames'
+    per-frame error (measured on 15-frame sessions: 1 in 10 at a quarter to a third of
+    :func:`motion_floor`, its true error 3-5 x the jackknife; docs/unknown_plane.md). The
+    stated covariance is the jackknife raised to :func:`motion_floor` (at the per-frame error
+    of :func:`floor_sigma_mm`) where it is below (:func:`covariance_max`).
+
+    Parameters
+    ----------
+    result : PlaneRefineResult
+    steps : (F, 11)
+    poses : sequence of (4, 4)
+        ``reference_from_marker`` of the inlier frames.
+    grid : (G, 2)
+        Pixels over which mapped-point figures are given.
+    formal_std : (11,)
+        For ``ratio_to_formal``.
+    frame_offsets_mm : (F,)
+        Each inlier frame's mean signed distance (mm) of its mapped echo points to the plane.
+    budget_mm : float
+        The configured tracking error per frame (``diagnostics.tracking_noise_mm``).
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``method``, ``frames``, ``std`` (8 calibration parameters), ``plane``,
+        ``mapped_point_std_mm`` (``rms_mm``, ``max_mm``), ``point_error_mm`` (``p50``, ``p95``,
+        ``max``), ``jackknife_mapped_point_std_mm`` (the jackknife alone), ``motion_floor``
+        (``tracking_noise_mm`` the budget, ``frame_offset_rms_mm`` the frames' estimate,
+        ``sigma_mm`` used, ``mapped_point_std_mm``, ``raised``), ``worst_direction_std_mm``,
+        ``ratio_to_formal``, ``excludes``, ``covariance`` (11 x 11).
+    """
+    from planecal.trust.metric import point_std_mm, to_local
+
+    cal = result.calibration
+    jk = jackknife_covariance(steps, cal.rotation)
+    sigma_mm, s_frames = floor_sigma_mm(frame_offsets_mm, budget_mm=budget_mm)
+    floor = motion_floor(result, poses, sigma_mm=sigma_mm)
+    C = covariance_max(jk, floor)
+    sd = np.sqrt(np.clip(np.diag(C), 0, None))
+
+    def pts(cov):
+        return point_std_mm(cal, to_local(cal, cov[:8, :8]), grid)
+
+    per, per_jk, per_floor = pts(C), pts(jk), pts(floor)
+    rms = float(np.sqrt(np.mean(per**2)))
+    rms_jk = float(np.sqrt(np.mean(per_jk**2)))
+    return {
+        "method": "delete-one-frame jackknife (one Gauss-Newton step per replicate), floored by the motion",
+        "frames": int(np.sum(np.all(np.isfinite(steps), axis=1))),
+        "std": {k: float(v) for k, v in zip(PARAM_NAMES[:8], sd[:8])},
+        "plane": {"std_normal_deg": float(np.degrees(np.hypot(sd[8], sd[9]))), "std_d_mm": float(sd[10])},
+        "mapped_point_std_mm": {"rms_mm": rms, "max_mm": float(per.max())},
+        # the known-plane document's key (planecal.trust.uncertainty), over this grid's points
+        "point_error_mm": {"p50": float(np.percentile(per, 50)), "p95": float(np.percentile(per, 95)),
+                           "max": float(per.max())},
+        "jackknife_mapped_point_std_mm": {"rms_mm": rms_jk, "max_mm": float(per_jk.max())},
+        "motion_floor": {"tracking_noise_mm": float(budget_mm), "frame_offset_rms_mm": s_frames,
+                         "sigma_mm": sigma_mm, "mapped_point_std_mm": float(np.sqrt(np.mean(per_floor**2))),
+                         "raised": bool(rms > 1.001 * rms_jk)},
+        "worst_direction_std_mm": worst_direction_std_mm(cal, C[:8, :8], grid),
+        "ratio_to_formal": {k: float(a / b) if b > 0 else None for k, a, b in zip(PARAM_NAMES, sd, formal_std)},
+        "excludes": EXCLUDED,
+        "covariance": C.tolist(),
+    }
