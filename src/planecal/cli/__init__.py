@@ -13,6 +13,11 @@ Subcommands
     Estimate the tracker's time lag behind the video from a plane moved up and down.
 ``planecal export-plus CALIBRATION.json --config DEVICESET.xml --out NEW.xml [--lag lag.json]``
     Write a calibration (and a time offset) into a PLUS device-set configuration file.
+``planecal live --host H --port P (--plane unknown | --dataset data/<name>) --out DIR``
+    Calibrate live from an OpenIGTLink stream (PlusServer, 3D Slicer), guided: which motion is
+    missing, and when the calibration is done.
+``planecal serve RECORDING --port P [--speed X]``
+    Replay a PLUS recording or a dataset folder as an OpenIGTLink server.
 
 Exit status: 0 on success, 2 on refused input or a refused calibration (one line on stderr
 naming the file and the cause), 130 when interrupted (Ctrl-C).
@@ -79,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_temporal(sub)
     add_export_plus(sub)
+    from planecal.cli.live import add_parsers as add_live  # planecal live, planecal serve
+
+    add_live(sub)
     return p
 
 
@@ -107,6 +115,10 @@ def _run(args) -> int:
         from planecal.cli.export_plus import main_export_plus
 
         return int(main_export_plus(args) or 0)
+    if args.command in ("live", "serve"):
+        from planecal.cli import live
+
+        return int((live.main_live if args.command == "live" else live.main_serve)(args) or 0)
     return 1
 
 

@@ -26,43 +26,55 @@ With more than 200 measurements, hypotheses first pass a bail-out test on a fixe
 subset of 48 (at least 2 within 3 T), in the spirit of Matas & Chum's T(d,d) test.
 
 Local optimisation (LO-RANSAC, Chum, Matas & Kittler 2003): whenever the best score
-improves, the model is refined by Levenberg-Marquardt on the end points of its inliers at a
-threshold shrinking from 3 T to T, and kept if its score improves.
+improves (and for a few promising models), the model is refined by one Gauss-Newton step per
+pass on the end points of its inliers at a threshold shrinking from 3 T to T, and kept if its
+score improves (:meth:`MinimalSolverEstimator.refine`).
 
-The module follows its headings: input checks (``check_inputs``), sampling (``_Sampler``),
-the estimator (``_Estimator``: generate hypotheses with the solver, score them, refine the
-best), and the loop (:func:`ransac`). The solver and the sample size are arguments, so that
-Algorithm 1 (known scale, 3 frames) runs in the same loop; ``sample_mask`` keeps demoted
-candidates (:mod:`planecal.measurements.prior`) out of the samples but not out of the score.
+The module holds the known-plane estimator (:class:`MinimalSolverEstimator`: generate
+hypotheses with the solver, score them, refine the best) and :func:`ransac`, which runs it in
+the shared loop :func:`planecal.estimation.robust_loop.run_ransac` (sampling, the stopping
+rule, when to refine, the degenerate bail-out). The solver and the sample size are arguments,
+so that Algorithm 1 (known scale, 3 frames) runs in the same loop; ``sample_mask`` keeps
+demoted candidates (:mod:`planecal.measurements.prior`) out of the samples but not out of the
+score (why a mask and not sampling weights: :mod:`planecal.estimation.robust_loop`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import CalibrationFailedError, DegenerateConfigurationError, InsufficientMeasurementsError
 from planecal.estimation.options import RansacOptions
+from planecal.estimation.refine import apply_step, residuals_and_jacobian
+from planecal.estimation.robust_loop import (
+    DEGENERATE_BAIL_OUT,
+    FrameSampler,
+    required_iterations,
+    run_ransac,
+)
 from planecal.estimation.scoring import Problem, Scorer, cal_arrays, check_inputs
 from planecal.solvers import solve_minimal_batch
+
+__all__ = ["DEGENERATE_BAIL_OUT", "MinimalSolverEstimator", "RansacResult", "assign_inliers", "default_solver", "ransac",
+           "required_iterations"]
 
 SAMPLE_SIZE = 4  # Algorithm 2
 MIN_REFINE = 4  # measurements the 8-DOF refinement needs at least
 LO_THRESHOLD_SCHEDULE = (3.0, 2.0, 1.5, 1.0, 1.0)
+LO_STEPS = 1  # Gauss-Newton steps per pass of the local optimisation
+# A pass whose inlier set is the previous pass's, after a step that moved no residual by more
+# than this (px), would not move the model: it is skipped.
+LO_CONVERGED_PX = 1e-6
 # Bail-out test for large measurement sets (multi-plane data pairs every line with every
 # plane, so most pairs are wrong and most hypotheses are garbage): a hypothesis is scored
 # on all measurements only if at least PREEMPT_MIN_HITS of a fixed random subset of
 # PREEMPT_SUBSET are within the wide LO threshold. With a 14 % pair inlier rate a model near
 # the truth fails it with probability ~0.6 % (binomial), a random one passes rarely.
-# At most this many local optimisations of models that are not better than the best but
-# would explain more slots at the wide threshold (see the sampling loop).
-PROMISING_LO_BUDGET = 12
-# When this many minimal samples in a row were all degenerate, refuse instead of drawing up to
-# max_iterations: had even 0.1 % of the samples been usable, 5000 degenerate draws in a row
-# would happen with probability 0.7 %, and data that poor is degenerate for practical purposes.
-DEGENERATE_BAIL_OUT = 5000
+# Scored hypotheses the search keeps for the competing-model search (the most supported).
+KEEP_HYPOTHESES = 256
 PREEMPT_ABOVE = 200
 PREEMPT_SUBSET = 48
 PREEMPT_MIN_HITS = 2
@@ -91,6 +103,10 @@ class RansacResult:
     confident : bool
         Whether the stopping rule's confidence was reached (False when ``max_iterations``
         ended the search first).
+    search : MinimalSolverEstimator or None
+        The search's estimator: the measurement set it scored (``prob``) and the hypotheses it
+        kept (``kept_hypotheses``), which the competing-model search reuses
+        (:func:`planecal.estimation.competing.check_competing`).
     """
 
     calibration: Calibration
@@ -101,93 +117,55 @@ class RansacResult:
     hypotheses: int
     inlier_frames: np.ndarray
     confident: bool = True
+    search: MinimalSolverEstimator | None = field(default=None, compare=False, repr=False)
 
 
-def required_iterations(inlier_fraction_per_frame, confidence: float, sample_size: int = SAMPLE_SIZE) -> float:
-    """Samples needed to draw one all-inlier sample with probability ``confidence``.
+def gauss_newton_step(R, t, scale, n, d, p):
+    """One Gauss-Newton step of the point-line distances of
+    :func:`planecal.estimation.refine.residuals_and_jacobian` (points p (m, 2) on planes n (m, 3),
+    d (m,)).
 
-    Parameters
-    ----------
-    inlier_fraction_per_frame : array_like, shape (F,)
-        ``q_f``: the fraction of frame f's measurements that are inliers.
-    confidence : float in (0, 1)
-    sample_size : int
-        Distinct frames per sample.
-
-    Returns
-    -------
-    float
-        ``ceil(log(1 - confidence) / log(1 - P))`` with ``P = e_m(q) / C(F, m)``; ``inf``
-        when ``P = 0``, 1 when ``P = 1``.
+    Returns the new ``(R, t, scale)`` and the largest change of a residual the linearisation
+    predicts, px. Raises ``numpy.linalg.LinAlgError`` on singular normal equations.
     """
-    q = np.asarray(inlier_fraction_per_frame, dtype=float)
-    F = len(q)
-    if F < sample_size:
-        return np.inf
-    e = np.zeros(sample_size + 1)
-    e[0] = 1.0
-    for qf in q:
-        e[1:] = e[1:] + e[:-1] * qf
-    from math import comb
-
-    P = e[sample_size] / comb(F, sample_size)
-    if P <= 0:
-        return np.inf
-    if P >= 1:
-        return 1.0
-    return float(np.ceil(np.log(1.0 - confidence) / np.log1p(-P)))
+    r, J = residuals_and_jacobian(R, t, scale, n, d, p)
+    step = -np.linalg.solve(J.T @ J, J.T @ r)
+    return (*apply_step(R, t, scale, step), float(np.max(np.abs(J @ step))))
 
 
-def _minimal_nearest(planes, segments):
+def default_solver(planes, segments):
     """The default solver: Algorithm 2 on (K, 4) samples, complex pairs as their nearest real
     solution (looked up at call time, so that tests can substitute the module's solver)."""
     return solve_minimal_batch(planes, segments, on_complex="nearest")
 
 
-# --- sampling -----------------------------------------------------------------------------
-
-
-class _Sampler:
-    """Minimal samples: ``sample_size`` distinct frames uniformly among the frames holding a
-    sampleable measurement, then one of that frame's sampleable measurements uniformly."""
-
-    def __init__(self, prob: Problem, sample_size: int, rng: np.random.Generator):
-        pool = np.flatnonzero(prob.sampleable)
-        fvals, fidx = np.unique(prob.frame_idx[pool], return_inverse=True)
-        self.frame_of = np.full(prob.n_frames, -1)
-        self.frame_of[fvals] = np.arange(len(fvals))
-        self.n_frames = len(fvals)
-        self.order = pool[np.argsort(fidx, kind="stable")]
-        self.counts = np.bincount(fidx, minlength=self.n_frames)
-        self.starts = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
-        self.m = sample_size
-        self.rng = rng
-
-    def draw(self, B: int) -> np.ndarray:
-        """(B, m) indices into the usable set."""
-        keys = self.rng.random((B, self.n_frames))
-        chosen = np.argpartition(keys, self.m - 1, axis=1)[:, :self.m]
-        within = np.floor(self.rng.random((B, self.m)) * self.counts[chosen]).astype(int)
-        return self.order[self.starts[chosen] + within]
-
-    def required(self, inl: np.ndarray, frame_idx: np.ndarray, confidence: float) -> float:
-        """Samples needed for the inlier set ``inl`` (over the usable set)."""
-        hit = inl & (self.frame_of[frame_idx] >= 0)
-        hit = hit[self.order]
-        q = np.bincount(self.frame_of[frame_idx[self.order]][hit], minlength=self.n_frames) / self.counts
-        return required_iterations(q, confidence, self.m)
-
-
 # --- the estimator: generate, score, refine --------------------------------------------
 
 
-class _Estimator:
-    """Hypotheses from minimal samples, their MSAC scores, and local optimisation."""
+class MinimalSolverEstimator:
+    """The known-plane estimator of :func:`planecal.estimation.robust_loop.run_ransac`:
+    hypotheses from a batch minimal solver, their MSAC scores over (frame, plane) slots, and
+    local optimisation.
 
-    def __init__(self, prob: Problem, threshold_px: float, solver, rng: np.random.Generator):
+    Parameters
+    ----------
+    prob : Problem
+        The measurement set (:func:`planecal.estimation.scoring.check_inputs`).
+    threshold_px : float
+    solver : callable
+        ``solver(planes (K, m, 4), segments (K, m, 2, 2))`` as for :func:`ransac`.
+    rng : numpy.random.Generator
+        Draws the bail-out subset (more than :data:`PREEMPT_ABOVE` measurements).
+    sample_size : int
+    """
+
+    def __init__(self, prob: Problem, threshold_px: float, solver, rng: np.random.Generator,
+                 sample_size: int = SAMPLE_SIZE):
         self.prob = prob
+        self._kept = []  # (R, t, scale, wide) of scored hypotheses explaining more than their sample
         self.T = float(threshold_px)
         self.solver = solver
+        self.sample_size = int(sample_size)
         self.scorer = Scorer(prob.planes, prob.segments, prob.slot, prob.line, threshold_px)
         self.pre = None
         if len(prob.idx) > PREEMPT_ABOVE:
@@ -224,33 +202,77 @@ class _Estimator:
             cost[valid] = self.scorer.scores(r, e)
             wide[valid] = self.scorer.support(r, e, wide_T)
             n += int(valid.sum())
+            self._keep(R, t, s, wide)
         return cost.reshape(B, J), wide.reshape(B, J), n
+
+    def _keep(self, R, t, s, wide):
+        sel = np.flatnonzero(wide > self.sample_size)
+        if len(sel):
+            self._kept.append((R[sel], t[sel], s[sel], wide[sel]))
+            if sum(len(k[3]) for k in self._kept) > 4 * KEEP_HYPOTHESES:
+                self._kept = [self.kept_hypotheses()]
+
+    def kept_hypotheses(self):
+        """Up to :data:`KEEP_HYPOTHESES` of the scored hypotheses that explain more slots at the
+        wide threshold than their own sample, the most explaining first: rotation (K, 3, 3),
+        translation (K, 3), scale (K, 2), wide support (K,)."""
+        if not self._kept:
+            return np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0, int)
+        R, t, s, w = (np.concatenate(x) for x in zip(*self._kept))
+        order = np.argsort(-w, kind="stable")[:KEEP_HYPOTHESES]
+        return R[order], t[order], s[order], w[order]
+
+    def hypothesis(self, sols, k: int, j: int) -> Calibration:
+        """Solution j of sample k."""
+        return Calibration(sols.rotation[k, j], sols.translation[k, j], sols.scale[k, j])
 
     def evaluate(self, cal: Calibration, T=None):
         """Inlier mask (over the usable set) and MSAC cost of one model at threshold T."""
         r, e = self.scorer.errors(*cal_arrays(cal))
         return self.scorer.assign(r[0], e[0], T)
 
-    def refine(self, cal, inl, cost):
-        """Iterated least squares with a threshold shrinking from 3 T to T (Chum, Matas &
-        Kittler's LO-RANSAC): the wider first passes let a model pulled off by a noisy
-        minimal sample recover the inliers it lost. Kept only if the MSAC cost at T falls."""
-        from planecal.estimation.refine import refine
+    def refine(self, cal, inl, cost, *, best_inliers=None):
+        """Local optimisation (Chum, Matas & Kittler's LO-RANSAC) by Gauss-Newton steps on the
+        end points of the inliers at a threshold shrinking from 3 T to T: the wider first passes
+        let a model pulled off by a noisy minimal sample recover the inliers it lost. Each pass
+        re-assigns the inliers and takes :data:`LO_STEPS` steps; the model is kept only if the
+        MSAC cost at T falls. Bounded steps, not a full LM per pass (as PoseLib bounds its LO):
+        the procedure's final refinement converges from the model found.
 
+        ``best_inliers``: the best model's inliers, given for a promising model; its refinement
+        stops when its first pass lands on that inlier set (it would become the best model again).
+        """
         best = (cal, inl, cost)
-        cur = cal
+        R, t, s = cal.rotation, cal.translation, cal.scale
+        r, e = self.scorer.errors(R[None], t[None], s[None])
+        prev, moved = None, np.inf
         for mult in LO_THRESHOLD_SCHEDULE:
-            cur_inl, _ = self.evaluate(cur, mult * self.T)
+            cur_inl, _ = self.scorer.assign(r[0], e[0], mult * self.T)
             if cur_inl.sum() < MIN_REFINE:
                 break
+            if moved < LO_CONVERGED_PX and np.array_equal(cur_inl, prev):
+                continue
+            prev = cur_inl
+            pl = self.prob.planes[cur_inl]
+            n, d = np.repeat(pl[:, :3], 2, axis=0), np.repeat(pl[:, 3], 2)
+            p = self.prob.segments[cur_inl].reshape(-1, 2)
             try:
-                cur = refine(cur, self.prob.planes[cur_inl], list(self.prob.segments[cur_inl]), max_iterations=20).calibration
-            except (DegenerateConfigurationError, InsufficientMeasurementsError, ValueError):
+                for _ in range(LO_STEPS):
+                    R, t, s, moved = gauss_newton_step(R, t, s, n, d, p)
+            except np.linalg.LinAlgError:  # singular normal equations: the model stays
                 break
-            new_inl, new_cost = self.evaluate(cur)
+            if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t)) and np.all(s > 0)):
+                break  # a step to non-finite values or a non-positive scale
+            r, e = self.scorer.errors(R[None], t[None], s[None])
+            new_inl, new_cost = self.scorer.assign(r[0], e[0])
             if new_cost < best[2]:
-                best = (cur, new_inl, new_cost)
-        return best
+                best = ((R, t, s), new_inl, new_cost)
+            if best_inliers is not None and np.array_equal(new_inl, best_inliers):
+                break
+            best_inliers = None  # only the first pass is checked
+        if best[0] is cal:
+            return best
+        return Calibration(*best[0]), best[1], best[2]
 
 
 # --- the loop -----------------------------------------------------------------------------
@@ -327,60 +349,21 @@ def ransac(
     o = options if options is not None else RansacOptions()
     threshold_px = o.threshold_px if threshold_px is None else float(threshold_px)
     seed = o.seed if seed is None else int(seed)
-    confidence, min_iterations, max_iterations = o.confidence, o.min_iterations, o.max_iterations
-    batch_size, local_optimization = o.batch_size, o.local_optimization
-    prob = check_inputs(planes, segments, threshold_px, confidence, frames, line_ids, plane_ids, sample_mask,
+    prob = check_inputs(planes, segments, threshold_px, o.confidence, frames, line_ids, plane_ids, sample_mask,
                          sample_size)
     N, F, frame_idx = prob.n_input, prob.n_frames, prob.frame_idx
     min_support = sample_size + 1 if min_support is None else int(min_support)
     rng = np.random.default_rng(seed)
-    est = _Estimator(prob, threshold_px, _minimal_nearest if solver is None else solver, rng)
-    sampler = _Sampler(prob, sample_size, rng)
+    est = MinimalSolverEstimator(prob, threshold_px, default_solver if solver is None else solver, rng, sample_size)
+    sampler = FrameSampler(prob.frame_idx, prob.sampleable, sample_size, rng)
     if sampler.n_frames < sample_size:
         raise InsufficientMeasurementsError(
             f"ransac: sampleable measurements come from {sampler.n_frames} distinct frames; "
             f"at least {sample_size} are needed"
         )
-
-    best_cost, best, best_inl = np.inf, None, None
-    k_required = np.inf
-    best_support = 0
-    promising_left = PROMISING_LO_BUDGET
-    iterations = hypotheses = 0
-    while iterations < max_iterations:
-        # larger batches once many samples are known to be needed: less per-batch overhead
-        remaining = max(min_iterations, k_required) - iterations
-        B = batch_size if not np.isfinite(remaining) else int(np.clip(remaining, batch_size, 16 * batch_size))
-        B = int(min(B, max_iterations - iterations))
-        sols = est.generate(sampler.draw(B))
-        hyp_cost, hyp_wide, n_scored = est.score(sols)
-        hypotheses += n_scored
-        stop = False
-        for k in range(B):
-            iterations += 1
-            j = int(np.argmin(hyp_cost[k]))
-            jw = int(np.argmax(hyp_wide[k]))
-            # a minimal model is noisy: one that would explain more slots than the best model
-            # at the first, wide LO threshold deserves local optimisation even if its own
-            # MSAC cost is worse (else RANSAC can settle in a basin that drops a few frames)
-            promising = local_optimization and hyp_wide[k, jw] > best_support and promising_left > 0
-            if hyp_cost[k, j] < best_cost or promising:
-                if not hyp_cost[k, j] < best_cost:
-                    j = jw
-                    promising_left -= 1
-                cal = Calibration(sols.rotation[k, j], sols.translation[k, j], sols.scale[k, j])
-                inl, cost = est.evaluate(cal)
-                if local_optimization:
-                    cal, inl, cost = est.refine(cal, inl, cost)
-                if cost < best_cost:
-                    best_cost, best, best_inl = cost, cal, inl
-                    best_support = int(inl.sum())
-                    k_required = sampler.required(inl, frame_idx, confidence)
-            if iterations >= max(min_iterations, k_required):
-                stop = True
-                break
-        if stop or (hypotheses == 0 and iterations >= DEGENERATE_BAIL_OUT):
-            break
+    run = run_ransac(est, sampler, confidence=o.confidence, min_iterations=o.min_iterations,
+                     max_iterations=o.max_iterations, batch_size=o.batch_size, local_optimization=o.local_optimization)
+    best, best_inl, best_cost, iterations, hypotheses = run.model, run.inliers, run.cost, run.iterations, run.hypotheses
 
     if hypotheses == 0:
         raise DegenerateConfigurationError(
@@ -396,11 +379,10 @@ def ransac(
             f"(best: {n_support}) after {iterations} samples ({N} measurements from {F} frames); "
             "check the plane poses, the line detections and the threshold"
         )
-    return _result(prob, est, best, best_inl, best_cost, iterations, hypotheses,
-                   bool(iterations >= max(min_iterations, k_required)) and F > sample_size)
+    return _result(prob, est, best, best_inl, best_cost, iterations, hypotheses, run.reached and F > sample_size)
 
 
-def _result(prob: Problem, est: _Estimator, best, best_inl, best_cost, iterations, hypotheses, confident):
+def _result(prob: Problem, est: MinimalSolverEstimator, best, best_inl, best_cost, iterations, hypotheses, confident):
     """The RansacResult, with masks and errors over the caller's N measurements."""
     _, e = est.scorer.errors(*cal_arrays(best))
     inliers = np.zeros(prob.n_input, bool)
@@ -416,6 +398,7 @@ def _result(prob: Problem, est: _Estimator, best, best_inl, best_cost, iteration
         hypotheses=hypotheses,
         inlier_frames=np.unique(prob.frames[best_inl]),
         confident=confident,
+        search=est,
     )
 
 
