@@ -325,7 +325,7 @@ def test_uncertainty_is_not_trustworthy_when_ransac_did_not_converge():
     frames, _, _ = unknown_plane_session(np.random.default_rng(1), 40, noise_px=0.3, outlier_fraction=0.25)
     from planecal.unknown_plane.options import PlaneUnknownOptions
 
-    opts = PlaneUnknownOptions().replace(unknown_plane={"max_iterations": 10, "min_iterations": 1})
+    opts = PlaneUnknownOptions().replace(unknown_plane={"max_iterations": 25, "min_iterations": 1})  # as above
     out = calibrate_unknown_plane(frames, image_size=(640, 480), options=opts).outcome
     assert out.uncertainty["trustworthy"] is False
     trust = out.diagnostics["uncertainty_trust"]
