@@ -34,9 +34,10 @@ A motion is refused when that lower bound, at the configured tracking error
 (``diagnostics.tracking_noise_mm``, 0.15 mm), exceeds :data:`MAX_MOTION_STD_MM` (10 mm, the
 unknown plane's ``max_point_std_mm``): no calibration from it could be trusted to the 1 mm
 tolerance unless the tracker were 10 times more precise than assumed. Measured
-(``python tools/motion_check_table.py``, docs/trust.md): good sessions 0.1-3 mm, the real
-PLUS single-wall sweep 1.7 mm, the PLUS near-translation water-tank recording 20 mm,
-degenerate simulated motions unbounded.
+(``python tools/motion_check_table.py``, docs/trust.md): known-plane simulated sessions and
+every trial draw of the default study 0.1-2.5 mm; unknown-plane freehand sessions with +-10 to
++-25 deg tilts 0.4-8 mm, +-5 deg 11-32 mm; the real PLUS single-wall sweep 1.7 mm, the PLUS
+near-translation water-tank recording 20 mm; the degenerate simulated motions unbounded.
 """
 
 from __future__ import annotations

@@ -109,6 +109,7 @@ def require_repeatable(point_std_mm: float, obs: dict, max_point_std_mm: float =
     if point_std_mm > max_point_std_mm:
         raise DegenerateConfigurationError(
             f"{where}: the frames do not determine the calibration: leaving out single frames moves the "
-            f"reconstructed points by {point_std_mm:.1f} mm (jackknife standard deviation, RMS over the image; "
+            f"reconstructed points by {point_std_mm:.1f} mm (jackknife standard deviation, floored by what the motion allows; "
+            f"RMS over the image; "
             f"limit {max_point_std_mm:g} mm); the least determined combination is "
             f"{describe(obs['weakest_direction'])}; {ADVICE}")

@@ -11,7 +11,14 @@ frame jackknife takes the frame as the unit: with the replicates ``theta_(k)`` (
 Each replicate is one Gauss-Newton step from the all-frame solution,
 ``theta_(k) - theta = (H - H_k)^-1 J_k^T r_k`` (``H = J^T J``; ``J_k, r_k`` frame k's rows),
 which is the refit to first order: the all-frame solution is already the optimum of the other
-frames up to frame k's pull.
+frames up to frame k's pull (:func:`jackknife_refits` does the full refits it is checked
+against).
+
+What the calibration states (:func:`stated_uncertainty`) is that jackknife raised to what the
+motion allows at the frames' per-frame error (:func:`motion_floor`): with few frames the
+jackknife can fall far below it along the weak direction. It does not contain errors common to
+all frames, nor a wrong choice of candidates; :func:`uncertainty_trust` says when the latter is
+in doubt. Coverage against simulated truth: docs/unknown_plane.md ("Uncertainty coverage").
 """
 
 from __future__ import annotations
@@ -148,8 +155,9 @@ def uncertainty_trust(ransac_confident: bool, n_inlier_frames: int, n_frames: in
     The jackknife takes the inlier set as given: it measures how the frames scatter about the
     model, not whether the model chose the right candidate in each frame. When a wrong
     candidate (a plate's back face, a reverberation) is an inlier in several frames, those
-    frames share an error the jackknife cannot see: measured on PLUS sweeps written from
-    simulated sessions, stated 9.5 mm where the truth was 22 mm (docs/unknown_plane.md). The
+    frames share an error the jackknife cannot see: measured on a PLUS sweep written from a
+    simulated session, before the shared RANSAC loop, stated 9.5 mm where the truth was 22 mm
+    (docs/unknown_plane.md). The
     sign that the choice is in doubt is RANSAC stopping at its iteration bound before its
     confidence (a better-supported model may exist), or fewer than ``min_inlier_fraction`` of
     the frames with a line fitting the model.
@@ -257,7 +265,7 @@ def stated_uncertainty(result, steps, poses, grid, *, formal_std, frame_offsets_
     The delete-one-frame jackknife (``steps``, :func:`jackknife_steps`) estimates the spread from
     the frames themselves; with few frames its estimate along the weak direction (the image's
     depth against the plane's offset) can fall far below what the motion allows at the frames'
-    per-frame error (measured on 15-frame sessions: 1 in 10 at a quarter to a third of
+    per-frame error (measured on 15-frame sessions: 1 in 10 at a quarter to a half of
     :func:`motion_floor`, its true error 3-5 x the jackknife; docs/unknown_plane.md). The
     stated covariance is the jackknife raised to :func:`motion_floor` (at the per-frame error
     of :func:`floor_sigma_mm`) where it is below (:func:`covariance_max`).
