@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import planecal.estimation  # noqa: F401  (import order: planecal.trust needs planecal.estimation first)
 from planecal.errors import DegenerateConfigurationError, PoorlyDeterminedError
 from planecal.simulate.instances import unknown_plane_session
 from planecal.trust.motion import (
@@ -193,12 +192,25 @@ def water_tank_recording(tmp_path_factory):
     return write_sequence(path, video.images, transforms, valid, timestamps=video.timestamps)
 
 
+@pytest.fixture
+def planecal_log_handlers():
+    """Restore the planecal logger's handlers after a CLI run: its stderr handler is bound to the
+    test's captured stream, which is closed once the test ends."""
+    import logging
+
+    log = logging.getLogger("planecal")
+    saved = list(log.handlers)
+    yield
+    log.handlers[:] = saved
+
+
 @pytest.mark.slow
-def test_near_translation_recording_refused_for_its_motion(water_tank_recording, tmp_path, capsys):
+def test_near_translation_recording_refused_for_its_motion(water_tank_recording, tmp_path, capsys,
+                                                           planecal_log_handlers):
     from planecal.cli import main
 
     target = tmp_path / "cal.json"
-    assert main(["calibrate", str(water_tank_recording), "--out", str(target)]) != 0
+    assert main(["calibrate", str(water_tank_recording), "--out", str(target)]) == 2
     err = capsys.readouterr().err
     assert "WaterTankBottomTranslationCombined.igs.mha (unknown plane): the probe's motion cannot determine" in err
     assert "tilts are too small" in err and "1.68 deg about" in err and "Remedy: tilt the probe" in err

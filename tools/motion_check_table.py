@@ -26,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 
-import planecal.estimation  # noqa: F401  (import order)
 from planecal.geometry import invert_rigid, transform_planes
 from planecal.trust.motion import MAX_MOTION_STD_MM, known_plane_motion, unknown_plane_motion
 

@@ -31,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 
-import planecal.estimation  # noqa: F401  (imports planecal.trust in the right order)
 from planecal.errors import PlanecalError
 from planecal.geometry import make_transform, rotvec_to_matrix
 from planecal.simulate.instances import unknown_plane_session

@@ -84,7 +84,7 @@ def main_calibrate_plus(args) -> int:
     if out.uncertainty:
         u = out.uncertainty
         print("  (the ± above are formal; they count every echo point as independent and are too small)")
-        print("  jackknife std: " + format_parameter_std(u["std"])
+        print("  misfit-aware std (frame jackknife, floored by the motion): " + format_parameter_std(u["std"])
               + f"; mapped points {u['mapped_point_std_mm']['rms_mm']:.3f} mm RMS over the image")
     print(f"  frames: {len(out.inlier_frames)} used, {len(up.dropped)} dropped")
     for i, why in up.dropped:

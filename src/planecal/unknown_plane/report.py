@@ -106,6 +106,17 @@ def summary_markdown(doc: dict, rep: dict, spacing: dict, reading: str) -> str:
                  f"(refused below {obs['threshold']:.0e}, weak below {obs['weak_threshold']:.0e}); weakest "
                  f"combination {obs['weakest_direction']}; rotation spread of the poses "
                  f"{np.round(doc['diagnostics']['rotation_spread_deg'], 2).tolist()} deg RMS.")
+    mo, unc = doc["diagnostics"].get("motion"), doc.get("uncertainty") or {}
+    if mo and mo.get("predicted_std_mm") is not None:
+        lines.append(f"Motion check (before RANSAC): the poses bound the mapped-point error below by "
+                     f"{mo['predicted_std_mm']:.2f} mm at {mo['tracking_noise_mm']:g} mm tracking error per frame, for the "
+                     f"most favourable plane orientation (refused above {mo['limit_mm']:g} mm).")
+    if unc.get("motion_floor"):
+        fl = unc["motion_floor"]
+        lines.append(f"Stated uncertainty: jackknife {unc['jackknife_mapped_point_std_mm']['rms_mm']:.3f} mm RMS, "
+                     f"floored by the motion at the estimated plane ({fl['mapped_point_std_mm']:.3f} mm at "
+                     f"{fl['sigma_mm']:.3f} mm per frame; the frames' own offset scatter {fl['frame_offset_rms_mm']:.3f} mm): "
+                     f"{unc['mapped_point_std_mm']['rms_mm']:.3f} mm; trustworthy: {'yes' if unc.get('trustworthy') else 'no'}.")
     for w in doc.get("warnings", []):
         lines.append(f"\n- warning: {w}")
     lines += ["", "## Pixel spacing: recovered against nominal", "",
