@@ -147,14 +147,14 @@ def test_pipeline_config_typo_names_file_key_and_nearest(tmp_path):
 
     root = Path(__file__).resolve().parents[1]
     text = (root / "config" / "config.yaml").read_text()
-    for typo, where, near in ((text.replace("\nransac:", "\nransca:"), "top level", "ransac"),
-                              (text.replace("  threshold_px: 4.0", "  treshold_px: 4.0"), "ransac", "threshold_px")):
+    for typo, where, near in ((text.replace("\nransac:", "\nransca:"), "", "ransac"),
+                              (text.replace("  threshold_px: 4.0", "  treshold_px: 4.0"), "ransac: ", "threshold_px")):
         cfg = tmp_path / "config.yaml"
         cfg.write_text(typo)
         with pytest.raises(ConfigError) as exc:
             check_config_file(cfg)
         msg = str(exc.value)
-        assert msg.startswith(f"{cfg}: {where}: unknown key") and f"did you mean '{near}'?" in msg and "\n" not in msg
+        assert msg.startswith(f"{cfg}: {where}unknown key") and f"did you mean '{near}'?" in msg and "\n" not in msg
     assert check_config_file(root / "config" / "config.yaml")["ransac"]["threshold_px"] == 4.0
 
 
@@ -222,3 +222,25 @@ def test_progress_totals_of_plus_sequences_come_from_the_header():
     assert frame_count(load(data / "plus-single-wall"), "floor_sweep") == 100
     for f in sorted(data.glob("plus-*/*.mha")):
         assert plus_header_frame_count(f) == read_sequence(f).n_frames, f.name
+
+
+def test_an_inconsistent_calibration_is_written_and_exits_3(tiny_session, tmp_path, capsys):
+    """A probe board declared 11 mm instead of its printed 10: the goodness of fit fails, the
+    document is written for inspection, the exit status is 3; --accept-inconsistent gives 0.
+    Switch: the right square exits 0 (the first test)."""
+    import re
+
+    ds = tmp_path / "ds"
+    shutil.copytree(tiny_session, ds)
+    text = (ds / "dataset.yaml").read_text()
+    edited = re.sub(r"(\n  probe:\n(?:    \w+: \S+\n)*?    square_mm: )10\.0\n", r"\g<1>11.0\n", text, count=1)
+    assert edited != text
+    (ds / "dataset.yaml").write_text(edited)
+    assert main(["calibrate", str(ds), "--out", str(tmp_path / "cal.json")]) == 3
+    captured = capsys.readouterr()
+    assert "INCONSISTENT" in captured.err and "--accept-inconsistent" in captured.err
+    d = json.loads((tmp_path / "cal.json").read_text())
+    assert d["diagnostics"]["consistent"] is False and d["diagnostics"]["confident"] is False
+    assert d["diagnostics"]["inconsistencies"] and "sensitivity" in d
+    assert "sensitivity to the declared numbers" in captured.out
+    assert main(["calibrate", str(ds), "--out", str(tmp_path / "cal2.json"), "--accept-inconsistent"]) == 0

@@ -34,28 +34,27 @@ def add_parser(sub) -> None:
     t.add_argument("--max-lag", type=float, default=None,
                    help=f"searched lag range, plus or minus this many seconds (default: {DEFAULT_MAX_LAG_S:g})")
     t.add_argument("--step", type=float, default=None, help=f"coarse lag grid step, s (default: {DEFAULT_STEP_S:g})")
+    t.add_argument("--mask", default=None,
+                   help="fan mask PNG, nonzero inside the imaged region (default: estimated from the frames)")
     t.add_argument("--direction", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
                    help="project the probe's position on this direction of the reference frame (e.g. the "
                         "plane's normal, once known) (default: its principal direction of motion)")
 
 
 def main_temporal(args) -> int:
-    from planecal.io.plus_config import video_local_time_offset_sec
     from planecal.pipeline.jobs import Progress, setup_logging
-    from planecal.temporal.driver import run_temporal, summary
+    from planecal.temporal.driver import run_temporal, summary, summary_details
 
     setup_logging(None)
     prog = Progress(what=f"detecting the plane in {Path(args.video).name}")
     doc, _ = run_temporal(args.video, args.tracker, args.out, transform=args.transform, max_lag_s=args.max_lag,
-                          step_s=args.step, direction=args.direction, progress=prog)
+                          step_s=args.step, direction=args.direction, mask=args.mask, progress=prog)
     prog.finish()
     print(summary(doc))
-    lag = doc["tracker_lag_s"]
-    sign = "+" if lag >= 0 else "-"
-    print(f"  PLUS: the video device's LocalTimeOffsetSec becomes its current value {sign} {abs(lag):.6f} s "
-          f"({video_local_time_offset_sec(lag):+.6f} s from 0; PLUS places a device's data at device time + "
-          f"LocalTimeOffsetSec); planecal export-plus CALIBRATION.json --config DEVICESET.xml --out NEW.xml "
-          f"--lag {args.out} writes it")
+    for line in summary_details(doc):
+        print(f"  {line}")
+    print(f"  planecal export-plus CALIBRATION.json --config DEVICESET.xml --out NEW.xml --lag {args.out} writes it "
+          "into your PLUS device set")
     for w in doc["warnings"]:
         print(f"  WARNING: {w}")
     print(f"written {args.out} and {Path(args.out).with_suffix('.png')}", file=sys.stderr)

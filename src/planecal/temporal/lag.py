@@ -39,11 +39,12 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from planecal.errors import CalibrationFailedError, DatasetError, InsufficientMeasurementsError
+from planecal.options import schema_default
 from planecal.temporal.signals import PositionSignal
 
 log = logging.getLogger("planecal.temporal")
 
-DEFAULT_MAX_LAG_S = 0.5  # PLUS's default maximum moving lag
+DEFAULT_MAX_LAG_S = schema_default("temporal[]", "max_lag_s")  # the schema's (PLUS's default maximum moving lag)
 DEFAULT_STEP_S = 0.002
 MIN_SAMPLES = 20  # video samples needed in the common time range
 OUTLIER_SIGMA = 4.0
@@ -92,6 +93,12 @@ class LagEstimate:
     video, tracker : PositionSignal
         The signals used (for plots).
     warnings : list of str
+    scan_line : planecal.temporal.scanline.CentralScanLine or None
+        The scan line the video signal was measured along (set by the driver).
+    sweep : planecal.temporal.sweep.SweepEstimate or None
+        The scan lines' firing times (set by the driver).
+    motion : planecal.temporal.checks.MotionCheck or None
+        The motion's direction and periodicity (set by the driver).
     """
 
     tracker_lag_s: float
@@ -116,6 +123,9 @@ class LagEstimate:
     video: PositionSignal
     tracker: PositionSignal
     warnings: list = field(default_factory=list)
+    scan_line: object = None
+    sweep: object = None
+    motion: object = None
 
     def to_dict(self) -> dict:
         """JSON-ready summary (the body of ``lag.json``)."""
@@ -141,6 +151,10 @@ class LagEstimate:
             "video_dropped": [[int(i), r] for i, r in self.video_dropped],
             "tracker_dropped": [[int(i), r] for i, r in self.tracker_dropped],
             "warnings": list(self.warnings),
+            "video_signal": "range of the plane's echo along the central scan line, px",
+            "scan_line": None if self.scan_line is None else self.scan_line.to_dict(),
+            "scan_line_timing": None if self.sweep is None else self.sweep.to_dict(),
+            "motion": None if self.motion is None else self.motion.to_dict(),
         }
 
 
