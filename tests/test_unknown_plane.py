@@ -240,3 +240,172 @@ def test_unknown_plane_ransac_stops_by_the_exact_rule_of_its_sampling(monkeypatc
     assert calls["drawn_ranks"] == {0}
     np.testing.assert_array_equal(res.choice, true)  # second-ranked true lines still count
     assert res.confident
+
+
+def _tracked(frames, rng, rot_deg=0.03, trans_mm=0.1):
+    """Frames whose poses carry a tracking error (rotation and translation RMS per axis)."""
+    from planecal.geometry import make_transform, rotvec_to_matrix
+    from planecal.unknown_plane import PoseFrame
+
+    return [PoseFrame(f.id, f.reference_from_marker @ make_transform(
+        rotvec_to_matrix(np.radians(rng.normal(scale=rot_deg, size=3))), rng.normal(scale=trans_mm, size=3)),
+        f.segments, f.points) for f in frames]
+
+
+def _true_and_stated(out, truth):
+    from planecal.trust.metric import image_grid, point_std_mm, to_local
+
+    grid = image_grid((640, 480))
+    err = np.linalg.norm(out.calibration.image_to_marker(grid) - truth.image_to_marker(grid), axis=1)
+    cov = to_local(out.calibration, np.asarray(out.outcome.uncertainty["covariance"])[:8, :8])
+    return err, point_std_mm(out.calibration, cov, grid)
+
+
+def test_jackknife_covers_the_true_error_on_tracked_sessions():
+    """Coverage over 12 sessions (seeds 20-31, 40 frames, +-15 and +-25 deg tilts, 0.3 px points,
+    0.1 mm / 0.03 deg tracking error, a quarter of the frames with a spurious candidate) against
+    the truth. A calibrated Gaussian error is within 2 stated sigma 95.4-99.3 % of the time; the
+    jackknife from 40 frames has ~39 degrees of freedom: required >= 85 % pooled over the 9 x 9
+    grid, and the true mean square error over the stated one, pooled over the sessions, within
+    [0.5, 1.3]^2 (one session's ratio is a draw of |z| along one or two weak directions, its
+    median ~0.7 for a calibrated uncertainty; measured: docs/unknown_plane.md)."""
+    inside, sq_err, sq_sd = [], [], []
+    for k, seed in enumerate(range(20, 32)):
+        rng = np.random.default_rng(seed)
+        frames, truth, _ = unknown_plane_session(rng, 40, max_tilt_deg=(15.0, 25.0)[k % 2], outlier_fraction=0.25)
+        out = calibrate_unknown_plane(_tracked(frames, rng), image_size=(640, 480))
+        assert out.outcome.uncertainty["trustworthy"] is True
+        err, sd = _true_and_stated(out, truth)
+        inside.append(np.mean(err <= 2 * sd))
+        sq_err.append(np.mean(err**2))
+        sq_sd.append(np.mean(sd**2))
+    pooled = np.sqrt(np.sum(sq_err) / np.sum(sq_sd))
+    print("coverage", np.round(inside, 3), "pooled true/stated", pooled)
+    assert np.mean(inside) >= 0.85, inside
+    assert 0.5 <= pooled <= 1.3, pooled
+
+
+def test_one_step_jackknife_matches_full_refits_on_weakly_determined_data():
+    """+-10 deg tilts and a tracking error: the information matrix's weak direction (depth
+    against the plane's offset) is far from the 25 deg of the test above; the one-step
+    replicates still give the full refits' mapped-point spread to 5 %."""
+    from planecal.unknown_plane.uncertainty import jackknife_covariance, jackknife_refits, worst_direction_std_mm
+
+    rng = np.random.default_rng(9)
+    frames, _, _ = unknown_plane_session(rng, 40, max_tilt_deg=10.0)
+    frames = _tracked(frames, rng)
+    poses = [f.reference_from_marker for f in frames]
+    pts = [f.points[0] for f in frames]
+    full = refine_unknown_plane(*unknown_plane_session(np.random.default_rng(9), 40, max_tilt_deg=10.0)[1:], poses, pts)
+    P, uv, owner = stack_points(poses, pts, with_owner=True)
+    g = np.array([[0.0, 0.0], [639.0, 479.0], [320.0, 240.0], [0.0, 479.0]])
+    one = worst_direction_std_mm(full.calibration, jackknife_covariance(jackknife_steps(full, P, uv, owner),
+                                                                        full.calibration.rotation)[:8, :8], g)
+    refit = worst_direction_std_mm(full.calibration, jackknife_covariance(jackknife_refits(full, poses, pts),
+                                                                          full.calibration.rotation)[:8, :8], g)
+    assert one > 1.0  # weakly determined indeed
+    assert one == pytest.approx(refit, rel=0.05)
+
+
+def test_poorly_determined_direction_is_a_warning_and_not_confident():
+    """+-10 deg tilts over 40 frames with a tracking error: determined (not refused) but the
+    jackknife's worst direction is several mm: warned, not confident. The +-25 deg sessions of
+    test_hidden_plane_and_calibration_recovered carry no warning."""
+    rng = np.random.default_rng(2)
+    frames, _, _ = unknown_plane_session(rng, 40, max_tilt_deg=10.0)
+    out = calibrate_unknown_plane(_tracked(frames, rng), image_size=(640, 480)).outcome
+    worst = out.uncertainty["worst_direction_std_mm"]
+    assert worst > 1.0
+    w = [x for x in out.warnings if x.startswith("poorly determined")]
+    assert len(w) == 1 and f"{worst:.2f} mm > 1 mm" in w[0] and "tilt the probe" in w[0]
+    assert out.diagnostics["confident"] is False and w[0] in out.diagnostics["reasons"]
+
+
+def test_uncertainty_is_not_trustworthy_when_ransac_did_not_converge():
+    frames, _, _ = unknown_plane_session(np.random.default_rng(1), 40, noise_px=0.3, outlier_fraction=0.25)
+    from planecal.unknown_plane.options import PlaneUnknownOptions
+
+    opts = PlaneUnknownOptions().replace(unknown_plane={"max_iterations": 25, "min_iterations": 1})  # as above
+    out = calibrate_unknown_plane(frames, image_size=(640, 480), options=opts).outcome
+    assert out.uncertainty["trustworthy"] is False
+    trust = out.diagnostics["uncertainty_trust"]
+    assert trust["trustworthy"] is False and "did not reach its confidence" in trust["reasons"][0]
+    assert any(w.startswith("the stated uncertainty is not trustworthy") for w in out.warnings)
+    good = calibrate_unknown_plane(frames, image_size=(640, 480)).outcome  # the switch: the default bound
+    assert good.uncertainty["trustworthy"] is True and good.diagnostics["uncertainty_trust"]["reasons"] == []
+
+
+def test_motion_floor_against_a_perturbed_calibration():
+    """The floor's map from the offset unknowns (tau, e L, d') to the 11 parameters, checked
+    independently: each unknown applied to the calibration and the plane as what it is (a
+    translation, a scaling of the image about the marker origin, a plane offset) moves every
+    frame's image points off the plane by exactly its design row; the same moves, read back as
+    parameter offsets (local_offset), give the floor's covariance."""
+    from types import SimpleNamespace
+
+    from planecal.calibration import Calibration
+    from planecal.geometry import left_jacobian_inverse, matrix_to_rotvec
+    from planecal.trust.conditions import LEVER_MM
+    from planecal.trust.motion import offset_covariance
+    from planecal.unknown_plane.model import to_reference
+    from planecal.unknown_plane.uncertainty import local_offset, motion_floor
+
+    frames, cal, plane = unknown_plane_session(np.random.default_rng(6), 20, noise_px=0.0)
+    poses = [f.reference_from_marker for f in frames]
+    res = SimpleNamespace(calibration=cal, plane=plane)
+
+    def moved(x):
+        e = x[3] / LEVER_MM
+        c = Calibration(cal.rotation, cal.translation + x[:3] + e * cal.translation, cal.scale * (1 + e))
+        return SimpleNamespace(calibration=c, plane=np.append(plane[:3], plane[3] + x[4] + e * plane[3]))
+
+    cols = []
+    for k in range(5):
+        x = np.zeros(5)
+        x[k] = 1e-4
+        m = moved(x)
+        for f in frames:  # the design row of offset_covariance, to first order
+            T = f.reference_from_marker
+            dist = to_reference(m.calibration, np.repeat(T[None], len(f.points[0]), 0), f.points[0]) @ plane[:3] + m.plane[3]
+            row = np.concatenate([T[:3, :3].T @ plane[:3], [-(plane[:3] @ T[:3, 3]) / LEVER_MM, 1.0]])
+            np.testing.assert_allclose(dist, row @ x, atol=1e-9)
+        cols.append(local_offset(res, m) / 1e-4)
+    J = np.array(cols).T
+    T = np.eye(11)
+    T[:3, :3] = left_jacobian_inverse(matrix_to_rotvec(cal.rotation))
+    expected = T @ J @ offset_covariance(poses, plane[:3], sigma_mm=0.15) @ J.T @ T.T
+    np.testing.assert_allclose(motion_floor(res, poses, sigma_mm=0.15), expected, rtol=1e-4, atol=1e-12)
+
+
+def test_covariance_max_is_above_both_and_unit_free():
+    from planecal.unknown_plane.uncertainty import covariance_max
+
+    rng = np.random.default_rng(0)
+    A = (lambda M: M @ M.T)(rng.normal(size=(5, 5)))
+    B = (lambda M: M @ M.T)(rng.normal(size=(5, 2)))  # rank 2, as a floor of few directions
+    C = covariance_max(A, B)
+    assert np.linalg.eigvalsh(C - A).min() > -1e-9 and np.linalg.eigvalsh(C - B).min() > -1e-9
+    S = np.diag([1e-3, 1.0, 1e2, 1.0, 1e-1])  # other units
+    np.testing.assert_allclose(covariance_max(S @ A @ S, S @ B @ S), S @ C @ S, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(covariance_max(A, 0.0 * B), A, rtol=1e-9)  # no floor: the jackknife
+
+
+def test_floor_raises_a_jackknife_below_what_the_motion_allows(monkeypatch):
+    """15 frames, +-15 deg: the one session in ten whose jackknife (0.93 mm) fell below what the
+    motion allows at its per-frame error (floor 2.0 mm) while the truth was 3.8 mm. Floored, the
+    truth is within 2 stated sigma; switched off, it is 4 x the statement."""
+    import planecal.unknown_plane.uncertainty as unc
+
+    def run():
+        rng = np.random.default_rng(8)
+        frames, truth, _ = unknown_plane_session(rng, 15, max_tilt_deg=15.0, outlier_fraction=0.25)
+        out = calibrate_unknown_plane(_tracked(frames, rng), image_size=(640, 480))
+        err, sd = _true_and_stated(out, truth)
+        return np.sqrt(np.mean(err**2) / np.mean(sd**2)), np.mean(err <= 2 * sd), out.outcome.uncertainty
+
+    ratio, inside, u = run()
+    assert u["motion_floor"]["raised"] and u["motion_floor"]["sigma_mm"] < u["motion_floor"]["tracking_noise_mm"]
+    assert ratio < 2.0 and inside == 1.0
+    monkeypatch.setattr(unc, "covariance_max", lambda a, b: a)
+    ratio_off, inside_off, _ = run()
+    assert ratio_off > 3.0 and inside_off < 0.5

@@ -21,6 +21,7 @@ from planecal.trust.assess import assess
 from planecal.trust.competing import judge_competitor
 from planecal.trust.conditions import explain_measurements
 from planecal.trust.declared_checks import check_declared
+from planecal.trust.motion import known_plane_motion, require_motion
 from planecal.trust.verdict import consistency_verdict, plausibility_warnings, verdict
 
 PARAM_NAMES = ("rx", "ry", "rz", "tx", "ty", "tz", "ax", "ay")
@@ -168,6 +169,10 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
     used = sorted(set(arr.frames.tolist())) if frame_ids is None else sorted(int(i) for i in frame_ids)
     # demoted candidates do not seed models, unless too few frames keep one that may
     sample_mask = arr.sampleable if len(np.unique(arr.frames[arr.sampleable])) >= sample_size else None
+    enough = len(np.unique(arr.frames)) >= sample_size  # else RANSAC says how many are missing
+    motion = known_plane_motion(arr.planes, arr.frames, sigma_mm=dg.tracking_noise_mm) if enough else None
+    if motion is not None:  # before any sampling: a motion that cannot determine the calibration is refused as such
+        require_motion(motion, f"sequence {meas.name}, frames {used}")
     try:
         res = ransac(arr.planes, arr.segments, frames=arr.frames, line_ids=arr.line_ids, plane_ids=arr.plane_ids,
                      sample_mask=sample_mask, options=ro, solver=solver, sample_size=sample_size)
@@ -215,7 +220,8 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
         n_measurements=len(arr.planes),
         confident=res.confident,
         initial=comp.calibration,
-        diagnostics={"competing_models": {**comp.record, **competing}, **diagnostics},
+        diagnostics={"competing_models": {**comp.record, **competing}, "motion": motion and motion.to_dict(),
+                     **diagnostics},
         uncertainty=unc,
     )
     checked = None

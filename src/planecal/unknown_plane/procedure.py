@@ -13,12 +13,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from planecal.errors import InsufficientMeasurementsError
-from planecal.estimation.procedure import PARAM_NAMES as CAL_NAMES
 from planecal.estimation.procedure import CalibrationOutcome
+from planecal.trust.motion import require_motion, unknown_plane_motion
 from planecal.trust.verdict import plausibility_warnings, verdict
 from planecal.unknown_plane.model import PARAM_NAMES, PoseFrame, to_reference
 from planecal.unknown_plane.observability import (
-    check_motion,
     observability,
     require_determined,
     require_repeatable,
@@ -27,7 +26,13 @@ from planecal.unknown_plane.observability import (
 from planecal.unknown_plane.options import PlaneUnknownOptions
 from planecal.unknown_plane.refine import refine_unknown_plane, stack_points
 from planecal.unknown_plane.robust import ransac_unknown_plane
-from planecal.unknown_plane.uncertainty import image_grid, jackknife_covariance, jackknife_point_spread, jackknife_steps
+from planecal.unknown_plane.uncertainty import (
+    image_grid,
+    jackknife_steps,
+    stated_uncertainty,
+    uncertainty_trust,
+    uncertainty_warnings,
+)
 
 
 @dataclass(frozen=True)
@@ -96,6 +101,22 @@ def _decimate(pts, max_points):
     return pts[np.round(np.linspace(0, len(pts) - 1, max_points)).astype(int)]
 
 
+def check_motion(poses, *, options: PlaneUnknownOptions | None = None, name: str = "sequence"):
+    """Refuse, before any line is detected or sampled, poses that cannot determine the plane and
+    the calibration (:mod:`planecal.trust.motion`, at the most favourable plane orientation;
+    limit ``unknown_plane.max_point_std_mm``). Returns the :class:`~planecal.trust.motion.MotionAnalysis`.
+
+    Raises
+    ------
+    DegenerateConfigurationError
+        Naming ``name``, the rotation spreads about the probe's axes and the motion to add.
+    """
+    o = options if options is not None else PlaneUnknownOptions()
+    motion = unknown_plane_motion(poses, limit_mm=o.unknown_plane.max_point_std_mm)
+    require_motion(motion, f"{name} (unknown plane)")
+    return motion
+
+
 def calibrate_unknown_plane(
     frames,
     *,
@@ -134,9 +155,10 @@ def calibrate_unknown_plane(
     InsufficientMeasurementsError, CalibrationFailedError
         Too few frames with lines; no consistent model.
     DegenerateConfigurationError
-        The motion does not determine plane and calibration jointly: rotations about fewer
-        than two axes, a singular information matrix, or a jackknife point spread above
-        ``max_point_std_mm`` (the message names the undetermined combination and what to
+        The motion does not determine plane and calibration jointly: before any sampling,
+        rotations about fewer than two axes or tilts too small for any plane orientation
+        (:mod:`planecal.trust.motion`); after the fit, a singular information matrix or a
+        jackknife point spread above ``max_point_std_mm`` (the message names the undetermined combination and what to
         record instead).
     """
     o = options if options is not None else PlaneUnknownOptions()
@@ -149,7 +171,7 @@ def calibrate_unknown_plane(
         raise InsufficientMeasurementsError(
             f"{name}: {len(with_lines)} frames with a line candidate; at least {max(sample_frames, 12)} are needed "
             "for the plane and the calibration (11 unknowns)")
-    spread = check_motion([f.reference_from_marker for f in with_lines], where=f"{name} (unknown plane)")
+    motion = check_motion([f.reference_from_marker for f in with_lines], options=o, name=name)
     res = ransac_unknown_plane(frames, threshold_px=threshold_px, seed=o.ransac.seed, sample_frames=sample_frames,
                                confidence=confidence, min_iterations=up.min_iterations, max_iterations=max_iterations)
     used = [f.id for f in frames]
@@ -188,7 +210,8 @@ def calibrate_unknown_plane(
     diagnostics = {
         "method": "unknown_plane",
         "observability": obs,
-        "rotation_spread_deg": [float(x) for x in spread],
+        "rotation_spread_deg": [float(x) for x in motion.spread_deg],
+        "motion": motion.to_dict(),
         "parameters": list(PARAM_NAMES),
         "formal_std": {k: float(v) for k, v in zip(PARAM_NAMES, sd)},
         "inlier_frames": len(inl),
@@ -201,24 +224,13 @@ def calibrate_unknown_plane(
     uncertainty = None
     if jackknife:
         steps = jackknife_steps(ref, P, uv, owner)
-        cj = jackknife_covariance(steps, ref.calibration.rotation)
-        sj = np.sqrt(np.clip(np.diag(cj), 0, None))
-        spread_pts = jackknife_point_spread(ref.calibration, steps, grid)
-        uncertainty = {
-            "method": "delete-one-frame jackknife (one Gauss-Newton step per replicate)",
-            "frames": len(inl),
-            "std": {k: float(v) for k, v in zip(CAL_NAMES, sj[:8])},
-            "plane": {"std_normal_deg": float(np.degrees(np.hypot(sj[8], sj[9]))), "std_d_mm": float(sj[10])},
-            "mapped_point_std_mm": {k: v for k, v in spread_pts.items() if k != "per_point_mm"},
-            # the known-plane document's key (planecal.trust.uncertainty), over this grid's points
-            "point_error_mm": {"p50": float(np.percentile(spread_pts["per_point_mm"], 50)),
-                               "p95": float(np.percentile(spread_pts["per_point_mm"], 95)),
-                               "max": float(np.max(spread_pts["per_point_mm"]))},
-            "ratio_to_formal": {k: float(a / b) if b > 0 else None for k, a, b in zip(PARAM_NAMES, sj, sd)},
-            "covariance": cj.tolist(),
-        }
+        offsets = np.bincount(owner, weights=dist_mm) / np.bincount(owner)
+        uncertainty = stated_uncertainty(ref, steps, poses, grid, formal_std=sd, frame_offsets_mm=offsets)
         require_repeatable(uncertainty["mapped_point_std_mm"]["rms_mm"], obs, up.max_point_std_mm,
                            f"{name} (unknown plane)")
+        trust = uncertainty_trust(res.confident, len(inl), len(with_lines))
+        uncertainty["trustworthy"] = trust["trustworthy"]
+        diagnostics["uncertainty_trust"] = trust
     inlier_ids = [f.id for f, _ in inl]
     out = CalibrationOutcome(
         calibration=ref.calibration,
@@ -240,6 +252,7 @@ def calibrate_unknown_plane(
         warnings += (f"RANSAC stopped at its iteration bound ({max_iterations} hypotheses) before reaching its "
                      f"confidence {confidence:g} (raise unknown_plane.max_iterations)",)
     warnings += (weak,) if weak else ()
+    warnings += uncertainty_warnings(uncertainty, diagnostics.get("uncertainty_trust"), obs)
     # the known-plane document's verdict keys: any warning (weak direction, RANSAC bound,
     # implausible scales, few inliers) is a reason not to be confident
     diagnostics["warnings"] = list(warnings)
