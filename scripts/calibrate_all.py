@@ -22,4 +22,5 @@ with job(snakemake, "calibrate_all"):
     write_json(snakemake.output.all, doc)
     write_calibration(snakemake.output.json, outcomes[primary], dataset=ds.name, sequence=primary,
                       kind=meas[primary].kind, xml_path=snakemake.output.xml, tfm_path=snakemake.output.tfm,
-                      dropped=meas[primary].dropped)
+                      dropped=meas[primary].dropped,
+                      extra={k: doc["sequences"][primary][k] for k in ("line_timing",) if k in doc["sequences"][primary]})

@@ -7,8 +7,9 @@ Subcommands
 ``planecal calibrate data/<name>``
     Calibrate one dataset from all its frames and write ``calibration.json`` (and the same
     transform for PLUS, ``*_plus.xml``, and 3D Slicer, ``*_ImageToProbe.tfm``).
-``planecal calibrate RECORDING.mha [--transform ProbeToReference]``
-    Calibrate a PLUS recording of a plane whose pose is unknown (plane estimated jointly).
+``planecal calibrate RECORDING.mha [--transform ProbeToReference] [--lag lag.json]``
+    Calibrate a PLUS recording of a plane whose pose is unknown (plane estimated jointly); with
+    ``--lag``, the tracker lag and the scan lines' firing times of ``planecal temporal``.
 ``planecal temporal VIDEO.mha TRACKER.mha [--transform ProbeToReference] --out lag.json``
     Estimate the tracker's time lag behind the video from a plane moved up and down.
 ``planecal export-plus CALIBRATION.json --config DEVICESET.xml --out NEW.xml [--lag lag.json]``
@@ -83,6 +84,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="PLUS recording: nominal mm/px, for a plausibility warning only; the scales are estimated "
                         "(default: none, no such check)")
 
+    c.add_argument("--lag", default=None, metavar="LAG_JSON",
+                   help="PLUS recording: the lag.json of planecal temporal for this scanner and tracker; its "
+                        "tracker_lag_s is applied to the recording's poses and, when its scan_line_timing was "
+                        "detected, every echo point gets the pose at its scan line's firing time (default: none; "
+                        "a warning when the frames moved during their sweep)")
+    c.add_argument("--lag-in-poses", action="store_true",
+                   help="with --lag: the recording's poses already include the tracker lag (recorded with a "
+                        "device set exported by 'planecal export-plus --lag'): apply only the scan-line timing "
+                        "(default: apply the lag)")
+
     from planecal.cli.export_plus import add_parser as add_export_plus
     from planecal.cli.temporal import add_parser as add_temporal
 
@@ -103,13 +114,18 @@ def _run(args) -> int:
         from planecal.cli.calibrate import main_calibrate
         from planecal.cli.calibrate_plus import is_plus_file, main_calibrate_plus
 
-        if is_plus_file(args.dataset):
-            return int(main_calibrate_plus(args) or 0)
-        if args.transform or args.nominal_spacing:
+        if args.lag_in_poses and not args.lag:
             from planecal.errors import DatasetError
 
-            raise DatasetError(f"{args.dataset}: --transform and --nominal-spacing are for a PLUS recording "
-                               "(.mha, .igs.mha, .nrrd); a dataset folder names them in its dataset.yaml")
+            raise DatasetError(f"{args.dataset}: --lag-in-poses needs --lag")
+        if is_plus_file(args.dataset):
+            return int(main_calibrate_plus(args) or 0)
+        if args.transform or args.nominal_spacing or args.lag or args.lag_in_poses:
+            from planecal.errors import DatasetError
+
+            raise DatasetError(f"{args.dataset}: --transform, --nominal-spacing and --lag are for a PLUS recording "
+                               "(.mha, .igs.mha, .nrrd); a dataset folder names them in its dataset.yaml "
+                               "(plus.transform, ultrasound.nominal_spacing_mm, plus.lag_document)")
         return int(main_calibrate(args) or 0)
     if args.command == "temporal":
         from planecal.cli.temporal import main_temporal

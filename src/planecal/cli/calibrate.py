@@ -23,8 +23,9 @@ import numpy as np
 
 from planecal.dataset import load
 from planecal.errors import DatasetError
+from planecal.estimation.moving import calibrate_moving_sequence
 from planecal.estimation.options import CalibrationOptions
-from planecal.estimation.procedure import calibrate_sequence, primary_sequence
+from planecal.estimation.procedure import primary_sequence
 from planecal.geometry import matrix_to_rotvec
 from planecal.io.calibration_document import plus_xml_path, write_calibration
 from planecal.io.slicer import slicer_path
@@ -123,14 +124,40 @@ def main_calibrate(args) -> int:
     if name not in meas:
         raise DatasetError(f"{ds.file}: --sequence {name!r}: no such calibration sequence (have: {', '.join(meas)})")
     options = CalibrationOptions().replace(ransac=ransac_overrides(args))  # the schema's defaults, as the pipeline's
-    out = calibrate_sequence(meas[name], options=options, declared=declared_geometry(ds, tracking, name))
+    out, timing = calibrate_moving_sequence(meas[name], ds, tracking, name, options=options,
+                                            declared=declared_geometry(ds, tracking, name))
     print(format_calibration(out, f"{ds.name}/{name}"))
+    if timing is not None:
+        print("  " + timing_line(timing))
     for w in out.warnings:
         print(f"  WARNING: {w}")
     target = _target(args, ds)
-    write_calibration(target, out, dataset=ds.name, sequence=name, kind=meas[name].kind, dropped=meas[name].dropped)
+    write_calibration(target, out, dataset=ds.name, sequence=name, kind=meas[name].kind, dropped=meas[name].dropped,
+                      extra=None if timing is None else {"line_timing": timing})
     print(written(target), file=sys.stderr)
     return inconsistent_status(out, args)
+
+
+def timing_line(rec: dict) -> str:
+    """One line for a person: the tracker lag and the scan-line timing applied, or the check."""
+    lag = rec.get("tracker_lag_s")
+    head = "line timing: " + (f"tracker lag {lag * 1000:+.2f} ms ({rec['tracker_lag_source']}); " if lag is not None
+                              else "no lag document; ")
+    if rec["correction"] == "applied":
+        m = rec.get("sweep_motion_mm") or {}
+        sweep = f"{rec['sweep_s'] * 1000:.1f} ms" if rec.get("sweep_s") else "measured"
+        return (head + f"scan lines' firing times modelled (sweep {sweep}, first line {rec.get('first_line')}, "
+                f"{len(rec['passes']) - 1} correction passes): {rec['frames_over_tolerance']} of {rec['frames']} frames "
+                f"moved more than {rec['tolerance_mm']:g} mm during their sweep (max {m.get('max', 0):.2f} mm)")
+    if rec.get("correction_note"):
+        head += rec["correction_note"] + "; "
+    u = rec.get("unmodelled_motion")
+    if not u:
+        return head + "scan lines' firing times not modelled (no frame time stamps to check the motion)"
+    line = (head + f"scan lines' firing times not modelled; with a worst-case sweep of {u['worst_case_sweep_s'] * 1000:.0f} ms "
+            f"{u['frames_over_tolerance']} of {u['frames']} frames would move more than {u['tolerance_mm']:g} mm "
+            f"(max {u['max_mm'] or 0:.2f} mm)")
+    return line + ("" if u.get("judgement") in (None, "warning") else f"; {u['judgement']}")
 
 
 def inconsistent_status(out, args) -> int:

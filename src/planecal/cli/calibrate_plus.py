@@ -46,11 +46,13 @@ def format_parameter_std(std: dict) -> str:
 
 
 def main_calibrate_plus(args) -> int:
-    from planecal.cli.calibrate import format_calibration, ransac_overrides, written
+    from planecal.cli.calibrate import format_calibration, ransac_overrides, timing_line, written
     from planecal.io.plus import read_sequence
     from planecal.io.plus_transforms import DEFAULT_TRANSFORM, resolve_transform
+    from planecal.measurements.moving_frames import read_lag_document
     from planecal.pipeline.jobs import Progress, setup_logging
     from planecal.unknown_plane import calibrate_unknown_plane
+    from planecal.unknown_plane.moving import calibrate_moving_pose_frames
     from planecal.unknown_plane.options import PlaneUnknownOptions
     from planecal.unknown_plane.plus_recording import frames_from_plus
     from planecal.unknown_plane.procedure import check_motion
@@ -64,14 +66,24 @@ def main_calibrate_plus(args) -> int:
     poses, valid, _, _ = resolve_transform(seq, args.transform or DEFAULT_TRANSFORM)
     if valid.sum() >= 12:
         check_motion(poses[valid], options=options, name=path.name)
+    lag = read_lag_document(args.lag) if getattr(args, "lag", None) else None
+    shift = lag.tracker_lag_s if lag is not None and not args.lag_in_poses else 0.0
     prog = Progress(seq.n_frames, f"detecting lines in {path.name}")
-    frames, dropped, used = frames_from_plus(seq, args.transform or DEFAULT_TRANSFORM, progress=prog)
+    frames, dropped, used = frames_from_plus(seq, args.transform or DEFAULT_TRANSFORM, progress=prog,
+                                             tracker_lag_s=shift)
     prog.finish()
     log.info("poses: %s", used)
     nominal = tuple(args.nominal_spacing) if getattr(args, "nominal_spacing", None) else None
     log.info("calibrating (plane unknown, %d frames) ...", len(frames))
-    up = calibrate_unknown_plane(frames, options=options, nominal_spacing_mm=nominal, dropped=dropped,
-                                 image_size=(seq.images.shape[2], seq.images.shape[1]), name=path.name)
+    kw = dict(options=options, nominal_spacing_mm=nominal, dropped=dropped,
+              image_size=(seq.images.shape[2], seq.images.shape[1]), name=path.name)
+    up, timing = calibrate_moving_pose_frames(
+        frames, lambda fr: calibrate_unknown_plane(fr, jackknife=False, **kw),
+        final=lambda fr: calibrate_unknown_plane(fr, **kw), times=seq.timestamps[valid], poses=poses[valid],
+        frame_times={f.id: float(seq.timestamps[f.id]) + shift for f in frames}, images=seq.images, lag=lag,
+        lag_applied_s=shift if lag is not None else None,
+        lag_source=("lag document" if shift else "already in the recording's poses (--lag-in-poses)")
+        if lag is not None else "none")
     out = up.outcome
     wanted = args.transform or DEFAULT_TRANSFORM
     print(f"poses: {used} (in the file)" if used == wanted else f"poses: {wanted} = {used} (composed)")
@@ -89,11 +101,13 @@ def main_calibrate_plus(args) -> int:
     print(f"  frames: {len(out.inlier_frames)} used, {len(up.dropped)} dropped")
     for i, why in up.dropped:
         print(f"    frame {i}: {why}")
+    print("  " + timing_line(timing))
     for w in out.warnings:
         print(f"  WARNING: {w}")
     target = Path(args.out) if args.out else Path(f"{path.name.split('.')[0]}_calibration.json")
     extra = up.extra()
     extra["source"] = {"file": path.name, "transform": used, "frames": seq.n_frames}
+    extra["line_timing"] = timing
     write_calibration(target, out, dataset=path.name, sequence=args.transform or DEFAULT_TRANSFORM, kind="unknown_plane", extra=extra,
                       dropped=up.dropped)
     print(written(target), file=sys.stderr)

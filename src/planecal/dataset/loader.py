@@ -332,10 +332,11 @@ def _sequence(ctx: _Ctx, name: str, s: dict, phantoms: dict[str, Phantom], track
         lag = pl.get("tracker_lag_s")
         if lag not in (None, "estimate"):
             ctx.plausible(lag, f"{fp}.plus.tracker_lag_s", "lag")
+        doc = ctx.file_path(pl.get("lag_document"), f"{fp}.plus.lag_document")  # its fields: read by tracking
         plus = PlusSource(ctx.file_path(pl["file"], f"{fp}.plus.file"), pl["transform"],
                           "all" if sel == "all" else [int(i) for i in sel],
                           ctx.file_path(pl.get("tracker"), f"{fp}.plus.tracker"),
-                          lag if lag in (None, "estimate") else float(lag))
+                          lag if lag in (None, "estimate") else float(lag), doc)
     else:
         frames = _frames(ctx, s["frames"], f"{fp}.frames", tracking)
     return Sequence(name, ph, frames, plus)

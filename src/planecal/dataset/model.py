@@ -148,13 +148,17 @@ class PlusSource:
     ``frames`` ``"all"`` or a list of frame indices. ``tracker``: a separate tracker stream whose
     poses are interpolated at the frames' time stamps + ``tracker_lag_s`` (s, PLUS convention:
     positive when the tracker lags the video; ``"estimate"``: computed by
-    :func:`planecal.temporal.lag.temporal_calibration`)."""
+    :func:`planecal.temporal.lag.temporal_calibration`). ``lag_document``: the ``lag.json`` of
+    ``planecal temporal`` for this scanner and tracker: its ``tracker_lag_s`` (unless
+    ``tracker_lag_s`` is given) and its scan lines' firing times, which the calibration models
+    (:mod:`planecal.measurements.moving_frames`)."""
 
     file: Path
     transform: str
     frames: Literal["all"] | list[int]
     tracker: Path | None = None
     tracker_lag_s: float | Literal["estimate"] | None = None
+    lag_document: Path | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -10,8 +10,9 @@ from __future__ import annotations
 import logging
 
 from planecal.errors import PlanecalError
+from planecal.estimation.moving import calibrate_moving_sequence
 from planecal.estimation.options import CalibrationOptions
-from planecal.estimation.procedure import calibrate_sequence, primary_sequence
+from planecal.estimation.procedure import primary_sequence
 from planecal.trust.declared import declared_geometry
 
 __all__ = ["calibrate_all_sequences"]
@@ -38,7 +39,8 @@ def calibrate_all_sequences(meas: dict, ds, tracking, *, options=None):
     Returns
     -------
     document : dict
-        ``{"format_version": 1, "primary": name, "sequences": {name: {"kind", **outcome}}}``
+        ``{"format_version": 1, "primary": name, "sequences": {name: {"kind", **outcome}}}``, with
+        ``line_timing`` for a sequence from a PLUS recording (:mod:`planecal.estimation.moving`)
         (``results/<dataset>/calibration_all.json``).
     outcomes : dict of str to CalibrationOutcome
     primary : str
@@ -52,7 +54,8 @@ def calibrate_all_sequences(meas: dict, ds, tracking, *, options=None):
     results, outcomes = {}, {}
     for name, m in meas.items():
         try:
-            out = calibrate_sequence(m, options=options, declared=declared_geometry(ds, tracking, name))
+            out, timing = calibrate_moving_sequence(m, ds, tracking, name, options=options,
+                                                    declared=declared_geometry(ds, tracking, name))
         except PlanecalError as exc:  # a refusal fails the job, naming dataset and sequence
             raise type(exc)(f"dataset {ds.name}: {exc}") from exc
         log.info("%s: %s; rms %.3f px; %d/%d frames inliers", name, out.calibration, out.rms_px, len(out.inlier_frames),
@@ -62,7 +65,7 @@ def calibrate_all_sequences(meas: dict, ds, tracking, *, options=None):
         if out.diagnostics.get("consistent") is False:
             log.warning("%s: INCONSISTENT with its data (%s): written for inspection; planecal calibrate would exit 3",
                         name, "; ".join(out.diagnostics.get("inconsistencies") or []))
-        results[name] = {"kind": m.kind, **out.to_dict()}
+        results[name] = {"kind": m.kind, **out.to_dict(), **({} if timing is None else {"line_timing": timing})}
         outcomes[name] = out
     primary = primary_sequence(meas)
     return {"format_version": 1, "primary": primary, "sequences": results}, outcomes, primary

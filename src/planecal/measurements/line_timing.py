@@ -35,10 +35,12 @@ import numpy as np
 
 from planecal.geometry import matrix_to_rotvec, rotvec_to_matrix
 
-__all__ = ["LineTiming", "calibrate_with_line_timing", "correct_points", "corrected_pose_frames",
-           "corrected_sequence", "marker_twists", "sweep_motion_mm", "unmodelled_motion_warning"]
+__all__ = ["LineTiming", "calibrate_pose_frames_with_line_timing", "calibrate_with_line_timing", "correct_points", "corrected_pose_frames",
+           "corrected_sequence", "marker_twists", "pose_frames_measurements", "sweep_motion_mm", "unmodelled_motion_warning"]
 
 DEFAULT_TOLERANCE_MM = 0.2  # a frame moving more than this during its sweep needs the correction
+REMEDY = ("run planecal temporal on an up-down recording of this scanner over a plane and pass its lag.json "
+          "(planecal calibrate --lag lag.json; in dataset.yaml: plus.lag_document), or scan more slowly")
 
 
 @dataclass(frozen=True)
@@ -235,25 +237,25 @@ def sweep_motion_mm(meas, twists: dict, calibration, timing: LineTiming) -> dict
 
 
 def unmodelled_motion_warning(meas, twists: dict, calibration, timing: LineTiming,
-                              tolerance_mm: float = DEFAULT_TOLERANCE_MM) -> str | None:
+                              tolerance_mm: float = DEFAULT_TOLERANCE_MM, *, sweep_note: str = "",
+                              remedy: str = REMEDY) -> str | None:
     """The warning for a calibration that pairs every echo point with its frame's one pose
     although frames moved by more than ``tolerance_mm`` during their sweep (None if none did).
 
     ``timing`` is the scanner's (``lag.json``), or :meth:`LineTiming.worst_case` of the frame
-    period when it is not known.
+    period when it is not known (say so in ``sweep_note``, e.g. " with a sweep of up to 87 ms").
     """
     motion = sweep_motion_mm(meas, twists, calibration, timing)
     over = {k: v for k, v in motion.items() if v > tolerance_mm}
     if not over:
         return None
     return (f"{len(over)} of {len(motion)} frames moved by more than {tolerance_mm:g} mm during their sweep (up to "
-            f"{max(over.values()):.2f} mm at the image's edge) and the scan lines' firing times are not modelled: "
-            "the calibration is biased by the motion; calibrate with the sweep's timing (planecal temporal's "
-            "lag.json, scan_line_timing) or record the sweep more slowly")
+            f"{max(over.values()):.2f} mm at the image's edge){sweep_note} and the scan lines' firing times are not "
+            f"modelled: the calibration is biased by the motion; {remedy}")
 
 
 def calibrate_with_line_timing(meas, twists: dict, timing: LineTiming, calibrate, *, passes: int = 2,
-                               tolerance_mm: float = DEFAULT_TOLERANCE_MM):
+                               tolerance_mm: float = DEFAULT_TOLERANCE_MM, final=None):
     """Calibrate a sequence of frames acquired while moving, with each echo point at its scan
     line's time.
 
@@ -269,6 +271,9 @@ def calibrate_with_line_timing(meas, twists: dict, timing: LineTiming, calibrate
         Corrections after the first calibration (each re-calibrates).
     tolerance_mm : float
         Frames whose points move more than this during the sweep are counted in the report.
+    final : callable, optional
+        The procedure of the last pass (default ``calibrate``): e.g. with the uncertainty,
+        which the intermediate passes do not need.
 
     Returns
     -------
@@ -280,16 +285,51 @@ def calibrate_with_line_timing(meas, twists: dict, timing: LineTiming, calibrate
     """
     out = calibrate(meas)
     history = [{"rms_px": float(out.rms_px), "params": out.calibration.params().tolist()}]
-    for _ in range(passes):
-        out = calibrate(corrected_sequence(meas, twists, out.calibration, timing))
+    for k in range(passes):
+        run = final if final is not None and k == passes - 1 else calibrate
+        out = run(corrected_sequence(meas, twists, out.calibration, timing))
         history.append({"rms_px": float(out.rms_px), "params": out.calibration.params().tolist()})
-    motion = sweep_motion_mm(meas, twists, out.calibration, timing)
+    return out, _report(history, sweep_motion_mm(meas, twists, out.calibration, timing), tolerance_mm)
+
+
+def _report(history: list, motion: dict, tolerance_mm: float) -> dict:
     vals = np.array(list(motion.values())) if motion else np.zeros(0)
-    report = {
+    return {
         "passes": history,
         "sweep_motion_mm": ({"p50": float(np.median(vals)), "p95": float(np.percentile(vals, 95)),
                              "max": float(vals.max())} if vals.size else None),
+        "frames": int(vals.size),
         "frames_over_tolerance": int(np.sum(vals > tolerance_mm)),
         "tolerance_mm": float(tolerance_mm),
     }
-    return out, report
+
+
+def pose_frames_measurements(frames, plane_reference):
+    """Unknown-plane frames (:class:`planecal.unknown_plane.model.PoseFrame`) as a
+    :class:`~planecal.measurements.SequenceMeasurements` whose one plane per frame is
+    ``plane_reference`` (4,) taken into the frame's marker frame: for :func:`sweep_motion_mm`
+    and :func:`unmodelled_motion_warning`."""
+    from planecal.geometry import invert_rigid, transform_planes
+    from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
+
+    pl = np.asarray(plane_reference, float)
+    out = [FrameMeasurements(f.id, transform_planes(invert_rigid(f.reference_from_marker), pl)[None],
+                             np.asarray(f.segments, float).reshape(-1, 2, 2), np.ones(len(f.points)), list(f.points))
+           for f in frames]
+    return SequenceMeasurements("pose_frames", "single_plane", out)
+
+
+def calibrate_pose_frames_with_line_timing(frames, twists: dict, timing: LineTiming, calibrate, *, passes: int = 2,
+                                           tolerance_mm: float = DEFAULT_TOLERANCE_MM, final=None):
+    """:func:`calibrate_with_line_timing` for unknown-plane frames: ``calibrate(frames)`` returns
+    an :class:`~planecal.unknown_plane.procedure.UnknownPlaneOutcome`, whose plane and
+    calibration correct the frames for the next pass (:func:`corrected_pose_frames`).
+    Returns the last pass's outcome and the same report."""
+    up = calibrate(frames)
+    history = [{"rms_px": float(up.outcome.rms_px), "params": up.calibration.params().tolist()}]
+    for k in range(passes):
+        run = final if final is not None and k == passes - 1 else calibrate
+        up = run(corrected_pose_frames(frames, twists, up.calibration, up.plane, timing))
+        history.append({"rms_px": float(up.outcome.rms_px), "params": up.calibration.params().tolist()})
+    motion = sweep_motion_mm(pose_frames_measurements(frames, up.plane), twists, up.calibration, timing)
+    return up, _report(history, motion, tolerance_mm)

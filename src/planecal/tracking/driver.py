@@ -240,7 +240,7 @@ def _track_plus(ds, key, seq, geometry, cam_from_ph, prog, cache):
     if ps.images.shape[1:] != (h, w):
         raise DatasetError(f"{path}: sequences.{key}.plus.file: frames are {ps.images.shape[2]}x{ps.images.shape[1]} px, "
                            f"expected {w}x{h} px (width x height, ultrasound.image_size)")
-    if src.tracker is not None or src.tracker_lag_s is not None:
+    if src.tracker is not None or src.tracker_lag_s is not None or src.lag_document is not None:
         return _track_plus_timed(ds, key, seq, ps, geometry, cam_from_ph, prog, cache)
     if src.transform not in ps.transforms:
         raise DatasetError(
@@ -306,6 +306,16 @@ def _track_plus_timed(ds, key, seq, video, geometry, cam_from_ph, prog, cache):
     if ok.sum() < 2:
         raise DatasetError(f"{tpath}: {field_}: fewer than 2 tracker samples with a valid {how} and a time stamp")
     lag = src.tracker_lag_s
+    if src.lag_document is not None:
+        from planecal.measurements.moving_frames import read_lag_document
+
+        try:
+            doc = read_lag_document(src.lag_document)
+        except DatasetError as exc:
+            raise DatasetError(f"{ds.file}: {field_}.lag_document: {exc}") from None
+        if lag is None:
+            lag = doc.tracker_lag_s
+            log.info("%s: tracker lag %+.2f ms from %s", key, lag * 1000, _rel(ds, src.lag_document))
     if lag == "estimate":
         from planecal.dataset.frames import ultrasound_mask
         from planecal.temporal.driver import temporal_calibration

@@ -36,6 +36,17 @@ def verdict(ransac_confident: bool, warnings, informational=()) -> dict:
     return {"confident": not reasons, "reasons": reasons}
 
 
+def with_warning(out, warning: str):
+    """``out`` (a CalibrationOutcome) with one more warning, a reason against ``confident``."""
+    from dataclasses import replace
+
+    d = dict(out.diagnostics or {})
+    d["warnings"] = [*d.get("warnings", []), warning]
+    d["reasons"] = [*d.get("reasons", []), warning]
+    d["confident"] = False
+    return replace(out, warnings=(*out.warnings, warning), diagnostics=d)
+
+
 def consistency_verdict(goodness_of_fit: dict | None, consistency: dict | None) -> dict:
     """``consistent``: False when the data contradict the calibration's model or numbers.
 

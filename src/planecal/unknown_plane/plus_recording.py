@@ -16,7 +16,33 @@ from planecal.unknown_plane.model import PoseFrame
 log = logging.getLogger(__name__)
 
 
-def frames_from_plus(seq, transform: str | None = None, *, segmentation: dict | None = None, progress=None):
+def shifted_poses(timestamps, poses, valid, tracker_lag_s: float):
+    """The recording's own poses interpolated at each frame's time stamp plus ``tracker_lag_s``
+    (PLUS's convention, :mod:`planecal.temporal.lag`): for a recording whose poses were paired
+    with the frames without the lag.
+
+    Returns
+    -------
+    poses : (N, 4, 4) ; valid : (N,) bool ; reasons : dict of frame index to str
+    """
+    from planecal.tracking.interpolate import interpolate_poses
+
+    t = np.asarray(timestamps, float)
+    ok = np.asarray(valid, bool) & np.isfinite(t)
+    order = np.flatnonzero(ok)[np.argsort(t[ok], kind="stable")]
+    order = order[np.concatenate([[True], np.diff(t[order]) > 0])] if order.size else order
+    if order.size < 2:
+        raise DatasetError("fewer than 2 frames with a valid pose and a time stamp: the tracker lag cannot be applied")
+    q = np.where(np.isfinite(t), t + float(tracker_lag_s), t[order][0])
+    Tq, found, why = interpolate_poses(t[order], np.asarray(poses, float)[order], q)
+    found = found & np.isfinite(t)
+    reasons = {i: f"no pose at its time stamp + tracker lag {tracker_lag_s:+.4f} s: {why[i] or 'no time stamp'}"
+               for i in np.flatnonzero(~found)}
+    return Tq, found, reasons
+
+
+def frames_from_plus(seq, transform: str | None = None, *, segmentation: dict | None = None, progress=None,
+                     tracker_lag_s: float = 0.0):
     """PoseFrames (plane unknown) of every usable frame of a PLUS recording.
 
     ``transform`` names the probe pose (default ``ProbeToReference``, composed from
@@ -33,17 +59,27 @@ def frames_from_plus(seq, transform: str | None = None, *, segmentation: dict | 
         The transform used, e.g. ``"ProbeToReference"`` or
         ``"inv(ReferenceToTracker) @ ProbeToTracker"`` (see
         :func:`planecal.io.plus_transforms.resolve_transform`).
+
+    With a ``tracker_lag_s``, the poses are the recording's own ones at each frame's time
+    stamp plus the lag (:func:`shifted_poses`); a frame outside their time range is dropped.
     """
     from planecal.segmentation import SegmentationOptions, detect_segments
 
     poses, valid, desc, reasons = resolve_transform(seq, transform)
+    if tracker_lag_s:
+        try:
+            poses, valid, lag_reasons = shifted_poses(seq.timestamps, poses, valid, tracker_lag_s)
+        except DatasetError as exc:
+            raise DatasetError(f"{seq.path}: {exc}") from None
+        reasons = {**lag_reasons, **reasons}
     if seq.images.size == 0 or seq.images.shape[1] == 0:
         raise DatasetError(f"{seq.path}: the file has no images (a tracker-only buffer?): nothing to calibrate from")
     params = SegmentationOptions.from_config(segmentation)
     frames, dropped = [], []
     for i in range(seq.n_frames):
         if not valid[i]:
-            dropped.append((i, f"INVALID transform: {reasons.get(i, 'invalid')}"))
+            why = reasons.get(i, "invalid")
+            dropped.append((i, why if why.startswith("no pose at") else f"INVALID transform: {why}"))
         elif not seq.image_valid[i]:
             dropped.append((i, "INVALID image status"))
         else:
