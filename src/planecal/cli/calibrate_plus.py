@@ -58,6 +58,7 @@ def main_calibrate_plus(args) -> int:
     from planecal.unknown_plane.procedure import check_motion
 
     setup_logging(None)
+    lag = read_lag_document(args.lag) if getattr(args, "lag", None) else None  # refused before any work
     path = Path(args.dataset)
     seq = read_sequence(path)
     log.info("read %s: %d frames of %dx%d px", path, seq.n_frames, seq.images.shape[2], seq.images.shape[1])
@@ -66,7 +67,6 @@ def main_calibrate_plus(args) -> int:
     poses, valid, _, _ = resolve_transform(seq, args.transform or DEFAULT_TRANSFORM)
     if valid.sum() >= 12:
         check_motion(poses[valid], options=options, name=path.name)
-    lag = read_lag_document(args.lag) if getattr(args, "lag", None) else None
     shift = lag.tracker_lag_s if lag is not None and not args.lag_in_poses else 0.0
     prog = Progress(seq.n_frames, f"detecting lines in {path.name}")
     frames, dropped, used = frames_from_plus(seq, args.transform or DEFAULT_TRANSFORM, progress=prog,
