@@ -18,6 +18,8 @@ import yaml
 
 from planecal.cli import main
 
+pytestmark = pytest.mark.slow  # about 60 s on one core: two simulated sweeps, seven calibrations
+
 SCANNER = {"n_beams": 128, "sample_mm": 0.2, "image_size": [320, 240], "display_spacing_mm": 0.6}
 MOVING = {"motion": "freehand", "duration_s": 8.0, "freehand_period_s": 4.0}
 SLOW = {"motion": "freehand", "duration_s": 200.0, "freehand_period_s": 100.0, "video_hz": 0.46,
@@ -60,9 +62,12 @@ def _lag_document(folder, path, *, detected=True):
     return path
 
 
-def _dataset(folder, name, timing):
+def _dataset(folder, name, timing, *, unknown_plane=False):
     truth = yaml.safe_load((folder / "streams_truth.yaml").read_text())
-    (folder / "dataset.yaml").write_text(DATASET.format(name=name, d=truth["plane_reference"][3], timing=timing))
+    text = DATASET.format(name=name, d=truth["plane_reference"][3], timing=timing)
+    if unknown_plane:
+        text = text.split("phantoms:")[0] + "phantoms:\n  floor: {pose: unknown}\nsequences:" + text.split("sequences:")[1]
+    (folder / "dataset.yaml").write_text(text)
     return folder
 
 
@@ -156,6 +161,17 @@ def test_plus_recording_with_lag(moving, tmp_path):
     assert lt["tracker_lag_s"] == pytest.approx(-0.065)
     w = _motion_warnings(lag_only)
     assert len(w) == 1 and "nodet.json has no detected sweep" in w[0]
+
+
+def test_unknown_plane_dataset_with_a_lag_document(moving, tmp_path):
+    """A dataset whose plane's pose is unknown (the pipeline's unknown-plane path) with
+    plus.lag_document: corrected as the PLUS recording is."""
+    _lag_document(moving, moving / "lag.json")
+    _dataset(moving, "moving_up", "lag_document: lag.json", unknown_plane=True)
+    _, doc = _calibrate([moving], tmp_path / "up.json")
+    assert doc["kind"] == "unknown_plane" and doc["line_timing"]["correction"] == "applied"
+    assert doc["line_timing"]["tracker_lag_source"] == "lag document"
+    assert _error_mm(moving, doc) < 1.2 and not _motion_warnings(doc)
 
 
 @pytest.mark.parametrize("doc, field", [

@@ -193,6 +193,8 @@ def _calibrate_unknown_plane(args, ds, tracking, segments) -> int:
     pl = up.plane_dict()
     print(f"  plane in the reference frame: n = {np.round(pl['normal'], 6).tolist()} (unit normal), d = {pl['d_mm']:.3f} mm; "
           f"residual RMS {out.rms_px:.3f} px, {up.rms_mm:.3f} mm")
+    if up.line_timing is not None:
+        print("  " + timing_line(up.line_timing))
     for w in out.warnings:
         print(f"  WARNING: {w}")
     target = _target(args, ds)

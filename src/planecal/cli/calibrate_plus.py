@@ -49,7 +49,7 @@ def main_calibrate_plus(args) -> int:
     from planecal.cli.calibrate import format_calibration, ransac_overrides, timing_line, written
     from planecal.io.plus import read_sequence
     from planecal.io.plus_transforms import DEFAULT_TRANSFORM, resolve_transform
-    from planecal.measurements.moving_frames import read_lag_document
+    from planecal.measurements.moving_frames import frame_twists, read_lag_document
     from planecal.pipeline.jobs import Progress, setup_logging
     from planecal.unknown_plane import calibrate_unknown_plane
     from planecal.unknown_plane.moving import calibrate_moving_pose_frames
@@ -77,10 +77,11 @@ def main_calibrate_plus(args) -> int:
     log.info("calibrating (plane unknown, %d frames) ...", len(frames))
     kw = dict(options=options, nominal_spacing_mm=nominal, dropped=dropped,
               image_size=(seq.images.shape[2], seq.images.shape[1]), name=path.name)
-    up, timing = calibrate_moving_pose_frames(
+    times = {f.id: float(seq.timestamps[f.id]) + shift for f in frames}
+    up = calibrate_moving_pose_frames(
         frames, lambda fr: calibrate_unknown_plane(fr, jackknife=False, **kw),
-        final=lambda fr: calibrate_unknown_plane(fr, **kw), times=seq.timestamps[valid], poses=poses[valid],
-        frame_times={f.id: float(seq.timestamps[f.id]) + shift for f in frames}, images=seq.images, lag=lag,
+        final=lambda fr: calibrate_unknown_plane(fr, **kw), twists=frame_twists(seq.timestamps[valid], poses[valid], times),
+        frame_times=list(times.values()), images=seq.images, lag=lag,
         lag_applied_s=shift if lag is not None else None,
         lag_source=("lag document" if shift else "already in the recording's poses (--lag-in-poses)")
         if lag is not None else "none")
@@ -101,13 +102,12 @@ def main_calibrate_plus(args) -> int:
     print(f"  frames: {len(out.inlier_frames)} used, {len(up.dropped)} dropped")
     for i, why in up.dropped:
         print(f"    frame {i}: {why}")
-    print("  " + timing_line(timing))
+    print("  " + timing_line(up.line_timing))
     for w in out.warnings:
         print(f"  WARNING: {w}")
     target = Path(args.out) if args.out else Path(f"{path.name.split('.')[0]}_calibration.json")
     extra = up.extra()
     extra["source"] = {"file": path.name, "transform": used, "frames": seq.n_frames}
-    extra["line_timing"] = timing
     write_calibration(target, out, dataset=path.name, sequence=args.transform or DEFAULT_TRANSFORM, kind="unknown_plane", extra=extra,
                       dropped=up.dropped)
     print(written(target), file=sys.stderr)

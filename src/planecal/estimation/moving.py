@@ -3,86 +3,22 @@ the scan lines' firing times when ``plus.lag_document`` gives them, else with th
 the frames' motion during a sweep does not bias the calibration beyond its uncertainty.
 
 The marker's velocity at each frame comes from the tracker samples the frames' poses were
-interpolated from (:func:`planecal.measurements.moving_frames.frame_twists`). Sequences with
+interpolated from (:func:`planecal.measurements.moving_frames.moving_inputs`). Sequences with
 frames listed one by one have no time stamps: they are calibrated as before, with no record.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
-from pathlib import Path
-
-import numpy as np
 
 from planecal.estimation.procedure import calibrate_sequence
 from planecal.measurements.line_timing import calibrate_with_line_timing, corrected_sequence
-from planecal.measurements.moving_frames import (
-    applied_record,
-    frame_twists,
-    read_lag_document,
-    unmodelled_motion_check,
-    worst_case_timing,
-)
+from planecal.measurements.moving_frames import applied_record, moving_inputs, unmodelled_motion_check, worst_case_timing
 from planecal.trust.verdict import with_warning
 
 log = logging.getLogger("planecal.estimation")
 
-__all__ = ["MovingInputs", "calibrate_moving_sequence", "moving_inputs"]
-
-
-@dataclass(frozen=True, eq=False)
-class MovingInputs:
-    """What the firing-time model needs of a PLUS-sourced sequence.
-
-    Attributes
-    ----------
-    twists : dict
-        Frame id -> the marker's velocity (6,) at the frame's reference time.
-    frame_times : (F,) ndarray
-        Tracker times of the frames' central scan lines (stamp + lag), s.
-    images : (N, H, W) ndarray
-        The video's frames (the scan lines' extent).
-    lag : LagDocument or None
-    lag_s : float
-        The tracker lag the poses were interpolated with.
-    lag_source : str
-    """
-
-    twists: dict
-    frame_times: np.ndarray
-    images: np.ndarray
-    lag: object
-    lag_s: float
-    lag_source: str
-
-
-def moving_inputs(ds, tracking, name: str) -> MovingInputs | None:
-    """The :class:`MovingInputs` of sequence ``name`` (None without a PLUS source)."""
-    from planecal.io.plus import read_sequence
-    from planecal.io.plus_transforms import resolve_transform
-
-    seq = ds.sequences[name]
-    src = seq.plus
-    if src is None:
-        return None
-    video = read_sequence(Path(src.file))
-    tracker = video if src.tracker is None else read_sequence(Path(src.tracker))
-    T, ok, _, _ = resolve_transform(tracker, src.transform)
-    track = tracking.sequences[name]
-    lag_s = float(track.tracker_lag_s or 0.0)
-    lag = read_lag_document(src.lag_document) if src.lag_document is not None else None
-    if isinstance(src.tracker_lag_s, (int, float)):
-        source = "dataset.yaml plus.tracker_lag_s"
-    elif src.tracker_lag_s == "estimate":
-        source = "estimated from the recording"
-    elif lag is not None:
-        source = "lag document"
-    else:
-        source = "none (0)" if src.tracker is not None else "none: the recording's own pairing"
-    times = {f.id: float(video.timestamps[f.plus_index]) + lag_s for f in track.frames if f.plus_index is not None}
-    twists = frame_twists(tracker.timestamps[ok], T[ok], times)
-    return MovingInputs(twists, np.array(list(times.values()), float), video.images, lag, lag_s, source)
+__all__ = ["calibrate_moving_sequence"]
 
 
 def calibrate_moving_sequence(meas, ds, tracking, name: str, *, options, declared=None):

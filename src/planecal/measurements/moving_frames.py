@@ -28,7 +28,7 @@ from planecal.measurements.line_timing import (
     unmodelled_motion_warning,
 )
 
-__all__ = ["LagDocument", "WORST_CASE_MAX_SWEEP_S", "applied_record", "frame_twists", "read_lag_document",
+__all__ = ["LagDocument", "MovingInputs", "moving_inputs", "WORST_CASE_MAX_SWEEP_S", "applied_record", "frame_twists", "read_lag_document",
            "unmodelled_motion_check", "worst_case_timing"]
 
 #: The longest sweep assumed when the timing is unknown, s: a B-mode frame of 256 scan lines
@@ -145,6 +145,60 @@ def frame_twists(times, poses, frame_times: dict) -> dict:
     ids = list(frame_times)
     tw, ok = marker_twists(t, P, np.array([frame_times[i] for i in ids], float))
     return {i: tw[k] for k, i in enumerate(ids) if ok[k]}
+
+
+@dataclass(frozen=True, eq=False)
+class MovingInputs:
+    """What the firing-time model needs of a PLUS-sourced sequence.
+
+    Attributes
+    ----------
+    twists : dict
+        Frame id -> the marker's velocity (6,) at the frame's reference time.
+    frame_times : (F,) ndarray
+        Tracker times of the frames' central scan lines (stamp + lag), s.
+    images : (N, H, W) ndarray
+        The video's frames (the scan lines' extent).
+    lag : LagDocument or None
+    lag_s : float or None
+        The tracker lag the poses were interpolated with (None: the recording's own pairing).
+    lag_source : str
+    """
+
+    twists: dict
+    frame_times: np.ndarray
+    images: np.ndarray
+    lag: object
+    lag_s: float | None
+    lag_source: str
+
+
+def moving_inputs(ds, tracking, name: str) -> MovingInputs | None:
+    """The :class:`MovingInputs` of sequence ``name`` (None without a PLUS source)."""
+    from planecal.io.plus import read_sequence
+    from planecal.io.plus_transforms import resolve_transform
+
+    seq = ds.sequences[name]
+    src = seq.plus
+    if src is None:
+        return None
+    video = read_sequence(Path(src.file))
+    tracker = video if src.tracker is None else read_sequence(Path(src.tracker))
+    T, ok, _, _ = resolve_transform(tracker, src.transform)
+    track = tracking.sequences[name]
+    lag_s = None if track.tracker_lag_s is None else float(track.tracker_lag_s)
+    lag = read_lag_document(src.lag_document) if src.lag_document is not None else None
+    if isinstance(src.tracker_lag_s, (int, float)):
+        source = "dataset.yaml plus.tracker_lag_s"
+    elif src.tracker_lag_s == "estimate":
+        source = "estimated from the recording"
+    elif lag is not None:
+        source = "lag document"
+    else:
+        source = "none (0)" if src.tracker is not None else "none: the recording's own pairing"
+    times = {f.id: float(video.timestamps[f.plus_index]) + (lag_s or 0.0) for f in track.frames if f.plus_index is not None}
+    twists = frame_twists(tracker.timestamps[ok], T[ok], times)
+    return MovingInputs(twists, np.array(list(times.values()), float), video.images, lag, lag_s, source)
 
 
 def worst_case_timing(frame_times, images) -> tuple[LineTiming, float]:

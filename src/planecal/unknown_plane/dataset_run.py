@@ -2,7 +2,9 @@
 
 A dataset whose plane phantom has ``pose: unknown`` (a water-tank floor) is tracked and
 segmented as any other; its unknown-plane sequence is then calibrated with
-:func:`planecal.unknown_plane.calibrate_unknown_plane` (plane estimated jointly) and written
+:func:`planecal.unknown_plane.calibrate_unknown_plane` (plane estimated jointly; frames from a
+PLUS recording through :mod:`planecal.unknown_plane.moving`: the scan lines' firing times of
+``plus.lag_document``, or the check of the motion during a sweep) and written
 as the calibration document with its per-frame residuals.
 """
 
@@ -11,6 +13,8 @@ from __future__ import annotations
 from planecal.errors import DatasetError
 from planecal.io.atomic import write_text
 from planecal.io.calibration_document import write_calibration
+from planecal.measurements.moving_frames import moving_inputs
+from planecal.unknown_plane.moving import calibrate_moving_dataset_frames
 from planecal.unknown_plane.procedure import UnknownPlaneOutcome, calibrate_unknown_plane, frames_from_tracking
 
 __all__ = ["unknown_plane_sequence", "calibrate_dataset_unknown_plane", "dataset_repeatability",
@@ -58,9 +62,14 @@ def calibrate_dataset_unknown_plane(ds, tracking, segments: dict, *, sequence: s
     track = tracking.sequences[name]
     options.setdefault("nominal_spacing_mm", ds.ultrasound.nominal_spacing_mm)
     options.setdefault("image_size", tuple(ds.ultrasound.image_size))
-    up = calibrate_unknown_plane(frames_from_tracking(track, segments[name]), dropped=track.dropped,
-                                 name=f"{ds.name}/{name}", **options)
-    return name, up
+    frames = frames_from_tracking(track, segments[name])
+    inputs = moving_inputs(ds, tracking, name)
+    if inputs is None:
+        return name, calibrate_unknown_plane(frames, dropped=track.dropped, name=f"{ds.name}/{name}", **options)
+    quick = dict(options, jackknife=False)
+    return name, calibrate_moving_dataset_frames(
+        frames, inputs, lambda fr: calibrate_unknown_plane(fr, dropped=track.dropped, name=f"{ds.name}/{name}", **quick),
+        final=lambda fr: calibrate_unknown_plane(fr, dropped=track.dropped, name=f"{ds.name}/{name}", **options))
 
 
 def write_unknown_plane_outputs(path, ds, name: str, up: UnknownPlaneOutcome, *, xml_path=None, tfm_path=None,

@@ -17,15 +17,15 @@ from planecal.measurements.line_timing import (
     corrected_pose_frames,
     pose_frames_measurements,
 )
-from planecal.measurements.moving_frames import applied_record, frame_twists, unmodelled_motion_check, worst_case_timing
+from planecal.measurements.moving_frames import applied_record, unmodelled_motion_check, worst_case_timing
 from planecal.trust.verdict import with_warning
 
 log = logging.getLogger("planecal")
 
-__all__ = ["calibrate_moving_pose_frames"]
+__all__ = ["calibrate_moving_dataset_frames", "calibrate_moving_pose_frames"]
 
 
-def calibrate_moving_pose_frames(frames, calibrate, *, times, poses, frame_times: dict, images, lag=None,
+def calibrate_moving_pose_frames(frames, calibrate, *, twists: dict, frame_times, images, lag=None,
                                  lag_applied_s: float | None = None, lag_source: str = "none", final=None):
     """Calibrate unknown-plane frames, modelling the scan lines' firing times when ``lag`` has them.
 
@@ -34,10 +34,11 @@ def calibrate_moving_pose_frames(frames, calibrate, *, times, poses, frame_times
     frames : list of PoseFrame
     calibrate : callable(frames) -> UnknownPlaneOutcome
         The procedure of the intermediate passes; ``final`` (default ``calibrate``) the last.
-    times : (N,) ; poses : (N, 4, 4)
-        The tracker samples (``reference_from_marker``) the frames' poses come from.
-    frame_times : dict
-        Frame id -> tracker time of its central scan line (stamp + the tracker lag applied).
+    twists : dict
+        Frame id -> the marker's velocity (6,) at the frame's reference time
+        (:func:`~planecal.measurements.moving_frames.frame_twists`).
+    frame_times : (F,)
+        The frames' times, s (their interval bounds the worst-case sweep).
     images : (N, H, W)
         The frames (the scan lines' extent for the worst-case sweep).
     lag : planecal.measurements.moving_frames.LagDocument, optional
@@ -48,25 +49,23 @@ def calibrate_moving_pose_frames(frames, calibrate, *, times, poses, frame_times
 
     Returns
     -------
-    up : UnknownPlaneOutcome
-        With a warning when frames moved by more than the tolerance during a worst-case sweep
-        that was not modelled.
-    record : dict
-        The calibration document's ``line_timing`` entry.
+    UnknownPlaneOutcome
+        With ``line_timing`` (the calibration document's entry), and a warning when frames
+        moved during a worst-case sweep that was not modelled by more than the calibration's
+        uncertainty can absorb.
     """
     final = calibrate if final is None else final
-    twists = frame_twists(times, poses, frame_times)
     if lag is not None and lag.timing is not None:
         up, report = calibrate_pose_frames_with_line_timing(frames, twists, lag.timing, calibrate, final=final)
         log.info("scan-line timing applied (%s): %d of %d frames moved more than %.2g mm during their sweep",
                  lag.path.name, report["frames_over_tolerance"], report["frames"], report["tolerance_mm"])
-        return up, applied_record(lag, lag_applied_s, report, lag_source=lag_source)
+        return _with_record(up, applied_record(lag, lag_applied_s, report, lag_source=lag_source))
     up = final(frames)
     rec = applied_record(lag, lag_applied_s, None, lag_source=lag_source)
     if not twists:
         rec["unmodelled_motion"] = None
-        return up, rec
-    timing, sweep = worst_case_timing(np.asarray(list(frame_times.values()), float), images)
+        return _with_record(up, rec)
+    timing, sweep = worst_case_timing(np.asarray(frame_times, float), images)
     u = (up.outcome.uncertainty or {}).get("mapped_point_std_mm") or {}
 
     def recalibrate(t):
@@ -78,4 +77,16 @@ def calibrate_moving_pose_frames(frames, calibrate, *, times, poses, frame_times
     rec["unmodelled_motion"] = check
     if warning is not None:
         up = replace(up, outcome=with_warning(up.outcome, warning))
-    return up, rec
+    return _with_record(up, rec)
+
+
+def _with_record(up, rec: dict):
+    return replace(up, line_timing=rec)
+
+
+def calibrate_moving_dataset_frames(frames, inputs, calibrate, *, final=None):
+    """:func:`calibrate_moving_pose_frames` with the
+    :class:`~planecal.measurements.moving_frames.MovingInputs` of a dataset sequence."""
+    return calibrate_moving_pose_frames(frames, calibrate, twists=inputs.twists, frame_times=inputs.frame_times,
+                                        images=inputs.images, lag=inputs.lag, lag_applied_s=inputs.lag_s,
+                                        lag_source=inputs.lag_source, final=final)

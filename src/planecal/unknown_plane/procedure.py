@@ -55,6 +55,9 @@ class UnknownPlaneOutcome:
         frames whose candidates all miss the plane's line).
     frame_residuals : list of dict
         Per inlier frame: ``frame``, ``candidate``, ``points``, ``rms_px``, ``rms_mm``.
+    line_timing : dict or None
+        What was done about the scan lines' firing times (:mod:`planecal.unknown_plane.moving`);
+        None when not considered (frames without time stamps).
     """
 
     outcome: CalibrationOutcome
@@ -63,6 +66,7 @@ class UnknownPlaneOutcome:
     rms_mm: float
     dropped: list = field(default_factory=list)
     frame_residuals: list = field(default_factory=list)
+    line_timing: dict | None = None
 
     @property
     def calibration(self):
@@ -87,11 +91,14 @@ class UnknownPlaneOutcome:
     def extra(self) -> dict:
         """Top-level keys for the calibration document (``write_calibration(extra=...)``; pass
         :attr:`dropped` as its ``dropped=``)."""
-        return {
+        out = {
             "method": "unknown_plane",
             "plane": self.plane_dict(),
             "residuals": {"rms_px": float(self.outcome.rms_px), "rms_mm": float(self.rms_mm)},
         }
+        if self.line_timing is not None:
+            out["line_timing"] = self.line_timing
+        return out
 
 
 def _decimate(pts, max_points):
