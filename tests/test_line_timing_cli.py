@@ -189,3 +189,18 @@ def test_a_bad_lag_document_is_refused(moving, tmp_path, capsys, doc, field):
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 2 and not (tmp_path / "c.json").exists()
     assert str(path) in err[-1] and field in err[-1], err
+
+
+def test_a_bad_lag_document_in_a_dataset_is_refused(moving, tmp_path, capsys):
+    import shutil
+
+    folder = tmp_path / "bad"
+    folder.mkdir()
+    for f in ("video.igs.mha", "tracker.igs.mha", "streams_truth.yaml"):
+        shutil.copy(moving / f, folder / f)
+    (folder / "lag.json").write_text(json.dumps({"tracker_lag_s": -0.06, "scan_line_timing": {"detected": "yes"}}))
+    _dataset(folder, "bad", "lag_document: lag.json")
+    status = main(["calibrate", str(folder), "--out", str(tmp_path / "c.json")])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert status == 2 and not (tmp_path / "c.json").exists()
+    assert "plus.lag_document" in err and str(folder / "lag.json") in err and "scan_line_timing.detected" in err, err
