@@ -24,7 +24,8 @@ def test_every_written_key_is_documented():
     top = text[: text.index("### `diagnostics`")]
     documented = set(re.findall(r"^\| `([a-z_]+)` \|", top, flags=re.M))
     documented |= set(re.findall(r"^### `([a-z_]+)`", text, flags=re.M))
-    unknown_plane = {"method": "unknown_plane", "plane": [0, 0, 1, 0], "residuals": {}, "source": {}, "frame_residuals": []}
+    unknown_plane = {"method": "unknown_plane", "plane": [0, 0, 1, 0], "residuals": {}, "source": {}, "frame_residuals": [],
+                     "line_timing": {}}
     doc = calibration_document(_outcome(diagnostics={"x": 1}, uncertainty={"method": "m"}, sensitivity={"numbers": []}),
                                dataset="d", sequence="s", kind="single_plane", extra=unknown_plane)
     missing = set(doc) - documented
