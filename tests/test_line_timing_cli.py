@@ -204,3 +204,10 @@ def test_a_bad_lag_document_in_a_dataset_is_refused(moving, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert status == 2 and not (tmp_path / "c.json").exists()
     assert "plus.lag_document" in err and str(folder / "lag.json") in err and "scan_line_timing.detected" in err, err
+    # the pipeline's check before any job says the same
+    from planecal.dataset import load
+    from planecal.errors import DatasetError
+    from planecal.pipeline.preflight import check_plus_sources
+
+    with pytest.raises(DatasetError, match=r"sequences\.sweep\.plus\.lag_document: .*scan_line_timing\.detected"):
+        check_plus_sources(load(folder))

@@ -48,9 +48,9 @@ def check_plus_sources(ds) -> None:
     ------
     DatasetError
         Naming the dataset file and the field (``sequences.<name>.plus.transform``,
-        ``.frames``, ``.file``, ``.tracker``) and what was expected: a header that does not
-        parse, a frame index beyond the file's frames, a pose the file neither has nor composes
-        (listing the transforms it has).
+        ``.frames``, ``.file``, ``.tracker``, ``.lag_document``) and what was expected: a header
+        that does not parse, a frame index beyond the file's frames, a pose the file neither has
+        nor composes (listing the transforms it has), a lag document with a missing or malformed field.
     """
     for key, seq in ds.sequences.items():
         src = seq.plus
@@ -75,6 +75,13 @@ def check_plus_sources(ds) -> None:
         why = transform_problem(src.transform, transform_names(headers[field].frames), Path(src.tracker or src.file).name)
         if why:
             raise DatasetError(f"{ds.file}: {fp}.transform: {why}")
+        if src.lag_document is not None:
+            from planecal.measurements.moving_frames import read_lag_document
+
+            try:
+                read_lag_document(src.lag_document)
+            except DatasetError as exc:
+                raise DatasetError(f"{ds.file}: {fp}.lag_document: {exc}") from None
 
 
 def temporal_problem(entry, where: str, root=".") -> str:
