@@ -211,3 +211,8 @@ def test_a_bad_lag_document_in_a_dataset_is_refused(moving, tmp_path, capsys):
 
     with pytest.raises(DatasetError, match=r"sequences\.sweep\.plus\.lag_document: .*scan_line_timing\.detected"):
         check_plus_sources(load(folder))
+
+
+def test_lag_in_poses_needs_a_lag(moving, tmp_path, capsys):
+    status = main(["calibrate", str(moving / "video.igs.mha"), "--lag-in-poses", "--out", str(tmp_path / "c.json")])
+    assert status == 2 and "--lag-in-poses needs --lag" in capsys.readouterr().err
