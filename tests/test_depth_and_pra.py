@@ -72,3 +72,23 @@ def test_bands_beyond_the_last_and_the_total_counts_every_point():
     assert row["total"][0] == pytest.approx(3.0) and row["total"][2] == 4  # every point
     assert row["true total"][0] == pytest.approx(4.0) and row["true total"][2] == 3  # where there is truth
     assert row["paper total"] == (2.20, 1.97) and row["paper > 120 mm"] is None and row["40-80 mm"][2] == 0
+
+
+@pytest.mark.parametrize("kind", ["curvilinear", "linear"])
+def test_range_on_line_of_many_segments_is_each_segment_alone(kind):
+    """``range_on_line`` over (F, 2, 2) segments and (F, K) scan lines gives, row by row, what
+    one segment at a time gives (the competing-model check uses the batched form), NaN where
+    a scan line runs parallel to the segment."""
+    if kind == "curvilinear":
+        geo = ScanGeometry("curvilinear", np.array([0.2, 0.2]), apex_px=np.array([320.0, -150.0]), radius_mm=40.0)
+    else:
+        geo = ScanGeometry("linear", np.array([0.2, 0.25]), face_row=10.0)
+    rng = np.random.default_rng(3)
+    seg = rng.uniform([0, 50], [640, 480], size=(12, 2, 2))
+    seg[0, 1, 0] = seg[0, 0, 0]  # a segment along a column: parallel to a linear probe's scan lines
+    lat, _ = geo.scan_coordinates(rng.uniform([0, 50], [640, 480], size=(12, 7, 2)))
+    batched = geo.range_on_line(seg, lat)
+    one_by_one = np.stack([geo.range_on_line(s, la) for s, la in zip(seg, lat)])
+    np.testing.assert_array_equal(np.isnan(batched), np.isnan(one_by_one))
+    np.testing.assert_allclose(batched, one_by_one, rtol=1e-13, equal_nan=True)
+    assert np.isfinite(batched).sum() > 40

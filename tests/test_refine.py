@@ -116,3 +116,35 @@ def test_unusable_planes_are_left_out():
     res = refine(inst.truth, planes, pts)
     ref = refine(inst.truth, np.delete(inst.planes, 3, 0), pts[:3] + pts[4:])
     np.testing.assert_allclose(res.calibration.matrix, ref.calibration.matrix)
+
+
+def test_optimum_and_covariance_match_scipy_least_squares_on_every_point():
+    """The refinement evaluates its cost from the lines' moments; scipy's least_squares on the
+    per-point distances (a second implementation of the same cost) finds the same optimum, the
+    same residual RMS and the same J^T J (noisy points, 400 per line, 30 frames)."""
+    from scipy.optimize import least_squares
+
+    rng = np.random.default_rng(7)
+    inst = realistic_instance(rng, n_frames=30)
+    pts = [p + rng.normal(scale=0.5, size=p.shape) for p in line_points(inst, per_line=400)]
+    n, d, p = stack(inst.planes, pts)
+    truth = inst.truth
+    start = Calibration(rotvec_to_matrix(np.radians([1.0, -0.5, 0.7])) @ truth.rotation,
+                        truth.translation + [2.0, -1.0, 1.5], truth.scale * [1.02, 0.98])
+    res = refine(start, inst.planes, pts)
+    R0 = truth.rotation
+
+    def fun(x):
+        return residuals_and_jacobian(rotvec_to_matrix(x[:3]) @ R0, x[3:6], x[6:8], n, d, p)[0]
+
+    x0 = np.concatenate([np.zeros(3), start.translation, start.scale])
+    ls = least_squares(fun, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    ref = Calibration(rotvec_to_matrix(ls.x[:3]) @ R0, ls.x[3:6], ls.x[6:8])
+    np.testing.assert_allclose(res.calibration.matrix, ref.matrix, atol=1e-9)
+    assert res.rms_px == pytest.approx(np.sqrt(np.mean(ls.fun**2)), rel=1e-9)
+    r, J = residuals_and_jacobian(res.calibration.rotation, res.calibration.translation, res.calibration.scale, n, d, p)
+    np.testing.assert_allclose(res.residuals, r, atol=1e-9)
+    sigma2 = float(r @ r) / (len(r) - 8)
+    cov_local = sigma2 * np.linalg.inv(J.T @ J)
+    # t and the scales: the covariance's rotation block is mapped to rotation vectors
+    np.testing.assert_allclose(np.sqrt(np.diag(res.covariance))[3:], np.sqrt(np.diag(cov_local))[3:], rtol=1e-6)

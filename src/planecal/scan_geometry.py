@@ -58,27 +58,27 @@ class ScanGeometry:
         return np.arctan2(x[..., 0], x[..., 1]), np.hypot(x[..., 0], x[..., 1])
 
     def range_on_line(self, segment, lateral) -> np.ndarray:
-        """Range (mm) at which the scan lines ``lateral`` (K,) (as :meth:`scan_coordinates`
-        gives them) cross the infinite line through ``segment`` (2, 2) px; NaN where a scan line
-        runs parallel to it."""
+        """Range (mm) at which the scan lines ``lateral`` (..., K) (as :meth:`scan_coordinates`
+        gives them) cross the infinite line through ``segment`` (..., 2, 2) px, one line per
+        leading index; NaN where a scan line runs parallel to it."""
         s = np.asarray(self.spacing_mm, float)
         segment = np.asarray(segment, dtype=float)
+        lateral = np.asarray(lateral, dtype=float)
         if self.kind == "linear":
             p = segment * s
-            p[:, 1] -= (self.face_row or 0.0) * s[1]
-            d = p[1] - p[0]
+            p[..., 1] -= (self.face_row or 0.0) * s[1]
+            d = p[..., 1, :] - p[..., 0, :]
             with np.errstate(divide="ignore", invalid="ignore"):
-                t = (lateral - p[0, 0]) / d[0]
-            out = p[0, 1] + t * d[1]
-            return np.where(np.abs(d[0]) > 1e-9, out, np.nan)
+                t = (lateral - p[..., 0, 0, None]) / d[..., 0, None]
+            out = p[..., 0, 1, None] + t * d[..., 1, None]
+            return np.where(np.abs(d[..., 0, None]) > 1e-9, out, np.nan)
         p = (segment - self.apex_px) * s
-        n = np.array([-(p[1, 1] - p[0, 1]), p[1, 0] - p[0, 0]])
-        c = n @ p[0]
-        ray = np.stack([np.sin(lateral), np.cos(lateral)], axis=-1)
-        den = ray @ n
+        n = np.stack([-(p[..., 1, 1] - p[..., 0, 1]), p[..., 1, 0] - p[..., 0, 0]], axis=-1)
+        c = n[..., 0] * p[..., 0, 0] + n[..., 1] * p[..., 0, 1]
+        den = np.sin(lateral) * n[..., 0, None] + np.cos(lateral) * n[..., 1, None]
         with np.errstate(divide="ignore", invalid="ignore"):
-            rho = c / den
-        return np.where((np.abs(den) > 1e-9 * np.linalg.norm(n)) & (rho > 0), rho, np.nan)
+            rho = c[..., None] / den
+        return np.where((np.abs(den) > 1e-9 * np.linalg.norm(n, axis=-1)[..., None]) & (rho > 0), rho, np.nan)
 
     @property
     def face_range(self) -> float:

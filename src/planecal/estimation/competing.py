@@ -63,16 +63,15 @@ def _depth_offset(arr, inl_a, inl_b, geometry) -> float:
     geo = geometry if geometry is not None else ScanGeometry("linear", np.ones(2), face_row=0.0)
     fa = {int(arr.frames[k]): k for k in np.flatnonzero(inl_a)}
     fb = {int(arr.frames[k]): k for k in np.flatnonzero(inl_b)}
-    gaps = []
-    t = np.linspace(0, 1, 9)[:, None]
-    for f in sorted(set(fa) & set(fb)):
-        sa = arr.segments[fa[f]]
-        lat, rho_a = geo.scan_coordinates(sa[0] + t * (sa[1] - sa[0]))
-        rho_b = geo.range_on_line(arr.segments[fb[f]], lat)
-        ok = np.isfinite(rho_b)
-        if ok.any():
-            gaps.append(float(np.median(rho_b[ok] - rho_a[ok])))
-    return float(np.median(gaps)) if gaps else float("nan")
+    both = sorted(set(fa) & set(fb))
+    if not both:
+        return float("nan")
+    sa = arr.segments[[fa[f] for f in both]]  # (F, 2, 2): all shared frames at once
+    t = np.linspace(0, 1, 9)[None, :, None]
+    lat, rho_a = geo.scan_coordinates(sa[:, :1] + t * (sa[:, 1:] - sa[:, :1]))  # (F, 9)
+    gap = geo.range_on_line(arr.segments[[fb[f] for f in both]], lat) - rho_a
+    rows = np.isfinite(gap).any(axis=1)
+    return float(np.median(np.nanmedian(gap[rows], axis=1))) if rows.any() else float("nan")
 
 
 def _model_record(cal: Calibration, inl, cost, arr, role: str) -> dict:

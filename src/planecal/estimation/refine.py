@@ -27,6 +27,7 @@ from planecal.calibration import Calibration
 from planecal.errors import DegenerateConfigurationError, InsufficientMeasurementsError
 from planecal.estimation.lm import lm_iteration
 from planecal.geometry import cross, left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
+from planecal.trust.line_moments import LineMoments, line_terms_at, total_blocks
 
 
 @dataclass(frozen=True)
@@ -167,31 +168,30 @@ def refine(
     m = len(p)
     if m < 9:
         raise InsufficientMeasurementsError(f"refine: {m} points; at least 9 are needed for 8 parameters and a residual variance")
+    # the residuals are affine in each line's points: the cost, J^T r and J^T J come from the
+    # lines' moments in O(lines) per evaluation, exactly (planecal.trust.line_moments)
+    lines = LineMoments.from_points(planes, points)
     R, t, s = calibration.rotation.copy(), calibration.translation.copy(), calibration.scale.copy()
-    r, J = residuals_and_jacobian(R, t, s, n, d, p)
-    cost = float(r @ r)
+    cost, g, JtJ = total_blocks(lines, line_terms_at(R, t, s, lines))
     lam = 1e-3
     converged = False
     it = 0
     for it in range(1, max_iterations + 1):
-        JtJ = J.T @ J
-        g = J.T @ r
 
         def trial(step, R=R, t=t, s=s):
             R_n, t_n, s_n = apply_step(R, t, s, step)
             if np.any(s_n <= 0):
                 return None
-            r_n, J_n = residuals_and_jacobian(R_n, t_n, s_n, n, d, p)
-            return (R_n, t_n, s_n, r_n, J_n), float(r_n @ r_n)
+            cost_n, g_n, JtJ_n = total_blocks(lines, line_terms_at(R_n, t_n, s_n, lines))
+            return (R_n, t_n, s_n, g_n, JtJ_n), cost_n
 
         new, cost, lam, rel = lm_iteration(JtJ, g, cost, lam, trial, diag_floor=1e-12, lam_floor=1e-12)
         improved = new is not None
         if improved:
-            R, t, s, r, J = new
+            R, t, s, g, JtJ = new
         if not improved or rel < tolerance or cost == 0.0:
             converged = True
             break
-    JtJ = J.T @ J
     if normal_equations_singular(JtJ):
         raise DegenerateConfigurationError(
             "refine: the measurements do not determine all 8 calibration parameters "
@@ -208,4 +208,5 @@ def refine(
     T[:3, :3] = left_jacobian_inverse(rotvec)
     cov = T @ cov_local @ T.T
     cal = Calibration(R, t, s)
+    r, _ = residuals_and_jacobian(R, t, s, n, d, p)
     return RefineResult(cal, cov, float(np.sqrt(cost / m)), it, converged, r)

@@ -84,6 +84,18 @@ def rerun_command_env(analytics: bool = RerunOptions.analytics) -> dict:
     return env
 
 
+def rerun_executable() -> str:
+    """The ``rerun`` command of the running interpreter's environment (installed by rerun-sdk
+    next to ``sys.executable``), so that a venv's Python finds it without the venv on ``PATH``
+    (``/path/venv/bin/python -m pytest``, Snakemake started by its full path); else ``PATH``'s."""
+    import shutil
+    import sys
+    from pathlib import Path
+
+    own = Path(sys.executable).parent / "rerun"
+    return str(own) if own.exists() else (shutil.which("rerun") or "rerun")
+
+
 def merge_recordings(inputs, output, *, analytics: bool = RerunOptions.analytics) -> str:
     """Merge ``.rrd`` files into one with ``rerun rrd merge`` (atomically), analytics off by
     default (see the module docstring). Returns the command's output; raises
@@ -91,7 +103,7 @@ def merge_recordings(inputs, output, *, analytics: bool = RerunOptions.analytics
     from planecal.io.atomic import atomic_path
 
     with atomic_path(output) as tmp:
-        r = subprocess.run(["rerun", "rrd", "merge", *map(str, inputs), "-o", str(tmp)], check=True, text=True,
+        r = subprocess.run([rerun_executable(), "rrd", "merge", *map(str, inputs), "-o", str(tmp)], check=True, text=True,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=rerun_command_env(analytics))
     return r.stdout
 
