@@ -201,9 +201,9 @@ def test_line_moments_give_the_refinement_residuals_and_jacobian():
     ``residuals_and_jacobian`` on the points (a second implementation), with non-finite points and
     an unusable plane left out as ``stack_lines`` leaves them out; the vectorised thinning selects
     the points ``thin`` selects."""
+    from planecal.estimation.line_moments import LineMoments, line_blocks, line_terms, thin, thin_index
     from planecal.estimation.refine import residuals_and_jacobian, stack_lines
     from planecal.simulate.instances import realistic_instance
-    from planecal.trust.line_moments import LineMoments, line_blocks, line_terms, thin, thin_index
 
     rng = np.random.default_rng(11)
     inst = realistic_instance(rng, n_frames=12)

@@ -25,9 +25,9 @@ import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import DegenerateConfigurationError, InsufficientMeasurementsError
+from planecal.estimation.line_moments import LineMoments, line_terms_at, total_blocks
 from planecal.estimation.lm import lm_iteration
 from planecal.geometry import cross, left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
-from planecal.trust.line_moments import LineMoments, line_terms_at, total_blocks
 
 
 @dataclass(frozen=True)
@@ -169,7 +169,7 @@ def refine(
     if m < 9:
         raise InsufficientMeasurementsError(f"refine: {m} points; at least 9 are needed for 8 parameters and a residual variance")
     # the residuals are affine in each line's points: the cost, J^T r and J^T J come from the
-    # lines' moments in O(lines) per evaluation, exactly (planecal.trust.line_moments)
+    # lines' moments in O(lines) per evaluation, exactly (planecal.estimation.line_moments)
     lines = LineMoments.from_points(planes, points)
     R, t, s = calibration.rotation.copy(), calibration.translation.copy(), calibration.scale.copy()
     cost, g, JtJ = total_blocks(lines, line_terms_at(R, t, s, lines))

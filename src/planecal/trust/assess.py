@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 from planecal.calibration import Calibration
+from planecal.estimation.line_moments import LineMoments
 from planecal.trust.conditions import section_43
 from planecal.trust.fit import GOF_ADVICE, goodness_of_fit
-from planecal.trust.line_moments import LineMoments
 from planecal.trust.metric import image_grid
 from planecal.trust.observability import information, misfit_directions, observability, raise_if_degenerate
 from planecal.trust.options import TOLERANCE_MM, TRACKING_NOISE_MM

@@ -68,7 +68,7 @@ ADVICE = {
 def line_angles(cal: Calibration, planes, points=None, *, moments=None) -> np.ndarray:
     """Directions (rad, mod pi) of the image lines in mm-scaled image coordinates: of the
     detected points' own lines when ``points`` are given (or their
-    :class:`~planecal.trust.line_moments.LineMoments`, ``moments``: the same directions without a
+    :class:`~planecal.estimation.line_moments.LineMoments`, ``moments``: the same directions without a
     pass over the points), else of the predicted lines."""
     ax, ay = cal.scale
     if moments is not None:

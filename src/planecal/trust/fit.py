@@ -14,7 +14,7 @@ from statistics import NormalDist
 import numpy as np
 
 from planecal.calibration import Calibration
-from planecal.trust.line_moments import LineMoments, line_terms
+from planecal.estimation.line_moments import LineMoments, line_terms
 from planecal.trust.options import TRACKING_NOISE_MM
 
 #: Significance of the goodness-of-fit test: a consistent calibration is flagged once in 1000.
@@ -103,7 +103,7 @@ def goodness_of_fit(cal: Calibration, planes, points, *, tracking_noise_mm: floa
     residuals); ``ratio = sqrt(X / nu)`` is about 1 when the model explains the data, and the
     test rejects at ``p < alpha``.
 
-    ``moments``: :class:`~planecal.trust.line_moments.LineMoments` of ``planes, points`` when the
+    ``moments``: :class:`~planecal.estimation.line_moments.LineMoments` of ``planes, points`` when the
     caller has them (the test needs nothing else from the points).
 
     Returns

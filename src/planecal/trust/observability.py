@@ -17,9 +17,9 @@ import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import DegenerateConfigurationError, InsufficientMeasurementsError, PoorlyDeterminedError
+from planecal.estimation.line_moments import LineMoments, line_terms, total_blocks
 from planecal.trust.conditions import advice, classify
 from planecal.trust.directions import describe_direction, directions
-from planecal.trust.line_moments import LineMoments, line_terms, total_blocks
 from planecal.trust.metric import mapping_metric
 from planecal.trust.options import TOLERANCE_MM
 
@@ -27,7 +27,7 @@ from planecal.trust.options import TOLERANCE_MM
 def information(cal: Calibration, planes, points, *, moments: LineMoments | None = None):
     """``J^T J`` (8, 8) over (delta, t, ax, ay), the number of points and the cost at ``cal``.
 
-    From the lines' point moments (:mod:`planecal.trust.line_moments`; ``moments`` when the
+    From the lines' point moments (:mod:`planecal.estimation.line_moments`; ``moments`` when the
     caller has them): the refinement's ``J^T J`` and sum of squares without a pass over the points.
 
     Raises

@@ -19,7 +19,7 @@ candidates (the inlier set is fixed).
 **The refits.** Each replicate starts one frame away from the all-frame solution ``theta``. The
 default (``refit="one_step"``) takes one Gauss-Newton step from ``theta`` with the all-frame
 normal equations minus the deleted frame's block, ``delta_i = -(H - H_i)^-1 (g - g_i)``, from
-per-frame blocks computed once (:mod:`planecal.trust.line_moments`): no Jacobian per replicate.
+per-frame blocks computed once (:mod:`planecal.estimation.line_moments`): no Jacobian per replicate.
 A replicate whose step is not to be trusted is refitted by LM instead (:func:`one_step_untrusted`):
 the deleted frame carried most of the information along some direction (the reduced system is
 ill-conditioned relative to the full one), or the step is large (the linearisation's error grows
@@ -37,10 +37,10 @@ import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import DegenerateConfigurationError, InsufficientMeasurementsError, PlanecalError
+from planecal.estimation.line_moments import LineMoments, line_blocks, line_terms, line_terms_at, thin, total_blocks
 from planecal.estimation.lm import lm_iteration
 from planecal.estimation.refine import apply_step, normal_equations_singular, refine
 from planecal.geometry import matrix_to_rotvec
-from planecal.trust.line_moments import LineMoments, line_blocks, line_terms, line_terms_at, thin, total_blocks
 from planecal.trust.metric import point_std_mm
 
 #: Echo points kept per line (evenly spaced) in the replicates: the line's offset and direction,
