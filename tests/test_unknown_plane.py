@@ -13,8 +13,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from planecal import Calibration
 from planecal.errors import DegenerateConfigurationError
-from planecal.geometry import matrix_to_rotvec, rotation_angle_deg
+from planecal.geometry import matrix_to_rotvec, rotation_angle_deg, rotvec_to_matrix
 from planecal.simulate.instances import unknown_plane_session
 from planecal.unknown_plane import calibrate_unknown_plane
 from planecal.unknown_plane.refine import refine_unknown_plane, stack_points
@@ -409,3 +410,23 @@ def test_floor_raises_a_jackknife_below_what_the_motion_allows(monkeypatch):
     monkeypatch.setattr(unc, "covariance_max", lambda a, b: a)
     ratio_off, inside_off, _ = run()
     assert ratio_off > 3.0 and inside_off < 0.5
+
+
+def test_jackknife_point_spread_takes_a_replicate_whose_scale_crosses_zero():
+    """On weakly determined data a one-step replicate can carry a pixel scale through zero; the
+    spread is still reported (it used to raise ValueError from Calibration), and for ordinary
+    replicates it is the spread of the replicates' Calibrations."""
+    from planecal.unknown_plane.uncertainty import jackknife_point_spread, perturbed
+
+    rng = np.random.default_rng(5)
+    cal = Calibration(rotvec_to_matrix([0.1, -0.2, 0.3]), np.array([10.0, -40.0, 5.0]), np.array([0.12, 0.11]))
+    grid = rng.uniform(0, 400, size=(25, 2))
+    steps = rng.normal(scale=[0.01] * 3 + [0.5] * 3 + [1e-3] * 2 + [0.0] * 3, size=(12, 11))
+    got = jackknife_point_spread(cal, steps, grid)
+    X = np.stack([grid @ c.h.T + c.translation for c in (perturbed(cal, s) for s in steps)])
+    F = len(steps)
+    ref = np.sqrt(((F - 1) / F * np.sum((X - X.mean(axis=0)) ** 2, axis=0)).sum(axis=1))
+    np.testing.assert_allclose(got["per_point_mm"], ref, rtol=1e-12)
+    steps[3, 6] = -3 * cal.scale[0]  # this replicate's ax is negative
+    wide = jackknife_point_spread(cal, steps, grid)
+    assert np.isfinite(wide["rms_mm"]) and wide["rms_mm"] > got["rms_mm"]

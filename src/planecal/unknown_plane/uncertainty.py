@@ -130,8 +130,11 @@ def jackknife_point_spread(cal: Calibration, steps, grid) -> dict:
     inflated by the jackknife factor ``(F - 1)``)."""
     steps = steps[np.all(np.isfinite(steps), axis=1)]
     F = len(steps)
-    cals = [perturbed(cal, s) for s in steps]
-    X = np.stack([grid @ c.h.T + c.translation for c in cals])
+    # the replicates' maps, not Calibrations: on weakly determined data a one-step replicate can
+    # carry a scale through zero, which no Calibration holds but which is a spread to report
+    R = rotvec_to_matrix(steps[:, :3]) @ cal.rotation  # (F, 3, 3)
+    H = R[:, :, :2] * (cal.scale + steps[:, 6:8])[:, None, :]  # (F, 3, 2)
+    X = np.einsum("kj,fij->fki", grid, H) + (cal.translation + steps[:, 3:6])[:, None, :]
     var = (F - 1) / F * np.sum((X - X.mean(axis=0)) ** 2, axis=0)  # (k, 3)
     sd = np.sqrt(var.sum(axis=1))
     return {"rms_mm": float(np.sqrt(np.mean(sd**2))), "max_mm": float(sd.max()), "per_point_mm": sd.tolist()}
