@@ -24,9 +24,16 @@ def _rotations(rng, k=2000):
 
 @pytest.mark.parametrize("kind", ["uniform", "near pi", "exactly pi", "small", "tiny", "not orthogonal (1e-6)"])
 def test_matrix_to_rotvec_matches_scipy(kind):
-    """Batched and one-matrix paths against scipy's ``Rotation.from_matrix(R).as_rotvec()``."""
+    """Batched and one-matrix paths against scipy's ``Rotation.from_matrix(R).as_rotvec()``; a
+    matrix off orthogonal is first replaced by its nearest rotation (SVD), as planecal does; the
+    scipy versions allowed differ on such matrices (1.13 by up to 4e-6 rad, 1.17 not at all)."""
     R = _rotations(np.random.default_rng(0))[kind]
-    ref = Rotation.from_matrix(R).as_rotvec()
+    if kind.startswith("not orthogonal"):
+        U, _, Vt = np.linalg.svd(R)
+        R_ref = U @ Vt
+    else:
+        R_ref = R
+    ref = Rotation.from_matrix(R_ref).as_rotvec()
     np.testing.assert_allclose(matrix_to_rotvec(R), ref, rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.array([matrix_to_rotvec(m) for m in R[:300]]), ref[:300], rtol=0, atol=1e-12)
     assert matrix_to_rotvec(R.reshape(2, -1, 3, 3)).shape == (2, len(R) // 2, 3)

@@ -16,6 +16,7 @@ or the data contradict a declared plane or board), unless ``--accept-inconsisten
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -110,7 +111,7 @@ def main_calibrate(args) -> int:
     setup_logging(None)
     ds = load(args.dataset)
     prog = Progress(what=f"tracking {ds.name}")
-    tracking = track_dataset(ds, progress=prog)
+    tracking = track_dataset(ds, progress=prog, workers=min(4, os.cpu_count() or 1))
     prog.finish()
     for seq, fid, why in tracking.dropped:
         log.warning("dropped %s frame %s: %s", seq, fid, why)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -375,6 +376,24 @@ def _track_plus_timed(ds, key, seq, video, geometry, cam_from_ph, prog, cache):
 
 
 # --------------------------------------------------------------------------- driver
+@contextmanager
+def opencv_single_threaded():
+    """OpenCV's own worker threads off for the enclosed calls, restored after.
+
+    With them, OpenCV 5.0 returns board poses that differ from run to run (by ~1e-5 in the
+    marker-frame planes of the same images), which breaks planecal's same-input-same-bytes
+    rule; the tracking stage parallelises over frames instead (``workers``).
+    """
+    import cv2
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(before)
+
+
 def track_dataset(dataset, *, max_rms_px: float = DEFAULT_MAX_RMS_PX, progress=None, workers: int = 1) -> TrackingResult:
     """Track every frame of a dataset.
 
@@ -434,17 +453,18 @@ def track_dataset(dataset, *, max_rms_px: float = DEFAULT_MAX_RMS_PX, progress=N
     validation = None
 
     if ds.tracking == "camera":
-        intr = _intrinsics(ds, as_progress(progress), workers)
-        phantoms = {name: _phantom_pose_camera(ds, name, intr, max_rms_px) for name in used}
-        for key, seq in ds.sequences.items():
-            sequences[key] = _track_frames_camera(
-                ds, key, f"sequences.{key}", seq.phantom, seq.frames, _phantom_geometry(ds, seq.phantom),
-                phantoms[seq.phantom].camera_from_phantom, intr, max_rms_px, prog, workers)
-        if ds.validation:
-            v = ds.validation
-            validation = _track_frames_camera(
-                ds, "validation", "validation", v.phantom, v.frames, _phantom_geometry(ds, v.phantom),
-                phantoms[v.phantom].camera_from_phantom, intr, max_rms_px, prog, workers)
+        with opencv_single_threaded():
+            intr = _intrinsics(ds, as_progress(progress), workers)
+            phantoms = {name: _phantom_pose_camera(ds, name, intr, max_rms_px) for name in used}
+            for key, seq in ds.sequences.items():
+                sequences[key] = _track_frames_camera(
+                    ds, key, f"sequences.{key}", seq.phantom, seq.frames, _phantom_geometry(ds, seq.phantom),
+                    phantoms[seq.phantom].camera_from_phantom, intr, max_rms_px, prog, workers)
+            if ds.validation:
+                v = ds.validation
+                validation = _track_frames_camera(
+                    ds, "validation", "validation", v.phantom, v.frames, _phantom_geometry(ds, v.phantom),
+                    phantoms[v.phantom].camera_from_phantom, intr, max_rms_px, prog, workers)
         return TrackingResult(ds.name, "camera", float(max_rms_px), intr, phantoms, sequences, validation)
 
     phantoms = {}
