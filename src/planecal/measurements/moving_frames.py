@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planecal.errors import DatasetError
+from planecal.errors import DatasetError, PlanecalError
 from planecal.measurements.line_timing import (
     DEFAULT_TOLERANCE_MM,
     REMEDY,
@@ -254,7 +254,17 @@ def unmodelled_motion_check(meas, twists: dict, calibration, timing: LineTiming,
     X0 = grid @ calibration.h.T + calibration.translation
     bound = 0.0
     for sign in (1.0, -1.0):
-        c = recalibrate(replace(timing, seconds_per_lateral=sign * timing.seconds_per_lateral))
+        try:
+            c = recalibrate(replace(timing, seconds_per_lateral=sign * timing.seconds_per_lateral))
+        except PlanecalError as exc:
+            # the frames' velocities come from neighbouring poses; poses far apart in time (a
+            # set of separate positions, not a sweep) give velocities that describe no motion
+            # during a frame, and the hypothetical correction destroys the geometry
+            record["judgement"] = ("not bounded, not a warning: the calibration with a worst-case sweep modelled "
+                                   f"was refused ({type(exc).__name__}); the frames' velocities, taken from "
+                                   "neighbouring poses, do not describe a motion during a frame (poses far apart "
+                                   "in time: separate positions rather than a sweep)")
+            return None, record
         bound = max(bound, float(np.sqrt(np.mean(np.sum((grid @ c.h.T + c.translation - X0) ** 2, axis=1)))))
     record["bias_bound_mm"] = bound
     if uncertainty_mm is not None and bound <= uncertainty_mm:
