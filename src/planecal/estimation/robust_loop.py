@@ -59,7 +59,7 @@ most local optimisations).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from math import comb
+from math import ceil, comb
 from typing import Any, Protocol
 
 import numpy as np
@@ -241,10 +241,29 @@ def run_ransac(estimator, sampler: FrameSampler, *, confidence: float, min_itera
         hyp_cost, hyp_wide, n_scored = estimator.score(hyps)
         hypotheses += n_scored
         stop = False
-        for k in range(B):
+        rows = np.arange(B)
+        j_min, j_wide = np.argmin(hyp_cost, axis=1), np.argmax(hyp_wide, axis=1)
+        c_min, w_max = hyp_cost[rows, j_min], hyp_wide[rows, j_wide]
+        k = 0
+        while k < B:
+            # the samples before the next one that improves on the best model or is promising
+            # only count: skip them at once (the same iterations, decisions and stop as one by one)
+            act = c_min[k:] < best_cost
+            if local_optimization and promising_left > 0:
+                act |= w_max[k:] > best_support
+            nxt = np.flatnonzero(act)
+            k_act = k + int(nxt[0]) if len(nxt) else B
+            target = max(min_iterations, k_required)
+            if np.isfinite(target) and iterations + (k_act - k) >= target:
+                iterations = max(iterations + 1, int(ceil(target)))
+                stop = True
+                break
+            iterations += k_act - k
+            if k_act == B:
+                break
+            k = k_act
             iterations += 1
-            j = int(np.argmin(hyp_cost[k]))
-            jw = int(np.argmax(hyp_wide[k]))
+            j, jw = int(j_min[k]), int(j_wide[k])
             # a minimal model is noisy: one that would explain more than the best model at the
             # wide threshold deserves local optimisation even if its own MSAC cost is worse
             # (else RANSAC can settle in a basin that drops a few frames)
@@ -271,6 +290,7 @@ def run_ransac(estimator, sampler: FrameSampler, *, confidence: float, min_itera
             if iterations >= max(min_iterations, k_required):
                 stop = True
                 break
+            k += 1
         if stop or (hypotheses == 0 and iterations >= DEGENERATE_BAIL_OUT):
             break
     reached = bool(iterations >= max(min_iterations, k_required))
