@@ -138,7 +138,8 @@ def test_optimum_and_covariance_match_scipy_least_squares_on_every_point():
         return residuals_and_jacobian(rotvec_to_matrix(x[:3]) @ R0, x[3:6], x[6:8], n, d, p)[0]
 
     x0 = np.concatenate([np.zeros(3), start.translation, start.scale])
-    ls = least_squares(fun, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    # trust-region reflective: scipy 1.13's MINPACK "lm" stops 9e-7 px^2 short of the optimum here
+    ls = least_squares(fun, x0, method="trf", x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15)
     ref = Calibration(rotvec_to_matrix(ls.x[:3]) @ R0, ls.x[3:6], ls.x[6:8])
     np.testing.assert_allclose(res.calibration.matrix, ref.matrix, atol=1e-9)
     assert res.rms_px == pytest.approx(np.sqrt(np.mean(ls.fun**2)), rel=1e-9)
