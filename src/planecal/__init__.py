@@ -22,6 +22,24 @@ from planecal.errors import (
 
 __version__ = "0.1.0"
 
+
+def lazy_exports(package: str, exports: dict):
+    """A package's module ``__getattr__`` that imports each re-exported name on first use.
+
+    ``exports`` maps a name to the module defining it. Importing one submodule of the package
+    then imports none of the others (nor the packages they import: no cycle through the
+    package's ``__init__``). Use as ``__getattr__ = lazy_exports(__name__, _EXPORTS)``.
+    """
+
+    def __getattr__(name: str):
+        if name in exports:
+            from importlib import import_module
+
+            return getattr(import_module(exports[name]), name)
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+
+    return __getattr__
+
 __all__ = [
     "Calibration",
     "CalibrationFailedError",
@@ -31,4 +49,5 @@ __all__ = [
     "PlanecalError",
     "PoorlyDeterminedError",
     "__version__",
+    "lazy_exports",
 ]

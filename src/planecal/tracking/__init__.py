@@ -11,6 +11,8 @@ Dataset-level driver::
     result = track_dataset(dataset)                 # TrackingResult (JSON: save/load, to_dict/from_dict)
 """
 
+from planecal import lazy_exports
+
 _EXPORTS = {
     "canonical_order": "planecal.tracking.board",
     "detect_board": "planecal.tracking.board",
@@ -30,14 +32,8 @@ _EXPORTS = {
 }
 
 
-def __getattr__(name: str):
-    # re-exports are imported on first use, so that importing one submodule of this package
-    # does not import the others (and the packages they import: no cycle through __init__)
-    if name in _EXPORTS:
-        from importlib import import_module
-
-        return getattr(import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# re-exports are imported on first use (planecal.lazy_exports)
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = sorted(_EXPORTS)

@@ -20,6 +20,8 @@ One module per concern:
 - :mod:`~planecal.trust.options`: :class:`DiagnosticsOptions` (config section ``diagnostics``).
 """
 
+from planecal import lazy_exports
+
 _EXPORTS = {
     "DiagnosticsOptions": "planecal.trust.options",
     "assess": "planecal.trust.assess",
@@ -29,14 +31,8 @@ _EXPORTS = {
 }
 
 
-def __getattr__(name: str):
-    # re-exports are imported on first use, so that importing one submodule of this package
-    # does not import the others (and the packages they import: no cycle through __init__)
-    if name in _EXPORTS:
-        from importlib import import_module
-
-        return getattr(import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# re-exports are imported on first use (planecal.lazy_exports)
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = sorted(_EXPORTS)
