@@ -9,8 +9,8 @@ from planecal.measurements.plane_lines import load_measurements
 from planecal.pipeline.jobs import job
 from planecal.study import error_budget as eb
 from planecal.study.options import TrialsOptions
+from planecal.study.rows import read_rows, write_rows
 from planecal.study.tables import PAPER_TOTALS
-from planecal.study.trials import read_rows, write_rows
 from planecal.tracking import TrackingResult
 
 

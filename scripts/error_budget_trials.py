@@ -6,7 +6,7 @@ from planecal.measurements.plane_lines import load_measurements
 from planecal.pipeline.jobs import job
 from planecal.study.error_budget import ErrorBudgetOptions, budget_base_trials
 from planecal.study.options import TrialsOptions
-from planecal.study.trials import TRIAL_COLUMNS, read_rows, write_rows
+from planecal.study.rows import TRIAL_COLUMNS, read_rows, write_rows
 
 with job(snakemake, "error_budget_base_trials"):
     meas = load_measurements(snakemake.input.measurements)

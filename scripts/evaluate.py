@@ -7,7 +7,7 @@ from planecal.dataset import load, load_ground_truth
 from planecal.evaluation.options import EvaluationOptions
 from planecal.pipeline.jobs import job
 from planecal.study.evaluate import POINT_COLUMNS, evaluate_dataset
-from planecal.study.trials import read_rows, write_rows
+from planecal.study.rows import read_rows, write_rows
 from planecal.tracking import TrackingResult
 
 with job(snakemake, "evaluate"):

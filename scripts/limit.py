@@ -6,7 +6,7 @@ from planecal.dataset import load, load_ground_truth
 from planecal.io.atomic import write_json
 from planecal.pipeline.jobs import job
 from planecal.study.limit import LIMIT_COLUMNS, limit_study, plot_limit
-from planecal.study.trials import read_rows, write_rows
+from planecal.study.rows import read_rows, write_rows
 from planecal.tracking import TrackingResult
 
 with job(snakemake, "limit"):

@@ -7,7 +7,7 @@ from planecal.estimation.options import CalibrationOptions
 from planecal.measurements.plane_lines import load_measurements
 from planecal.pipeline.jobs import job
 from planecal.study.methods import ESTIMATE_COLUMNS, dataset_methods
-from planecal.study.trials import read_rows, write_rows
+from planecal.study.rows import read_rows, write_rows
 
 with job(snakemake, "methods"):
     ds = load(Path(snakemake.input.dataset).parent)

@@ -9,7 +9,7 @@ from planecal.io.atomic import atomic_path
 from planecal.pipeline.jobs import job
 from planecal.study.figures import figure_methods
 from planecal.study.methods import METHOD_COLUMNS, dataset_method_rows
-from planecal.study.trials import read_rows, write_rows
+from planecal.study.rows import read_rows, write_rows
 from planecal.tracking import TrackingResult
 
 with job(snakemake, "methods_report"):

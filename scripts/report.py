@@ -3,7 +3,7 @@ from planecal.evaluation.options import EvaluationOptions
 from planecal.pipeline.jobs import job
 from planecal.study.options import ReportOptions
 from planecal.study.report import write_study_report
-from planecal.study.trials import read_rows
+from planecal.study.rows import read_rows
 
 with job(snakemake, "report") as log:
     out = snakemake.output

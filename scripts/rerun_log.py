@@ -6,7 +6,7 @@ from planecal.dataset import load
 from planecal.evaluation.options import EvaluationOptions
 from planecal.pipeline.jobs import job
 from planecal.pipeline.rerun_log import RerunOptions, log_stage
-from planecal.study.trials import read_rows
+from planecal.study.rows import read_rows
 from planecal.tracking import TrackingResult
 
 with job(snakemake, f"rerun {snakemake.wildcards.stage}"):

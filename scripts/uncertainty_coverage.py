@@ -6,7 +6,7 @@ from planecal.dataset import load, load_ground_truth
 from planecal.io.atomic import write_text
 from planecal.pipeline.jobs import job
 from planecal.study.coverage import COVERAGE_COLUMNS, dataset_coverage
-from planecal.study.trials import read_rows, write_rows
+from planecal.study.rows import read_rows, write_rows
 
 with job(snakemake, "uncertainty_coverage") as log:
     ds = load(Path(snakemake.input.dataset).parent)

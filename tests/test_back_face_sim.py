@@ -21,6 +21,9 @@ from planecal.geometry import invert_rigid, transform_planes
 from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
 from planecal.measurements.prior import sequence_geometry, shadowing
 
+# one worker runs this module, so that its module-scoped fixtures are built once
+pytestmark = pytest.mark.xdist_group("back_face_sim")
+
 SMALL_CAMERA = {"image_size": [346, 258], "pixel_um": 25.8}
 
 

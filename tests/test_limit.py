@@ -27,6 +27,9 @@ from planecal.geometry import invert_rigid, make_transform, rotvec_to_matrix, tr
 from planecal.refine import refine
 from planecal.simulate.instances import realistic_instance
 
+# one worker runs this module, so that its module-scoped fixtures are built once
+pytestmark = pytest.mark.xdist_group("limit")
+
 LINE_PX = 0.5                     # end-point noise, px (the default session: ~0.3-0.6 px)
 POSE_COV = np.diag([np.radians(0.03) ** 2] * 3 + [0.1**2] * 3)  # 0.03 deg, 0.1 mm per axis (session-like)
 RUNS = 300

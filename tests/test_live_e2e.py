@@ -21,6 +21,9 @@ from planecal.live.modes import KnownPlaneMode, UnknownPlaneMode
 from planecal.live.serve import Replay, Server, load_replay, serve_in_thread
 from planecal.live.session import LiveSession
 
+# one worker runs this module, so that its module-scoped fixtures are built once
+pytestmark = pytest.mark.xdist_group("live_e2e")
+
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP = ROOT / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha"
 NOMINAL = (0.1024590163934426, 0.1123595505617978)

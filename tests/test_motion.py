@@ -29,6 +29,9 @@ from planecal.trust.motion import (
     unknown_plane_motion,
 )
 
+# one worker runs this module, so that its module-scoped fixtures are built once
+pytestmark = pytest.mark.xdist_group("motion")
+
 DATA = Path(__file__).resolve().parents[1] / "data"
 WATER_TANK = DATA / "plus-water-tank"
 SINGLE_WALL = DATA / "plus-single-wall" / "SingleWallCalibrationTest.mha"

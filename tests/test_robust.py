@@ -284,3 +284,53 @@ def test_the_loop_keeps_no_refined_model_the_sampling_cannot_draw():
     run = run_ransac(Fake(), FrameSampler(frame_idx, sampleable, 4, np.random.default_rng(0)), confidence=0.99,
                      min_iterations=20, max_iterations=500)
     assert run.model == "sampled" and run.iterations == 20 and run.reached
+
+
+@pytest.mark.skipif(not __import__("planecal.estimation.scoring_kernel", fromlist=["x"]).AVAILABLE,
+                    reason="numba not installed")
+@pytest.mark.parametrize("shared", [False, True], ids=["one_plane_per_line", "lines_paired_with_every_plane"])
+def test_compiled_scorer_equals_the_array_code(shared):
+    """The compiled MSAC cost, wide support and bail-out hits against the array code (the
+    reference, ``Scorer.errors`` then ``scores``/``support``) on hypotheses near the truth, far
+    from it, with non-finite and degenerate measurements: the same supports and hits, costs
+    equal to 1e-12 relative (the two sum in different orders)."""
+    from planecal.estimation.scoring import Scorer, check_inputs
+    from planecal.geometry import rotvec_to_matrix
+
+    rng = np.random.default_rng(31)
+    inst = realistic_instance(rng, n_frames=30, noise_px=0.5, outlier_fraction=0.3)
+    planes, segs, frames = inst.planes, inst.segments.copy(), inst.frames
+    plane_ids = np.zeros(len(planes), int)
+    if shared:  # each line paired with a second plane too, 0.2 mm off (multi-plane data): within
+        # the threshold of both, so that the one-plane-per-line step decides
+        planes = np.concatenate([planes, planes + np.r_[0.0, 0.0, 0.0, 0.2]])
+        segs = np.concatenate([segs, segs])
+        frames = np.concatenate([frames, frames])
+        plane_ids = np.r_[plane_ids, np.ones(len(inst.planes), int)]
+    prob = check_inputs(planes, segs, 3.0, 0.99, frames, None, plane_ids, None, 4)
+    segs_used = prob.segments.copy()
+    segs_used[3] = np.nan  # a non-finite residual: an outlier in both codes
+    planes_used = prob.planes.copy()
+    planes_used[5, :3] = [0.0, 0.0, 1.0]  # a plane whose image line can be degenerate
+    H = 300
+    truth = inst.truth
+    R = rotvec_to_matrix(rng.normal(scale=np.r_[np.full(100, 0.002), np.full(200, 0.3)][:, None], size=(H, 3))) @ truth.rotation
+    t = truth.translation + rng.normal(scale=np.r_[np.full(100, 0.5), np.full(200, 20.0)][:, None], size=(H, 3))
+    s = truth.scale * (1 + rng.normal(scale=0.01, size=(H, 2)))
+    s[7] = 0.0  # every line degenerate: g = 0
+    kw = dict(planes=planes_used, segments=segs_used, slot=prob.slot, line=prob.line, threshold=3.0)
+    ref, got = Scorer(**kw, compiled=False), Scorer(**kw, compiled=True)
+    assert ref.shared_lines == shared
+    c_ref, w_ref = ref.score_and_support(R, t, s, 9.0)
+    c_got, w_got = got.score_and_support(R, t, s, 9.0)
+    r, e = ref.errors(R, t, s)
+    np.testing.assert_array_equal(c_ref, ref.scores(r, e))  # the reference is the array code
+    np.testing.assert_array_equal(w_got, w_ref)
+    np.testing.assert_allclose(c_got, c_ref, rtol=1e-12, atol=0)
+    assert w_ref[7] == 0 and np.median(w_ref[:100]) > 20 and np.median(w_ref[100:]) < 5  # degenerate, near, far
+    np.testing.assert_array_equal(got.hits(R, t, s, 9.0), ref.hits(R, t, s, 9.0))
+    np.testing.assert_array_equal(ref.hits(R, t, s, 9.0), (e <= 9.0).sum(axis=1))
+    if shared:  # the step is exercised: without it the slots of the second plane fill too
+        lone = Scorer(**kw, compiled=False)
+        lone.shared_lines = False
+        assert (lone.score_and_support(R, t, s, 9.0)[1] > w_ref)[:100].mean() > 0.5

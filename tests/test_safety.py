@@ -15,6 +15,9 @@ from builders import REPO, snakemake, tiny_config, valid_doc, write_config, writ
 from planecal import dataset as pds
 from planecal.errors import DatasetError
 
+# one worker runs this module, so that its module-scoped fixtures are built once
+pytestmark = pytest.mark.xdist_group("safety")
+
 
 def _load_mutated(tmp_path, mutate, name="bad"):
     doc = valid_doc()

@@ -18,6 +18,9 @@ from planecal.estimation.refine import refine
 from planecal.geometry import invert_rigid, transform_planes
 from planecal.trust.sensitivity import sensitivity
 
+# one worker runs this module, so that its module-scoped fixtures are built once
+pytestmark = pytest.mark.xdist_group("sensitivity")
+
 
 def _entry(sens, number):
     return next(e for e in sens["numbers"] if e["number"] == number)

@@ -13,6 +13,9 @@ from planecal.simulate.scene import rot
 from planecal.simulate.truth import plane_truth
 from planecal.simulate.ultrasound import UltrasoundSimulator
 
+# one worker runs this module, so that its module-scoped fixtures are built once
+pytestmark = pytest.mark.xdist_group("simulate_physics")
+
 RAYLEIGH_MEAN_OVER_STD = np.sqrt(np.pi / 2) / np.sqrt(2 - np.pi / 2)  # 1.913
 SMALL = {"session": {"n_intrinsics_images": 3, "n_single_plane": 2, "n_multi_plane": 1, "n_validation": 1}}
 

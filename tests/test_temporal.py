@@ -26,6 +26,9 @@ from planecal.temporal import (
 )
 from planecal.tracking.interpolate import interpolate_poses
 
+# one worker runs this module, so that its module-scoped fixtures are built once
+pytestmark = pytest.mark.xdist_group("temporal")
+
 WATER = Path(__file__).resolve().parents[1] / "data" / "plus-water-tank"
 TRACKER_FILE = WATER / "WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha"
 VIDEO_FILE = WATER / "WaterTankBottomTranslationVideoBuffer.igs.mha"

@@ -17,6 +17,9 @@ from planecal.temporal import PositionSignal, estimate_lag, temporal_calibration
 from planecal.temporal.checks import check_motion, count_cycles
 from planecal.temporal.scanline import central_scan_line, top_centre_distance
 
+# one worker runs this module, so that its module-scoped fixtures are built once
+pytestmark = pytest.mark.xdist_group("temporal_scanlines")
+
 WATER = Path(__file__).resolve().parents[1] / "data" / "plus-water-tank"
 PLUS_BASELINE_LAG_S = -0.0648266  # PlusLib TemporalCalibrationResultsBaseline.xml, 5 ms tolerance
 SMALL = {"scanner": {"n_beams": 128, "sample_mm": 0.2, "image_size": [320, 240], "display_spacing_mm": 0.6},

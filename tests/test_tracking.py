@@ -40,6 +40,9 @@ from planecal.tracking import (
     track_dataset,
 )
 
+# one worker runs this module, so that its module-scoped fixtures are built once
+pytestmark = pytest.mark.xdist_group("tracking")
+
 SIZE = (640, 480)
 K = np.array([[800.0, 0.0, 322.0], [0.0, 805.0, 236.0], [0.0, 0.0, 1.0]])
 DIST = np.array([-0.12, 0.07, 0.0006, -0.0004, 0.0])

@@ -26,7 +26,7 @@ import pytest
 from planecal.io.plus import read_sequence
 
 REAL = Path(__file__).resolve().parents[1] / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha"
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("unknown_plane_real")]
 
 
 @pytest.fixture(scope="module")

@@ -17,6 +17,10 @@ import numpy as np
 
 _ORTHO_TOL = 1e-6
 
+#: Names of the 8 parameters in the order of :meth:`Calibration.params` (the rotation vector
+#: about the marker axes, rad; the translation, mm; the two pixel scales, mm/px).
+PARAM_NAMES = ("rx", "ry", "rz", "tx", "ty", "tz", "ax", "ay")
+
 
 @dataclass(frozen=True, init=False)
 class Calibration:

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from planecal.calibration import Calibration
+from planecal.calibration import PARAM_NAMES, Calibration
 from planecal.errors import DegenerateConfigurationError, InsufficientMeasurementsError
 from planecal.estimation.competing import check_competing
 from planecal.estimation.options import CalibrationOptions
@@ -23,8 +23,6 @@ from planecal.trust.conditions import explain_measurements
 from planecal.trust.declared_checks import check_declared
 from planecal.trust.motion import known_plane_motion, require_motion
 from planecal.trust.verdict import consistency_verdict, plausibility_warnings, verdict
-
-PARAM_NAMES = ("rx", "ry", "rz", "tx", "ty", "tz", "ax", "ay")
 
 
 @dataclass(frozen=True)

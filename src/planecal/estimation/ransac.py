@@ -192,15 +192,12 @@ class MinimalSolverEstimator:
         if self.pre is not None and valid.any():
             # bail-out test on a fixed random subset before scoring on all measurements
             v_idx = np.flatnonzero(valid)
-            _, e_pre = self.pre.errors(R[v_idx], t[v_idx], s[v_idx])
-            passed = (e_pre <= wide_T).sum(axis=1) >= PREEMPT_MIN_HITS
+            passed = self.pre.hits(R[v_idx], t[v_idx], s[v_idx], wide_T) >= PREEMPT_MIN_HITS
             n += int(len(v_idx) - passed.sum())
             valid = np.zeros_like(valid)
             valid[v_idx[passed]] = True
         if valid.any():
-            r, e = self.scorer.errors(R[valid], t[valid], s[valid])
-            cost[valid] = self.scorer.scores(r, e)
-            wide[valid] = self.scorer.support(r, e, wide_T)
+            cost[valid], wide[valid] = self.scorer.score_and_support(R[valid], t[valid], s[valid], wide_T)
             n += int(valid.sum())
             self._keep(R, t, s, wide)
         return cost.reshape(B, J), wide.reshape(B, J), n

@@ -15,6 +15,12 @@ import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import InsufficientMeasurementsError
+from planecal.estimation import scoring_kernel
+from planecal.solvers.batch import COMPILED as _SOLVER_COMPILED
+
+#: Whether :meth:`Scorer.score_and_support` and :meth:`Scorer.hits` use the compiled scorer
+#: (:mod:`planecal.estimation.scoring_kernel`): numba installed and ``PLANECAL_COMPILED`` not "0".
+COMPILED = _SOLVER_COMPILED and scoring_kernel.AVAILABLE
 
 
 def group_ids(frames: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -33,11 +39,12 @@ class Scorer:
     plain slot-wise minimum.
     """
 
-    def __init__(self, planes, segments, slot, line, threshold):
+    def __init__(self, planes, segments, slot, line, threshold, compiled: bool | None = None):
         self.n = planes[:, :3]
         self.d = planes[:, 3]
         self.seg = segments
         self.T = float(threshold)
+        self.compiled = COMPILED if compiled is None else bool(compiled)
         self.slot_order = np.argsort(slot, kind="stable")
         self.slot_starts = np.flatnonzero(np.r_[True, np.diff(slot[self.slot_order]) != 0])
         self.slot_sizes = np.diff(np.r_[self.slot_starts, len(slot)])
@@ -88,6 +95,23 @@ class Scorer:
         """Slots (H,) the assignment at threshold T fills."""
         cost = self._costs(r, e, T)[:, self.slot_order]
         return (np.minimum.reduceat(cost, self.slot_starts, axis=1) < 2.0 * T * T).sum(axis=1)
+
+    def score_and_support(self, R, t, scale, wide_T):
+        """MSAC costs (H,) (as :meth:`scores`) and slots filled at ``wide_T`` (H,) (as
+        :meth:`support`) of hypotheses ``R (H, 3, 3), t (H, 3), scale (H, 2)``: compiled when
+        :attr:`compiled` (equal to rounding), else by :meth:`errors`."""
+        if self.compiled:
+            return scoring_kernel.score(R, t, scale, self.n, self.d, self.seg, self.T, wide_T, self.shared_lines,
+                                        self.line_order, self.line_starts, self.slot_order, self.slot_starts)
+        r, e = self.errors(R, t, scale)
+        return self.scores(r, e), self.support(r, e, wide_T)
+
+    def hits(self, R, t, scale, T):
+        """Measurements (H,) whose largest end-point distance is at most ``T`` px."""
+        if self.compiled:
+            return scoring_kernel.hits(R, t, scale, self.n, self.d, self.seg, T)
+        _, e = self.errors(R, t, scale)
+        return (e <= T).sum(axis=1)
 
     def assign(self, r, e, T=None):
         """Inlier mask (N,) and MSAC cost of the assignment for one hypothesis (r, e: (N,)),

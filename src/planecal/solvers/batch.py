@@ -26,7 +26,7 @@ intersections) -> ``w = 0``; parallel image lines -> rows 1 and 2 of (2) proport
 with a relative tolerance and gives no solution. Only fixed-size arithmetic on (K, ...)
 arrays is used: no per-sample Python loop, no LAPACK call per sample.
 
-With numba installed (``pip install planecal[fast]``) the same steps run compiled per sample
+With numba (a dependency) the same steps run compiled per sample
 (:mod:`planecal.solvers.batch_kernel`, ~10x faster on large batches, ~50x on RANSAC's batches of
 32); the array code here stays the reference. :data:`COMPILED` says which one
 :func:`solve_minimal_batch` uses by default; the environment variable ``PLANECAL_COMPILED=0``
@@ -174,7 +174,7 @@ def solve_minimal_batch(planes, segments, *, on_complex: str = "drop", compiled:
         raise ValueError(f"on_complex must be 'nearest' or 'drop', got {on_complex!r}")
     if COMPILED if compiled is None else compiled:
         if not batch_kernel.AVAILABLE:
-            raise RuntimeError("solve_minimal_batch(compiled=True) needs numba: pip install planecal[fast]")
+            raise RuntimeError("solve_minimal_batch(compiled=True) needs numba (a dependency of planecal: pip install numba)")
         return BatchSolutions(*batch_kernel.solve(P, S, on_complex == "nearest", RANK_TOL, ORTHO_TOL))
     finite = np.all(np.isfinite(P), axis=(1, 2)) & np.all(np.isfinite(S), axis=(1, 2, 3))
     P = np.where(finite[:, None, None], P, 0.0)

@@ -9,8 +9,8 @@ microseconds instead of ~150 numpy calls, which matters for RANSAC's batches of 
 
 Compiled with ``cache=True``: the first process on a machine compiles (a few seconds) and stores
 the machine code beside this file (or in numba's user cache when that is not writable); later
-processes load it. :data:`AVAILABLE` is False when numba is not installed (``pip install
-planecal[fast]``); the array code is used then.
+processes load it. :data:`AVAILABLE` is False when numba is not installed (it is a dependency,
+but a machine may lack it); the array code is used then.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-try:  # numba is optional: planecal[fast]
+try:  # numba: a dependency, but the array code is kept for machines without it
     from numba import njit
 except ImportError:  # pragma: no cover - exercised where numba is absent
     njit = None

@@ -18,8 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planecal.calibration import Calibration
-from planecal.estimation.procedure import PARAM_NAMES
+from planecal.calibration import PARAM_NAMES, Calibration
 
 COVERAGE_COLUMNS = ("sequence", "n_frames", "n_trials", "n_skipped", "n_refused", "n_failed", "param_coverage_95",
                     "rotation_coverage_95", "translation_coverage_95", "scale_coverage_95", "point_coverage_2sigma",

@@ -8,8 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planecal.calibration import Calibration
-from planecal.estimation.procedure import PARAM_NAMES
+from planecal.calibration import PARAM_NAMES, Calibration
 from planecal.evaluation import (
     DEFAULT_BANDS_MM,
     SoundSpeedCorrection,
@@ -22,7 +21,7 @@ from planecal.evaluation import (
 )
 from planecal.evaluation.bands import band_columns
 from planecal.evaluation.options import EvaluationOptions
-from planecal.study.trials import TRIAL_COLUMNS
+from planecal.study.rows import TRIAL_COLUMNS
 
 log = logging.getLogger("planecal.study")
 

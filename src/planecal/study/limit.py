@@ -26,8 +26,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from planecal.calibration import Calibration
-from planecal.estimation.procedure import PARAM_NAMES
+from planecal.calibration import PARAM_NAMES, Calibration
 from planecal.evaluation.accuracy import calibration_error
 from planecal.evaluation.limit import (
     NoiseModel,

@@ -1,0 +1,143 @@
+"""RANSAC's hypothesis scoring compiled per hypothesis (numba, optional): the MSAC cost and the
+wide-threshold support of :class:`planecal.estimation.scoring.Scorer` in one pass.
+
+The array code (``Scorer.errors`` then ``Scorer.scores`` and ``Scorer.support``) stays the
+reference (the test suite checks the two agree). It writes six (H, N) intermediates per batch of
+H hypotheses over N measurements and reduces them with ``reduceat``; on multi-plane data (N in
+the thousands) that is most of a calibration's time. Here a hypothesis's residuals stay in two
+rows of N and are reduced as they are made.
+
+The results equal the array code's to rounding: the image-line coefficients are summed in
+another order than BLAS's product and the slot costs are added one by one instead of pairwise,
+so a cost may differ in its last bits (seen: 1e-15 relative), which can only change a choice
+between hypotheses whose costs tie to that precision.
+
+Compiled with ``cache=True`` as :mod:`planecal.solvers.batch_kernel` is, and switched off with
+it by ``PLANECAL_COMPILED=0``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:  # numba: a dependency, but the array code is kept for machines without it
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised where numba is absent
+    njit = None
+
+#: Whether the compiled scorer can be used.
+AVAILABLE = njit is not None
+
+
+def _score(R, t, sc, n, d, seg, T, wide_T, shared, line_order, line_starts, slot_order, slot_starts,
+           cost_out, wide_out):
+    H = R.shape[0]
+    N = n.shape[0]
+    L = line_starts.shape[0]
+    S = slot_starts.shape[0]
+    out, out_w = 2.0 * T * T, 2.0 * wide_T * wide_T
+    c = np.empty(N)
+    cw = np.empty(N)
+    for h in range(H):
+        h1x, h1y, h1z = R[h, 0, 0] * sc[h, 0], R[h, 1, 0] * sc[h, 0], R[h, 2, 0] * sc[h, 0]
+        h2x, h2y, h2z = R[h, 0, 1] * sc[h, 1], R[h, 1, 1] * sc[h, 1], R[h, 2, 1] * sc[h, 1]
+        tx, ty, tz = t[h, 0], t[h, 1], t[h, 2]
+        for i in range(N):
+            nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+            A = h1x * nx + h1y * ny + h1z * nz
+            B = h2x * nx + h2y * ny + h2z * nz
+            C = tx * nx + ty * ny + tz * nz + d[i]
+            g = math.sqrt(A * A + B * B)
+            dw = (A * seg[i, 0, 0] + B * seg[i, 0, 1] + C) / g
+            dz = (A * seg[i, 1, 0] + B * seg[i, 1, 1] + C) / g
+            if math.isfinite(dw) and math.isfinite(dz):
+                r = dw * dw + dz * dz
+                e = max(abs(dw), abs(dz))
+                c[i] = r if e <= T else out
+                cw[i] = r if e <= wide_T else out_w
+            else:
+                c[i] = out
+                cw[i] = out_w
+        if shared:  # each line keeps only its best plane
+            for k in range(L):
+                lo = line_starts[k]
+                hi = line_starts[k + 1] if k + 1 < L else N
+                b, bw = np.inf, np.inf
+                for j in range(lo, hi):
+                    i = line_order[j]
+                    b = min(b, c[i])
+                    bw = min(bw, cw[i])
+                for j in range(lo, hi):
+                    i = line_order[j]
+                    if not c[i] <= b:
+                        c[i] = out
+                    if not cw[i] <= bw:
+                        cw[i] = out_w
+        total = 0.0
+        filled = 0
+        for k in range(S):
+            lo = slot_starts[k]
+            hi = slot_starts[k + 1] if k + 1 < S else N
+            b, bw = np.inf, np.inf
+            for j in range(lo, hi):
+                i = slot_order[j]
+                b = min(b, c[i])
+                bw = min(bw, cw[i])
+            total += b
+            if bw < out_w:
+                filled += 1
+        cost_out[h] = total
+        wide_out[h] = filled
+
+
+def _hits(R, t, sc, n, d, seg, T, hits_out):
+    H = R.shape[0]
+    N = n.shape[0]
+    for h in range(H):
+        h1x, h1y, h1z = R[h, 0, 0] * sc[h, 0], R[h, 1, 0] * sc[h, 0], R[h, 2, 0] * sc[h, 0]
+        h2x, h2y, h2z = R[h, 0, 1] * sc[h, 1], R[h, 1, 1] * sc[h, 1], R[h, 2, 1] * sc[h, 1]
+        tx, ty, tz = t[h, 0], t[h, 1], t[h, 2]
+        k = 0
+        for i in range(N):
+            nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+            A = h1x * nx + h1y * ny + h1z * nz
+            B = h2x * nx + h2y * ny + h2z * nz
+            C = tx * nx + ty * ny + tz * nz + d[i]
+            g = math.sqrt(A * A + B * B)
+            dw = abs((A * seg[i, 0, 0] + B * seg[i, 0, 1] + C) / g)
+            dz = abs((A * seg[i, 1, 0] + B * seg[i, 1, 1] + C) / g)
+            if dw <= T and dz <= T:
+                k += 1
+        hits_out[h] = k
+
+
+if AVAILABLE:
+    # error_model="numpy": a zero line normal gives inf/NaN as in the array code (then an outlier)
+    _score = njit(cache=True, error_model="numpy")(_score)
+    _hits = njit(cache=True, error_model="numpy")(_hits)
+
+
+def _f64(a):
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def score(R, t, scale, n, d, seg, T: float, wide_T: float, shared: bool, line_order, line_starts, slot_order,
+          slot_starts):
+    """MSAC costs (H,) at ``T`` and slots filled at ``wide_T`` (H,) of the hypotheses
+    ``R (H, 3, 3), t (H, 3), scale (H, 2)`` over measurements ``n (N, 3), d (N,), seg (N, 2, 2)``
+    grouped by the :class:`~planecal.estimation.scoring.Scorer`'s line and slot orders."""
+    H = len(R)
+    cost = np.empty(H)
+    wide = np.empty(H, np.int64)
+    _score(_f64(R), _f64(t), _f64(scale), _f64(n), _f64(d), _f64(seg), float(T), float(wide_T), bool(shared),
+           line_order, line_starts, slot_order, slot_starts, cost, wide)
+    return cost, wide
+
+
+def hits(R, t, scale, n, d, seg, T: float):
+    """Measurements (H,) whose both end points lie within ``T`` px of the hypothesis's line."""
+    out = np.empty(len(R), np.int64)
+    _hits(_f64(R), _f64(t), _f64(scale), _f64(n), _f64(d), _f64(seg), float(T), out)
+    return out
