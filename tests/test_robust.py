@@ -330,7 +330,49 @@ def test_compiled_scorer_equals_the_array_code(shared):
     assert w_ref[7] == 0 and np.median(w_ref[:100]) > 20 and np.median(w_ref[100:]) < 5  # degenerate, near, far
     np.testing.assert_array_equal(got.hits(R, t, s, 9.0), ref.hits(R, t, s, 9.0))
     np.testing.assert_array_equal(ref.hits(R, t, s, 9.0), (e <= 9.0).sum(axis=1))
+    for k in list(range(0, 100, 7)) + [7, 150, 299]:  # one hypothesis: the inliers and cost of the assignment
+        inl_ref, cost_ref = ref.assign_model(R[k], t[k], s[k])
+        inl_got, cost_got = got.assign_model(R[k], t[k], s[k])
+        np.testing.assert_array_equal(inl_got, inl_ref)
+        np.testing.assert_allclose(cost_got, cost_ref, rtol=1e-12)
+        np.testing.assert_allclose(cost_ref, c_ref[k], rtol=1e-12)
+        assert inl_ref.sum() == ref.assign(r[k], e[k])[0].sum()
+        np.testing.assert_array_equal(got.assign_model(R[k], t[k], s[k], 9.0)[0], ref.assign(r[k], e[k], 9.0)[0])
     if shared:  # the step is exercised: without it the slots of the second plane fill too
         lone = Scorer(**kw, compiled=False)
         lone.shared_lines = False
         assert (lone.score_and_support(R, t, s, 9.0)[1] > w_ref)[:100].mean() > 0.5
+
+
+@pytest.mark.skipif(not robust.gauss_newton_kernel.AVAILABLE, reason="numba not installed")
+def test_compiled_gauss_newton_step_equals_the_array_code():
+    """The local optimisation's compiled step against the array code (the reference) from
+    perturbed models on 50 simulated instances: the same model to 1e-12 relative, the same
+    predicted change; singular normal equations (all points on one plane through one line)
+    raise LinAlgError in both."""
+    from planecal.estimation.refine import residuals_and_jacobian
+    from planecal.geometry import rotvec_to_matrix
+
+    rng = np.random.default_rng(17)
+    lower = 0
+    for _ in range(50):
+        inst = realistic_instance(rng, n_frames=int(rng.integers(5, 40)), noise_px=0.5)
+        n, d = np.repeat(inst.planes[:, :3], 2, axis=0), np.repeat(inst.planes[:, 3], 2)
+        p = inst.segments.reshape(-1, 2)
+        T = inst.truth
+        R = rotvec_to_matrix(rng.normal(scale=0.02, size=3)) @ T.rotation
+        t = T.translation + rng.normal(scale=2.0, size=3)
+        s = T.scale * (1 + rng.normal(scale=0.02, size=2))
+        ref = robust.gauss_newton_step(R, t, s, n, d, p, compiled=False)
+        got = robust.gauss_newton_step(R, t, s, n, d, p, compiled=True)
+        for a, b in zip(got[:3], ref[:3]):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
+        np.testing.assert_allclose(got[3], ref[3], rtol=1e-10)
+        cost = [float(np.sum(residuals_and_jacobian(*m, n, d, p)[0] ** 2)) for m in ((R, t, s), got[:3])]
+        lower += cost[1] < cost[0]
+    assert lower == 50  # each a step down the cost (the instances are not trivial)
+    # planes whose normals are orthogonal to the image's u axis: ax does not act (a zero column)
+    flat = (np.tile([0.0, 0.6, 0.8], (8, 1)), rng.normal(size=8), rng.uniform(0, 400, size=(8, 2)))
+    for compiled in (False, True):
+        with pytest.raises(np.linalg.LinAlgError):
+            robust.gauss_newton_step(np.eye(3), np.zeros(3), np.ones(2), *flat, compiled=compiled)

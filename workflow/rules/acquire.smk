@@ -13,6 +13,7 @@ rule acquire:
         "benchmarks/{dataset}/acquire.tsv"
     wildcard_constraints:
         dataset="|".join(SIMULATED) if SIMULATED else "^$",
+    priority: 1  # the chain acquire -> track, segment -> measurements feeds every study job: run it first
     threads: 2
     resources:
         mem_mb=1500,

@@ -12,6 +12,7 @@ rule segment:
         "logs/{dataset}/segment.log",
     benchmark:
         "benchmarks/{dataset}/segment.tsv"
+    priority: 1
     threads: 1
     resources:
         mem_mb=1000,
@@ -48,6 +49,7 @@ rule measurements:
         prior=config["candidate_prior"],
     log:
         "logs/{dataset}/measurements.log",
+    priority: 1
     threads: 1
     resources:
         mem_mb=500,

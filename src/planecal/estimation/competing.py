@@ -35,7 +35,7 @@ from planecal.calibration import Calibration
 from planecal.estimation.options import CompetingOptions, RansacOptions
 from planecal.estimation.ransac import SAMPLE_SIZE, MinimalSolverEstimator, default_solver, required_iterations
 from planecal.estimation.robust_loop import FrameSampler, run_ransac
-from planecal.estimation.scoring import Scorer, cal_arrays, check_inputs
+from planecal.estimation.scoring import Scorer, check_inputs
 
 
 @dataclass(frozen=True)
@@ -100,8 +100,7 @@ def search_budget(arr, candidates: np.ndarray, n_frames: int, fraction: float, c
 def _assign(scorer: Scorer, prob, cal: Calibration):
     """Inliers (over the caller's arrays) and MSAC cost of ``cal``: :func:`~planecal.estimation.ransac.assign_inliers`
     on a measurement set already built."""
-    r, e = scorer.errors(*cal_arrays(cal))
-    inl, cost = scorer.assign(r[0], e[0])
+    inl, cost = scorer.assign_model(cal.rotation, cal.translation, cal.scale)
     out = np.zeros(prob.n_input, bool)
     out[prob.idx] = inl
     return out, cost

@@ -47,6 +47,7 @@ import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import CalibrationFailedError, DegenerateConfigurationError, InsufficientMeasurementsError
+from planecal.estimation import gauss_newton_kernel
 from planecal.estimation.options import RansacOptions
 from planecal.estimation.refine import apply_step, residuals_and_jacobian
 from planecal.estimation.robust_loop import (
@@ -57,6 +58,7 @@ from planecal.estimation.robust_loop import (
 )
 from planecal.estimation.scoring import Problem, Scorer, cal_arrays, check_inputs
 from planecal.solvers import solve_minimal_batch
+from planecal.solvers.batch import COMPILED as _SOLVER_COMPILED
 
 __all__ = ["DEGENERATE_BAIL_OUT", "MinimalSolverEstimator", "RansacResult", "assign_inliers", "default_solver", "ransac",
            "required_iterations"]
@@ -68,6 +70,11 @@ LO_STEPS = 1  # Gauss-Newton steps per pass of the local optimisation
 # A pass whose inlier set is the previous pass's, after a step that moved no residual by more
 # than this (px), would not move the model: it is skipped.
 LO_CONVERGED_PX = 1e-6
+
+#: Whether :func:`gauss_newton_step` is compiled by default (numba installed and
+#: ``PLANECAL_COMPILED`` not "0").
+GN_COMPILED = _SOLVER_COMPILED and gauss_newton_kernel.AVAILABLE
+
 # Bail-out test for large measurement sets (multi-plane data pairs every line with every
 # plane, so most pairs are wrong and most hypotheses are garbage): a hypothesis is scored
 # on all measurements only if at least PREEMPT_MIN_HITS of a fixed random subset of
@@ -120,14 +127,18 @@ class RansacResult:
     search: MinimalSolverEstimator | None = field(default=None, compare=False, repr=False)
 
 
-def gauss_newton_step(R, t, scale, n, d, p):
+def gauss_newton_step(R, t, scale, n, d, p, compiled: bool | None = None):
     """One Gauss-Newton step of the point-line distances of
     :func:`planecal.estimation.refine.residuals_and_jacobian` (points p (m, 2) on planes n (m, 3),
     d (m,)).
 
     Returns the new ``(R, t, scale)`` and the largest change of a residual the linearisation
     predicts, px. Raises ``numpy.linalg.LinAlgError`` on singular normal equations.
+    ``compiled``: the compiled step (:mod:`planecal.estimation.gauss_newton_kernel`, equal to
+    rounding) or this array code, the reference (default: :data:`GN_COMPILED`).
     """
+    if GN_COMPILED if compiled is None else compiled:
+        return gauss_newton_kernel.step(R, t, scale, n, d, p)
     r, J = residuals_and_jacobian(R, t, scale, n, d, p)
     step = -np.linalg.solve(J.T @ J, J.T @ r)
     return (*apply_step(R, t, scale, step), float(np.max(np.abs(J @ step))))
@@ -225,8 +236,7 @@ class MinimalSolverEstimator:
 
     def evaluate(self, cal: Calibration, T=None):
         """Inlier mask (over the usable set) and MSAC cost of one model at threshold T."""
-        r, e = self.scorer.errors(*cal_arrays(cal))
-        return self.scorer.assign(r[0], e[0], T)
+        return self.scorer.assign_model(cal.rotation, cal.translation, cal.scale, T)
 
     def refine(self, cal, inl, cost, *, best_inliers=None):
         """Local optimisation (Chum, Matas & Kittler's LO-RANSAC) by Gauss-Newton steps on the
@@ -241,10 +251,9 @@ class MinimalSolverEstimator:
         """
         best = (cal, inl, cost)
         R, t, s = cal.rotation, cal.translation, cal.scale
-        r, e = self.scorer.errors(R[None], t[None], s[None])
         prev, moved = None, np.inf
         for mult in LO_THRESHOLD_SCHEDULE:
-            cur_inl, _ = self.scorer.assign(r[0], e[0], mult * self.T)
+            cur_inl, _ = self.scorer.assign_model(R, t, s, mult * self.T)
             if cur_inl.sum() < MIN_REFINE:
                 break
             if moved < LO_CONVERGED_PX and np.array_equal(cur_inl, prev):
@@ -260,8 +269,7 @@ class MinimalSolverEstimator:
                 break
             if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t)) and np.all(s > 0)):
                 break  # a step to non-finite values or a non-positive scale
-            r, e = self.scorer.errors(R[None], t[None], s[None])
-            new_inl, new_cost = self.scorer.assign(r[0], e[0])
+            new_inl, new_cost = self.scorer.assign_model(R, t, s)
             if new_cost < best[2]:
                 best = ((R, t, s), new_inl, new_cost)
             if best_inliers is not None and np.array_equal(new_inl, best_inliers):
@@ -408,8 +416,7 @@ def assign_inliers(calibration: Calibration, planes, segments, threshold_px: flo
     """
     prob = check_inputs(planes, segments, threshold_px, 0.5, frames, line_ids, plane_ids, None, 1)
     scorer = Scorer(prob.planes, prob.segments, prob.slot, prob.line, threshold_px)
-    r, e = scorer.errors(*cal_arrays(calibration))
-    inl, cost = scorer.assign(r[0], e[0])
+    inl, cost = scorer.assign_model(calibration.rotation, calibration.translation, calibration.scale)
     inliers = np.zeros(prob.n_input, bool)
     inliers[prob.idx] = inl
     return inliers, cost

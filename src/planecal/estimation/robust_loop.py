@@ -95,10 +95,10 @@ def required_iterations(inlier_fraction_per_frame, confidence: float, sample_siz
     F = len(q)
     if F < sample_size:
         return np.inf
-    e = np.zeros(sample_size + 1)
-    e[0] = 1.0
-    for qf in q:
-        e[1:] = e[1:] + e[:-1] * qf
+    e = [1.0] + [0.0] * sample_size  # elementary symmetric polynomials of q, e[k] over k frames
+    for qf in q.tolist():  # Python floats: the same operations as numpy's, without its per-call cost
+        for k in range(sample_size, 0, -1):
+            e[k] = e[k] + e[k - 1] * qf
     P = e[sample_size] / comb(F, sample_size)
     if P <= 0:
         return np.inf

@@ -113,6 +113,17 @@ class Scorer:
         _, e = self.errors(R, t, scale)
         return (e <= T).sum(axis=1)
 
+    def assign_model(self, R, t, scale, T=None):
+        """Inlier mask (N,) and MSAC cost of one hypothesis ``R (3, 3), t (3,), scale (2,)`` at
+        threshold T (default: own): :meth:`assign` of :meth:`errors`, compiled when
+        :attr:`compiled` (equal to rounding)."""
+        T = self.T if T is None else float(T)
+        if self.compiled:
+            return scoring_kernel.assign(R, t, scale, self.n, self.d, self.seg, T, self.shared_lines, self.line_order,
+                                         self.line_starts, self.slot_order, self.slot_starts)
+        r, e = self.errors(R[None], t[None], scale[None])
+        return self.assign(r[0], e[0], T)
+
     def assign(self, r, e, T=None):
         """Inlier mask (N,) and MSAC cost of the assignment for one hypothesis (r, e: (N,)),
         at threshold T (default: own)."""

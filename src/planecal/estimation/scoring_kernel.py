@@ -8,17 +8,17 @@ the thousands) that is most of a calibration's time. Here a hypothesis's residua
 rows of N and are reduced as they are made.
 
 The results equal the array code's to rounding: the image-line coefficients are summed in
-another order than BLAS's product and the slot costs are added one by one instead of pairwise,
-so a cost may differ in its last bits (seen: 1e-15 relative), which can only change a choice
-between hypotheses whose costs tie to that precision.
+another order than BLAS's product, a residual is computed as ``(w^2 + z^2) / g^2`` from the end
+points' unnormalised distances (the threshold test without a square root, the division only for
+an inlier) and the slot costs are added one by one instead of pairwise, so a cost may differ in
+its last bits (seen: 1e-15 relative), which can only change a choice between hypotheses whose
+costs tie to that precision, or an end point exactly on the threshold.
 
 Compiled with ``cache=True`` as :mod:`planecal.solvers.batch_kernel` is, and switched off with
 it by ``PLANECAL_COMPILED=0``.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -38,6 +38,7 @@ def _score(R, t, sc, n, d, seg, T, wide_T, shared, line_order, line_starts, slot
     L = line_starts.shape[0]
     S = slot_starts.shape[0]
     out, out_w = 2.0 * T * T, 2.0 * wide_T * wide_T
+    T2, wT2 = T * T, wide_T * wide_T
     c = np.empty(N)
     cw = np.empty(N)
     for h in range(H):
@@ -49,17 +50,20 @@ def _score(R, t, sc, n, d, seg, T, wide_T, shared, line_order, line_starts, slot
             A = h1x * nx + h1y * ny + h1z * nz
             B = h2x * nx + h2y * ny + h2z * nz
             C = tx * nx + ty * ny + tz * nz + d[i]
-            g = math.sqrt(A * A + B * B)
-            dw = (A * seg[i, 0, 0] + B * seg[i, 0, 1] + C) / g
-            dz = (A * seg[i, 1, 0] + B * seg[i, 1, 1] + C) / g
-            if math.isfinite(dw) and math.isfinite(dz):
-                r = dw * dw + dz * dz
-                e = max(abs(dw), abs(dz))
-                c[i] = r if e <= T else out
-                cw[i] = r if e <= wide_T else out_w
-            else:
-                c[i] = out
-                cw[i] = out_w
+            g2 = A * A + B * B
+            # distances times g = sqrt(g2): compared without the root and divided only for an
+            # inlier (most pairs are outliers of most hypotheses)
+            w = A * seg[i, 0, 0] + B * seg[i, 0, 1] + C
+            z = A * seg[i, 1, 0] + B * seg[i, 1, 1] + C
+            m2 = max(w * w, z * z)
+            c[i], cw[i] = out, out_w
+            inl, inl_w = m2 <= T2 * g2, m2 <= wT2 * g2
+            if 0.0 < g2 < np.inf and (inl or inl_w):
+                r = (w * w + z * z) / g2
+                if inl:
+                    c[i] = r
+                if inl_w:
+                    cw[i] = r
         if shared:  # each line keeps only its best plane
             for k in range(L):
                 lo = line_starts[k]
@@ -100,23 +104,74 @@ def _hits(R, t, sc, n, d, seg, T, hits_out):
         h2x, h2y, h2z = R[h, 0, 1] * sc[h, 1], R[h, 1, 1] * sc[h, 1], R[h, 2, 1] * sc[h, 1]
         tx, ty, tz = t[h, 0], t[h, 1], t[h, 2]
         k = 0
+        T2 = T * T
         for i in range(N):
             nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
             A = h1x * nx + h1y * ny + h1z * nz
             B = h2x * nx + h2y * ny + h2z * nz
             C = tx * nx + ty * ny + tz * nz + d[i]
-            g = math.sqrt(A * A + B * B)
-            dw = abs((A * seg[i, 0, 0] + B * seg[i, 0, 1] + C) / g)
-            dz = abs((A * seg[i, 1, 0] + B * seg[i, 1, 1] + C) / g)
-            if dw <= T and dz <= T:
+            g2 = A * A + B * B
+            w = A * seg[i, 0, 0] + B * seg[i, 0, 1] + C
+            z = A * seg[i, 1, 0] + B * seg[i, 1, 1] + C
+            if 0.0 < g2 < np.inf and max(w * w, z * z) <= T2 * g2:
                 k += 1
         hits_out[h] = k
+
+
+def _assign(R, t, sc, n, d, seg, T, shared, line_order, line_starts, slot_order, slot_starts, inl_out):
+    """One hypothesis (R (3, 3), t (3,), sc (2,)): inlier mask into ``inl_out`` (N,) and the
+    MSAC cost returned, as ``Scorer.assign`` (each slot's first minimum in slot order)."""
+    N = n.shape[0]
+    L = line_starts.shape[0]
+    S = slot_starts.shape[0]
+    out = 2.0 * T * T
+    T2 = T * T
+    c = np.empty(N)
+    h1x, h1y, h1z = R[0, 0] * sc[0], R[1, 0] * sc[0], R[2, 0] * sc[0]
+    h2x, h2y, h2z = R[0, 1] * sc[1], R[1, 1] * sc[1], R[2, 1] * sc[1]
+    for i in range(N):
+        nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+        A = h1x * nx + h1y * ny + h1z * nz
+        B = h2x * nx + h2y * ny + h2z * nz
+        C = t[0] * nx + t[1] * ny + t[2] * nz + d[i]
+        g2 = A * A + B * B
+        w = A * seg[i, 0, 0] + B * seg[i, 0, 1] + C
+        z = A * seg[i, 1, 0] + B * seg[i, 1, 1] + C
+        c[i] = out
+        if 0.0 < g2 < np.inf and max(w * w, z * z) <= T2 * g2:
+            c[i] = (w * w + z * z) / g2
+        inl_out[i] = False
+    if shared:
+        for k in range(L):
+            lo = line_starts[k]
+            hi = line_starts[k + 1] if k + 1 < L else N
+            b = np.inf
+            for j in range(lo, hi):
+                b = min(b, c[line_order[j]])
+            for j in range(lo, hi):
+                if not c[line_order[j]] <= b:
+                    c[line_order[j]] = out
+    total = 0.0
+    for k in range(S):
+        lo = slot_starts[k]
+        hi = slot_starts[k + 1] if k + 1 < S else N
+        b = np.inf
+        first = -1
+        for j in range(lo, hi):
+            if c[slot_order[j]] < b:
+                b = c[slot_order[j]]
+                first = slot_order[j]
+        total += b
+        if b < out:
+            inl_out[first] = True
+    return total
 
 
 if AVAILABLE:
     # error_model="numpy": a zero line normal gives inf/NaN as in the array code (then an outlier)
     _score = njit(cache=True, error_model="numpy")(_score)
     _hits = njit(cache=True, error_model="numpy")(_hits)
+    _assign = njit(cache=True, error_model="numpy")(_assign)
 
 
 def _f64(a):
@@ -141,3 +196,21 @@ def hits(R, t, scale, n, d, seg, T: float):
     out = np.empty(len(R), np.int64)
     _hits(_f64(R), _f64(t), _f64(scale), _f64(n), _f64(d), _f64(seg), float(T), out)
     return out
+
+
+def assign(R, t, scale, n, d, seg, T: float, shared: bool, line_order, line_starts, slot_order, slot_starts):
+    """Inlier mask (N,) and MSAC cost of one hypothesis ``R (3, 3), t (3,), scale (2,)`` at
+    threshold ``T`` (``Scorer.assign`` of ``Scorer.errors``)."""
+    inl = np.empty(len(n), np.bool_)
+    cost = _assign(_f64(R), _f64(t), _f64(scale), _f64(n), _f64(d), _f64(seg), float(T), bool(shared),
+                   line_order, line_starts, slot_order, slot_starts, inl)
+    return inl, float(cost)
+
+
+def load() -> None:
+    """Load the compiled scorer now (from numba's cache; compiling it the first time on a machine)."""
+    one = (np.eye(3)[None], np.zeros((1, 3)), np.ones((1, 2)), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 2, 2)))
+    zero = np.zeros(1, np.int64)
+    score(*one, 1.0, 2.0, True, zero, zero, zero, zero)
+    hits(*one, 1.0)
+    assign(*(a[0] if k < 3 else a for k, a in enumerate(one)), 1.0, True, zero, zero, zero, zero)
