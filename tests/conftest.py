@@ -9,22 +9,6 @@ from contextlib import contextmanager
 
 import pytest
 
-
-def pytest_configure(config):
-    """Load the compiled kernels in the controlling process, before the xdist workers start: on
-    a fresh checkout numba compiles them once here (and caches them) instead of once per worker
-    at the same time."""
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        return
-    from planecal.estimation import gauss_newton_kernel, ransac, scoring, scoring_kernel
-    from planecal.solvers import batch  # noqa: F401 (loads the minimal solver's kernel at import)
-
-    if scoring.COMPILED:
-        scoring_kernel.load()
-    if ransac.GN_COMPILED:
-        gauss_newton_kernel.load()
-
-
 TINY_CONFIG = {
     "session": {"n_intrinsics_images": 6, "n_single_plane": 6, "n_multi_plane": 4, "n_validation": 3, "workers": 2},
 }

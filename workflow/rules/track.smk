@@ -12,7 +12,7 @@ rule track:
         "logs/{dataset}/track.log",
     benchmark:
         "benchmarks/{dataset}/track.tsv"
-    priority: 1
+    priority: 2  # before segment: it takes both cores, which two one-core jobs would hold
     threads: 2  # frames tracked in parallel (OpenCV's own threads are off: planecal.tracking.driver.opencv_single_threaded)
     resources:
         mem_mb=1500,

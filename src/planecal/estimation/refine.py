@@ -61,24 +61,25 @@ class RefineResult:
 
 
 def stack_lines(planes, points):
+    """Per point: the unit normal (m, 3) and offset (m,) of its line's plane, and the point (m, 2),
+    px; unusable planes (non-finite, zero normal) and non-finite points left out."""
     planes = np.asarray(planes, dtype=float)
     if planes.ndim != 2 or planes.shape[1] != 4:
         raise ValueError(f"refine: planes must have shape (M, 4), got {planes.shape}")
     if len(points) != len(planes):
         raise ValueError(f"refine: {len(planes)} planes but {len(points)} point arrays")
-    n_list, d_list, p_list = [], [], []
-    for pl, pts in zip(planes, points):
-        pts = np.asarray(pts, dtype=float).reshape(-1, 2)
-        nrm = np.linalg.norm(pl[:3])
-        if not np.all(np.isfinite(pl)) or not nrm > 1e-12:
-            continue  # an unusable plane: its measurement is left out, like non-finite points
-        pts = pts[np.all(np.isfinite(pts), axis=1)]
-        n_list.append(np.repeat((pl[:3] / nrm)[None], len(pts), axis=0))
-        d_list.append(np.full(len(pts), pl[3] / nrm))
-        p_list.append(pts)
-    if not p_list:
+    pts = [np.asarray(p, dtype=float).reshape(-1, 2) for p in points]
+    nrm = np.array([np.linalg.norm(pl[:3]) for pl in planes])  # per plane, as each line divides by it
+    usable = np.all(np.isfinite(planes), axis=1) & (nrm > 1e-12)
+    if not usable.any():
         raise InsufficientMeasurementsError("refine: no measurements")
-    return np.concatenate(n_list), np.concatenate(d_list), np.concatenate(p_list)
+    keep = np.flatnonzero(usable)
+    p = np.concatenate([pts[k] for k in keep])
+    of = np.repeat(np.arange(len(keep)), [len(pts[k]) for k in keep])
+    unit = planes[keep, :3] / nrm[keep, None]
+    offset = planes[keep, 3] / nrm[keep]
+    ok = np.all(np.isfinite(p), axis=1)
+    return unit[of[ok]], offset[of[ok]], p[ok]
 
 
 def residuals_and_jacobian(R, t, scale, n, d, p):

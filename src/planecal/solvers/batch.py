@@ -57,7 +57,8 @@ from planecal.solvers.common import (
 #: numba's cache (compiled once per machine), so that no timed call pays the load.
 COMPILED = batch_kernel.AVAILABLE and os.environ.get("PLANECAL_COMPILED", "1") != "0"
 if COMPILED:
-    batch_kernel.load()
+    with batch_kernel.compile_lock():
+        batch_kernel.load()
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,9 @@ but a machine may lack it); the array code is used then.
 from __future__ import annotations
 
 import math
+import os
+import tempfile
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -299,3 +302,27 @@ def solve(P: np.ndarray, S: np.ndarray, nearest: bool, rank_tol: float, ortho_to
 def load() -> None:
     """Load the compiled kernel now (from numba's cache; compiling it the first time on a machine)."""
     solve(np.zeros((1, 4, 4)), np.zeros((1, 4, 2, 2)), True, 1e-10, 1e-6)
+
+
+@contextmanager
+def compile_lock():
+    """A lock shared by the processes of this machine, held while a kernel loads: on a fresh install
+    the first process compiles the kernel into numba's cache while the others wait, then load it from
+    there (the pipeline's first jobs, the test workers), instead of each compiling it (~14 s of CPU
+    for the three kernels). Without ``fcntl`` (Windows) it does nothing."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    try:
+        fh = open(os.path.join(tempfile.gettempdir(), "planecal-numba-compile.lock"), "a")
+    except OSError:  # pragma: no cover - no writable temporary folder: compile unlocked
+        yield
+        return
+    with fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
