@@ -438,3 +438,25 @@ def test_chi_square_tail_and_quantile_match_scipy():
         for alpha in (1e-6, 1e-3, 0.05, 0.5, 0.99):
             assert chi2_isf(dof, alpha) == pytest.approx(float(chdtri(dof, alpha)), rel=1e-11)
     assert chi2_sf(5, 0.0) == 1.0 and chi2_sf(5, np.inf) == 0.0
+
+
+def test_t_and_f_distributions_match_scipy_stats():
+    """The plane-consistency test's Student t (survival function and quantile) and F(2, n)
+    survival function (integer degrees of freedom, closed forms) against ``scipy.stats`` over the
+    degrees of freedom of 2 to 500 frames; near t = 0, where scipy's t loses digits, against the
+    exact Cauchy (1) and 2-dof forms."""
+    from scipy import stats
+
+    from planecal.trust.distributions import f2_sf, t_ppf, t_sf
+
+    for dof in [1, 2, 3, 4, 5, 8, 9, 19, 20, 49, 100, 499]:
+        for t in np.r_[-np.geomspace(100, 0.01, 12), 0.0, np.geomspace(0.01, 300, 25)]:
+            assert t_sf(dof, t) == pytest.approx(float(stats.t.sf(t, dof)), abs=1e-14)
+        for p in (0.05, 0.6, 0.9, 0.95, 0.975, 0.9975, 0.99875, 0.9999):
+            assert t_ppf(dof, p) == pytest.approx(float(stats.t.ppf(p, dof)), rel=1e-11)
+        for x in np.r_[0.0, np.geomspace(1e-4, 1e4, 30)]:
+            assert f2_sf(dof, x) == pytest.approx(float(stats.f.sf(x, 2, dof)), rel=1e-12, abs=1e-300)
+    for t in (1e-9, 1e-6, 1e-3):
+        assert t_sf(1, t) == pytest.approx(0.5 - np.arctan(t) / np.pi, rel=1e-15)
+        assert t_sf(2, t) == pytest.approx(0.5 - 0.5 * t / np.sqrt(2 + t * t), rel=1e-15)
+    assert t_sf(7, np.inf) == 0.0 and t_sf(7, -np.inf) == 1.0 and t_ppf(7, 0.5) == 0.0

@@ -40,12 +40,12 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy import stats
 
 from planecal.calibration import Calibration
 from planecal.estimation.lm import lm_iteration
 from planecal.estimation.refine import apply_step
 from planecal.trust.declared import DeclaredGeometry, plane_derivatives
+from planecal.trust.distributions import f2_sf, t_ppf, t_sf
 from planecal.trust.metric import image_grid, mapping_metric
 from planecal.trust.sensitivity import least_squares_response, number_columns, plane_jacobian, stack_measurements
 
@@ -278,12 +278,12 @@ def _tests(q, C, F: int, alpha: float) -> dict:
     jackknife covariance ``C`` (3, 3) of ``F`` replicates, each at ``alpha / 2``."""
     dof = F - 1
     so = np.sqrt(C[2, 2])
-    p_off = float(2 * stats.t.sf(abs(q[2]) / so, dof)) if so > 0 else (1.0 if q[2] == 0 else 0.0)
+    p_off = float(2 * t_sf(dof, abs(q[2]) / so)) if so > 0 else (1.0 if q[2] == 0 else 0.0)
     try:
         t2 = float(q[:2] @ np.linalg.solve(C[:2, :2], q[:2]))
     except np.linalg.LinAlgError:
         t2 = 0.0 if not np.any(q[:2]) else float("inf")
-    p_tilt = float(stats.f.sf(t2 * (dof - 1) / (2 * dof), 2, dof - 1)) if dof > 2 else 1.0
+    p_tilt = float(f2_sf(dof - 1, t2 * (dof - 1) / (2 * dof))) if dof > 2 else 1.0
     p = min(1.0, 2 * min(p_off, p_tilt))
     return {"offset_p_value": p_off, "tilt_p_value": p_tilt, "p_value": p, "contradicted": bool(p < alpha)}
 
@@ -291,7 +291,7 @@ def _tests(q, C, F: int, alpha: float) -> dict:
 def _detectable(std: float, F: int, alpha: float, power: float = 0.95) -> float:
     """The smallest plane offset (mm) the offset test catches with probability ``power``."""
     dof = max(F - 1, 1)
-    return float(OFFSET_ALLOWANCE_MM + (stats.t.ppf(1 - alpha / 4, dof) + stats.t.ppf(power, dof)) * std)
+    return float(OFFSET_ALLOWANCE_MM + (t_ppf(dof, 1 - alpha / 4) + t_ppf(dof, power)) * std)
 
 
 def _shrunk(tilt, offset) -> np.ndarray:
