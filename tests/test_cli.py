@@ -120,8 +120,13 @@ def test_ctrl_c_exits_130_with_one_line(tmp_path):
 
     out = tmp_path / "sim"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    proc = subprocess.Popen([sys.executable, "-c", "import sys; from planecal.cli import main; sys.exit(main())",
-                             "simulate", "--seed", "0", "--out", str(out)],
+    # as from a terminal: SIGINT unblocked and handled by Python's default, whatever the test
+    # worker's process has (an ignored or blocked SIGINT is inherited; seen once under xdist, where
+    # the simulation then ran to its end)
+    code = ("import signal, sys; signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT}); "
+            "signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "from planecal.cli import main; sys.exit(main())")
+    proc = subprocess.Popen([sys.executable, "-c", code, "simulate", "--seed", "0", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
                             start_new_session=True)
     t0 = time.time()

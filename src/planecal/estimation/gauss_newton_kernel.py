@@ -123,15 +123,20 @@ if AVAILABLE:
     _step = njit(cache=True, error_model="numpy")(_step)
 
 
+def _f64(a):
+    """``a`` as a writable C-contiguous float64 array: the one type the kernel is compiled and
+    cached for (a read-only array, as a Calibration's, would compile a second specialisation)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
+
+
+
 def step(R, t, scale, n, d, p):
     """:func:`planecal.estimation.ransac.gauss_newton_step` compiled: the new ``(R, t, scale)``
     and the largest predicted change of a residual (px). Raises ``numpy.linalg.LinAlgError`` on
     singular normal equations (a zero pivot)."""
     R_out, t_out, s_out = np.empty((3, 3)), np.empty(3), np.empty(2)
-    f64 = np.float64
-    moved = _step(np.ascontiguousarray(R, f64), np.ascontiguousarray(t, f64), np.ascontiguousarray(scale, f64),
-                  np.ascontiguousarray(n, f64), np.ascontiguousarray(d, f64), np.ascontiguousarray(p, f64),
-                  R_out, t_out, s_out)
+    moved = _step(_f64(R), _f64(t), _f64(scale), _f64(n), _f64(d), _f64(p), R_out, t_out, s_out)
     if moved < 0:
         raise np.linalg.LinAlgError("Singular matrix")
     return R_out, t_out, s_out, float(moved)

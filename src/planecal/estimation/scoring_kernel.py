@@ -175,7 +175,15 @@ if AVAILABLE:
 
 
 def _f64(a):
-    return np.ascontiguousarray(a, dtype=np.float64)
+    """``a`` as a writable C-contiguous float64 array: the one type the kernel is compiled and
+    cached for (a read-only array, as a Calibration's, would compile a second specialisation)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
+
+
+def _i64(a):
+    a = np.ascontiguousarray(a, dtype=np.int64)
+    return a if a.flags.writeable else a.copy()
 
 
 def score(R, t, scale, n, d, seg, T: float, wide_T: float, shared: bool, line_order, line_starts, slot_order,
@@ -187,7 +195,7 @@ def score(R, t, scale, n, d, seg, T: float, wide_T: float, shared: bool, line_or
     cost = np.empty(H)
     wide = np.empty(H, np.int64)
     _score(_f64(R), _f64(t), _f64(scale), _f64(n), _f64(d), _f64(seg), float(T), float(wide_T), bool(shared),
-           line_order, line_starts, slot_order, slot_starts, cost, wide)
+           _i64(line_order), _i64(line_starts), _i64(slot_order), _i64(slot_starts), cost, wide)
     return cost, wide
 
 
@@ -203,7 +211,7 @@ def assign(R, t, scale, n, d, seg, T: float, shared: bool, line_order, line_star
     threshold ``T`` (``Scorer.assign`` of ``Scorer.errors``)."""
     inl = np.empty(len(n), np.bool_)
     cost = _assign(_f64(R), _f64(t), _f64(scale), _f64(n), _f64(d), _f64(seg), float(T), bool(shared),
-                   line_order, line_starts, slot_order, slot_starts, inl)
+                   _i64(line_order), _i64(line_starts), _i64(slot_order), _i64(slot_starts), inl)
     return inl, float(cost)
 
 

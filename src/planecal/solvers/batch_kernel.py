@@ -285,6 +285,14 @@ if AVAILABLE:
     _solve = _jit(_solve)
 
 
+def _f64(a):
+    """``a`` as a writable C-contiguous float64 array: the one type the kernel is compiled and
+    cached for (a read-only array, as a Calibration's, would compile a second specialisation)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
+
+
+
 def solve(P: np.ndarray, S: np.ndarray, nearest: bool, rank_tol: float, ortho_tol: float):
     """The compiled solver on (K, 4, 4) planes and (K, 4, 2, 2) segments (float64, C order):
     ``rotation (K, 2, 3, 3), translation (K, 2, 3), scale (K, 2, 2), valid (K, 2), approximate (K, 2)``."""
@@ -294,7 +302,7 @@ def solve(P: np.ndarray, S: np.ndarray, nearest: bool, rank_tol: float, ortho_to
     sc = np.empty((K, 2, 2))
     valid = np.empty((K, 2), bool)
     approx = np.empty((K, 2), bool)
-    _solve(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(S, dtype=np.float64), bool(nearest),
+    _solve(_f64(P), _f64(S), bool(nearest),
            float(rank_tol), float(ortho_tol), R, t, sc, valid, approx)
     return R, t, sc, valid, approx
 
