@@ -17,6 +17,7 @@ rule calibrate_all:
         "logs/{dataset}/calibrate_all.log",
     benchmark:
         "benchmarks/{dataset}/calibrate_all.tsv"
+    priority: 1  # the user's calibration first (and evaluate, at the end of the study, waits for it)
     threads: 1
     resources:
         mem_mb=800,

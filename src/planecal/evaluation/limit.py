@@ -270,7 +270,11 @@ def rotation_rms_deg(cal: Calibration, cov) -> float:
     """Expected rotation error angle (RMS, deg) from a parameter covariance: the angle of
     ``R_true^T R`` is the norm of ``log(R_true^T R(rotvec))``, linearised at the truth."""
     w0, R0 = cal.params()[:3], cal.rotation
-    J = _jac(lambda w: matrix_to_rotvec(R0.T @ rotvec_to_matrix(w)), w0, _STEP[:3])
+    h = np.asarray(_STEP[:3], float)
+    # the central differences of _jac, the six rotations at once (one call: each product is a
+    # little off orthogonal, which sends matrix_to_rotvec through its SVD path)
+    V = matrix_to_rotvec(R0.T @ rotvec_to_matrix(np.concatenate([w0 + np.diag(h), w0 - np.diag(h)])))
+    J = ((V[:3] - V[3:]) / (2 * h)[:, None]).T
     return float(np.degrees(np.sqrt(np.trace(J @ np.asarray(cov)[:3, :3] @ J.T))))
 
 
