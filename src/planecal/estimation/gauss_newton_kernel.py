@@ -109,11 +109,17 @@ def _step(R, t, sc, n, d, p, R_out, t_out, s_out):
         fa, fb = 1.0 - theta * theta / 6.0, 0.5 - theta * theta / 24.0
     else:
         fa, fb = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
-    K = np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])
-    E = np.eye(3) + fa * K + fb * (K @ K)
+    # E = I + fa [w]x + fb [w]x^2 with [w]x^2 = w w^T - theta^2 I, in scalars (a matmul would make
+    # numba bind BLAS, which triples the compile time)
+    d = 1.0 - fb * theta * theta
+    E00, E01, E02 = d + fb * wx * wx, -fa * wz + fb * wx * wy, fa * wy + fb * wx * wz
+    E10, E11, E12 = fa * wz + fb * wy * wx, d + fb * wy * wy, -fa * wx + fb * wy * wz
+    E20, E21, E22 = -fa * wy + fb * wz * wx, fa * wx + fb * wz * wy, d + fb * wz * wz
+    for j in range(3):
+        R_out[0, j] = E00 * R[0, j] + E01 * R[1, j] + E02 * R[2, j]
+        R_out[1, j] = E10 * R[0, j] + E11 * R[1, j] + E12 * R[2, j]
+        R_out[2, j] = E20 * R[0, j] + E21 * R[1, j] + E22 * R[2, j]
     for i in range(3):
-        for j in range(3):
-            R_out[i, j] = E[i, 0] * R[0, j] + E[i, 1] * R[1, j] + E[i, 2] * R[2, j]
         t_out[i] = t[i] + x[3 + i]
     s_out[0], s_out[1] = sc[0] + x[6], sc[1] + x[7]
     return moved
