@@ -443,8 +443,9 @@ def test_chi_square_tail_and_quantile_match_scipy():
 def test_t_and_f_distributions_match_scipy_stats():
     """The plane-consistency test's Student t (survival function and quantile) and F(2, n)
     survival function (integer degrees of freedom, closed forms) against ``scipy.stats`` over the
-    degrees of freedom of 2 to 500 frames; near t = 0, where scipy's t loses digits, against the
-    exact Cauchy (1) and 2-dof forms."""
+    degrees of freedom of 2 to 500 frames; the quantile also against the exact Cauchy (1) and 2-dof
+    forms and as the inverse of the tail; near t = 0, where scipy's t loses digits, the tail
+    against those exact forms."""
     from scipy import stats
 
     from planecal.trust.distributions import f2_sf, t_ppf, t_sf
@@ -453,7 +454,14 @@ def test_t_and_f_distributions_match_scipy_stats():
         for t in np.r_[-np.geomspace(100, 0.01, 12), 0.0, np.geomspace(0.01, 300, 25)]:
             assert t_sf(dof, t) == pytest.approx(float(stats.t.sf(t, dof)), abs=1e-14)
         for p in (0.05, 0.6, 0.9, 0.95, 0.975, 0.9975, 0.99875, 0.9999):
-            assert t_ppf(dof, p) == pytest.approx(float(stats.t.ppf(p, dof)), rel=1e-11)
+            q = t_ppf(dof, p)
+            assert t_sf(dof, q) == pytest.approx(1 - p, abs=1e-15)  # the inverse of our own tail
+            # scipy 1.13's stdtrit is good to ~4e-11 (the exact forms below show ours is the closer)
+            assert q == pytest.approx(float(stats.t.ppf(p, dof)), rel=1e-10)
+            if dof == 1:
+                assert q == pytest.approx(np.tan(np.pi * (p - 0.5)), rel=1e-12)
+            if dof == 2:
+                assert q == pytest.approx((2 * p - 1) / np.sqrt(2 * p * (1 - p)), rel=1e-12)
         for x in np.r_[0.0, np.geomspace(1e-4, 1e4, 30)]:
             assert f2_sf(dof, x) == pytest.approx(float(stats.f.sf(x, 2, dof)), rel=1e-12, abs=1e-300)
     for t in (1e-9, 1e-6, 1e-3):

@@ -100,20 +100,29 @@ class Scorer:
         cost = self._costs(r, e, T)[:, self.slot_order]
         return (np.minimum.reduceat(cost, self.slot_starts, axis=1) < 2.0 * T * T).sum(axis=1)
 
+    def _kernel_arrays(self):
+        """The measurements and groupings as the compiled scorer takes them (contiguous copies,
+        made once: ``self.n`` is a strided view of the planes)."""
+        if getattr(self, "_kernel", None) is None:
+            self._kernel = scoring_kernel.kernel_arrays(self.n, self.d, self.seg, self.line_order, self.line_starts,
+                                                        self.slot_order, self.slot_starts)
+        return self._kernel
+
     def score_and_support(self, R, t, scale, wide_T):
         """MSAC costs (H,) (as :meth:`scores`) and slots filled at ``wide_T`` (H,) (as
         :meth:`support`) of hypotheses ``R (H, 3, 3), t (H, 3), scale (H, 2)``: compiled when
         :attr:`compiled` (equal to rounding), else by :meth:`errors`."""
         if self.compiled:
-            return scoring_kernel.score(R, t, scale, self.n, self.d, self.seg, self.T, wide_T, self.shared_lines,
-                                        self.line_order, self.line_starts, self.slot_order, self.slot_starts)
+            n, d, seg, groups = self._kernel_arrays()
+            return scoring_kernel.score(R, t, scale, n, d, seg, self.T, wide_T, self.shared_lines, *groups)
         r, e = self.errors(R, t, scale)
         return self.scores(r, e), self.support(r, e, wide_T)
 
     def hits(self, R, t, scale, T):
         """Measurements (H,) whose largest end-point distance is at most ``T`` px."""
         if self.compiled:
-            return scoring_kernel.hits(R, t, scale, self.n, self.d, self.seg, T)
+            n, d, seg, _ = self._kernel_arrays()
+            return scoring_kernel.hits(R, t, scale, n, d, seg, T)
         _, e = self.errors(R, t, scale)
         return (e <= T).sum(axis=1)
 
@@ -123,8 +132,8 @@ class Scorer:
         :attr:`compiled` (equal to rounding)."""
         T = self.T if T is None else float(T)
         if self.compiled:
-            return scoring_kernel.assign(R, t, scale, self.n, self.d, self.seg, T, self.shared_lines, self.line_order,
-                                         self.line_starts, self.slot_order, self.slot_starts)
+            n, d, seg, groups = self._kernel_arrays()
+            return scoring_kernel.assign(R, t, scale, n, d, seg, T, self.shared_lines, *groups)
         r, e = self.errors(R[None], t[None], scale[None])
         return self.assign(r[0], e[0], T)
 

@@ -186,6 +186,12 @@ def _i64(a):
     return a if a.flags.writeable else a.copy()
 
 
+def kernel_arrays(n, d, seg, line_order, line_starts, slot_order, slot_starts):
+    """``(n, d, seg, (line_order, line_starts, slot_order, slot_starts))`` converted once to the
+    kernels' argument types, for callers that score one measurement set many times."""
+    return _f64(n), _f64(d), _f64(seg), tuple(_i64(a) for a in (line_order, line_starts, slot_order, slot_starts))
+
+
 def score(R, t, scale, n, d, seg, T: float, wide_T: float, shared: bool, line_order, line_starts, slot_order,
           slot_starts):
     """MSAC costs (H,) at ``T`` and slots filled at ``wide_T`` (H,) of the hypotheses
