@@ -31,6 +31,23 @@ except ImportError:  # pragma: no cover - exercised where numba is absent
 AVAILABLE = njit is not None
 
 
+def _hypothesis(R, sc, t):
+    """The columns ``ax r1``, ``ay r2`` of a hypothesis and its translation, as 9 scalars."""
+    return (R[0, 0] * sc[0], R[1, 0] * sc[0], R[2, 0] * sc[0], R[0, 1] * sc[1], R[1, 1] * sc[1], R[2, 1] * sc[1],
+            t[0], t[1], t[2])
+
+
+def _end_distances(hyp, n, d, seg, i):
+    """Measurement i under a hypothesis (:func:`_hypothesis`): ``g^2`` (the squared norm of its
+    image line's normal, ``g^2 = A^2 + B^2``) and its two end points' distances times ``g``."""
+    h1x, h1y, h1z, h2x, h2y, h2z, tx, ty, tz = hyp
+    nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+    A = h1x * nx + h1y * ny + h1z * nz
+    B = h2x * nx + h2y * ny + h2z * nz
+    C = tx * nx + ty * ny + tz * nz + d[i]
+    return A * A + B * B, A * seg[i, 0, 0] + B * seg[i, 0, 1] + C, A * seg[i, 1, 0] + B * seg[i, 1, 1] + C
+
+
 def _score(R, t, sc, n, d, seg, T, wide_T, shared, line_order, line_starts, slot_order, slot_starts,
            cost_out, wide_out):
     H = R.shape[0]
@@ -42,19 +59,11 @@ def _score(R, t, sc, n, d, seg, T, wide_T, shared, line_order, line_starts, slot
     c = np.empty(N)
     cw = np.empty(N)
     for h in range(H):
-        h1x, h1y, h1z = R[h, 0, 0] * sc[h, 0], R[h, 1, 0] * sc[h, 0], R[h, 2, 0] * sc[h, 0]
-        h2x, h2y, h2z = R[h, 0, 1] * sc[h, 1], R[h, 1, 1] * sc[h, 1], R[h, 2, 1] * sc[h, 1]
-        tx, ty, tz = t[h, 0], t[h, 1], t[h, 2]
+        hyp = _hypothesis(R[h], sc[h], t[h])
         for i in range(N):
-            nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
-            A = h1x * nx + h1y * ny + h1z * nz
-            B = h2x * nx + h2y * ny + h2z * nz
-            C = tx * nx + ty * ny + tz * nz + d[i]
-            g2 = A * A + B * B
             # distances times g = sqrt(g2): compared without the root and divided only for an
             # inlier (most pairs are outliers of most hypotheses)
-            w = A * seg[i, 0, 0] + B * seg[i, 0, 1] + C
-            z = A * seg[i, 1, 0] + B * seg[i, 1, 1] + C
+            g2, w, z = _end_distances(hyp, n, d, seg, i)
             m2 = max(w * w, z * z)
             c[i], cw[i] = out, out_w
             inl, inl_w = m2 <= T2 * g2, m2 <= wT2 * g2
@@ -99,20 +108,12 @@ def _score(R, t, sc, n, d, seg, T, wide_T, shared, line_order, line_starts, slot
 def _hits(R, t, sc, n, d, seg, T, hits_out):
     H = R.shape[0]
     N = n.shape[0]
+    T2 = T * T
     for h in range(H):
-        h1x, h1y, h1z = R[h, 0, 0] * sc[h, 0], R[h, 1, 0] * sc[h, 0], R[h, 2, 0] * sc[h, 0]
-        h2x, h2y, h2z = R[h, 0, 1] * sc[h, 1], R[h, 1, 1] * sc[h, 1], R[h, 2, 1] * sc[h, 1]
-        tx, ty, tz = t[h, 0], t[h, 1], t[h, 2]
+        hyp = _hypothesis(R[h], sc[h], t[h])
         k = 0
-        T2 = T * T
         for i in range(N):
-            nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
-            A = h1x * nx + h1y * ny + h1z * nz
-            B = h2x * nx + h2y * ny + h2z * nz
-            C = tx * nx + ty * ny + tz * nz + d[i]
-            g2 = A * A + B * B
-            w = A * seg[i, 0, 0] + B * seg[i, 0, 1] + C
-            z = A * seg[i, 1, 0] + B * seg[i, 1, 1] + C
+            g2, w, z = _end_distances(hyp, n, d, seg, i)
             if 0.0 < g2 < np.inf and max(w * w, z * z) <= T2 * g2:
                 k += 1
         hits_out[h] = k
@@ -127,16 +128,9 @@ def _assign(R, t, sc, n, d, seg, T, shared, line_order, line_starts, slot_order,
     out = 2.0 * T * T
     T2 = T * T
     c = np.empty(N)
-    h1x, h1y, h1z = R[0, 0] * sc[0], R[1, 0] * sc[0], R[2, 0] * sc[0]
-    h2x, h2y, h2z = R[0, 1] * sc[1], R[1, 1] * sc[1], R[2, 1] * sc[1]
+    hyp = _hypothesis(R, sc, t)
     for i in range(N):
-        nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
-        A = h1x * nx + h1y * ny + h1z * nz
-        B = h2x * nx + h2y * ny + h2z * nz
-        C = t[0] * nx + t[1] * ny + t[2] * nz + d[i]
-        g2 = A * A + B * B
-        w = A * seg[i, 0, 0] + B * seg[i, 0, 1] + C
-        z = A * seg[i, 1, 0] + B * seg[i, 1, 1] + C
+        g2, w, z = _end_distances(hyp, n, d, seg, i)
         c[i] = out
         if 0.0 < g2 < np.inf and max(w * w, z * z) <= T2 * g2:
             c[i] = (w * w + z * z) / g2
@@ -169,6 +163,8 @@ def _assign(R, t, sc, n, d, seg, T, shared, line_order, line_starts, slot_order,
 
 if AVAILABLE:
     # error_model="numpy": a zero line normal gives inf/NaN as in the array code (then an outlier)
+    _hypothesis = njit(cache=True, inline="always")(_hypothesis)
+    _end_distances = njit(cache=True, error_model="numpy", inline="always")(_end_distances)
     _score = njit(cache=True, error_model="numpy")(_score)
     _hits = njit(cache=True, error_model="numpy")(_hits)
     _assign = njit(cache=True, error_model="numpy")(_assign)

@@ -7,70 +7,15 @@ normal). A chi-square test per inlier line; far above means the geometry is inco
 
 from __future__ import annotations
 
-import math
-from functools import lru_cache
-from statistics import NormalDist
-
 import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.estimation.line_moments import LineMoments, line_terms
+from planecal.trust.distributions import chi2_isf, chi2_sf  # noqa: F401 (the goodness of fit's test; re-exported)
 from planecal.trust.options import TRACKING_NOISE_MM
 
 #: Significance of the goodness-of-fit test: a consistent calibration is flagged once in 1000.
 GOF_ALPHA = 1e-3
-
-
-def chi2_sf(dof: int, x: float) -> float:
-    """Survival function of the chi-square distribution with an integer ``dof``: ``P(X > x)``.
-
-    The closed forms for integer degrees of freedom (``y = x / 2``): ``e^-y sum_{j < dof/2} y^j / j!``
-    for even ``dof``, ``erfc(sqrt(y)) + e^-y sum_{j < (dof-1)/2} y^(j+1/2) / Gamma(j + 3/2)`` for odd;
-    every term positive, each taken through its logarithm. Equal to ``scipy.special.chdtrc`` to
-    ~1e-12 (the test suite compares them); written here because importing ``scipy.special`` took
-    half of the library's import time in every pipeline job, for this function and its inverse.
-    """
-    dof = int(dof)
-    if dof < 1:
-        raise ValueError(f"chi2_sf: dof must be a positive integer, got {dof}")
-    if not x > 0:
-        return 1.0
-    if math.isinf(x):
-        return 0.0
-    y = 0.5 * x
-    ly = math.log(y)
-    if dof % 2 == 0:
-        return float(math.fsum(math.exp(j * ly - math.lgamma(j + 1) - y) for j in range(dof // 2)))
-    return float(math.erfc(math.sqrt(y))
-                 + math.fsum(math.exp((j + 0.5) * ly - math.lgamma(j + 1.5) - y) for j in range((dof - 1) // 2)))
-
-
-@lru_cache(maxsize=1024)
-def chi2_isf(dof: int, alpha: float) -> float:
-    """The ``x`` with ``chi2_sf(dof, x) = alpha`` (``scipy.special.chdtri``), by Newton's method from
-    the Wilson-Hilferty approximation, kept inside a bracket (bisection where a step leaves it)."""
-    dof = int(dof)
-    if not 0 < alpha < 1:
-        raise ValueError(f"chi2_isf: alpha must be in (0, 1), got {alpha}")
-    z = NormalDist().inv_cdf(1 - alpha)
-    c = 2 / (9 * dof)
-    x = max(dof * (1 - c + z * math.sqrt(c)) ** 3, 1e-12)
-    lo, hi = 0.0, math.inf
-    for _ in range(200):
-        f = chi2_sf(dof, x) - alpha
-        if f > 0:
-            lo = x
-        else:
-            hi = x
-        # d sf / dx = -pdf(x) = -x^(dof/2 - 1) e^(-x/2) / (2^(dof/2) Gamma(dof/2))
-        pdf = math.exp((0.5 * dof - 1) * math.log(x) - 0.5 * x - 0.5 * dof * math.log(2) - math.lgamma(0.5 * dof))
-        nxt = x + f / pdf if pdf > 0 else math.nan
-        if not lo < nxt < hi:
-            nxt = 0.5 * (lo + hi) if math.isfinite(hi) else 2 * x
-        if abs(nxt - x) <= 1e-15 * x:
-            return float(nxt)
-        x = nxt
-    return float(x)
 
 
 def own_line_rms(points) -> float:
