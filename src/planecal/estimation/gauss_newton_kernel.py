@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 
+from planecal.solvers.batch_kernel import kernel_array
+
 try:  # numba: a dependency, but the array code is kept for machines without it
     from numba import njit
 except ImportError:  # pragma: no cover - exercised where numba is absent
@@ -129,20 +131,13 @@ if AVAILABLE:
     _step = njit(cache=True, error_model="numpy")(_step)
 
 
-def _f64(a):
-    """``a`` as a writable C-contiguous float64 array: the one type the kernel is compiled and
-    cached for (a read-only array, as a Calibration's, would compile a second specialisation)."""
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    return a if a.flags.writeable else a.copy()
-
-
-
 def step(R, t, scale, n, d, p):
     """:func:`planecal.estimation.ransac.gauss_newton_step` compiled: the new ``(R, t, scale)``
     and the largest predicted change of a residual (px). Raises ``numpy.linalg.LinAlgError`` on
     singular normal equations (a zero pivot)."""
     R_out, t_out, s_out = np.empty((3, 3)), np.empty(3), np.empty(2)
-    moved = _step(_f64(R), _f64(t), _f64(scale), _f64(n), _f64(d), _f64(p), R_out, t_out, s_out)
+    R, t, scale, n, d, p = (kernel_array(a) for a in (R, t, scale, n, d, p))
+    moved = _step(R, t, scale, n, d, p, R_out, t_out, s_out)
     if moved < 0:
         raise np.linalg.LinAlgError("Singular matrix")
     return R_out, t_out, s_out, float(moved)

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from planecal.solvers.batch_kernel import kernel_array
+
 try:  # numba: a dependency, but the array code is kept for machines without it
     from numba import njit
 except ImportError:  # pragma: no cover - exercised where numba is absent
@@ -48,11 +50,25 @@ def _end_distances(hyp, n, d, seg, i):
     return A * A + B * B, A * seg[i, 0, 0] + B * seg[i, 0, 1] + C, A * seg[i, 1, 0] + B * seg[i, 1, 1] + C
 
 
+def _best_per_group(c, order, starts, out):
+    """Within each group (``order[starts[k]:starts[k + 1]]``), every entry of ``c`` above the
+    group's minimum becomes ``out``: each line keeps only its best plane."""
+    N, G = order.shape[0], starts.shape[0]
+    for k in range(G):
+        lo = starts[k]
+        hi = starts[k + 1] if k + 1 < G else N
+        b = np.inf
+        for j in range(lo, hi):
+            b = min(b, c[order[j]])
+        for j in range(lo, hi):
+            if not c[order[j]] <= b:
+                c[order[j]] = out
+
+
 def _score(R, t, sc, n, d, seg, T, wide_T, shared, line_order, line_starts, slot_order, slot_starts,
            cost_out, wide_out):
     H = R.shape[0]
     N = n.shape[0]
-    L = line_starts.shape[0]
     S = slot_starts.shape[0]
     out, out_w = 2.0 * T * T, 2.0 * wide_T * wide_T
     T2, wT2 = T * T, wide_T * wide_T
@@ -74,20 +90,8 @@ def _score(R, t, sc, n, d, seg, T, wide_T, shared, line_order, line_starts, slot
                 if inl_w:
                     cw[i] = r
         if shared:  # each line keeps only its best plane
-            for k in range(L):
-                lo = line_starts[k]
-                hi = line_starts[k + 1] if k + 1 < L else N
-                b, bw = np.inf, np.inf
-                for j in range(lo, hi):
-                    i = line_order[j]
-                    b = min(b, c[i])
-                    bw = min(bw, cw[i])
-                for j in range(lo, hi):
-                    i = line_order[j]
-                    if not c[i] <= b:
-                        c[i] = out
-                    if not cw[i] <= bw:
-                        cw[i] = out_w
+            _best_per_group(c, line_order, line_starts, out)
+            _best_per_group(cw, line_order, line_starts, out_w)
         total = 0.0
         filled = 0
         for k in range(S):
@@ -123,7 +127,6 @@ def _assign(R, t, sc, n, d, seg, T, shared, line_order, line_starts, slot_order,
     """One hypothesis (R (3, 3), t (3,), sc (2,)): inlier mask into ``inl_out`` (N,) and the
     MSAC cost returned, as ``Scorer.assign`` (each slot's first minimum in slot order)."""
     N = n.shape[0]
-    L = line_starts.shape[0]
     S = slot_starts.shape[0]
     out = 2.0 * T * T
     T2 = T * T
@@ -136,15 +139,7 @@ def _assign(R, t, sc, n, d, seg, T, shared, line_order, line_starts, slot_order,
             c[i] = (w * w + z * z) / g2
         inl_out[i] = False
     if shared:
-        for k in range(L):
-            lo = line_starts[k]
-            hi = line_starts[k + 1] if k + 1 < L else N
-            b = np.inf
-            for j in range(lo, hi):
-                b = min(b, c[line_order[j]])
-            for j in range(lo, hi):
-                if not c[line_order[j]] <= b:
-                    c[line_order[j]] = out
+        _best_per_group(c, line_order, line_starts, out)
     total = 0.0
     for k in range(S):
         lo = slot_starts[k]
@@ -165,27 +160,20 @@ if AVAILABLE:
     # error_model="numpy": a zero line normal gives inf/NaN as in the array code (then an outlier)
     _hypothesis = njit(cache=True, inline="always")(_hypothesis)
     _end_distances = njit(cache=True, error_model="numpy", inline="always")(_end_distances)
+    _best_per_group = njit(cache=True)(_best_per_group)
     _score = njit(cache=True, error_model="numpy")(_score)
     _hits = njit(cache=True, error_model="numpy")(_hits)
     _assign = njit(cache=True, error_model="numpy")(_assign)
 
 
-def _f64(a):
-    """``a`` as a writable C-contiguous float64 array: the one type the kernel is compiled and
-    cached for (a read-only array, as a Calibration's, would compile a second specialisation)."""
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    return a if a.flags.writeable else a.copy()
-
-
-def _i64(a):
-    a = np.ascontiguousarray(a, dtype=np.int64)
-    return a if a.flags.writeable else a.copy()
+def _int(a):
+    return kernel_array(a, np.int64)
 
 
 def kernel_arrays(n, d, seg, line_order, line_starts, slot_order, slot_starts):
     """``(n, d, seg, (line_order, line_starts, slot_order, slot_starts))`` converted once to the
     kernels' argument types, for callers that score one measurement set many times."""
-    return _f64(n), _f64(d), _f64(seg), tuple(_i64(a) for a in (line_order, line_starts, slot_order, slot_starts))
+    return kernel_array(n), kernel_array(d), kernel_array(seg), tuple(_int(a) for a in (line_order, line_starts, slot_order, slot_starts))
 
 
 def score(R, t, scale, n, d, seg, T: float, wide_T: float, shared: bool, line_order, line_starts, slot_order,
@@ -196,15 +184,15 @@ def score(R, t, scale, n, d, seg, T: float, wide_T: float, shared: bool, line_or
     H = len(R)
     cost = np.empty(H)
     wide = np.empty(H, np.int64)
-    _score(_f64(R), _f64(t), _f64(scale), _f64(n), _f64(d), _f64(seg), float(T), float(wide_T), bool(shared),
-           _i64(line_order), _i64(line_starts), _i64(slot_order), _i64(slot_starts), cost, wide)
+    _score(kernel_array(R), kernel_array(t), kernel_array(scale), kernel_array(n), kernel_array(d), kernel_array(seg), float(T), float(wide_T), bool(shared),
+           _int(line_order), _int(line_starts), _int(slot_order), _int(slot_starts), cost, wide)
     return cost, wide
 
 
 def hits(R, t, scale, n, d, seg, T: float):
     """Measurements (H,) whose both end points lie within ``T`` px of the hypothesis's line."""
     out = np.empty(len(R), np.int64)
-    _hits(_f64(R), _f64(t), _f64(scale), _f64(n), _f64(d), _f64(seg), float(T), out)
+    _hits(kernel_array(R), kernel_array(t), kernel_array(scale), kernel_array(n), kernel_array(d), kernel_array(seg), float(T), out)
     return out
 
 
@@ -212,8 +200,8 @@ def assign(R, t, scale, n, d, seg, T: float, shared: bool, line_order, line_star
     """Inlier mask (N,) and MSAC cost of one hypothesis ``R (3, 3), t (3,), scale (2,)`` at
     threshold ``T`` (``Scorer.assign`` of ``Scorer.errors``)."""
     inl = np.empty(len(n), np.bool_)
-    cost = _assign(_f64(R), _f64(t), _f64(scale), _f64(n), _f64(d), _f64(seg), float(T), bool(shared),
-                   _i64(line_order), _i64(line_starts), _i64(slot_order), _i64(slot_starts), inl)
+    cost = _assign(kernel_array(R), kernel_array(t), kernel_array(scale), kernel_array(n), kernel_array(d), kernel_array(seg), float(T), bool(shared),
+                   _int(line_order), _int(line_starts), _int(slot_order), _int(slot_starts), inl)
     return inl, float(cost)
 
 

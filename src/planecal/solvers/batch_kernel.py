@@ -285,12 +285,13 @@ if AVAILABLE:
     _solve = _jit(_solve)
 
 
-def _f64(a):
-    """``a`` as a writable C-contiguous float64 array: the one type the kernel is compiled and
-    cached for (a read-only array, as a Calibration's, would compile a second specialisation)."""
-    a = np.ascontiguousarray(a, dtype=np.float64)
+def kernel_array(a, dtype=np.float64) -> np.ndarray:
+    """``a`` as a writable C-contiguous array of ``dtype``: the one argument type the compiled
+    kernels (this module's, :mod:`planecal.estimation.scoring_kernel`'s,
+    :mod:`planecal.estimation.gauss_newton_kernel`'s) are compiled and cached for; a read-only
+    array, as a Calibration's, would compile a second specialisation at its first call."""
+    a = np.ascontiguousarray(a, dtype=dtype)
     return a if a.flags.writeable else a.copy()
-
 
 
 def solve(P: np.ndarray, S: np.ndarray, nearest: bool, rank_tol: float, ortho_tol: float):
@@ -302,7 +303,7 @@ def solve(P: np.ndarray, S: np.ndarray, nearest: bool, rank_tol: float, ortho_to
     sc = np.empty((K, 2, 2))
     valid = np.empty((K, 2), bool)
     approx = np.empty((K, 2), bool)
-    _solve(_f64(P), _f64(S), bool(nearest),
+    _solve(kernel_array(P), kernel_array(S), bool(nearest),
            float(rank_tol), float(ortho_tol), R, t, sc, valid, approx)
     return R, t, sc, valid, approx
 
