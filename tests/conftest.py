@@ -1,12 +1,16 @@
 """Shared fixtures: a tiny simulated session (made once per test run, shared by the xdist
-workers), and ``calibration_options`` for tests that build options from flat keywords."""
+workers), the segmentation memoised for modules that segment the same frames several times,
+and ``calibration_options`` for tests that build options from flat keywords."""
 
 from __future__ import annotations
 
+import copy
 import fcntl
+import hashlib
 import os
 from contextlib import contextmanager
 
+import numpy as np
 import pytest
 
 TINY_CONFIG = {
@@ -49,6 +53,39 @@ def tiny_session(tmp_path_factory):
         if not (out / "dataset.yaml").is_file():  # simulate_session writes the folder whole or not at all
             simulate_session(out, seed=TINY_SEED, config=TINY_CONFIG)
     return out
+
+
+def _array_key(a):
+    if a is None:
+        return None
+    a = np.ascontiguousarray(a)
+    return a.shape, a.dtype.str, hashlib.blake2b(a.tobytes(), digest_size=16).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def memoised_segmentation():
+    """``planecal.segmentation.detect_segments`` memoised on (image, mask, options) while the
+    tests of a module run, for modules that calibrate the same frames several times (a
+    recording with other lags, another route to the same images).
+
+    The detector is a pure function of these, so the first call of each frame runs it and the
+    others get a copy of its result: what is tested does not change, only the repetition goes.
+    Every caller in the library looks the function up in ``planecal.segmentation`` when called.
+    Not for the segmentation's own tests. Yields the cache (``{key: candidates}``).
+    """
+    import planecal.segmentation as seg
+
+    real, cache = seg.detect_segments, {}
+
+    def detect_segments(image, mask=None, params=None, **options):
+        key = (_array_key(image), _array_key(mask), repr(params), repr(sorted(options.items())))
+        if key not in cache:
+            cache[key] = real(image, mask, params, **options)
+        return copy.deepcopy(cache[key])
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(seg, "detect_segments", detect_segments)
+        yield cache
 
 
 _SECTION_OF = {

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from planecal import Calibration
-from planecal.estimation.procedure import CalibrationOutcome
+from planecal.estimation.outcome import CalibrationOutcome
 from planecal.io.calibration_document import calibration_document
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "calibration_document.md"

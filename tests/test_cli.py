@@ -4,9 +4,13 @@ import json
 import shutil
 
 import numpy as np
+import pytest
 from conftest import calibration_options
 
 from planecal.cli import main
+
+# the command and the library's routes to the same data segment the same frames
+pytestmark = pytest.mark.usefixtures("memoised_segmentation")
 
 
 def test_calibrate_command_writes_calibration(tiny_session, tmp_path, capsys):

@@ -28,3 +28,20 @@ def test_every_package_imports_first():
     r = subprocess.run([sys.executable, "-c", PROBE, *packages], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip() == "", r.stdout
+
+
+# what reads calibration documents, tabulates and reports (the pipeline's evaluate, report and
+# Rerun jobs) does not import the estimation code: its compiled kernels cost each job ~1 s to load
+READERS = ["planecal.estimation.outcome", "planecal.io.calibration_document", "planecal.study.evaluate",
+           "planecal.study.methods", "planecal.study.rows", "planecal.pipeline.rerun_log", "planecal.trust.report"]
+
+
+def test_readers_of_calibration_documents_do_not_load_the_kernels():
+    code = ("import importlib, sys\nfor m in sys.argv[1:]: importlib.import_module(m)\n"
+            "print(sorted(m for m in sys.modules if m in ('numba', 'planecal.solvers.batch', 'planecal.estimation.ransac')))")
+    r = subprocess.run([sys.executable, "-c", code, *READERS], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "[]", r.stdout
+    # the switch: the calibration procedure itself does load them
+    r = subprocess.run([sys.executable, "-c", code, "planecal.estimation.procedure"], capture_output=True, text=True, timeout=600)
+    assert "planecal.solvers.batch" in r.stdout, r.stdout

@@ -18,7 +18,8 @@ import yaml
 
 from planecal.cli import main
 
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("line_timing_cli")]  # about 60 s on one core: two simulated sweeps, seven calibrations
+# two simulated sweeps and seven calibrations; the calibrations of `moving` segment the same frames
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("line_timing_cli"), pytest.mark.usefixtures("memoised_segmentation")]
 
 SCANNER = {"n_beams": 128, "sample_mm": 0.2, "image_size": [320, 240], "display_spacing_mm": 0.6}
 MOVING = {"motion": "freehand", "duration_s": 8.0, "freehand_period_s": 4.0}

@@ -22,7 +22,7 @@ from planecal.live.serve import Replay, Server, load_replay, serve_in_thread
 from planecal.live.session import LiveSession
 
 # one worker runs this module, so that its module-scoped fixtures are built once
-pytestmark = pytest.mark.xdist_group("live_e2e")
+pytestmark = [pytest.mark.xdist_group("live_e2e"), pytest.mark.usefixtures("memoised_segmentation")]  # offline routes re-segment the live frames
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP = ROOT / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha"

@@ -172,7 +172,7 @@ def test_calibration_fragment_carries_error_in_mm_and_a_date(tmp_path, monkeypat
     """calibration_plus.xml: Error = the document's uncertainty.point_error_mm.p50 (mm), not
     the residual in px; Date in fCal's %m%d%y_%H%M%S."""
     from planecal import Calibration
-    from planecal.estimation.procedure import CalibrationOutcome
+    from planecal.estimation.outcome import CalibrationOutcome
     from planecal.io.calibration_document import write_calibration
 
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")

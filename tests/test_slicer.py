@@ -48,7 +48,7 @@ def test_read_back_gives_the_to_parent_ras_matrix(tmp_path):
 
 
 def test_every_calibration_writes_the_slicer_file_beside_the_document(tmp_path):
-    from planecal.estimation.procedure import CalibrationOutcome
+    from planecal.estimation.outcome import CalibrationOutcome
     from planecal.io.calibration_document import write_calibration
 
     cal = _calibration(11)

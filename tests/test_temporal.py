@@ -27,7 +27,8 @@ from planecal.temporal import (
 from planecal.tracking.interpolate import interpolate_poses
 
 # one worker runs this module, so that its module-scoped fixtures are built once
-pytestmark = pytest.mark.xdist_group("temporal")
+# the temporal calibrations of one recording segment the same frames: memoised for the module
+pytestmark = [pytest.mark.xdist_group("temporal"), pytest.mark.usefixtures("memoised_segmentation")]
 
 WATER = Path(__file__).resolve().parents[1] / "data" / "plus-water-tank"
 TRACKER_FILE = WATER / "WaterTankBottomTranslationTrackerBuffer-trimmed.igs.mha"

@@ -22,8 +22,10 @@ pytestmark = pytest.mark.xdist_group("temporal_scanlines")
 
 WATER = Path(__file__).resolve().parents[1] / "data" / "plus-water-tank"
 PLUS_BASELINE_LAG_S = -0.0648266  # PlusLib TemporalCalibrationResultsBaseline.xml, 5 ms tolerance
+# 8 s of bouncing at 1 Hz (92 frames): on seeds 0-5 the margins below hold by 2x or more (lag
+# within 1.2 ms, former signal 7.0-8.0 ms off, firing-time spread under 3 ms)
 SMALL = {"scanner": {"n_beams": 128, "sample_mm": 0.2, "image_size": [320, 240], "display_spacing_mm": 0.6},
-         "streams": {"duration_s": 12.0, "rock_deg": 0.5}}
+         "streams": {"duration_s": 8.0, "rock_deg": 0.5}}
 
 
 def _streams(tmp_path_factory, name, **scanner):
@@ -58,7 +60,7 @@ def _old_signal_lag(est, width=SMALL["scanner"]["image_size"][0]):
 def test_central_scan_line_recovers_the_lag_and_the_old_signal_is_biased(sweeping):
     """Known lag -65 ms, scan lines fired in sequence: the central scan line's depth recovers it
     within 2 ms; the perpendicular distance from the top centre (the former signal) is off by
-    more than 4 ms (measured: 7-9 ms on seeds 0-2)."""
+    more than 4 ms (measured: 7.0-8.0 ms on seeds 0-5)."""
     est, truth = sweeping
     assert truth["central_line_lag_s"] == pytest.approx(-0.065)
     assert est.scan_line.geometry.kind == "curvilinear" and est.scan_line.source == "recording"

@@ -26,7 +26,8 @@ import pytest
 from planecal.io.plus import read_sequence
 
 REAL = Path(__file__).resolve().parents[1] / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha"
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("unknown_plane_real")]
+# two calibrations of the vendored recording (library and command line) segment the same frames
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("unknown_plane_real"), pytest.mark.usefixtures("memoised_segmentation")]
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,8 @@
 - :mod:`~planecal.estimation.procedure`: one sequence's calibration (RANSAC, competing model,
   LM, diagnostics): :func:`calibrate_sequence`;
 - :mod:`~planecal.estimation.baselines`: the estimators the study compares with;
-- :mod:`~planecal.estimation.options`: the options objects of one calibration.
+- :mod:`~planecal.estimation.options`: the options objects of one calibration;
+- :mod:`~planecal.estimation.outcome`: its result, :class:`CalibrationOutcome`, and its JSON form.
 """
 
 from planecal import lazy_exports
@@ -18,7 +19,7 @@ _EXPORTS = {
     "CompetingOptions": "planecal.estimation.options",
     "RansacOptions": "planecal.estimation.options",
     "RefineOptions": "planecal.estimation.options",
-    "CalibrationOutcome": "planecal.estimation.procedure",
+    "CalibrationOutcome": "planecal.estimation.outcome",
     "calibrate_sequence": "planecal.estimation.procedure",
     "primary_sequence": "planecal.estimation.procedure",
 }

@@ -117,7 +117,7 @@ def write_calibration(json_path, outcome, *, dataset: str, sequence: str, kind: 
 
 def read_calibration(path):
     """Read a calibration document back: ``(document dict, CalibrationOutcome)``."""
-    from planecal.estimation.procedure import CalibrationOutcome
+    from planecal.estimation.outcome import CalibrationOutcome
 
     doc = json.loads(Path(path).read_text())
     return doc, CalibrationOutcome.from_dict(doc)

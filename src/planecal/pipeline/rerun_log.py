@@ -225,7 +225,7 @@ def log_segmentation(rec, ds, segments: dict, wires: dict, tracking, calibration
     plane line(s) re-projected by the all-frame calibration; validation blobs and matches."""
     import rerun as rr
 
-    from planecal.estimation.procedure import CalibrationOutcome
+    from planecal.estimation.outcome import CalibrationOutcome
 
     for name, frames in segments["sequences"].items():
         res = calibration_all["sequences"].get(name)
@@ -273,7 +273,7 @@ def log_calibration(rec, ds, tracking, calibration_all: dict, max_frames: int | 
     import cv2
     import rerun as rr
 
-    from planecal.estimation.procedure import CalibrationOutcome
+    from planecal.estimation.outcome import CalibrationOutcome
 
     w, h = ds.ultrasound.image_size
     corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
@@ -316,7 +316,7 @@ def log_evaluation(rec, ds, tracking, wires: dict, calibration_all: dict, trials
     """Reconstructed wire points vs wire crossings (3D), and trial errors over N."""
     import rerun as rr
 
-    from planecal.estimation.procedure import CalibrationOutcome
+    from planecal.estimation.outcome import CalibrationOutcome
     from planecal.evaluation import pra
     from planecal.study.evaluate import validation_points
 

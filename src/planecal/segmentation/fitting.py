@@ -83,7 +83,8 @@ def fit_line_robust(
             break
         if new[:2] @ line[:2] < 0:
             new = -new
-        if wd == width and np.allclose(new, line, atol=1e-9):
+        # np.allclose(new, line, rtol=1e-5, atol=1e-9), written out: it is called thousands of times per image
+        if wd == width and bool(np.all(np.abs(new - line) <= 1e-9 + 1e-5 * np.abs(line))):
             line = new
             break
         line = new

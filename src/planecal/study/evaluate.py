@@ -367,7 +367,7 @@ def evaluate_dataset(ds, tracking, wires: dict, calibration_all: dict, rows: lis
         :func:`evaluated_trial_columns` of these bands (with the ground-truth columns when given).
     """
     from planecal.errors import DatasetError
-    from planecal.estimation.procedure import CalibrationOutcome
+    from planecal.estimation.outcome import CalibrationOutcome
 
     options = EvaluationOptions() if options is None else options
     truth = Calibration.from_dict(ground_truth["calibration"]) if ground_truth else None

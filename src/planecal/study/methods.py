@@ -28,8 +28,8 @@ from collections import Counter
 
 import numpy as np
 
+from planecal.calibration import PARAM_NAMES
 from planecal.errors import PlanecalError
-from planecal.estimation.procedure import PARAM_NAMES, calibrate_sequence
 
 METHODS = ("minimal_ransac", "known_scale_ransac", "linear_all", "lm_all", "linear_oracle", "lm_oracle")
 METHOD_COLUMNS = ("method", "N", "trial", "rotation_error_deg", "translation_error_mm", "pra_mm", "time_ms")
@@ -118,6 +118,7 @@ def estimate_methods(meas, trial_rows: list[dict], *, oracle: dict | None = None
     """
     from planecal.estimation.baselines import known_scale_solver, linear_calibration
     from planecal.estimation.options import CalibrationOptions
+    from planecal.estimation.procedure import calibrate_sequence
     from planecal.estimation.refine import refine
     from planecal.study.evaluate import calibration_from_row
     from planecal.study.trials import trial_options

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from planecal.errors import InsufficientMeasurementsError
-from planecal.estimation.procedure import CalibrationOutcome
+from planecal.estimation.outcome import CalibrationOutcome
 from planecal.trust.motion import require_motion, unknown_plane_motion
 from planecal.trust.verdict import plausibility_warnings, verdict
 from planecal.unknown_plane.model import PARAM_NAMES, PoseFrame, to_reference
