@@ -37,11 +37,14 @@ READERS = ["planecal.estimation.outcome", "planecal.io.calibration_document", "p
 
 
 def test_readers_of_calibration_documents_do_not_load_the_kernels():
-    code = ("import importlib, sys\nfor m in sys.argv[1:]: importlib.import_module(m)\n"
-            "print(sorted(m for m in sys.modules if m in ('numba', 'planecal.solvers.batch', 'planecal.estimation.ransac')))")
+    code = ("import importlib, sys\n"
+            "seen = lambda: sorted(m for m in sys.modules if m in ('numba', 'planecal.solvers.batch', 'planecal.estimation.ransac'))\n"
+            "for m in sys.argv[1:]: importlib.import_module(m)\n"
+            "print(seen())\n"
+            "import planecal.estimation.procedure\n"  # the switch: the calibration procedure does load them
+            "print(seen())")
     r = subprocess.run([sys.executable, "-c", code, *READERS], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert r.stdout.strip() == "[]", r.stdout
-    # the switch: the calibration procedure itself does load them
-    r = subprocess.run([sys.executable, "-c", code, "planecal.estimation.procedure"], capture_output=True, text=True, timeout=600)
-    assert "planecal.solvers.batch" in r.stdout, r.stdout
+    readers, procedure = r.stdout.strip().splitlines()
+    assert readers == "[]", readers
+    assert "planecal.solvers.batch" in procedure, procedure

@@ -111,8 +111,14 @@ class UltrasoundSimulator:
         fw = np.sqrt(w0**2 + (a * (r - F)) ** 2)
         return a * a * (r - F) / fw / _FWHM
 
-    def _deposit(self, grid, beam_idx, rho_disp, amp):
-        """Add complex amplitudes at (beam, display range) with linear interpolation in range."""
+    def _deposit(self, grid, beam_idx, rho_disp, amp, pending: list | None = None):
+        """Add complex amplitudes at (beam, display range) with linear interpolation in range.
+
+        With ``pending`` (a list) the deposit is appended to it instead, for one :meth:`_flush`
+        of many deposits."""
+        if pending is not None:
+            pending.append((np.asarray(beam_idx), np.asarray(rho_disp), np.asarray(amp)))
+            return
         s = (np.asarray(rho_disp) - self.m.radius) / self.dr
         ok = np.isfinite(s) & (s >= 0) & (s < self.ns - 1) & (amp != 0)
         b, s, a = np.asarray(beam_idx)[ok], s[ok], np.asarray(amp)[ok]
@@ -120,6 +126,25 @@ class UltrasoundSimulator:
         f = s - i0
         np.add.at(grid, (b, i0), a * (1 - f))
         np.add.at(grid, (b, i0 + 1), a * f)
+
+    def _flush(self, grid, pending: list) -> None:
+        """The deposits collected in ``pending``, as :meth:`_deposit` one after the other would add
+        them, in one pass: the same element-wise arithmetic, and the additions in the same order
+        (np.add.at adds in index order; each deposit's lower then upper range sample), so the
+        grid is the same to the bit."""
+        if not pending:
+            return
+        call = np.concatenate([np.full(len(x[1]), j) for j, x in enumerate(pending)])
+        beam, rho, amp = (np.concatenate(x) for x in zip(*pending))
+        pending.clear()
+        s = (rho - self.m.radius) / self.dr
+        ok = np.isfinite(s) & (s >= 0) & (s < self.ns - 1) & (amp != 0)
+        call, b, s, a = call[ok], beam[ok], s[ok], amp[ok]
+        i0 = np.floor(s).astype(int)
+        f = s - i0
+        order = np.argsort(np.concatenate([2 * call, 2 * call + 1]), kind="stable")
+        np.add.at(grid, (np.concatenate([b, b])[order], np.concatenate([i0, i0 + 1])[order]),
+                  np.concatenate([a * (1 - f), a * f])[order])
 
     def _deposit2(self, grid, beam_f, rho_disp, amp):
         """Deposit at a fractional beam position (linear interpolation over two beams)."""
@@ -297,6 +322,7 @@ class UltrasoundSimulator:
         surf_speed = lambda surf, c_med: surf.second[1] if surf.second is not None else c_med
         rf = self.cfg["surfaces"]["probe_face_reflectance"]
         any_rev = False
+        pending: list = []  # nothing below reads grid: the deposits are made once, at the end
         for k in range(self.nb):
             si = first_surface[k]
             if si is None:
@@ -307,14 +333,14 @@ class UltrasoundSimulator:
             spec = lobe_amp(surf, theta)
             diff = surf.diffuse * np.cos(theta) * (rng.standard_normal(len(w)) + 1j * rng.standard_normal(len(w))) / np.sqrt(2)
             a = (w * (spec + diff)) * shadow[k]
-            self._deposit(grid, np.full(len(w), k), rho_disp, a)
+            self._deposit(grid, np.full(len(w), k), rho_disp, a, pending)
             # reverberations probe face <-> surface at 2x and 3x the face-to-surface range
             for order in (2, 3):
                 ar = w * rf ** (order - 1) * (spec / max(surf.specular, 1e-9)) ** order * surf.specular * shadow[k]
                 rr = R + order * (rho_disp - R)
                 if np.any(ar > 0.02 * surf.specular * w.max()) and np.nanmin(rr) < R + m.depth:
                     any_rev = True
-                self._deposit(grid, np.full(len(w), k), rr, ar.astype(np.complex64))
+                self._deposit(grid, np.full(len(w), k), rr, ar.astype(np.complex64), pending)
             # the plate's back face, seen through the plate
             if surf.second is not None:
                 thick, c_pl, a2 = surf.second
@@ -322,12 +348,13 @@ class UltrasoundSimulator:
                 extra = c0 * (path / c_pl)  # displayed extra range (mm)
                 loss = 10 ** (-(surf.behind_attenuation * self.f0 * 2 * path / 10.0) / 20.0)
                 self._deposit(grid, np.full(len(w), k), rho_disp + extra,
-                              (w * a2 * lobe_amp(surf, theta) * loss * shadow[k]).astype(np.complex64))
+                              (w * a2 * lobe_amp(surf, theta) * loss * shadow[k]).astype(np.complex64), pending)
             # below the surface: shadowed, attenuating material (applied to its own scatterers only:
             # reverberations never travel through it)
             below = self.rho_d > first[k]
             extra_db = surf.behind_attenuation * self.f0 * 2 * (self.rho_d[below] - first[k]) * (c0 / surf_speed(surf, c)) / 10.0
             sc_map[k, below] = surf.behind_scatter * 10 ** (-extra_db / 20.0)
+        self._flush(grid, pending)
         return any_rev
 
     def _wire_echoes(self, grid, scene: Scene, probe_from_tank):
