@@ -148,11 +148,13 @@ def _detect(img, board):
 def test_camera_images_give_true_poses_with_opencv(tiny_session):
     ds, gt = pds.load(tiny_session), pds.load_ground_truth(tiny_session)
     K, D = np.array(gt["camera"]["matrix"]), np.array(gt["camera"]["distortion"])
+    # every other frame of each sequence (OpenCV's exhaustive search takes ~0.7 s per image) and
+    # the three phantom boards: 10 images, each board size and distance of the session
     items = [(f.camera, np.array(g["camera_from_marker"]), ds.markers["probe"])
              for s in ("single_plane", "multi_plane")
-             for f, g in zip(ds.sequences[s].frames, gt["sequences"][s]["frames"])]
+             for f, g in list(zip(ds.sequences[s].frames, gt["sequences"][s]["frames"]))[::2]]
     items += [(f.camera, np.array(g["camera_from_marker"]), ds.markers["probe"])
-              for f, g in zip(ds.validation.frames, gt["validation"]["frames"])]
+              for f, g in list(zip(ds.validation.frames, gt["validation"]["frames"]))[::2]]
     items += [(ds.phantoms[n].pose_image, np.array(gt["phantoms"][n]["camera_from_phantom"]), ds.markers[ds.phantoms[n].marker])
               for n in ("floor", "wedge", "wires")]
     rot, tr, corner = [], [], []
