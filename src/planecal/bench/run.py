@@ -320,6 +320,26 @@ def single_core() -> str:
         return "one core not enforced (no sched_setaffinity)"
 
 
+def machine_reference(repeats: int = 3) -> str:
+    """Two fixed workloads, to compare figures taken at different times: a shared (virtual)
+    machine's speed can change by 2x within an hour with nothing else running on it. Best of
+    ``repeats``: 3 M Python multiply-adds, 10 SVDs of a 400 x 400 matrix."""
+    import time
+
+    x = np.random.default_rng(0).normal(size=(400, 400))
+    py, la = [], []
+    for _ in range(repeats):
+        t0, acc = time.perf_counter(), 0
+        for i in range(3_000_000):
+            acc += i * i
+        t1 = time.perf_counter()
+        for _ in range(10):
+            np.linalg.svd(x)
+        py.append(t1 - t0)
+        la.append(time.perf_counter() - t1)
+    return f"machine reference: Python loop {min(py):.2f} s, numpy SVDs {min(la):.2f} s (lower is faster)"
+
+
 def reexec_single_threaded(argv) -> None:
     """Re-execute with the BLAS thread variables at 1 when they are not: numpy is already loaded
     when ``python -m planecal.bench`` runs this module (``planecal`` imports it), too late to set them."""
@@ -395,6 +415,7 @@ def main(argv=None) -> int:
 
     print(f"{single_core()}, BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}; batch solver: "
           f"{'compiled (numba)' if batch.COMPILED else 'array code'} by default")
+    print(machine_reference())
     if "solvers" in sections:
         rows = [
             bench_minimal(a.instances, a.seed),
