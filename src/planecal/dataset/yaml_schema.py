@@ -16,7 +16,13 @@ from planecal.errors import DatasetError
 
 
 # --------------------------------------------------------------------------- YAML
-class _Loader(yaml.SafeLoader):
+# libyaml's parser when PyYAML has it (its wheels do): a simulated session's ground_truth.yaml
+# (150 kB) parses in 0.1 s instead of 1.3 s, in every job and test that reads it; the resolver and
+# the constructors below are the same Python code either way, so the documents are the same
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _Loader(_SAFE_LOADER):
     """SafeLoader that also reads YAML 1.2 floats such as ``1e-3`` and ``2E5`` as numbers
     (PyYAML's YAML 1.1 resolver needs a dot: it would read ``1e-3`` as a string)."""
 
