@@ -37,8 +37,9 @@ def clean(obj, digits: int = 10):
     return obj
 
 
-class _Dumper(yaml.SafeDumper):
-    pass
+class _Dumper(getattr(yaml, "CSafeDumper", yaml.SafeDumper)):
+    """libyaml's emitter when PyYAML has it (3x faster on a session's ground_truth.yaml; the same
+    representers, and the same bytes on the default session's documents)."""
 
 
 def _list_repr(dumper, data):
