@@ -14,7 +14,6 @@ import yaml
 
 from planecal.errors import DatasetError
 
-
 # --------------------------------------------------------------------------- YAML
 # libyaml's parser when PyYAML has it (its wheels do): a simulated session's ground_truth.yaml
 # (150 kB) parses in 0.1 s instead of 1.3 s, in every job and test that reads it; the resolver and
