@@ -116,22 +116,16 @@ class UltrasoundSimulator:
 
         With ``pending`` (a list) the deposit is appended to it instead, for one :meth:`_flush`
         of many deposits."""
+        item = (np.asarray(beam_idx), np.asarray(rho_disp), np.asarray(amp))
         if pending is not None:
-            pending.append((np.asarray(beam_idx), np.asarray(rho_disp), np.asarray(amp)))
-            return
-        s = (np.asarray(rho_disp) - self.m.radius) / self.dr
-        ok = np.isfinite(s) & (s >= 0) & (s < self.ns - 1) & (amp != 0)
-        b, s, a = np.asarray(beam_idx)[ok], s[ok], np.asarray(amp)[ok]
-        i0 = np.floor(s).astype(int)
-        f = s - i0
-        np.add.at(grid, (b, i0), a * (1 - f))
-        np.add.at(grid, (b, i0 + 1), a * f)
+            pending.append(item)
+        else:
+            self._flush(grid, [item])
 
     def _flush(self, grid, pending: list) -> None:
-        """The deposits collected in ``pending``, as :meth:`_deposit` one after the other would add
-        them, in one pass: the same element-wise arithmetic, and the additions in the same order
-        (np.add.at adds in index order; each deposit's lower then upper range sample), so the
-        grid is the same to the bit."""
+        """Make the deposits of ``pending`` in one pass, as one after the other: np.add.at adds in
+        index order, and the additions are ordered by deposit, then its lower before its upper
+        range sample, so the grid is the same to the bit."""
         if not pending:
             return
         call = np.concatenate([np.full(len(x[1]), j) for j, x in enumerate(pending)])
