@@ -1,6 +1,7 @@
 """Shared fixtures: a tiny simulated session (made once per test run, shared by the xdist
-workers), the segmentation memoised for modules that segment the same frames several times,
-and ``calibration_options`` for tests that build options from flat keywords."""
+workers), the segmentation and the board detection memoised for modules that segment or track
+the same frames several times, and ``calibration_options`` for tests that build options from
+flat keywords."""
 
 from __future__ import annotations
 
@@ -62,6 +63,12 @@ def _array_key(a):
     return a.shape, a.dtype.str, hashlib.blake2b(a.tobytes(), digest_size=16).hexdigest()
 
 
+# Kept for the whole run of one xdist worker, so that a module reuses what an earlier one found
+# on the same pixels (the tiny session, the vendored recordings). Keyed on pixels and options.
+_SEGMENTATION_CACHE: dict = {}
+_BOARD_CACHE: dict = {}
+
+
 @pytest.fixture(scope="module")
 def memoised_segmentation():
     """``planecal.segmentation.detect_segments`` memoised on (image, mask, options) while the
@@ -71,11 +78,12 @@ def memoised_segmentation():
     The detector is a pure function of these, so the first call of each frame runs it and the
     others get a copy of its result: what is tested does not change, only the repetition goes.
     Every caller in the library looks the function up in ``planecal.segmentation`` when called.
-    Not for the segmentation's own tests. Yields the cache (``{key: candidates}``).
+    Not for the segmentation's own tests. Yields the cache (``{key: candidates}``), which the
+    modules of one worker share.
     """
     import planecal.segmentation as seg
 
-    real, cache = seg.detect_segments, {}
+    real, cache = seg.detect_segments, _SEGMENTATION_CACHE
 
     def detect_segments(image, mask=None, params=None, **options):
         key = (_array_key(image), _array_key(mask), repr(params), repr(sorted(options.items())))
@@ -85,6 +93,35 @@ def memoised_segmentation():
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(seg, "detect_segments", detect_segments)
+        yield cache
+
+
+@pytest.fixture(scope="module")
+def memoised_board_detection():
+    """``planecal.tracking.board.find_board`` memoised on (image, board, options) for the
+    modules that track the same camera images several times (copies of one session with one
+    thing changed, the command and the library's route to the same folder).
+
+    Like :func:`memoised_segmentation`: the detector is a pure function of its arguments, the
+    first call runs it and the others get a copy. Patched where the tracking looks it up (the
+    camera driver and the intrinsics). Not for the tracking's own tests. Yields the cache.
+    """
+    import planecal.tracking.driver as driver
+    import planecal.tracking.intrinsics as intrinsics
+    from planecal.tracking.board import find_board as real
+
+    cache = _BOARD_CACHE
+
+    def find_board(image, board, *, exhaustive=True, refine=True):
+        key = (_array_key(np.asarray(image)), repr(board), exhaustive, refine)
+        if key not in cache:
+            cache[key] = real(image, board, exhaustive=exhaustive, refine=refine)
+        corners, reason = cache[key]
+        return (None if corners is None else corners.copy()), reason
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(driver, "find_board", find_board)
+        mp.setattr(intrinsics, "find_board", find_board)
         yield cache
 
 

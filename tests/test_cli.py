@@ -10,7 +10,7 @@ from conftest import calibration_options
 from planecal.cli import main
 
 # the command and the library's routes to the same data segment the same frames
-pytestmark = pytest.mark.usefixtures("memoised_segmentation")
+pytestmark = pytest.mark.usefixtures("memoised_segmentation", "memoised_board_detection")
 
 
 def test_calibrate_command_writes_calibration(tiny_session, tmp_path, capsys):

@@ -37,21 +37,19 @@ def single_plane_only(src: Path, dst: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    """One full run of the tiny configuration, shared by the tests of this module: the
-    simulated session ``sim_tiny`` and ``dropped_in``, a single-plane-only copy of it dropped
-    into data/ once the session exists (no validation, no ground truth).
+def run(tmp_path_factory, tiny_session):
+    """One full run of the tiny configuration from an empty results folder, shared by the
+    tests of this module: the simulated session ``sim_tiny`` (made by the ``acquire`` rule)
+    and ``dropped_in``, a single-plane-only copy of the suite's tiny session (another seed)
+    dropped into data/ beforehand (no validation, no ground truth).
 
-    Returns (working folder, dry run of the empty folder, dry run once ``dropped_in`` is there).
+    Returns (working folder, the run's log).
     """
     wd = tmp_path_factory.mktemp("pipeline")
     write_config(wd, tiny_config(wd))
-    dry = snakemake(wd, "-n")
-    snakemake(wd, "data/sim_tiny/dataset.yaml")  # the acquire rule alone
-    single_plane_only(wd / "data" / "sim_tiny", wd / "data" / "dropped_in")
-    dry_drop_in = snakemake(wd, "-n")
-    snakemake(wd)
-    return wd, dry, dry_drop_in
+    single_plane_only(tiny_session, wd / "data" / "dropped_in")
+    r = snakemake(wd)
+    return wd, r.stdout + r.stderr
 
 
 def copy_of(wd: Path, dst: Path) -> Path:
@@ -82,8 +80,8 @@ GT_REPORT_FILES = ["limit.csv", "fig_limit.png", "error_budget.csv", "fig_error_
 
 
 def test_full_run_writes_every_output(run):
-    wd, dry, _ = run
-    assert "acquire" in dry.stdout and "trials" in dry.stdout
+    wd, log = run
+    assert "rule acquire:" in log and "rule trials:" in log
     for f in REPORT_FILES + GT_REPORT_FILES:
         p = wd / "reports" / "sim_tiny" / f
         assert p.is_file() and p.stat().st_size > 0, f
@@ -104,7 +102,7 @@ def test_full_run_writes_every_output(run):
 
 def test_all_frame_calibration_is_close_to_truth(run):
     """The fully automatic calibration of the tiny session, against its ground truth."""
-    wd, _, _ = run
+    wd, _ = run
     import json
 
     from planecal import Calibration
@@ -119,13 +117,13 @@ def test_all_frame_calibration_is_close_to_truth(run):
 
 
 def test_second_run_has_nothing_to_do(run):
-    wd, _, _ = run
+    wd, _ = run
     r = snakemake(wd, "-n")
     assert "Nothing to be done" in (r.stdout + r.stderr)
 
 
 def test_debug_recording_holds_the_expected_entities(run):
-    wd, _, _ = run
+    wd, _ = run
     import rerun.chunk as rc
 
     reader = rc.RrdReader(str(wd / "reports" / "sim_tiny" / "debug.rrd"))
@@ -170,7 +168,7 @@ def test_rerun_is_deterministic(run, tmp_path):
     RANSAC of the all-frame calibration and of every trial) and those that tabulate their
     results, forced to run again in another working folder on the built results, write
     the same bytes."""
-    wd, _, _ = run
+    wd, _ = run
     wd2 = copy_of(wd, tmp_path / "again")
     before = {f: (wd / f).read_bytes() for f in DETERMINISTIC}
     r = snakemake(wd2, "reports/sim_tiny/table1_pra_by_depth.csv",
@@ -183,14 +181,17 @@ def test_rerun_is_deterministic(run, tmp_path):
         assert (wd2 / f).read_bytes() == before[f], f
 
 
-def test_dropped_in_dataset_is_processed(run):
+def test_dropped_in_dataset_is_processed(run, tiny_session):
     """A dataset dropped in beside the session (single plane, no validation, no ground truth,
     no ``study`` key) is found and gets its calibration and report, not the trial study, and
-    gives the session's calibration."""
+    its calibration is close to the truth of the session it was copied from."""
+    from planecal import Calibration
+    from planecal.dataset import load_ground_truth
+    from planecal.evaluation import calibration_error
     from planecal.pipeline.datasets import CALIBRATION_FILES, GROUND_TRUTH_STUDY_FILES, STUDY_FILES
 
-    wd, _, dry = run
-    assert "dropped_in" in dry.stdout
+    wd, log = run
+    assert "dataset=dropped_in" in log
     for f in CALIBRATION_FILES:
         assert (wd / "reports" / "dropped_in" / f).is_file(), f
     for f in STUDY_FILES + GROUND_TRUTH_STUDY_FILES:  # no study asked for: no trials, no Table 1
@@ -198,15 +199,17 @@ def test_dropped_in_dataset_is_processed(run):
     assert not (wd / "results" / "dropped_in" / "trials").exists()
     import json
 
-    cal = json.loads((wd / "reports" / "dropped_in" / "calibration.json").read_text())
-    ref = json.loads((wd / "reports" / "sim_tiny" / "calibration.json").read_text())
-    np.testing.assert_allclose(cal["matrix"], ref["matrix"], rtol=1e-9, atol=1e-9)  # same frames, same answer
+    cal = Calibration.from_dict(json.loads((wd / "reports" / "dropped_in" / "calibration.json").read_text()))
+    truth = Calibration.from_dict(load_ground_truth(tiny_session)["calibration"])
+    e = calibration_error(cal, truth)
+    # 6 frames: as loose as the session's bound, which still catches a wrong solution or wrong inliers
+    assert e.rotation_deg < 3.0 and e.translation_mm < 5.0 and np.abs(e.scale_pct).max() < 5.0, e
 
 
 def test_invalid_dataset_is_skipped_before_any_job(run, tmp_path):
     """An invalid dataset is reported in one line (its file and field) and skipped; the
     simulated session still runs."""
-    wd, _, _ = run
+    wd, _ = run
     wd3 = tmp_path / "bad"
     shutil.copytree(wd / "config", wd3 / "config")
     bad = wd3 / "data" / "broken"
@@ -221,7 +224,7 @@ def test_invalid_dataset_is_skipped_before_any_job(run, tmp_path):
 
 
 def test_invalid_config_is_refused(run, tmp_path):
-    wd, _, _ = run
+    wd, _ = run
     wd4 = tmp_path / "badcfg"
     shutil.copytree(wd / "config", wd4 / "config")
     cfg = yaml.safe_load((wd4 / "config" / "config.yaml").read_text())
@@ -248,7 +251,7 @@ def _undecodable_png(png: bytes) -> bytes:
 
 
 def test_failing_job_names_dataset_frame_and_step_and_leaves_nothing(run, tmp_path):
-    wd, _, _ = run
+    wd, _ = run
     wd5 = tmp_path / "corrupt"
     shutil.copytree(wd / "config", wd5 / "config")
     ds = wd5 / "data" / "corrupt_ds"
@@ -279,7 +282,7 @@ def test_measurement_quality_against_ground_truth(run):
     2 px RMS of the true echo in >= 95 % of the frames where the plane is visible; wire blobs
     are found to a fraction of a pixel and must never be assigned to the wrong wire.
     """
-    wd, _, _ = run
+    wd, _ = run
     import json
 
     from planecal.dataset import load_ground_truth
@@ -317,7 +320,7 @@ def test_trust_report_and_per_trial_uncertainty(run):
     them against the simulated ground truth; the diagnostics report names its checks."""
     import csv
 
-    wd, _, _ = run
+    wd, _ = run
     rows = list(csv.DictReader(open(wd / "reports/sim_tiny/trials.csv")))
     ok = [r for r in rows if r["status"] == "ok"]
     assert ok and all(r["unc_cov_local"].strip() and float(r["unc_point_p95_mm"]) > 0 for r in ok)

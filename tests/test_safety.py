@@ -16,7 +16,8 @@ from planecal import dataset as pds
 from planecal.errors import DatasetError
 
 # one worker runs this module, so that its module-scoped fixtures are built once
-pytestmark = pytest.mark.xdist_group("safety")
+pytestmark = [pytest.mark.xdist_group("safety"),
+              pytest.mark.usefixtures("memoised_segmentation", "memoised_board_detection")]  # copies of one session, one thing changed
 
 
 def _load_mutated(tmp_path, mutate, name="bad"):

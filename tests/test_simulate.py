@@ -132,9 +132,16 @@ def test_config_unknown_key_is_refused(tmp_path):
 
 # --------------------------------------------------------------------------- camera truth
 def _detect(img, board):
-    """OpenCV corners in the marker's order (flipped by the colour of the origin's outer square)."""
-    ok, c = cv2.findChessboardCornersSB(img, board.pattern_size, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
-    if not ok:
+    """OpenCV corners in the marker's order (flipped by the colour of the origin's outer square).
+
+    OpenCV's fast search first, its exhaustive one only where that fails (on the tiny session's
+    16 images the fast one finds every board, 4x faster, at 0.099 px RMS against 0.104 px with
+    ``CALIB_CB_EXHAUSTIVE | CALIB_CB_ACCURACY``)."""
+    for flags in (cv2.CALIB_CB_NORMALIZE_IMAGE, cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY):
+        ok, c = cv2.findChessboardCornersSB(img, board.pattern_size, flags=flags)
+        if ok:
+            break
+    else:
         return None
     c = c.reshape(-1, 2).astype(float)
     blur = cv2.GaussianBlur(img, (0, 0), 2)
@@ -148,13 +155,13 @@ def _detect(img, board):
 def test_camera_images_give_true_poses_with_opencv(tiny_session):
     ds, gt = pds.load(tiny_session), pds.load_ground_truth(tiny_session)
     K, D = np.array(gt["camera"]["matrix"]), np.array(gt["camera"]["distortion"])
-    # every other frame of each sequence (OpenCV's exhaustive search takes ~0.7 s per image) and
-    # the three phantom boards: 10 images, each board size and distance of the session
+    # every frame of each sequence and the three phantom boards: 16 images, each board size and
+    # distance of the session
     items = [(f.camera, np.array(g["camera_from_marker"]), ds.markers["probe"])
              for s in ("single_plane", "multi_plane")
-             for f, g in list(zip(ds.sequences[s].frames, gt["sequences"][s]["frames"]))[::2]]
+             for f, g in zip(ds.sequences[s].frames, gt["sequences"][s]["frames"])]
     items += [(f.camera, np.array(g["camera_from_marker"]), ds.markers["probe"])
-              for f, g in list(zip(ds.validation.frames, gt["validation"]["frames"]))[::2]]
+              for f, g in zip(ds.validation.frames, gt["validation"]["frames"])]
     items += [(ds.phantoms[n].pose_image, np.array(gt["phantoms"][n]["camera_from_phantom"]), ds.markers[ds.phantoms[n].marker])
               for n in ("floor", "wedge", "wires")]
     rot, tr, corner = [], [], []

@@ -41,8 +41,10 @@ def config_schema_path():
 
 @functools.cache
 def config_schema() -> dict:
-    """The configuration schema as a dict (read once)."""
-    return yaml.safe_load(config_schema_path().read_text(encoding="utf-8"))
+    """The configuration schema as a dict (read once; through libyaml when PyYAML has it: every
+    pipeline job reads it, and the pure-Python parser takes a tenth of a second)."""
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # the same resolver and constructors
+    return yaml.load(config_schema_path().read_text(encoding="utf-8"), Loader=loader)
 
 
 def section_schema(name: str) -> dict:

@@ -9,6 +9,8 @@ to electrons with shot and read noise, and quantised to 8 bits.
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -45,6 +47,19 @@ def undistort_to_convergence(pts: np.ndarray, K: np.ndarray, dist: np.ndarray, m
     return cv2.undistortPoints(pts, K, dist, criteria=criteria)
 
 
+@functools.lru_cache(maxsize=2)
+def _pixel_rays(K: bytes, dist: bytes, w: int, h: int) -> np.ndarray:
+    """Normalised ``(x/z, y/z)`` of each pixel's ray, (h, w, 2), read-only. Kept per process (the
+    iterated undistortion of a megapixel grid is most of a small session's set-up, and every
+    session of one camera needs the same grid)."""
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    pts = np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2)
+    und = undistort_to_convergence(pts, np.frombuffer(K).reshape(3, 3), np.frombuffer(dist))
+    rays = und.reshape(h, w, 2)
+    rays.flags.writeable = False
+    return rays
+
+
 class CameraRenderer:
     """Renders the stationary camera's images.
 
@@ -68,10 +83,7 @@ class CameraRenderer:
         self.w, self.h = image_size
         self.cfg = cfg
         self.margin = margin_squares
-        v, u = np.mgrid[0 : self.h, 0 : self.w].astype(np.float64)
-        pts = np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2)
-        und = undistort_to_convergence(pts, self.K, self.dist)
-        self.rays = und.reshape(self.h, self.w, 2)  # normalised (x/z, y/z) of each pixel's ray
+        self.rays = _pixel_rays(self.K.tobytes(), self.dist.tobytes(), self.w, self.h)
         self.background = self._background(background_rng)
         yy, xx = np.mgrid[0 : self.h, 0 : self.w].astype(np.float32)
         r2 = ((xx - self.w / 2) ** 2 + (yy - self.h / 2) ** 2) / ((self.w / 2) ** 2 + (self.h / 2) ** 2)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import functools
 from importlib import resources
 from pathlib import Path
 
@@ -18,9 +19,16 @@ class ConfigError(DatasetError):
 
 
 def default_config() -> dict:
-    """The defaults (``planecal/simulate/defaults.yaml``) as a nested dict."""
+    """The defaults (``planecal/simulate/defaults.yaml``) as a nested dict (a new copy on each call)."""
+    return copy.deepcopy(_parsed_defaults())
+
+
+@functools.lru_cache(maxsize=1)
+def _parsed_defaults() -> dict:
+    # parsed once per process: every Session and stream set starts from it, and the pure-Python
+    # YAML parser takes longer than the rest of a small session's setup
     text = resources.files("planecal.simulate").joinpath("defaults.yaml").read_text(encoding="utf-8")
-    return yaml.safe_load(text)
+    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))  # libyaml when PyYAML has it
 
 
 def _is_num(x) -> bool:

@@ -14,6 +14,7 @@ This is why the exact pixel -> probe map is not affine when ``c != c0``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,6 +160,17 @@ def fit_calibration(model: ProbeModel, marker_from_probe: np.ndarray, c: float, 
         ``calibration`` maps pixels to the marker frame; ``rms_mm`` / ``max_mm`` are the
         residuals over the fan's pixels.
     """
+    th, tx, ty, ax, ay, rms, worst = _in_plane_fit(model, float(c), int(step))
+    R2 = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1.0]])
+    M = np.asarray(marker_from_probe, float)
+    cal = Calibration(M[:3, :3] @ R2, M[:3, :3] @ np.array([tx, ty, 0.0]) + M[:3, 3], (ax, ay))
+    return CalibrationFit(cal, rms, worst)
+
+
+@functools.lru_cache(maxsize=32)
+def _in_plane_fit(model: ProbeModel, c: float, step: int) -> tuple[float, ...]:
+    """``(theta, tx, ty, ax, ay, rms_mm, max_mm)`` of the in-plane fit (a pure function of the
+    frozen model, so kept per process: every session and test builds the same few)."""
     from scipy.optimize import least_squares
 
     uv = model.fan_pixels(step)
@@ -175,10 +187,6 @@ def fit_calibration(model: ProbeModel, marker_from_probe: np.ndarray, c: float, 
     k = c / model.c0
     p0 = [0.0, -model.apex_px[0] * sx * k, -model.apex_px[1] * sy * k, sx * k, sy * k]
     sol = least_squares(resid, p0, xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    th, tx, ty, ax, ay = sol.x
     r = resid(sol.x).reshape(2, -1)
     err = np.hypot(r[0], r[1])
-    R2 = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1.0]])
-    M = np.asarray(marker_from_probe, float)
-    cal = Calibration(M[:3, :3] @ R2, M[:3, :3] @ np.array([tx, ty, 0.0]) + M[:3, 3], (ax, ay))
-    return CalibrationFit(cal, float(np.sqrt(np.mean(err**2))), float(err.max()))
+    return (*(float(v) for v in sol.x), float(np.sqrt(np.mean(err**2))), float(err.max()))
