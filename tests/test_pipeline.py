@@ -20,34 +20,39 @@ from builders import snakemake, tiny_config, write_config
 pytestmark = [pytest.mark.xdist_group("pipeline"), pytest.mark.slow]
 
 
-def single_plane_only(src: Path, dst: Path) -> None:
-    """A drop-in variant of a session: one single-plane sequence, no wire phantom, no
-    validation frames, no ground truth (what a user with only a plane phantom has)."""
-    shutil.copytree(src, dst)
-    (dst / "ground_truth.yaml").unlink()
-    d = yaml.safe_load((dst / "dataset.yaml").read_text())
-    d.pop("validation")
-    d["sequences"].pop("multi_plane")
-    for name in ("wedge", "wires"):
-        d["phantoms"].pop(name)
-        d["markers"].pop(name)
-    d["speed_of_sound_m_s"].pop("validation_medium")
-    d["name"] = dst.name
-    (dst / "dataset.yaml").write_text(yaml.safe_dump(d, sort_keys=False))
+def tracked_single_plane(src: Path, dst: Path) -> None:
+    """A drop-in variant of a simulated session, as a user with a tracker and only a plane
+    phantom has it: ``tracking: tracker``, the single-plane sequence's ultrasound images with
+    their marker poses (the simulation's true ones, in the camera's frame as the tracker's
+    reference) and the floor's pose; no camera images, no validation, no ground truth."""
+    d = yaml.safe_load((src / "dataset.yaml").read_text())
+    gt = yaml.safe_load((src / "ground_truth.yaml").read_text())
+    poses = {f["id"]: f["camera_from_marker"] for f in gt["sequences"]["single_plane"]["frames"]}
+    frames = [{"id": f["id"], "ultrasound": f["ultrasound"], "pose": poses[f["id"]]} for f in d["sequences"]["single_plane"]["frames"]]
+    doc = {
+        "format_version": 1, "name": dst.name, "tracking": "tracker", "ultrasound": d["ultrasound"],
+        "speed_of_sound_m_s": {k: d["speed_of_sound_m_s"][k] for k in ("scanner", "calibration_medium")},
+        "phantoms": {"floor": {"pose": gt["phantoms"]["floor"]["camera_from_phantom"], "planes": d["phantoms"]["floor"]["planes"]}},
+        "sequences": {"single_plane": {"phantom": "floor", "frames": frames}},
+    }
+    for rel in [d["ultrasound"]["mask"]] + [f["ultrasound"] for f in frames]:
+        (dst / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src / rel, dst / rel)
+    (dst / "dataset.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory, tiny_session):
     """One full run of the tiny configuration from an empty results folder, shared by the
     tests of this module: the simulated session ``sim_tiny`` (made by the ``acquire`` rule)
-    and ``dropped_in``, a single-plane-only copy of the suite's tiny session (another seed)
-    dropped into data/ beforehand (no validation, no ground truth).
+    and ``dropped_in``, the suite's tiny session (another seed) as a tracker's single-plane
+    recording, dropped into data/ beforehand (no validation, no ground truth).
 
     Returns (working folder, the run's log).
     """
     wd = tmp_path_factory.mktemp("pipeline")
     write_config(wd, tiny_config(wd))
-    single_plane_only(tiny_session, wd / "data" / "dropped_in")
+    tracked_single_plane(tiny_session, wd / "data" / "dropped_in")
     r = snakemake(wd)
     return wd, r.stdout + r.stderr
 
@@ -158,23 +163,21 @@ DETERMINISTIC = [  # outputs of the forced rules below, compared byte for byte
     "results/sim_tiny/pra_points.csv",
     "reports/sim_tiny/calibration.json",
     "reports/sim_tiny/trials.csv",
-    "reports/sim_tiny/table1_pra_by_depth.csv",
-    "reports/sim_tiny/table1_pra_by_depth.md",
 ]
 
 
 def test_rerun_is_deterministic(run, tmp_path):
     """The rules that draw random numbers or split work over processes (segmentation,
-    RANSAC of the all-frame calibration and of every trial) and those that tabulate their
-    results, forced to run again in another working folder on the built results, write
-    the same bytes."""
+    RANSAC of the all-frame calibration and of every trial) and those that evaluate their
+    results into the trial table, forced to run again in another working folder on the built
+    results, write the same bytes. (Table 1 and the figures are drawn from that table.)"""
     wd, _ = run
     wd2 = copy_of(wd, tmp_path / "again")
     before = {f: (wd / f).read_bytes() for f in DETERMINISTIC}
-    r = snakemake(wd2, "reports/sim_tiny/table1_pra_by_depth.csv",
-                  "--forcerun", "segment", "measurements", "calibrate_all", "trials", "evaluate", "report")
+    forced = ("segment", "measurements", "calibrate_all", "trials", "evaluate")
+    r = snakemake(wd2, "reports/sim_tiny/trials.csv", "--forcerun", *forced)
     log = r.stdout + r.stderr
-    for rule in ("segment", "measurements", "calibrate_all", "trials", "evaluate", "report"):
+    for rule in forced:
         assert f"rule {rule}:" in log, f"{rule} did not run again:\n{log[-3000:]}"
     for f in DETERMINISTIC:
         assert (wd2 / f).stat().st_mtime > (wd / f).stat().st_mtime, f"{f} was not rewritten"
@@ -182,9 +185,9 @@ def test_rerun_is_deterministic(run, tmp_path):
 
 
 def test_dropped_in_dataset_is_processed(run, tiny_session):
-    """A dataset dropped in beside the session (single plane, no validation, no ground truth,
-    no ``study`` key) is found and gets its calibration and report, not the trial study, and
-    its calibration is close to the truth of the session it was copied from."""
+    """A dataset dropped in beside the session (a tracker's poses, single plane, no validation,
+    no ground truth, no ``study`` key) is found and gets its calibration and report, not the
+    trial study, and its calibration is close to the truth of the session it was made from."""
     from planecal import Calibration
     from planecal.dataset import load_ground_truth
     from planecal.evaluation import calibration_error
@@ -202,8 +205,11 @@ def test_dropped_in_dataset_is_processed(run, tiny_session):
     cal = Calibration.from_dict(json.loads((wd / "reports" / "dropped_in" / "calibration.json").read_text()))
     truth = Calibration.from_dict(load_ground_truth(tiny_session)["calibration"])
     e = calibration_error(cal, truth)
-    # 6 frames: as loose as the session's bound, which still catches a wrong solution or wrong inliers
-    assert e.rotation_deg < 3.0 and e.translation_mm < 5.0 and np.abs(e.scale_pct).max() < 5.0, e
+    # 6 frames with their true poses: the echoes' detection and the 8-DOF model's fit are the
+    # error left (measured: 0.24 deg, 0.73 mm, 0.45 %); a wrong solution or wrong inliers are
+    # degrees and millimetres off
+    assert e.rotation_deg < 1.0 and e.translation_mm < 2.0 and np.abs(e.scale_pct).max() < 2.0, e
+    assert json.loads((wd / "results" / "dropped_in" / "tracking.json").read_text())["tracking"] == "tracker"
 
 
 def test_invalid_dataset_is_skipped_before_any_job(run, tmp_path):

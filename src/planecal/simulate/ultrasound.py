@@ -310,44 +310,65 @@ class UltrasoundSimulator:
     def _surface_echoes(self, grid, sc_map, scene: Scene, hits, first, first_surface, shadow, rng) -> bool:
         """Deposit the first surface's echo on each line (later surfaces are shadowed), its
         reverberations and back face, and attenuate the scatterers below it (``sc_map``, in
-        place). Returns whether a visible reverberation was formed."""
+        place). Returns whether a visible reverberation was formed.
+
+        The lines are computed together, by first surface; the random draws and the deposits keep
+        the order of a loop over the lines (each line's draws, then its echo, its two
+        reverberations, its back face), so the frame is the same to the bit."""
         m, c, c0, R = self.m, scene.speed, self.m.c0, self.m.radius
-        lobe_amp = lambda surf, th: surf.specular * np.exp(-0.5 * (th / surf.lobe) ** 2)
         surf_speed = lambda surf, c_med: surf.second[1] if surf.second is not None else c_med
         rf = self.cfg["surfaces"]["probe_face_reflectance"]
+        beams = np.array([k for k in range(self.nb) if first_surface[k] is not None], dtype=int)
+        if not len(beams):
+            return False
+        ne = len(self.e_w)
+        # line after line, the real then the imaginary part of its diffuse echo: one call of the
+        # generator gives the same numbers as those calls in turn
+        z = rng.standard_normal(len(beams) * 2 * ne).reshape(len(beams), 2, ne)
+        row_of = np.full(self.nb, -1)
+        row_of[beams] = np.arange(len(beams))
+        deposits: dict[int, list] = {}  # line -> its deposits, in the order of the loop
         any_rev = False
-        pending: list = []  # nothing below reads grid: the deposits are made once, at the end
-        for k in range(self.nb):
-            si = first_surface[k]
-            if si is None:
-                continue
+        for si in sorted({first_surface[k] for k in beams}):
             surf = scene.surfaces[si]
-            rho_disp, theta, valid = (hits[si][0][k], hits[si][1][k], hits[si][2][k])
+            ks = np.array([k for k in beams if first_surface[k] == si], dtype=int)
+            rho_disp, theta, valid = hits[si][0][ks], hits[si][1][ks], hits[si][2][ks]  # (lines, ne)
+            sh = shadow[ks][:, None]
             w = self.e_w * valid
-            spec = lobe_amp(surf, theta)
-            diff = surf.diffuse * np.cos(theta) * (rng.standard_normal(len(w)) + 1j * rng.standard_normal(len(w))) / np.sqrt(2)
-            a = (w * (spec + diff)) * shadow[k]
-            self._deposit(grid, np.full(len(w), k), rho_disp, a, pending)
+            spec = surf.specular * np.exp(-0.5 * (theta / surf.lobe) ** 2)
+            zk = z[row_of[ks]]
+            diff = surf.diffuse * np.cos(theta) * (zk[:, 0] + 1j * zk[:, 1]) / np.sqrt(2)
+            a = (w * (spec + diff)) * sh
+            lines = [[(np.full(ne, k), rho_disp[j], a[j])] for j, k in enumerate(ks)]
             # reverberations probe face <-> surface at 2x and 3x the face-to-surface range
             for order in (2, 3):
-                ar = w * rf ** (order - 1) * (spec / max(surf.specular, 1e-9)) ** order * surf.specular * shadow[k]
+                ar = w * rf ** (order - 1) * (spec / max(surf.specular, 1e-9)) ** order * surf.specular * sh
                 rr = R + order * (rho_disp - R)
-                if np.any(ar > 0.02 * surf.specular * w.max()) and np.nanmin(rr) < R + m.depth:
-                    any_rev = True
-                self._deposit(grid, np.full(len(w), k), rr, ar.astype(np.complex64), pending)
+                strong = np.any(ar > 0.02 * surf.specular * w.max(axis=1)[:, None], axis=1)
+                near = np.where(np.isnan(rr), np.inf, rr).min(axis=1) < R + m.depth  # nanmin, silent on all-NaN
+                any_rev = any_rev or bool(np.any(strong & near))
+                ar = ar.astype(np.complex64)
+                for j, k in enumerate(ks):
+                    lines[j].append((np.full(ne, k), rr[j], ar[j]))
             # the plate's back face, seen through the plate
             if surf.second is not None:
                 thick, c_pl, a2 = surf.second
                 path = thick / np.maximum(np.cos(theta), 0.2)
                 extra = c0 * (path / c_pl)  # displayed extra range (mm)
                 loss = 10 ** (-(surf.behind_attenuation * self.f0 * 2 * path / 10.0) / 20.0)
-                self._deposit(grid, np.full(len(w), k), rho_disp + extra,
-                              (w * a2 * lobe_amp(surf, theta) * loss * shadow[k]).astype(np.complex64), pending)
+                back = (w * a2 * spec * loss * sh).astype(np.complex64)
+                for j, k in enumerate(ks):
+                    lines[j].append((np.full(ne, k), rho_disp[j] + extra[j], back[j]))
             # below the surface: shadowed, attenuating material (applied to its own scatterers only:
             # reverberations never travel through it)
-            below = self.rho_d > first[k]
-            extra_db = surf.behind_attenuation * self.f0 * 2 * (self.rho_d[below] - first[k]) * (c0 / surf_speed(surf, c)) / 10.0
-            sc_map[k, below] = surf.behind_scatter * 10 ** (-extra_db / 20.0)
+            fk = first[ks][:, None]
+            below = self.rho_d[None, :] > fk
+            extra_db = surf.behind_attenuation * self.f0 * 2 * (self.rho_d[None, :] - fk) * (c0 / surf_speed(surf, c)) / 10.0
+            with np.errstate(over="ignore"):  # above the surface the values are computed, not used
+                sc_map[ks] = np.where(below, surf.behind_scatter * 10 ** (-extra_db / 20.0), sc_map[ks])
+            for j, k in enumerate(ks):
+                deposits[int(k)] = lines[j]
+        pending = [item for k in beams for item in deposits[int(k)]]
         self._flush(grid, pending)
         return any_rev
 
