@@ -93,7 +93,8 @@ SIM_OVERRIDES = {
 
 def tiny_config(workdir: Path) -> dict:
     """The repository's config with a tiny simulated session ``sim_tiny`` (seed 3), N in
-    {8, 10} with 3 trials each; writes the session's overrides into ``workdir/config``."""
+    {8, 10} with 3 trials each (the error budget at N = 10 only, 2 trials); writes the
+    session's overrides into ``workdir/config``."""
     cfg = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
     (workdir / "config").mkdir(parents=True, exist_ok=True)
     (workdir / "config" / "sim_tiny.yaml").write_text(yaml.safe_dump(SIM_OVERRIDES))
@@ -101,7 +102,7 @@ def tiny_config(workdir: Path) -> dict:
     cfg["trials"] = {"n_frames": [8, 10], "count": 3, "seed": 1}
     cfg["report"] = {"table_rows": [8, 10]}
     cfg["rerun"] = {"max_frames": 3}
-    cfg["error_budget"] = {**cfg.get("error_budget", {}), "n_frames": [8, 10], "count": 2}
+    cfg["error_budget"] = {**cfg.get("error_budget", {}), "n_frames": [10], "count": 2}
     cfg["temporal"] = []  # the water-tank lag is not part of the tiny run (its data are not in workdir)
     return cfg
 

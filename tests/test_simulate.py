@@ -18,7 +18,10 @@ from planecal.geometry import invert_rigid, rotation_angle_deg, transform_planes
 from planecal.simulate import Session, simulate_session
 from planecal.simulate.config import load_config
 
-MICRO = {"session": {"n_intrinsics_images": 3, "n_single_plane": 2, "n_multi_plane": 1, "n_validation": 1, "workers": 1}}
+# for what does not look at the images (determinism, atomic writing): few frames, and the camera
+# at a quarter of its pixels (the same field of view), which is most of a session's time
+MICRO = {"session": {"n_intrinsics_images": 3, "n_single_plane": 2, "n_multi_plane": 1, "n_validation": 1, "workers": 1},
+         "camera": {"image_size": [346, 258], "pixel_um": 25.8}}
 
 
 def _digest(root: Path) -> dict[str, str]:
