@@ -59,7 +59,7 @@ from planecal.estimation.robust_loop import (
 from planecal.estimation.scoring import Problem, Scorer, cal_arrays, check_inputs
 from planecal.solvers import solve_minimal_batch
 from planecal.solvers.batch import COMPILED as _SOLVER_COMPILED
-from planecal.solvers.batch_kernel import compile_lock
+from planecal.solvers.batch_kernel import load_deferred, load_or_defer
 
 __all__ = ["DEGENERATE_BAIL_OUT", "MinimalSolverEstimator", "RansacResult", "assign_inliers", "default_solver", "ransac",
            "required_iterations"]
@@ -76,8 +76,8 @@ LO_CONVERGED_PX = 1e-6
 #: ``PLANECAL_COMPILED`` not "0").
 GN_COMPILED = _SOLVER_COMPILED and gauss_newton_kernel.AVAILABLE
 if GN_COMPILED:
-    with compile_lock():
-        gauss_newton_kernel.load()
+    load_or_defer("local_optimisation", gauss_newton_kernel.load)
+load_deferred()  # the last of the kernels' imports: those another process was compiling, now from its cache
 
 # Bail-out test for large measurement sets (multi-plane data pairs every line with every
 # plane, so most pairs are wrong and most hypotheses are garbage): a hypothesis is scored

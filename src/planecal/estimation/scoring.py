@@ -17,14 +17,13 @@ from planecal.calibration import Calibration
 from planecal.errors import InsufficientMeasurementsError
 from planecal.estimation import scoring_kernel
 from planecal.solvers.batch import COMPILED as _SOLVER_COMPILED
-from planecal.solvers.batch_kernel import compile_lock
+from planecal.solvers.batch_kernel import load_or_defer
 
 #: Whether :meth:`Scorer.score_and_support` and :meth:`Scorer.hits` use the compiled scorer
 #: (:mod:`planecal.estimation.scoring_kernel`): numba installed and ``PLANECAL_COMPILED`` not "0".
 COMPILED = _SOLVER_COMPILED and scoring_kernel.AVAILABLE
 if COMPILED:  # loaded at import, as the minimal solver's kernel: no timed call pays the load
-    with compile_lock():
-        scoring_kernel.load()
+    load_or_defer("scorer", scoring_kernel.load)
 
 
 def group_ids(frames: np.ndarray, rows: np.ndarray) -> np.ndarray:

@@ -54,11 +54,12 @@ from planecal.solvers.common import (
 
 #: Whether :func:`solve_minimal_batch` uses the compiled kernel by default (numba installed and
 #: ``PLANECAL_COMPILED`` not "0"). The kernel is loaded here, at import: its machine code comes from
-#: numba's cache (compiled once per machine), so that no timed call pays the load.
+#: numba's cache (compiled once per machine), so that no timed call pays the load. (If another
+#: process is compiling it at that moment, it is loaded after the estimation's kernels:
+#: :func:`~planecal.solvers.batch_kernel.load_or_defer`.)
 COMPILED = batch_kernel.AVAILABLE and os.environ.get("PLANECAL_COMPILED", "1") != "0"
 if COMPILED:
-    with batch_kernel.compile_lock():
-        batch_kernel.load()
+    batch_kernel.load_or_defer("minimal_solver", batch_kernel.load)
 
 
 @dataclass(frozen=True)

@@ -314,24 +314,54 @@ def load() -> None:
 
 
 @contextmanager
-def compile_lock():
-    """A lock shared by the processes of this machine, held while a kernel loads: on a fresh install
-    the first process compiles the kernel into numba's cache while the others wait, then load it from
-    there (the pipeline's first jobs, the test workers), instead of each compiling it (~14 s of CPU
-    for the three kernels). Without ``fcntl`` (Windows) it does nothing."""
+def compile_lock(name: str = "kernels", *, blocking: bool = True):
+    """A lock shared by the processes of this machine, one per kernel ``name``, held while the
+    kernel loads: on a fresh install the first process compiles it into numba's cache while the
+    others wait, then load it from there (the pipeline's first jobs, the test workers), instead of
+    each compiling it. Yields whether the lock is held: always True when ``blocking``; with
+    ``blocking=False``, False if another process holds it. Without ``fcntl`` (Windows) it locks
+    nothing and yields True."""
     try:
         import fcntl
     except ImportError:  # pragma: no cover - Windows
-        yield
+        yield True
         return
     try:
-        fh = open(os.path.join(tempfile.gettempdir(), "planecal-numba-compile.lock"), "a")
+        fh = open(os.path.join(tempfile.gettempdir(), f"planecal-numba-compile-{name}.lock"), "a")
     except OSError:  # pragma: no cover - no writable temporary folder: compile unlocked
-        yield
+        yield True
         return
     with fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
         try:
-            yield
+            fcntl.flock(fh, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+_DEFERRED: list = []  # (name, load) of the kernels another process was loading when asked
+
+
+def load_or_defer(name: str, load) -> None:
+    """Load the compiled kernel ``name`` now (``load()``), unless another process holds its lock
+    (it is compiling it into numba's cache): then leave it to :func:`load_deferred`. On a fresh
+    install two processes that import the kernels at once (the test workers, the pipeline's first
+    jobs) so compile different kernels side by side, instead of one waiting for all of them."""
+    with compile_lock(name, blocking=False) as held:
+        if held:
+            load()
+            return
+    _DEFERRED.append((name, load))
+
+
+def load_deferred() -> None:
+    """Load the kernels :func:`load_or_defer` left, each once its lock is free (from the cache the
+    other process has written by then). A kernel never loaded this way loads at its first call."""
+    while _DEFERRED:
+        name, load = _DEFERRED.pop(0)
+        with compile_lock(name):
+            load()
