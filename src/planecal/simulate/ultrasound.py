@@ -111,16 +111,10 @@ class UltrasoundSimulator:
         fw = np.sqrt(w0**2 + (a * (r - F)) ** 2)
         return a * a * (r - F) / fw / _FWHM
 
-    def _deposit(self, grid, beam_idx, rho_disp, amp, pending: list | None = None):
-        """Add complex amplitudes at (beam, display range) with linear interpolation in range.
-
-        With ``pending`` (a list) the deposit is appended to it instead, for one :meth:`_flush`
-        of many deposits."""
-        item = (np.asarray(beam_idx), np.asarray(rho_disp), np.asarray(amp))
-        if pending is not None:
-            pending.append(item)
-        else:
-            self._flush(grid, [item])
+    def _deposit(self, grid, beam_idx, rho_disp, amp):
+        """Add complex amplitudes at (beam, display range) with linear interpolation in range
+        (one deposit: :meth:`_flush` of a list of one)."""
+        self._flush(grid, [(np.asarray(beam_idx), np.asarray(rho_disp), np.asarray(amp))])
 
     def _flush(self, grid, pending: list) -> None:
         """Make the deposits of ``pending`` in one pass, as one after the other: np.add.at adds in
@@ -339,7 +333,8 @@ class UltrasoundSimulator:
             zk = z[row_of[ks]]
             diff = surf.diffuse * np.cos(theta) * (zk[:, 0] + 1j * zk[:, 1]) / np.sqrt(2)
             a = (w * (spec + diff)) * sh
-            lines = [[(np.full(ne, k), rho_disp[j], a[j])] for j, k in enumerate(ks)]
+            for j, k in enumerate(ks):
+                deposits[int(k)] = [(np.full(ne, k), rho_disp[j], a[j])]
             # reverberations probe face <-> surface at 2x and 3x the face-to-surface range
             for order in (2, 3):
                 ar = w * rf ** (order - 1) * (spec / max(surf.specular, 1e-9)) ** order * surf.specular * sh
@@ -349,7 +344,7 @@ class UltrasoundSimulator:
                 any_rev = any_rev or bool(np.any(strong & near))
                 ar = ar.astype(np.complex64)
                 for j, k in enumerate(ks):
-                    lines[j].append((np.full(ne, k), rr[j], ar[j]))
+                    deposits[int(k)].append((np.full(ne, k), rr[j], ar[j]))
             # the plate's back face, seen through the plate
             if surf.second is not None:
                 thick, c_pl, a2 = surf.second
@@ -358,7 +353,7 @@ class UltrasoundSimulator:
                 loss = 10 ** (-(surf.behind_attenuation * self.f0 * 2 * path / 10.0) / 20.0)
                 back = (w * a2 * spec * loss * sh).astype(np.complex64)
                 for j, k in enumerate(ks):
-                    lines[j].append((np.full(ne, k), rho_disp[j] + extra[j], back[j]))
+                    deposits[int(k)].append((np.full(ne, k), rho_disp[j] + extra[j], back[j]))
             # below the surface: shadowed, attenuating material (applied to its own scatterers only:
             # reverberations never travel through it)
             fk = first[ks][:, None]
@@ -366,8 +361,6 @@ class UltrasoundSimulator:
             extra_db = surf.behind_attenuation * self.f0 * 2 * (self.rho_d[None, :] - fk) * (c0 / surf_speed(surf, c)) / 10.0
             with np.errstate(over="ignore"):  # above the surface the values are computed, not used
                 sc_map[ks] = np.where(below, surf.behind_scatter * 10 ** (-extra_db / 20.0), sc_map[ks])
-            for j, k in enumerate(ks):
-                deposits[int(k)] = lines[j]
         pending = [item for k in beams for item in deposits[int(k)]]
         self._flush(grid, pending)
         return any_rev
