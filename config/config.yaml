@@ -49,6 +49,13 @@ competing_models:
   min_frame_fraction: 0.5 # a competitor counts when it explains at least this share of the frames
   min_offset_mm: 1.0      # closer than this (RMS over the inlier end points): the same surface
 
+# How the images were formed (docs/imaging_model.md): scan_geometry moves each echo along its
+# scan line from the calibration medium (water) to the scanner's own speed, where the display
+# is an exact affine grid of the scan plane; affine is the paper's 8-DOF model of the echoes as
+# recorded (the non-affine range map of a curvilinear probe in water left to the residuals).
+imaging_model:
+  kind: scan_geometry
+
 refine:
   points: echo            # echo: the segmentation's sub-pixel echo points; endpoints: the two end points
 

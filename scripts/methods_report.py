@@ -17,7 +17,8 @@ with job(snakemake, "methods_report"):
     gt = load_ground_truth(ds.root) if (ds.root / "ground_truth.yaml").exists() else None
     rows = dataset_method_rows(ds, TrackingResult.load(snakemake.input.tracking), json.loads(Path(snakemake.input.wires).read_text()),
                                [r for f in snakemake.input.estimates for r in read_rows(f)], gt,
-                               EvaluationOptions.from_config(snakemake.params.evaluation))
+                               EvaluationOptions.from_config(snakemake.params.evaluation),
+                               imaging_kind=snakemake.params.imaging_kind)
     write_rows(snakemake.output.csv, rows, METHOD_COLUMNS)
     with atomic_path(snakemake.output.fig) as tmp:
         figure_methods(rows, tmp, title=f"Methods on the same trials: {ds.name}")

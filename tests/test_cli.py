@@ -67,10 +67,24 @@ def test_calibrate_command_routes_an_unknown_plane_folder(tmp_path, capsys):
     assert dg["confident"] is False and any("weakly determined" in r for r in dg["reasons"])
     assert dg["warnings"] == d["warnings"] and set(d["uncertainty"]["point_error_mm"]) == {"p50", "p95", "max"}
     # a second route to the same data: the .mha itself through frames_from_plus (same poses, same
-    # detector), so the two agree to the LM's convergence (seen: 1e-8 relative; tolerance 1e-5)
+    # detector), the echoes moved to the scanner's display by hand (a linear probe, its face at the
+    # image's top edge, row -0.5, as the document records: depth below it times 1482 / 1540), so the
+    # two agree to the LM's convergence (seen: 1e-8 relative; tolerance 1e-5)
+    from dataclasses import replace
+
+    assert d["imaging_model"]["scan_geometry"]["face_row"] == -0.5
+    assert d["imaging_model"]["scan_geometry"]["source"].startswith("assumed")
+    k = 1482.0 / 1540.0
+
+    def moved(uv):
+        uv = np.array(uv, float)
+        uv[..., 1] = -0.5 + k * (uv[..., 1] + 0.5)
+        return uv
+
     ds = load(folder)
-    up = calibrate_unknown_plane(frames_from_plus(read_sequence(folder / "SingleWallCalibrationTest.mha"))[0],
-                                 image_size=tuple(ds.ultrasound.image_size))
+    frames = frames_from_plus(read_sequence(folder / "SingleWallCalibrationTest.mha"))[0]
+    frames = [replace(f, segments=moved(f.segments), points=[moved(p) for p in f.points]) for f in frames]
+    up = calibrate_unknown_plane(frames, image_size=tuple(ds.ultrasound.image_size))
     np.testing.assert_allclose(d["scale"], up.calibration.scale, rtol=1e-5)
     np.testing.assert_allclose(d["plane"]["normal"], up.plane[:3], atol=1e-5)
 

@@ -29,7 +29,7 @@ DATASET = """format_version: 1
 name: {name}
 tracking: tracker
 ultrasound: {{image_size: [320, 240], nominal_spacing_mm: [0.6, 0.6], depth_mm: 130}}
-speed_of_sound_m_s: {{scanner: 1540, calibration_medium: 1540}}
+speed_of_sound_m_s: {{scanner: 1540, calibration_medium: 1482}}
 phantoms:
   floor:
     pose: [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
@@ -87,8 +87,12 @@ def _combined(folder):
 
 
 def _error_mm(folder, doc):
-    """RMS over the image of the mapped points' distance to the true calibration's, mm."""
+    """RMS over the image of the mapped points' distance to the true calibration's, mm: the
+    document's calibration for the medium the sweep was simulated in (water, 1482 m/s) against
+    the truth in that medium."""
     M = np.array(yaml.safe_load((folder / "streams_truth.yaml").read_text())["calibration"]["matrix"])
+    doc = doc["media"]["calibration_medium"]
+    assert doc["speed_m_s"] == 1482.0
     g = np.stack(np.meshgrid(np.linspace(0, 319, 9), np.linspace(0, 239, 7)), -1).reshape(-1, 2)
     G = np.c_[g, np.zeros(len(g)), np.ones(len(g))]
     d = (G @ (np.array(doc["matrix"]) - M).T)[:, :3]

@@ -130,8 +130,9 @@ def test_central_scan_line_of_a_linear_and_a_curvilinear_fan():
     lin[10:90, 40:161] = 255
     c = central_scan_line(lin)
     assert c.geometry.kind == "linear" and c.lateral == pytest.approx(100.0) and c.extent == pytest.approx(120.0)
-    # a line v = 50 + 0.1 (u - 100) crosses the central column at row 50: range from the face row 10
-    assert c.ranges(np.array([[0.1, -1.0, 50 - 10.0]]))[0] == pytest.approx(40.0, abs=1e-9)
+    # a line v = 50 + 0.1 (u - 100) crosses the central column at row 50: range from the face, the
+    # mask's top edge half a pixel above its first row (9.5)
+    assert c.ranges(np.array([[0.1, -1.0, 50 - 10.0]]))[0] == pytest.approx(40.5, abs=1e-9)
     from planecal.simulate.config import load_config
     from planecal.simulate.probe import ProbeModel
 

@@ -14,7 +14,10 @@ image (``c_val``) would be at ``R + (c_val / c_cal) (rho' - R)``. A linear probe
 of an apex at infinity: depth below the face row scales by the same ratio.
 
 The geometry (apex, face radius) is read off the fan mask: its straight sides meet at the
-apex; its top edge is the face.
+apex; its top edge is the face. The fan's extent (its half-angle and depth, or a linear
+probe's columns and depth) is read off the same mask: it bounds the pixels over which a
+calibration for another medium is fitted (:mod:`planecal.imaging.media`) and tells one probe
+from another when a calibration is carried to another depth (:mod:`planecal.imaging.transfer`).
 """
 
 from __future__ import annotations
@@ -39,6 +42,14 @@ class ScanGeometry:
         Curvilinear: range of the transducer face from the apex, mm.
     face_row : float or None
         Linear: the image row of the transducer face.
+    half_angle_rad : float or None
+        Curvilinear: half the fan's opening angle, rad (in mm, i.e. with the spacing's aspect).
+    fan_depth_mm : float or None
+        The imaged depth below the face, mm on the display's scale (``spacing_mm``).
+    columns : ndarray, shape (2,), or None
+        Linear: the first and last imaged column, px.
+    source : str or None
+        Where the geometry comes from ("fan mask", "the images' fan", or an assumption).
     """
 
     kind: str
@@ -46,6 +57,10 @@ class ScanGeometry:
     apex_px: np.ndarray | None = None
     radius_mm: float | None = None
     face_row: float | None = None
+    half_angle_rad: float | None = None
+    fan_depth_mm: float | None = None
+    columns: np.ndarray | None = None
+    source: str | None = None
 
     def scan_coordinates(self, uv):
         """(lateral, range) of pixels (..., 2): scan-line angle (rad) and range from the apex
@@ -119,14 +134,51 @@ class ScanGeometry:
             return (uv[..., 1] - float(self.face_row)) * s[1]
         return np.linalg.norm((uv - self.apex_px) * s, axis=-1) - float(self.radius_mm)
 
+    def in_fan(self, uv) -> np.ndarray:
+        """(...) bool: pixels (..., 2) inside the imaged fan (below the face, within the fan's
+        angle or columns and its depth; a bound that was not read off a mask is not applied)."""
+        uv = np.asarray(uv, dtype=float)
+        lateral, rng = self.scan_coordinates(uv)
+        ok = rng >= self.face_range
+        if self.fan_depth_mm is not None:
+            ok &= rng <= self.face_range + float(self.fan_depth_mm)
+        if self.kind == "curvilinear" and self.half_angle_rad is not None:
+            ok &= np.abs(lateral) <= float(self.half_angle_rad)
+        if self.kind == "linear" and self.columns is not None:
+            ok &= (uv[..., 0] >= self.columns[0]) & (uv[..., 0] <= self.columns[1])
+        return ok
+
+    def fan_mask(self, image_size) -> np.ndarray:
+        """(H, W) bool: the pixels of a ``(w, h)`` image inside the fan (:meth:`in_fan`)."""
+        w, h = (int(x) for x in image_size)
+        v, u = np.mgrid[0:h, 0:w].astype(float)
+        return self.in_fan(np.stack([u, v], -1))
+
+    def fan_pixels(self, image_size, step: float = 8.0) -> np.ndarray:
+        """Pixel centres (K, 2) inside the fan and the image ``(w, h)``, on a grid of ``step`` px."""
+        w, h = (int(x) for x in image_size)
+        u = np.arange(0.0, w, step)
+        v = np.arange(0.0, h, step)
+        uv = np.stack(np.meshgrid(u, v), -1).reshape(-1, 2)
+        return uv[self.in_fan(uv)]
+
     def to_dict(self) -> dict:
-        return {
+        d = {
             "kind": self.kind,
             "spacing_mm": np.asarray(self.spacing_mm).tolist(),
             "apex_px": None if self.apex_px is None else np.asarray(self.apex_px).tolist(),
             "radius_mm": self.radius_mm,
             "face_row": self.face_row,
         }
+        if self.half_angle_rad is not None:
+            d["fan_angle_deg"] = float(np.degrees(2.0 * self.half_angle_rad))
+        if self.fan_depth_mm is not None:
+            d["fan_depth_mm"] = float(self.fan_depth_mm)
+        if self.columns is not None:
+            d["columns"] = [float(x) for x in self.columns]
+        if self.source is not None:
+            d["source"] = self.source
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> ScanGeometry:
@@ -136,6 +188,10 @@ class ScanGeometry:
             apex_px=None if d.get("apex_px") is None else np.asarray(d["apex_px"], float),
             radius_mm=d.get("radius_mm"),
             face_row=d.get("face_row"),
+            half_angle_rad=None if d.get("fan_angle_deg") is None else float(np.radians(d["fan_angle_deg"])) / 2.0,
+            fan_depth_mm=d.get("fan_depth_mm"),
+            columns=None if d.get("columns") is None else np.asarray(d["columns"], float),
+            source=d.get("source"),
         )
 
 
@@ -167,7 +223,7 @@ def _consensus_line(points: np.ndarray, tol_px: float = 1.5):
     return np.array([n[0], n[1], -n @ c])
 
 
-def estimate_scan_geometry(mask, spacing_mm) -> ScanGeometry:
+def estimate_scan_geometry(mask, spacing_mm, source: str = "fan mask") -> ScanGeometry:
     """Read the scan geometry off a fan mask.
 
     Parameters
@@ -176,6 +232,8 @@ def estimate_scan_geometry(mask, spacing_mm) -> ScanGeometry:
         Nonzero inside the imaged region.
     spacing_mm : (2,)
         Nominal display spacing, mm/px.
+    source : str
+        Recorded as the geometry's ``source``.
 
     Returns
     -------
@@ -189,22 +247,74 @@ def estimate_scan_geometry(mask, spacing_mm) -> ScanGeometry:
         raise ValueError("estimate_scan_geometry: empty or non-2-D mask")
     s = np.asarray(spacing_mm, float)
     rows = np.flatnonzero(m.any(axis=1))
-    left = np.array([[np.argmax(m[r]), r] for r in rows], float)
-    right = np.array([[m.shape[1] - 1 - np.argmax(m[r, ::-1]), r] for r in rows], float)
+    # the edges lie half a pixel outside the outermost pixel centres inside the mask
+    left = np.array([[np.argmax(m[r]) - 0.5, r] for r in rows], float)
+    right = np.array([[m.shape[1] - 1 - np.argmax(m[r, ::-1]) + 0.5, r] for r in rows], float)
     cols = np.flatnonzero(m.any(axis=0))
-    top = np.array([[c, np.argmax(m[:, c])] for c in cols], float)
+    top = np.array([[c, np.argmax(m[:, c]) - 0.5] for c in cols], float)
     # the straight sides, in px (their meeting point does not depend on the spacing)
     lm, rm = _consensus_line(left), _consensus_line(right)
     cross = np.cross(lm, rm)
     dir_l = np.array([-lm[1], lm[0]])
     dir_r = np.array([-rm[1], rm[0]])
     sin_angle = abs(dir_l[0] * dir_r[1] - dir_l[1] * dir_r[0])
+    bottom = np.array([[c, m.shape[0] - 1 - np.argmax(m[::-1, c]) + 0.5] for c in cols], float)
     if abs(cross[2]) < 1e-12 or sin_angle < np.sin(np.radians(2.0)):
         face = float(np.median(top[:, 1]))
-        return ScanGeometry("linear", s, face_row=face)
+        # the imaged columns: the median extent of the rows (the sides are straight)
+        columns = np.array([np.median(left[:, 0]), np.median(right[:, 0])])
+        depth = (float(np.median(bottom[:, 1])) - face) * s[1]
+        return ScanGeometry("linear", s, face_row=face, fan_depth_mm=depth, columns=columns, source=source)
     apex = cross[:2] / cross[2]
-    # the face: the top edge away from the sides (the central 60 % of the columns)
-    lo, hi = np.quantile(top[:, 0], [0.2, 0.8])
-    t = top[(top[:, 0] >= lo) & (top[:, 0] <= hi)]
-    radius = float(np.median(np.linalg.norm((t - apex) * s, axis=1)))
-    return ScanGeometry("curvilinear", s, apex_px=apex, radius_mm=radius)
+    # the sides' directions in mm, pointing away from the apex: half the angle between them
+    sides = []
+    for d in (dir_l, dir_r):
+        d = d * s
+        d = d / np.linalg.norm(d)
+        sides.append(d if d[1] > 0 else -d)
+    half = 0.5 * float(np.arccos(np.clip(sides[0] @ sides[1], -1.0, 1.0)))
+    axis = (sides[0] + sides[1]) / np.linalg.norm(sides[0] + sides[1])
+
+    def arc(points):
+        """Distances (mm) from the apex of the edge points on the arc, away from the sides."""
+        x = (points - apex) * s
+        r = np.linalg.norm(x, axis=1)
+        off_axis = np.arccos(np.clip((x @ axis) / np.maximum(r, 1e-12), -1.0, 1.0))
+        keep = off_axis <= 0.8 * half
+        return r[keep] if keep.any() else r
+
+    radius = float(np.median(arc(top)))
+    depth = float(np.median(arc(bottom))) - radius
+    return ScanGeometry("curvilinear", s, apex_px=apex, radius_mm=radius, half_angle_rad=half, fan_depth_mm=depth,
+                        source=source)
+
+
+def fan_from_images(images, spacing_mm, threshold: float = 0, min_overlap: float = 0.85) -> ScanGeometry:
+    """The scan geometry of a stack of B-mode images without a fan mask.
+
+    The fan is the pixels above ``threshold`` in any image, when they outline one: the fan that
+    :func:`estimate_scan_geometry` reads off that union must cover it (intersection over union
+    at least ``min_overlap``). Images whose nonzero pixels are only echoes (a water tank imaged
+    with the noise clipped away: the union is where the plane was seen, not the fan) outline
+    none; the geometry is then a linear probe with its face at the image's top edge, and its
+    ``source`` says that this was assumed.
+
+    Parameters
+    ----------
+    images : iterable of (H, W) arrays, or an (F, H, W) array
+    spacing_mm : (2,)
+    """
+    union = None
+    for img in images:
+        m = np.asarray(img) > threshold
+        union = m if union is None else (union | m)
+    s = np.asarray(spacing_mm, float)
+    assumed = ScanGeometry("linear", s, face_row=-0.5,
+                           source="assumed: a linear probe with its face at the image's top edge (no fan mask, and the "
+                                  "images do not outline a fan)")
+    if union is None or not union.any():
+        return assumed
+    g = estimate_scan_geometry(union, s, source=f"the images' fan (the pixels above {threshold:g} in any frame)")
+    fan = g.fan_mask((union.shape[1], union.shape[0]))
+    iou = (fan & union).sum() / max((fan | union).sum(), 1)
+    return g if iou >= min_overlap else assumed

@@ -80,12 +80,12 @@ def plan(wildcards):
 
 def calibration_config():
     """The configuration sections every known-plane calibration reads (planecal.estimation.options)."""
-    return {k: config[k] for k in ("ransac", "refine", "competing_models", "diagnostics")}
+    return {k: config[k] for k in ("ransac", "refine", "competing_models", "diagnostics", "imaging_model")}
 
 
 def plane_unknown_config():
     """The configuration sections the unknown-plane calibration reads (planecal.unknown_plane.options)."""
-    return {k: config[k] for k in ("ransac", "refine", "unknown_plane")}
+    return {k: config[k] for k in ("ransac", "refine", "unknown_plane", "imaging_model")}
 
 
 def dataset_yaml(wildcards):

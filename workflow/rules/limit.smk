@@ -16,6 +16,8 @@ rule limit:
             category="{dataset}",
             labels={"figure": "accuracy limit"},
         ),
+    params:
+        imaging_kind=config["imaging_model"]["kind"],
     log:
         "logs/{dataset}/limit.log",
     benchmark:

@@ -40,6 +40,7 @@ rule methods_report:
         ),
     params:
         evaluation=config["evaluation"],
+        imaging_kind=config["imaging_model"]["kind"],
     log:
         "logs/{dataset}/methods_report.log",
     threads: 1

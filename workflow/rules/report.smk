@@ -141,6 +141,8 @@ rule uncertainty_coverage:
             labels={"figure": "uncertainty coverage"},
         ),
         coverage_csv="reports/{dataset}/uncertainty_coverage.csv",
+    params:
+        imaging_kind=config["imaging_model"]["kind"],
     log:
         "logs/{dataset}/uncertainty_coverage.log",
     threads: 1

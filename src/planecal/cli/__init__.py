@@ -14,6 +14,9 @@ Subcommands
     Estimate the tracker's time lag behind the video from a plane moved up and down.
 ``planecal export-plus CALIBRATION.json --config DEVICESET.xml --out NEW.xml [--lag lag.json]``
     Write a calibration (and a time offset) into a PLUS device-set configuration file.
+``planecal transfer CALIBRATION.json --to TARGET --out OUT.json [--imaging-speed M_S]``
+    Carry a calibration over to another depth or zoom of the same probe (TARGET: a dataset
+    folder or a PLUS recording made at that depth).
 ``planecal live --host H --port P (--plane unknown | --dataset data/<name>) --out DIR``
     Calibrate live from an OpenIGTLink stream (PlusServer, 3D Slicer), guided: which motion is
     missing, and when the calibration is done.
@@ -84,6 +87,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="PLUS recording: nominal mm/px, for a plausibility warning only; the scales are estimated "
                         "(default: none, no such check)")
 
+    c.add_argument("--imaging-speed", type=float, default=None, metavar="M_S",
+                   help="speed of sound (m/s) of the medium the calibration is used in (the patient): the PLUS and "
+                        "3D Slicer matrices written are the calibration for it (default: the dataset's "
+                        "speed_of_sound_m_s.imaging_medium, else the scanner's own speed: soft tissue)")
+    c.add_argument("--calibration-speed", type=float, default=None, metavar="M_S",
+                   help="PLUS recording: speed of sound (m/s) of the medium it was recorded in (default: 1482, "
+                        "water at 20 C; a dataset folder gives speed_of_sound_m_s.calibration_medium)")
+    c.add_argument("--scanner-speed", type=float, default=None, metavar="M_S",
+                   help="PLUS recording: the speed of sound the scanner assumes (default: 1540)")
     c.add_argument("--lag", default=None, metavar="LAG_JSON",
                    help="PLUS recording: the lag.json of planecal temporal for this scanner and tracker; its "
                         "tracker_lag_s is applied to the recording's poses and, when its scan_line_timing was "
@@ -96,9 +108,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from planecal.cli.export_plus import add_parser as add_export_plus
     from planecal.cli.temporal import add_parser as add_temporal
+    from planecal.cli.transfer import add_parser as add_transfer
 
     add_temporal(sub)
     add_export_plus(sub)
+    add_transfer(sub)
     from planecal.cli.live import add_parsers as add_live  # planecal live, planecal serve
 
     add_live(sub)
@@ -118,19 +132,27 @@ def _run(args) -> int:
             from planecal.errors import DatasetError
 
             raise DatasetError(f"{args.dataset}: --lag-in-poses needs --lag")
+        check_speed_options(args)
         if is_plus_file(args.dataset):
             return int(main_calibrate_plus(args) or 0)
-        if args.transform or args.nominal_spacing or args.lag or args.lag_in_poses:
+        if args.transform or args.nominal_spacing or args.lag or args.lag_in_poses or args.calibration_speed \
+                or args.scanner_speed:
             from planecal.errors import DatasetError
 
-            raise DatasetError(f"{args.dataset}: --transform, --nominal-spacing and --lag are for a PLUS recording "
-                               "(.mha, .igs.mha, .nrrd); a dataset folder names them in its dataset.yaml "
-                               "(plus.transform, ultrasound.nominal_spacing_mm, plus.lag_document)")
+            raise DatasetError(f"{args.dataset}: --transform, --nominal-spacing, --lag, --calibration-speed and "
+                               "--scanner-speed are for a PLUS recording (.mha, .igs.mha, .nrrd); a dataset folder "
+                               "names them in its dataset.yaml (plus.transform, ultrasound.nominal_spacing_mm, "
+                               "plus.lag_document, speed_of_sound_m_s)")
         return int(main_calibrate(args) or 0)
     if args.command == "temporal":
         from planecal.cli.temporal import main_temporal
 
         return int(main_temporal(args) or 0)
+    if args.command == "transfer":
+        from planecal.cli.transfer import main_transfer
+
+        check_speed_options(args)
+        return int(main_transfer(args) or 0)
     if args.command == "export-plus":
         from planecal.cli.export_plus import main_export_plus
 
@@ -140,6 +162,21 @@ def _run(args) -> int:
 
         return int((live.main_live if args.command == "live" else live.main_serve)(args) or 0)
     return 1
+
+
+def check_speed_options(args) -> None:
+    """Refuse, before any work, a speed of sound outside its plausible range (one line naming the option)."""
+    from planecal.dataset.ranges import range_problem
+    from planecal.errors import DatasetError
+
+    for opt, quantity in (("imaging_speed", "imaging_speed"), ("calibration_speed", "speed_of_sound"),
+                          ("scanner_speed", "speed_of_sound")):
+        v = getattr(args, opt, None)
+        if v is None:
+            continue
+        why = range_problem(v, quantity) if v == v else "not a number"
+        if why:
+            raise DatasetError(f"--{opt.replace('_', '-')} {v:g}: {why}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -52,11 +53,40 @@ def format_calibration(out, name: str) -> str:
         "  (± above: noise-only, from the point scatter; it leaves out what moves whole lines)",
         f"  rms {out.rms_px:.3f} px over the inliers; inlier frames {len(out.inlier_frames)}/{len(out.frames_used)}; "
         f"{out.n_measurements} candidate measurements; {out.iterations} RANSAC samples",
-        "  matrix (marker_from_image; columns ax*r1, ay*r2 in mm/px, r3 unitless, t in mm; PLUS ImageToProbe):",
     ]
-    lines += ["    " + " ".join(f"{x:12.6f}" for x in row) for row in cal.matrix]
+    lines += medium_lines(out)
     lines += format_diagnostics(out)
     return "\n".join(lines)
+
+
+def medium_lines(out) -> list[str]:
+    """Which speed of sound the calibration above is for, and the matrix written for PLUS and
+    3D Slicer (the calibration for the imaging medium) with its medium."""
+    im = out.imaging
+    head = "  matrix (marker_from_image; columns ax*r1, ay*r2 in mm/px, r3 unitless, t in mm; PLUS ImageToProbe)"
+    if im is None:
+        return [head + ", for images taken in the medium the calibration frames were taken in:",
+                *("    " + " ".join(f"{x:12.6f}" for x in row) for row in out.calibration.matrix)]
+    model = ("the scanner's geometry modelled: echoes moved along their scan lines from the calibration medium"
+             if im.kind == "scan_geometry" else "the paper's 8-DOF model of the echoes as recorded")
+    lines = [f"  the values above are the calibration for images taken at {im.estimate_speed:g} m/s ({model})"]
+    m = im.for_medium(out.calibration, im.imaging_speed)
+    what = "the scanner's own speed" if im.imaging_speed == im.scanner_speed else "the declared imaging medium"
+    fit = (f"; the nearest 8-DOF map, {m.fit_rms_mm:.3f} mm RMS (max {m.fit_max_mm:.3f} mm) from the exact one over the fan"
+           if m.fit_rms_mm > 0 else "")
+    depth = f" at {im.depth_mm:g} mm depth" if im.depth_mm else ""
+    lines.append(head + f" WRITTEN for PLUS and 3D Slicer: for images taken at {im.imaging_speed:g} m/s "
+                 f"(the imaging medium: {what}){depth}{fit}:")
+    lines += ["    " + " ".join(f"{x:12.6f}" for x in row) for row in m.calibration.matrix]
+    lines.append(f"  (calibration medium {im.calibration_speed:g} m/s: its own 8-DOF matrix is in the document's "
+                 "media.calibration_medium, for images taken in that medium only)")
+    return lines
+
+
+def imaging_speed(out, args):
+    """The outcome exported for ``--imaging-speed`` when given (else as the dataset says)."""
+    v = getattr(args, "imaging_speed", None)
+    return out if v is None or out.imaging is None else out.with_imaging_speed(v)
 
 
 def format_diagnostics(out) -> list[str]:
@@ -127,6 +157,7 @@ def main_calibrate(args) -> int:
     options = CalibrationOptions().replace(ransac=ransac_overrides(args))  # the schema's defaults, as the pipeline's
     out, timing = calibrate_moving_sequence(meas[name], ds, tracking, name, options=options,
                                             declared=declared_geometry(ds, tracking, name))
+    out = imaging_speed(out, args)
     print(format_calibration(out, f"{ds.name}/{name}"))
     if timing is not None:
         print("  " + timing_line(timing))
@@ -189,6 +220,7 @@ def _calibrate_unknown_plane(args, ds, tracking, segments) -> int:
     log.info("calibrating (plane unknown) ...")
     name, up = calibrate_dataset_unknown_plane(ds, tracking, segments, sequence=args.sequence,
                                                options=PlaneUnknownOptions().replace(ransac=ransac_overrides(args)))
+    up = replace(up, outcome=imaging_speed(up.outcome, args))
     out = up.outcome
     print(format_calibration(out, f"{ds.name}/{name} (plane unknown)"))
     pl = up.plane_dict()

@@ -45,6 +45,41 @@ def format_parameter_std(std: dict) -> str:
     return ", ".join(parts)
 
 
+#: The calibration medium of a PLUS recording when the user does not say: water at 20 C (m/s).
+WATER_20C_M_S = 1482.0
+#: The speed of sound a scanner assumes when the user does not say (soft tissue, m/s).
+SCANNER_M_S = 1540.0
+
+
+def recording_imaging_model(seq, args, nominal_spacing, kind: str):
+    """The :class:`~planecal.imaging.model.ImagingModel` of a PLUS recording: the fan found in its
+    images (the pixels nonzero in any frame), the speeds from the command line (the calibration
+    medium water at 20 C and the scanner 1540 m/s unless given: a note says so)."""
+    from planecal.imaging.model import ImagingModel
+    from planecal.scan_geometry import fan_from_images
+
+    scanner = float(args.scanner_speed or SCANNER_M_S)
+    cal = float(args.calibration_speed or WATER_20C_M_S)
+    if not args.calibration_speed:
+        log.warning("note: the recording's medium is taken as water at 20 C (%g m/s); give --calibration-speed "
+                    "(the medium's speed of sound, from its temperature) if it was not", cal)
+    spacing = nominal_spacing if nominal_spacing is not None else seq_spacing(seq)
+    geometry = fan_from_images(seq.images, spacing)
+    imaging = float(args.imaging_speed or scanner)
+    return ImagingModel(kind=kind, geometry=geometry, scanner_speed=scanner, calibration_speed=cal,
+                        imaging_speed=imaging, image_size=(int(seq.images.shape[2]), int(seq.images.shape[1])),
+                        nominal_spacing_mm=None if nominal_spacing is None else tuple(float(x) for x in nominal_spacing))
+
+
+def seq_spacing(seq) -> tuple:
+    """A recording's ``ElementSpacing`` (x, y), mm/px, or (1, 1) when it has none (PLUS writes 1 1 1)."""
+    try:
+        sp = [float(x) for x in str((seq.header or {}).get("ElementSpacing", "")).split()]
+    except ValueError:
+        sp = []
+    return (sp[0], sp[1]) if len(sp) >= 2 and sp[0] > 0 and sp[1] > 0 else (1.0, 1.0)
+
+
 def main_calibrate_plus(args) -> int:
     from planecal.cli.calibrate import format_calibration, ransac_overrides, timing_line, written
     from planecal.io.plus import read_sequence
@@ -52,6 +87,7 @@ def main_calibrate_plus(args) -> int:
     from planecal.measurements.moving_frames import frame_twists, read_lag_document
     from planecal.pipeline.jobs import Progress, setup_logging
     from planecal.unknown_plane import calibrate_unknown_plane
+    from planecal.unknown_plane.dataset_run import displayed_frames
     from planecal.unknown_plane.moving import calibrate_moving_pose_frames
     from planecal.unknown_plane.options import PlaneUnknownOptions
     from planecal.unknown_plane.plus_recording import frames_from_plus
@@ -74,9 +110,11 @@ def main_calibrate_plus(args) -> int:
     prog.finish()
     log.info("poses: %s", used)
     nominal = tuple(args.nominal_spacing) if getattr(args, "nominal_spacing", None) else None
+    imaging = recording_imaging_model(seq, args, nominal, options.imaging.kind)
+    frames = displayed_frames(frames, imaging)
     log.info("calibrating (plane unknown, %d frames) ...", len(frames))
     kw = dict(options=options, nominal_spacing_mm=nominal, dropped=dropped,
-              image_size=(seq.images.shape[2], seq.images.shape[1]), name=path.name)
+              image_size=(seq.images.shape[2], seq.images.shape[1]), name=path.name, imaging=imaging)
     times = {f.id: float(seq.timestamps[f.id]) + shift for f in frames}
     up = calibrate_moving_pose_frames(
         frames, lambda fr: calibrate_unknown_plane(fr, jackknife=False, **kw),

@@ -238,9 +238,10 @@ def _speed_of_sound(ctx: _Ctx, raw: dict) -> SpeedOfSound:
     if "validation" in raw and "validation_medium" not in sos:
         ctx.fail("speed_of_sound_m_s", "missing 'validation_medium': needed because the dataset has validation frames")
     for key, v in sos.items():
-        ctx.plausible(v, f"speed_of_sound_m_s.{key}", "speed_of_sound")
+        ctx.plausible(v, f"speed_of_sound_m_s.{key}", "imaging_speed" if key == "imaging_medium" else "speed_of_sound")
     return SpeedOfSound(float(sos["scanner"]), float(sos["calibration_medium"]),
-                        float(sos["validation_medium"]) if "validation_medium" in sos else None)
+                        float(sos["validation_medium"]) if "validation_medium" in sos else None,
+                        float(sos["imaging_medium"]) if "imaging_medium" in sos else None)
 
 
 def _planes(ctx: _Ctx, planes: list, fp: str) -> np.ndarray:

@@ -79,11 +79,18 @@ class UltrasoundSpec:
 @dataclass(frozen=True)
 class SpeedOfSound:
     """Speeds of sound, m/s: assumed by the ``scanner``; in the ``calibration_medium``; in the
-    ``validation_medium`` (None when the dataset has no validation frames)."""
+    ``validation_medium`` (None when the dataset has no validation frames); in the
+    ``imaging_medium`` the exported calibration is for (None: the scanner's own speed)."""
 
     scanner: float
     calibration_medium: float
     validation_medium: float | None
+    imaging_medium: float | None = None
+
+    @property
+    def imaging(self) -> float:
+        """The imaging medium's speed, m/s (the scanner's own unless declared)."""
+        return float(self.scanner if self.imaging_medium is None else self.imaging_medium)
 
 
 @dataclass(frozen=True, eq=False)

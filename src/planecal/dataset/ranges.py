@@ -30,6 +30,9 @@ QUANTITIES = {
     # water 0-100 C: 1402-1555 m/s; gels and tissue-mimicking media 1400-1600; glycerol ~1900
     "speed_of_sound": Quantity("m/s", 1000.0, 2500.0, ((1000.0, "km/s"), (0.001, "mm/s"), (0.01, "cm/s")),
                                "speeds of sound in water, gels and tissue are 1400-1600 m/s"),
+    # what a user images in: soft tissue (fat ~1450 to muscle ~1600 m/s), water, tissue-mimicking gels
+    "imaging_speed": Quantity("m/s", 1300.0, 1800.0, ((1000.0, "km/s"), (0.001, "mm/s"), (0.01, "cm/s")),
+                              "an imaging medium is soft tissue (1450-1600 m/s), water (1402-1529 m/s) or a gel"),
     "spacing": Quantity("mm/px", 0.005, 5.0, ((1000.0, "m/px"), (10.0, "cm/px"), (0.001, "um/px")),
                         "B-mode pixels are 0.02-1 mm"),
     "depth": Quantity("mm", 5.0, 500.0, ((1000.0, "m"), (10.0, "cm")), "imaging depths are 1-30 cm"),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 
 from planecal.estimation.procedure import calibrate_sequence
+from planecal.imaging.model import imaging_model_for
 from planecal.measurements.line_timing import calibrate_with_line_timing, corrected_sequence
 from planecal.measurements.moving_frames import applied_record, moving_inputs, unmodelled_motion_check, worst_case_timing
 from planecal.trust.verdict import with_warning
@@ -43,6 +44,10 @@ def calibrate_moving_sequence(meas, ds, tracking, name: str, *, options, declare
     record : dict or None
         The calibration document's ``line_timing`` entry (None for frames without time stamps).
     """
+    imaging = imaging_model_for(meas, options.imaging.kind)
+    if imaging is not None:  # the firing-time correction works in the display the calibration is for
+        meas = meas.displayed_for(imaging)
+
     def final(m):
         return calibrate_sequence(m, options=options, declared=declared)
 

@@ -1,7 +1,8 @@
-"""The options of one calibration: RANSAC, refinement, the competing-model check, diagnostics.
+"""The options of one calibration: RANSAC, refinement, the competing-model check, diagnostics,
+the imaging model.
 
 Each class is one section of the configuration (:mod:`planecal.options`: defaults and
-descriptions in the configuration schema only). :class:`CalibrationOptions` bundles the four
+descriptions in the configuration schema only). :class:`CalibrationOptions` bundles the five
 that :func:`planecal.estimation.procedure.calibrate_sequence` takes, so that the pipeline's
 all-frame calibration, its trials, the error budget, the methods study and
 ``planecal calibrate`` calibrate alike.
@@ -12,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from planecal.errors import ConfigError
+from planecal.imaging.options import ImagingModelOptions
 from planecal.options import Options, section, unknown_key_message
 from planecal.trust.options import DiagnosticsOptions
 
@@ -81,7 +83,7 @@ class CompetingOptions(Options):
 
 #: The configuration sections of :class:`CalibrationOptions`, by attribute.
 CALIBRATION_SECTIONS = {"ransac": "ransac", "refine": "refine", "competing": "competing_models",
-                        "diagnostics": "diagnostics"}
+                        "diagnostics": "diagnostics", "imaging": "imaging_model"}
 
 
 @dataclass(frozen=True)
@@ -99,18 +101,20 @@ class CalibrationOptions:
     refine: RefineOptions = field(default_factory=RefineOptions)
     competing: CompetingOptions = field(default_factory=CompetingOptions)
     diagnostics: DiagnosticsOptions = field(default_factory=DiagnosticsOptions)
+    imaging: ImagingModelOptions = field(default_factory=ImagingModelOptions)
 
     @classmethod
     def from_config(cls, config=None) -> CalibrationOptions:
-        """From a whole configuration mapping (its ``ransac``, ``refine``, ``competing_models``
-        and ``diagnostics`` sections; other sections are ignored, unknown keys within these
-        four refused)."""
+        """From a whole configuration mapping (its ``ransac``, ``refine``, ``competing_models``,
+        ``diagnostics`` and ``imaging_model`` sections; other sections are ignored, unknown keys
+        within these five refused)."""
         config = dict(config or {})
         return cls(
             ransac=RansacOptions.from_config(config.get("ransac")),
             refine=RefineOptions.from_config(config.get("refine")),
             competing=CompetingOptions.from_config(config.get("competing_models")),
             diagnostics=DiagnosticsOptions.from_config(config.get("diagnostics")),
+            imaging=ImagingModelOptions.from_config(config.get("imaging_model")),
         )
 
     def replace(self, **changes) -> CalibrationOptions:

@@ -52,6 +52,11 @@ class CalibrationOutcome:
         How far the calibration moves per stated error of each declared number
         (:func:`planecal.trust.sensitivity.sensitivity`), written as ``sensitivity`` when
         computed (``calibrate_sequence(..., declared=...)``).
+    imaging : planecal.imaging.model.ImagingModel or None
+        How the images were formed and which speed of sound :attr:`calibration` is for; written
+        as ``imaging_model`` with the ``media`` section (the calibration for the imaging medium,
+        which is what is exported, and for the calibration medium). None for measurements that
+        do not say (synthetic ones): the calibration is then for the measurements as given.
     """
 
     calibration: Calibration
@@ -69,6 +74,7 @@ class CalibrationOutcome:
     uncertainty: dict | None = None
     initial: Calibration | None = None
     sensitivity: dict | None = None
+    imaging: object = None
 
     @property
     def std(self) -> np.ndarray:
@@ -96,7 +102,26 @@ class CalibrationOutcome:
             d["uncertainty"] = self.uncertainty
         if self.sensitivity is not None:
             d["sensitivity"] = self.sensitivity
+        if self.imaging is not None:
+            d["imaging_model"] = self.imaging.to_dict()
+            d["media"] = self.imaging.media(self.calibration, self.covariance)
         return d
+
+    @property
+    def exported(self) -> Calibration:
+        """The calibration for the imaging medium: what PLUS and 3D Slicer are given (the
+        estimate itself when it is for that medium, or when the imaging model is not known)."""
+        if self.imaging is None:
+            return self.calibration
+        return self.imaging.for_medium(self.calibration, self.imaging.imaging_speed).calibration
+
+    def with_imaging_speed(self, speed: float) -> CalibrationOutcome:
+        """The same outcome exported for an imaging medium of ``speed`` m/s."""
+        from dataclasses import replace
+
+        if self.imaging is None:
+            raise ValueError("this calibration does not record its imaging model: it cannot be converted to another medium")
+        return replace(self, imaging=self.imaging.with_imaging_speed(speed))
 
     @classmethod
     def from_dict(cls, d: dict) -> CalibrationOutcome:
@@ -115,4 +140,13 @@ class CalibrationOutcome:
             diagnostics=dict(d.get("diagnostics", {})),
             uncertainty=d.get("uncertainty"),
             sensitivity=d.get("sensitivity"),
+            imaging=_imaging(d.get("imaging_model")),
         )
+
+
+def _imaging(d):
+    if not d:
+        return None
+    from planecal.imaging.model import ImagingModel
+
+    return ImagingModel.from_dict(d)

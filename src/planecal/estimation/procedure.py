@@ -16,6 +16,7 @@ from planecal.estimation.options import CalibrationOptions
 from planecal.estimation.outcome import CalibrationOutcome
 from planecal.estimation.ransac import ransac
 from planecal.estimation.refine import refine
+from planecal.imaging.model import imaging_model_for
 from planecal.measurements.plane_lines import SequenceMeasurements
 from planecal.trust.assess import assess
 from planecal.trust.competing import judge_competitor
@@ -38,9 +39,13 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
     frame_ids : sequence of int, optional
         Frames to use (default: all tracked frames).
     options : CalibrationOptions, optional
-        RANSAC, refinement, competing-model check and diagnostics (default: the configuration
-        schema's defaults). Candidates the physics prior demoted (``meas`` built with a scan
-        geometry) are kept out of RANSAC's minimal samples.
+        RANSAC, refinement, competing-model check, diagnostics and the imaging model (default:
+        the configuration schema's defaults). Candidates the physics prior demoted (``meas``
+        built with a scan geometry) are kept out of RANSAC's minimal samples. With the
+        scan-geometry model (``options.imaging.kind``) and measurements that record their speeds
+        of sound and scan geometry (a dataset's), the echoes are moved along their scan lines to
+        the scanner's display first (:mod:`planecal.imaging.model`), and the calibration is the
+        one for the scanner's own speed; ``outcome.imaging`` says which.
     solver, sample_size
         RANSAC's hypothesis generator and its sample size (default: the 4-frame minimal
         solver; see :func:`planecal.robust.ransac`).
@@ -59,6 +64,9 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
     """
     o = options if options is not None else CalibrationOptions()
     ro, dg = o.ransac, o.diagnostics
+    imaging = imaging_model_for(meas, o.imaging.kind)
+    if imaging is not None:  # the scan-geometry model: echoes moved to the scanner's display
+        meas = meas.displayed_for(imaging)
     image_size = meas.image_size
     arr = meas.arrays(frame_ids)
     used = sorted(set(arr.frames.tolist())) if frame_ids is None else sorted(int(i) for i in frame_ids)
@@ -118,13 +126,15 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
         diagnostics={"competing_models": {**comp.record, **competing}, "motion": motion and motion.to_dict(),
                      **diagnostics},
         uncertainty=unc,
+        imaging=imaging,
     )
     checked = None
     if declared is not None:
         checked = check_declared(ref.calibration, declared, in_frames, arr.plane_ids[keep], arr.planes[keep], pts,
                                  image_size if image_size is not None else _extent(pts),
                                  uncertainty=unc, covariance=ref.covariance,
-                                 goodness_of_fit=diagnostics.get("goodness_of_fit"))
+                                 goodness_of_fit=diagnostics.get("goodness_of_fit"),
+                                 estimate_speed=None if imaging is None else imaging.estimate_speed)
         out.diagnostics["consistency"] = checked.consistency
     notes = tuple(checked.notes) if checked else ()
     warnings = (plausibility_warnings(out, meas.nominal_spacing_mm) + ((comp_warning,) if comp_warning else ())

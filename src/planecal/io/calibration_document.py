@@ -107,12 +107,34 @@ def write_calibration(json_path, outcome, *, dataset: str, sequence: str, kind: 
         The document written.
     """
     doc = calibration_document(outcome, dataset=dataset, sequence=sequence, kind=kind, extra=extra, dropped=dropped)
+    exported = exported_calibration(doc)
     write_json(json_path, doc)
     write_text(xml_path if xml_path is not None else plus_xml_path(json_path),
-               plus_transform_xml(outcome.calibration, error_mm=transform_error_mm(outcome.uncertainty),
-                                  date=date or plus_date()))
-    write_slicer_transform(tfm_path if tfm_path is not None else slicer_path(json_path), outcome.calibration.matrix)
+               plus_transform_xml(exported, error_mm=transform_error_mm(outcome.uncertainty),
+                                  date=date or plus_date(), comment=export_comment(doc)))
+    write_slicer_transform(tfm_path if tfm_path is not None else slicer_path(json_path), exported.matrix)
     return doc
+
+
+def exported_calibration(doc: dict):
+    """The calibration a document gives PLUS and 3D Slicer: the one for the imaging medium
+    (``media.imaging_medium``), or, in a document without media (written before planecal
+    modelled the imaging medium, or from measurements that do not say), its top-level one."""
+    from planecal.calibration import Calibration
+
+    m = (doc.get("media") or {}).get("imaging_medium")
+    return Calibration.from_dict(m if m else doc)
+
+
+def export_comment(doc: dict) -> str:
+    """One line for a comment beside the exported transform: which medium and depth it is for."""
+    m = (doc.get("media") or {}).get("imaging_medium")
+    if not m:
+        return (f"planecal calibration of {doc.get('dataset')}/{doc.get('sequence')}: for images taken in the medium "
+                "the calibration was made in (this document does not say which)")
+    depth = f" at {m['depth_mm']:g} mm depth" if m.get("depth_mm") else ""
+    return (f"planecal calibration of {doc.get('dataset')}/{doc.get('sequence')}: for images taken at "
+            f"{m['speed_m_s']:g} m/s (the imaging medium){depth}, {m['image_size'][0]}x{m['image_size'][1]} px")
 
 
 def read_calibration(path):

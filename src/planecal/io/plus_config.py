@@ -179,7 +179,7 @@ def set_attributes(tag_text: str, values: dict) -> str:
     return out
 
 
-def _frame_names(doc: DeviceSetFile, image_frame: str | None, probe_frame: str | None) -> tuple[str, str]:
+def frame_names(doc: DeviceSetFile, image_frame: str | None, probe_frame: str | None) -> tuple[str, str]:
     """The image and probe frame names the device set uses (its calibration algorithms' or
     fCal's ``ImageCoordinateFrame``/``ProbeCoordinateFrame``), else ``Image``/``Probe``."""
     for src in IMAGE_PROBE_FRAME_SOURCES:
@@ -210,19 +210,23 @@ class ExportReport:
     error_mm: float | None
     date: str
     offset: dict | None = None  # {"device", "old", "new", "tracker_lag_s"}
+    written: list = field(default_factory=list)  # [(name, action)] of every transform written
+    removed: list = field(default_factory=list)  # names of the transforms removed (another form's)
 
 
-def export_to_device_set(config_path, matrix, *, error_mm: float | None, date: str, tracker_lag_s: float | None = None,
-                         video_device: str | None = None, image_frame: str | None = None,
-                         probe_frame: str | None = None) -> tuple[bytes, ExportReport]:
+def export_to_device_set(config_path, matrix=None, *, error_mm: float | None = None, date: str,
+                         tracker_lag_s: float | None = None, video_device: str | None = None,
+                         image_frame: str | None = None, probe_frame: str | None = None, transforms=None,
+                         remove=(), comment: str | None = None) -> tuple[bytes, ExportReport]:
     """The device-set file with the calibration (and time offset) written into it.
 
     Parameters
     ----------
     config_path : path
         The user's PLUS device-set file (``<PlusConfiguration>``).
-    matrix : (4, 4) array
-        ``marker_from_image`` = PLUS's ``ImageToProbe`` (MF pixels -> mm).
+    matrix : (4, 4) array, optional
+        ``marker_from_image`` = PLUS's ``ImageToProbe`` (MF pixels -> mm), written with
+        ``error_mm`` and ``date``; or give ``transforms``.
     error_mm : float or None
         ``Error`` attribute (mm; omitted when None).
     date : str
@@ -234,6 +238,15 @@ def export_to_device_set(config_path, matrix, *, error_mm: float | None, date: s
         The ``Id`` of the video device, when the file has more than one.
     image_frame, probe_frame : str, optional
         Frame names (default: those the file's calibration sections name, else Image/Probe).
+    transforms : list of planecal.io.plus_forms.PlusTransform, optional
+        The transforms to write instead of ``matrix`` (the transducer forms), each replacing the
+        file's element between its two frames (either direction) or added.
+    remove : sequence of (from, to)
+        Frame pairs whose Transform elements are deleted (another form of the calibration: PLUS's
+        repository refuses two paths between two frames).
+    comment : str, optional
+        An XML comment written before the first transform (what it is for; replaces planecal's
+        comment of an earlier export there).
 
     Returns
     -------
@@ -246,50 +259,123 @@ def export_to_device_set(config_path, matrix, *, error_mm: float | None, date: s
         The file is not a PLUS device set, or the time offset cannot be applied (no separate
         video device, several and none chosen); the message names the file and the elements.
     """
-    doc = DeviceSetFile(config_path)
-    M = np.asarray(matrix, dtype=float).reshape(4, 4)
-    img, prb = _frame_names(doc, image_frame, probe_frame)
-    edits: list[tuple[int, int, str]] = []  # (start, end, replacement)
-    report = ExportReport(f"{img}To{prb}", "added", error_mm, date)
+    from planecal.io.plus_forms import PlusTransform
 
-    new_attrs = {"Date": date}
-    if error_mm is not None:
-        new_attrs = {"Error": f"{error_mm:.6g}", "Date": date}
-    hits = [(i, False) for i in doc.find("Transform")
-            if (_cap(doc.tags[i].attrs.get("From", "")), _cap(doc.tags[i].attrs.get("To", ""))) == (_cap(img), _cap(prb))]
-    hits += [(i, True) for i in doc.find("Transform")
-             if (_cap(doc.tags[i].attrs.get("From", "")), _cap(doc.tags[i].attrs.get("To", ""))) == (_cap(prb), _cap(img))]
-    if len(hits) > 1:
-        lines = ", ".join(f"line {doc.line(doc.tags[i].start)}" for i, _ in hits)
-        raise DatasetError(f"{doc.path}: {len(hits)} Transform elements between {img} and {prb} ({lines}); "
-                           "PLUS accepts one: remove the others")
-    if hits:
-        i, inverse = hits[0]
-        t = doc.tags[i]
-        indent = _indent_before(doc, t.start) + "  "
-        value = format_matrix_attribute(np.linalg.inv(M) if inverse else M, indent + "  ")
-        edits.append((t.start, t.end, set_attributes(doc.text(t.start, t.end), {"Matrix": value, **new_attrs})))
-        report.action = "replaced (the file's element is the inverse, ProbeToImage: written inverted)" if inverse else "replaced"
-        if inverse:
-            report.transform = f"{t.attrs['From']}To{t.attrs['To']}"
-    else:
-        edits.append(_insert_transform(doc, M, img, prb, error_mm, date))
+    doc = DeviceSetFile(config_path)
+    img, prb = frame_names(doc, image_frame, probe_frame)
+    if transforms is None:
+        transforms = [PlusTransform(img, prb, np.asarray(matrix, float).reshape(4, 4), error_mm, date)]
+    edits: list[tuple[int, int, str]] = []  # (start, end, replacement)
+    first = transforms[0]
+    report = ExportReport(f"{first.from_frame}To{first.to_frame}", "added", first.error_mm, date)
+    inserts = []
+    for k, tr in enumerate(transforms):
+        hit = find_transform(doc, tr.from_frame, tr.to_frame)
+        note = comment if k == 0 else None
+        if hit is None:
+            inserts.append((tr, note))
+            report.written.append((f"{tr.from_frame}To{tr.to_frame}", "added"))
+            continue
+        i, inverse = hit
+        edits += _replace_transform(doc, i, inverse, tr, note)
+        action = "replaced (the file's element is the inverse: written inverted)" if inverse else "replaced"
+        report.written.append((f"{doc.tags[i].attrs['From']}To{doc.tags[i].attrs['To']}", action))
+    if inserts:
+        edits.append(_insert_transforms(doc, inserts))
+    for a, b in remove:
+        hit = find_transform(doc, a, b)
+        if hit is not None:
+            t = doc.tags[hit[0]]
+            edits.append(_remove_element(doc, hit[0]))
+            report.removed.append(f"{t.attrs.get('From')}To{t.attrs.get('To')}")
+    report.transform, report.action = report.written[0]
     if tracker_lag_s is not None:
         edits.append(_offset_edit(doc, tracker_lag_s, video_device, report))
     out = doc.raw
     for a, b, text in sorted(edits, key=lambda e: e[0], reverse=True):
         out = out[:a] + text.encode("utf-8") + out[b:]
-    _check_only_intended_changes(doc, out, img, prb)
+    pairs = [(t.from_frame, t.to_frame) for t in transforms]
+    _check_only_intended_changes(doc, out, pairs, list(remove))
     return out, report
 
 
-def _insert_transform(doc: DeviceSetFile, M, img, prb, error_mm, date) -> tuple[int, int, str]:
-    img, prb = escape(img, quote=True), escape(prb, quote=True)
+def find_transform(doc: DeviceSetFile, a: str, b: str):
+    """``(index, inverse)`` of the file's one Transform between frames ``a`` and ``b``, or None."""
+    key = (_cap(a), _cap(b))
+
+    def pair(i):
+        t = doc.tags[i].attrs
+        return _cap(t.get("From", "")), _cap(t.get("To", ""))
+
+    hits = [(i, False) for i in doc.find("Transform") if pair(i) == key]
+    hits += [(i, True) for i in doc.find("Transform") if pair(i) == key[::-1]]
+    if len(hits) > 1:
+        lines = ", ".join(f"line {doc.line(doc.tags[i].start)}" for i, _ in hits)
+        raise DatasetError(f"{doc.path}: {len(hits)} Transform elements between {a} and {b} ({lines}); "
+                           "PLUS accepts one: remove the others")
+    return hits[0] if hits else None
+
+
+PLANECAL_COMMENT = b"<!-- planecal "
+
+
+def _comment_before(doc: DeviceSetFile, pos: int) -> tuple[int, int] | None:
+    """The byte range (line start, line end) of a planecal comment on the line just before ``pos``'s line."""
+    line_start = doc.raw.rfind(b"\n", 0, pos) + 1
+    if line_start <= 0:
+        return None
+    prev_start = doc.raw.rfind(b"\n", 0, line_start - 1) + 1
+    if doc.raw[prev_start:line_start].strip().startswith(PLANECAL_COMMENT):
+        return prev_start, line_start
+    return None
+
+
+def _replace_transform(doc: DeviceSetFile, i: int, inverse: bool, tr, comment) -> list:
+    from planecal.io.plus_xml import xml_comment
+
+    t = doc.tags[i]
+    indent = _indent_before(doc, t.start)
+    value = format_matrix_attribute(np.linalg.inv(tr.matrix) if inverse else tr.matrix, indent + "    ")
+    attrs = {"Matrix": value}
+    if tr.error_mm is not None:
+        attrs["Error"] = f"{tr.error_mm:.6g}"
+    if tr.date is not None:
+        attrs["Date"] = tr.date
+    edits = [(t.start, t.end, set_attributes(doc.text(t.start, t.end), attrs))]
+    if comment:
+        old = _comment_before(doc, t.start)
+        line_start = doc.raw.rfind(b"\n", 0, t.start) + 1
+        text = xml_comment(_planecal_comment(comment), indent) + "\n"
+        edits.append((old[0], old[1], text) if old else (line_start, line_start, text))
+    return edits
+
+
+def _planecal_comment(text: str) -> str:
+    return text if text.startswith("planecal ") else "planecal: " + text
+
+
+def _element_text(tr, indent: str) -> str:
+    return transform_element(tr.matrix, from_frame=escape(tr.from_frame, quote=True), to_frame=escape(tr.to_frame, quote=True),
+                             error_mm=tr.error_mm, date=tr.date, indent=indent)
+
+
+def _insert_transforms(doc: DeviceSetFile, items) -> tuple[int, int, str]:
+    """One insertion of the new Transform elements (each with its comment) into CoordinateDefinitions."""
+    from planecal.io.plus_xml import xml_comment
+
+    def block(indent):
+        out = []
+        for tr, note in items:
+            if note:
+                out.append(xml_comment(_planecal_comment(note), indent))
+            out.append(_element_text(tr, indent))
+        return "\n".join(out)
+
     cds = doc.find("CoordinateDefinitions", 0)
     if cds:
         cd = doc.tags[cds[-1]]
         indent = _indent_before(doc, cd.start)
-        el = transform_element(M, from_frame=img, to_frame=prb, error_mm=error_mm, date=date, indent=indent + "  ")
+        el = block(indent + "  ")
         if cd.close is None:  # <CoordinateDefinitions/>: open it
             head = doc.text(cd.start, cd.end)
             head = head[:-2].rstrip() + ">"
@@ -301,12 +387,27 @@ def _insert_transform(doc: DeviceSetFile, M, img, prb, error_mm, date) -> tuple[
     root = doc.tags[0]
     first = doc.tags[root.children[0]] if root.children else None
     indent = _indent_before(doc, first.start) if first else "  "
-    el = transform_element(M, from_frame=img, to_frame=prb, error_mm=error_mm, date=date, indent=indent + "  ")
-    block = f"{indent}<CoordinateDefinitions>\n{el}\n{indent}</CoordinateDefinitions>\n"
+    el = block(indent + "  ")
+    text = f"{indent}<CoordinateDefinitions>\n{el}\n{indent}</CoordinateDefinitions>\n"
     line_start = doc.raw.rfind(b"\n", 0, root.close) + 1
     if doc.raw[line_start:root.close].strip():  # the end tag shares its line with content
-        return root.close, root.close, "\n" + block
-    return line_start, line_start, block
+        return root.close, root.close, "\n" + text
+    return line_start, line_start, text
+
+
+def _remove_element(doc: DeviceSetFile, i: int) -> tuple[int, int, str]:
+    """Delete an element (with its line when it stands alone on it, and planecal's comment before it)."""
+    t = doc.tags[i]
+    end = t.end if t.close is None else doc.raw.index(b">", t.close) + 1
+    start = t.start
+    line_start = doc.raw.rfind(b"\n", 0, start) + 1
+    line_end = doc.raw.find(b"\n", end)
+    if not doc.raw[line_start:start].strip() and (line_end < 0 or not doc.raw[end:line_end].strip()):
+        start, end = line_start, (len(doc.raw) if line_end < 0 else line_end + 1)
+        old = _comment_before(doc, t.start)
+        if old:
+            start = old[0]
+    return start, end, ""
 
 
 def _offset_edit(doc: DeviceSetFile, tracker_lag_s: float, video_device, report: ExportReport) -> tuple[int, int, str]:
@@ -346,13 +447,14 @@ def _offset_edit(doc: DeviceSetFile, tracker_lag_s: float, video_device, report:
     return t.start, t.end, set_attributes(doc.text(t.start, t.end), {"LocalTimeOffsetSec": f"{new:.6f}"})
 
 
-def _check_only_intended_changes(doc: DeviceSetFile, out: bytes, img: str, prb: str) -> None:
-    """Parse the result and compare it with the original: only the calibration's Transform
-    and the video device's LocalTimeOffsetSec may differ (a defect here is planecal's)."""
-    frames = {_cap(img), _cap(prb)}
+def _check_only_intended_changes(doc: DeviceSetFile, out: bytes, pairs, removed) -> None:
+    """Parse the result and compare it with the original: only the calibration's Transforms (the
+    ``pairs`` written, the ``removed`` ones) and the video device's LocalTimeOffsetSec may differ
+    (a defect here is planecal's)."""
+    touched = [{_cap(a), _cap(b)} for a, b in list(pairs) + list(removed)]
 
     def ours(e):
-        return e.tag == "Transform" and {_cap(e.get("From", "")), _cap(e.get("To", ""))} == frames
+        return e.tag == "Transform" and {_cap(e.get("From", "")), _cap(e.get("To", ""))} in touched
 
     a = [x for x in ET.fromstring(doc.raw).iter() if not ours(x)]
     added_cd = not any(x.tag == "CoordinateDefinitions" for x in a)  # a block planecal added
@@ -360,5 +462,5 @@ def _check_only_intended_changes(doc: DeviceSetFile, out: bytes, img: str, prb: 
     sig = [[(e.tag, {k: v for k, v in e.attrib.items() if not (e.tag == "Device" and k == "LocalTimeOffsetSec")})
             for e in side] for side in (a, b)]
     mine = [e for e in ET.fromstring(out).iter() if ours(e)]
-    if sig[0] != sig[1] or len(mine) != 1:
+    if sig[0] != sig[1] or len(mine) != len(pairs):
         raise AssertionError(f"{doc.path}: the export changed more than the calibration and the time offset")

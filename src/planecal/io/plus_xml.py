@@ -73,7 +73,14 @@ def transform_element(M, *, from_frame: str = "Image", to_frame: str = "Probe", 
     return "\n".join(lines)
 
 
-def plus_transform_xml(cal: Calibration, *, error_mm: float | None = None, date: str | None = None) -> str:
+def xml_comment(text: str, indent: str = "    ") -> str:
+    """``<!-- text -->`` with ``--`` (not allowed inside an XML comment) written as ``- -``."""
+    body = " ".join(str(text).split()).replace("--", "- -")
+    return f"{indent}<!-- {body} -->"
+
+
+def plus_transform_xml(cal: Calibration, *, error_mm: float | None = None, date: str | None = None,
+                       comment: str | None = None) -> str:
     """XML text ``<CoordinateDefinitions><Transform From="Image" To="Probe" .../>``.
 
     Parameters
@@ -83,10 +90,14 @@ def plus_transform_xml(cal: Calibration, *, error_mm: float | None = None, date:
         Written as ``Error`` (see the module docstring: :func:`transform_error_mm`).
     date : str, optional
         ``Date`` attribute (:func:`plus_date`); omitted when None.
+    comment : str, optional
+        An XML comment before the transform (what it is for: the medium, the depth, the verdict).
     """
-    return ("<CoordinateDefinitions>\n"
-            + transform_element(cal.matrix, error_mm=error_mm, date=date)
-            + "\n</CoordinateDefinitions>\n")
+    lines = ["<CoordinateDefinitions>"]
+    if comment:
+        lines += [xml_comment(c) for c in str(comment).split("\n") if c.strip()]
+    lines.append(transform_element(cal.matrix, error_mm=error_mm, date=date))
+    return "\n".join(lines) + "\n</CoordinateDefinitions>\n"
 
 
 def read_plus_transform(xml_text: str, from_frame: str = "Image", to_frame: str = "Probe") -> np.ndarray:

@@ -107,6 +107,14 @@ class SequenceMeasurements:
         The ultrasound image's size, px: the image over which mapped-point errors are judged.
     nominal_spacing_mm : (2,) or None
         The scanner's nominal pixel spacing (mm/px), for the scale plausibility check.
+    speeds : dict or None
+        The dataset's speeds of sound, m/s: ``scanner``, ``calibration_medium`` and
+        ``imaging_medium`` (:mod:`planecal.imaging.model`); None for synthetic measurements.
+    depth_mm : float or None
+        The depth set on the scanner.
+    display_speed_m_s : float or None
+        The speed of sound of the display the pixels are in: the calibration medium's as
+        recorded, the scanner's once moved along the scan lines (:meth:`displayed_for`).
     """
 
     name: str
@@ -116,6 +124,31 @@ class SequenceMeasurements:
     geometry: object = None
     image_size: tuple | None = None
     nominal_spacing_mm: tuple | None = None
+    speeds: dict | None = None
+    depth_mm: float | None = None
+    display_speed_m_s: float | None = None
+
+    def displayed_for(self, model) -> SequenceMeasurements:
+        """The measurements in the display of ``model``'s estimate (an
+        :class:`~planecal.imaging.model.ImagingModel`): every candidate's end points and echo
+        points moved along their scan lines (:meth:`ImagingModel.to_estimate_display`). Itself
+        when already there, or when the model leaves the echoes as recorded."""
+        target = model.estimate_speed
+        current = self.display_speed_m_s if self.display_speed_m_s is not None else model.calibration_speed
+        if current == target:
+            return self
+        if current != model.calibration_speed:
+            raise ValueError(f"sequence {self.name}: measurements displayed at {current} m/s cannot be moved to the "
+                             f"display at {target} m/s (they must be as recorded, at {model.calibration_speed} m/s)")
+        frames = []
+        for f in self.frames:
+            segs = model.to_estimate_display(f.segments) if len(f.segments) else f.segments
+            pts = [model.to_estimate_display(p) if len(p) else p for p in f.points]
+            frames.append(FrameMeasurements(id=f.id, planes=f.planes, segments=np.asarray(segs, float).reshape(-1, 2, 2),
+                                            scores=f.scores, points=pts, shadowed_by=f.shadowed_by))
+        from dataclasses import replace
+
+        return replace(self, frames=frames, display_speed_m_s=float(target))
 
     @property
     def frame_ids(self) -> list[int]:
@@ -159,6 +192,12 @@ class SequenceMeasurements:
             d["image_size"] = [float(x) for x in self.image_size]
         if self.nominal_spacing_mm is not None:
             d["nominal_spacing_mm"] = [float(x) for x in self.nominal_spacing_mm]
+        if self.speeds is not None:
+            d["speeds_m_s"] = {k: (None if v is None else float(v)) for k, v in self.speeds.items()}
+        if self.depth_mm is not None:
+            d["depth_mm"] = float(self.depth_mm)
+        if self.display_speed_m_s is not None:
+            d["display_speed_m_s"] = float(self.display_speed_m_s)
         return d
 
     @classmethod
@@ -171,11 +210,14 @@ class SequenceMeasurements:
             geometry=None if d.get("scan_geometry") is None else ScanGeometry.from_dict(d["scan_geometry"]),
             image_size=None if d.get("image_size") is None else tuple(d["image_size"]),
             nominal_spacing_mm=None if d.get("nominal_spacing_mm") is None else tuple(d["nominal_spacing_mm"]),
+            speeds=d.get("speeds_m_s"),
+            depth_mm=d.get("depth_mm"),
+            display_speed_m_s=d.get("display_speed_m_s"),
         )
 
 
 def build_measurements(tracking, segments: dict, kinds: dict, *, geometry=None, prior=None, image_size=None,
-                       nominal_spacing_mm=None) -> dict[str, SequenceMeasurements]:
+                       nominal_spacing_mm=None, speeds=None, depth_mm=None) -> dict[str, SequenceMeasurements]:
     """Join the tracking result with the segmentation result, and apply the physics prior.
 
     Parameters
@@ -191,7 +233,7 @@ def build_measurements(tracking, segments: dict, kinds: dict, *, geometry=None, 
         near-parallel candidate are marked ``shadowed_by`` (:mod:`planecal.measurements.prior`).
     prior : planecal.measurements.prior.PriorOptions, optional
         Default: the prior's defaults.
-    image_size, nominal_spacing_mm : optional
+    image_size, nominal_spacing_mm, speeds, depth_mm : optional
         Recorded in every sequence (see :class:`SequenceMeasurements`); a dataset's
         :func:`dataset_measurements` fills them in.
 
@@ -230,13 +272,14 @@ def build_measurements(tracking, segments: dict, kinds: dict, *, geometry=None, 
         out[name] = SequenceMeasurements(
             name=name, kind=kinds[name], frames=frames, dropped=dropped, geometry=geometry,
             image_size=None if image_size is None else tuple(float(x) for x in image_size),
-            nominal_spacing_mm=None if nominal_spacing_mm is None else tuple(float(x) for x in nominal_spacing_mm))
+            nominal_spacing_mm=None if nominal_spacing_mm is None else tuple(float(x) for x in nominal_spacing_mm),
+            speeds=None if speeds is None else dict(speeds), depth_mm=None if depth_mm is None else float(depth_mm))
     return out
 
 
 def dataset_measurements(ds, tracking, segments: dict, *, prior=None) -> dict[str, SequenceMeasurements]:
     """:func:`build_measurements` for a dataset: its sequences' kinds, the scan geometry of its
-    first sequence, its image size and nominal spacing.
+    first sequence, its image size, nominal spacing, depth and speeds of sound.
 
     Parameters
     ----------
@@ -251,7 +294,17 @@ def dataset_measurements(ds, tracking, segments: dict, *, prior=None) -> dict[st
     geometry = sequence_geometry(ds, next(iter(ds.sequences)))
     return build_measurements(tracking, segments, {k: ds.sequence_kind(k) for k in ds.sequences}, geometry=geometry,
                               prior=prior, image_size=ds.ultrasound.image_size,
-                              nominal_spacing_mm=ds.ultrasound.nominal_spacing_mm)
+                              nominal_spacing_mm=ds.ultrasound.nominal_spacing_mm, speeds=dataset_speeds(ds),
+                              depth_mm=ds.ultrasound.depth_mm)
+
+
+def dataset_speeds(ds) -> dict:
+    """``{"scanner", "calibration_medium", "imaging_medium"}`` of a dataset, m/s (the imaging
+    medium defaults to the scanner's own speed)."""
+    sos = ds.speed_of_sound
+    imaging = getattr(sos, "imaging_medium", None)
+    return {"scanner": float(sos.scanner), "calibration_medium": float(sos.calibration_medium),
+            "imaging_medium": float(sos.scanner if imaging is None else imaging)}
 
 
 def save_measurements(path, meas: dict[str, SequenceMeasurements]) -> None:

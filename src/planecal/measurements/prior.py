@@ -134,17 +134,14 @@ def shadowing(segments, scores, geometry: ScanGeometry, params: PriorOptions | N
 
 
 def sequence_geometry(ds, sequence: str) -> ScanGeometry:
-    """The scan geometry of a dataset's images: from its fan mask, or else from the pixels
-    that are nonzero in any frame of ``sequence``; a linear probe with its face at row 0
-    when neither outlines a fan (an image filled edge to edge)."""
+    """The scan geometry of a dataset's images: from its fan mask, or else from the fan the frames
+    of ``sequence`` outline (:func:`planecal.scan_geometry.fan_from_images`: a linear probe with its
+    face at the top edge when they outline none, an image filled edge to edge or a clipped one)."""
     from planecal.dataset.frames import ultrasound_frames, ultrasound_mask
-    from planecal.scan_geometry import estimate_scan_geometry
+    from planecal.scan_geometry import estimate_scan_geometry, fan_from_images
 
     spacing = ds.ultrasound.nominal_spacing_mm
     mask = ultrasound_mask(ds)
-    if mask is None:
-        for _, img in ultrasound_frames(ds, sequence):
-            mask = (img > 0) if mask is None else (mask | (img > 0))
-    if mask is None or not mask.any():
-        return ScanGeometry("linear", np.asarray(spacing, float), face_row=0.0)
-    return estimate_scan_geometry(mask, spacing)
+    if mask is not None and np.any(mask):
+        return estimate_scan_geometry(mask, spacing)
+    return fan_from_images((img for _, img in ultrasound_frames(ds, sequence)), spacing)

@@ -113,6 +113,13 @@ properties:
       enabled: {type: boolean, default: true, description: "run the check"}
       min_frame_fraction: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: "a competitor counts when it explains at least this share of the frames"}
       min_offset_mm: {type: number, minimum: 0, default: 1.0, description: "RMS distance of the two models' mapped inlier end points below which they are one surface"}
+  imaging_model:
+    description: "how the images were formed, in the measurement model (planecal.imaging.model; docs/imaging_model.md)"
+    type: object
+    default: {}
+    additionalProperties: false
+    properties:
+      kind: {enum: [scan_geometry, affine], default: scan_geometry, description: "scan_geometry: echoes recorded in the calibration medium are moved along their scan lines (the fan's apex and face radius, or a linear probe's face row, from the fan mask) to where the scanner shows them at its own speed, and the 8 parameters (rigid transducer-to-marker transform and pixel spacings) of that exact affine display are estimated: the calibration for the scanner's speed; affine: the paper's 8-DOF fit of the echoes as recorded, the calibration for the calibration medium"}
   refine:
     description: Levenberg-Marquardt refinement (planecal.refine.refine)
     type: object

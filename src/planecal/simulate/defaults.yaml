@@ -53,6 +53,9 @@ probe:                         # curvilinear 2-5 MHz abdominal probe (e.g. SonoS
 scanner:                       # the scanner's display and the frame grabber
   image_size: [640, 480]       # width, height (px), as the paper's Titan
   display_spacing_mm: 0.30     # scan converter's isotropic pixel at the scanner's speed of sound
+  fit_depth: false             # true: the display zooms to the depth as a scanner does when its depth is
+                               # changed: the fan's height fills the image rows less twice top_margin_px
+                               # (display_spacing_mm is then not used; 130 mm depth gives 0.3001 mm)
   grabber_aspect: 1.012        # frame grabber horizontal resampling (image px is this much wider)
   top_margin_px: 10            # rows above the probe-face corners
   n_beams: 256                 # scan lines across the fan

@@ -21,7 +21,7 @@ import numpy as np
 
 from planecal.calibration import Calibration
 
-__all__ = ["ProbeModel", "fit_calibration"]
+__all__ = ["ProbeModel", "display_spacing", "fit_calibration"]
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,7 @@ class ProbeModel:
     def from_config(cls, cfg: dict) -> ProbeModel:
         p, s = cfg["probe"], cfg["scanner"]
         R, half = float(p["radius_mm"]), np.radians(float(p["fan_angle_deg"])) / 2
-        ps = float(s["display_spacing_mm"])
+        ps = display_spacing(cfg)
         sx, sy = ps * float(s["grabber_aspect"]), ps
         w, h = s["image_size"]
         # fan's top (face corners) sits top_margin_px below row 0
@@ -135,6 +135,19 @@ class ProbeModel:
             "probe_frame": "origin at the virtual apex; x lateral (+u), y axial (+v), z = x cross y",
             "display_range": "rho' = R + (c0/c) (rho - R) along each scan line from the apex",
         }
+
+
+def display_spacing(cfg: dict) -> float:
+    """The scan converter's isotropic pixel (mm) at the scanner's speed: ``scanner.display_spacing_mm``,
+    or with ``scanner.fit_depth`` the spacing that fits the fan's height (face corners to the
+    deepest point, ``R + depth - R cos(half angle)``) into the image rows less twice the top margin."""
+    s = cfg["scanner"]
+    if not s.get("fit_depth"):
+        return float(s["display_spacing_mm"])
+    p = cfg["probe"]
+    R, half = float(p["radius_mm"]), np.radians(float(p["fan_angle_deg"])) / 2
+    height = R + float(p["depth_mm"]) - R * np.cos(half)
+    return float(height / (int(s["image_size"][1]) - 2 * float(s["top_margin_px"])))
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from planecal.geometry import invert_rigid, make_transform, rotvec_to_matrix, tr
 from planecal.simulate.camera_render import CameraRenderer
 from planecal.simulate.config import load_config
 from planecal.simulate.motion import board_visible, calibration_poses, validation_poses
-from planecal.simulate.probe import ProbeModel, fit_calibration
+from planecal.simulate.probe import ProbeModel, display_spacing, fit_calibration
 from planecal.simulate.scene import Setup, build_setup
 from planecal.simulate.truth import plane_truth, wire_truth
 from planecal.simulate.ultrasound import UltrasoundSimulator
@@ -223,7 +223,7 @@ def _dataset_doc(session: Session, name: str) -> dict:
         "markers": {k: b(k) for k in ("probe", "floor", "wedge", "wires")},
         "ultrasound": {
             "image_size": list(m.image_size),
-            "nominal_spacing_mm": [cfg["scanner"]["display_spacing_mm"]] * 2,
+            "nominal_spacing_mm": [display_spacing(cfg)] * 2,
             "depth_mm": m.depth,
             "mask": "us_mask.png",
         },
@@ -279,6 +279,8 @@ def _ground_truth_doc(session: Session, extras: list[dict]) -> dict:
         "calibration": fit(session.fit_water),
         "calibration_nominal": fit(session.fit_nominal),
         "calibration_validation": fit(session.fit_gel),
+        # what a user loads for a patient: the imaging medium, by default the scanner's own speed
+        "calibration_imaging": {**fit(session.fit_nominal), "speed_m_s": float(m.c0)},
         "marker_from_probe": s.marker_from_probe,
         "ultrasound_model": {
             **m.to_dict(),

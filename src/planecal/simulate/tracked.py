@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from planecal.geometry import invert_rigid
+from planecal.simulate.probe import display_spacing
 
 __all__ = ["write_tracked_session"]
 
@@ -58,7 +59,7 @@ def write_tracked_session(out, *, seed: int = 0, n_frames: int = 30, rate_hz: fl
             "description": (f"Simulated single-plane session (seed {seed}), tracker mode: B-mode frames with the probe "
                             "marker's true pose in the tank frame (planecal.simulate.tracked)"),
             "tracking": "tracker",
-            "ultrasound": {"image_size": list(m.image_size), "nominal_spacing_mm": [s.cfg["scanner"]["display_spacing_mm"]] * 2,
+            "ultrasound": {"image_size": list(m.image_size), "nominal_spacing_mm": [display_spacing(s.cfg)] * 2,
                            "depth_mm": m.depth, "mask": "us_mask.png"},
             "speed_of_sound_m_s": {"scanner": m.c0, "calibration_medium": s.c_water},
             "phantoms": {"floor": {"pose": s.setup.tank_from_marker["floor"], "planes": s.setup.phantom_planes["floor"]}},
@@ -67,12 +68,21 @@ def write_tracked_session(out, *, seed: int = 0, n_frames: int = 30, rate_hz: fl
         }
         dump_yaml(doc, tmp / "dataset.yaml", header="# Simulated by planecal.simulate.tracked; format: docs/dataset_format.md\n")
         write_json(tmp / "ground_truth.json", {"seed": int(seed), "calibration": s.fit_water.calibration.to_dict(),
-                                               "fit_rms_mm": float(s.fit_water.rms_mm)})
+                                               "fit_rms_mm": float(s.fit_water.rms_mm),
+                                               "calibration_nominal": s.fit_nominal.calibration.to_dict(),
+                                               "speeds_m_s": {"scanner": float(m.c0), "calibration_medium": float(s.c_water)}})
     return out
 
 
-def truth(root):
-    """The true calibration of a dataset written by :func:`write_tracked_session`."""
+def truth(root, speed_m_s: float | None = None):
+    """The true calibration of a dataset written by :func:`write_tracked_session`: for images in
+    the calibration medium (water; default), or at ``speed_m_s`` (the scanner's own speed:
+    ``calibration_nominal``, exact)."""
     from planecal.calibration import Calibration
 
-    return Calibration.from_dict(json.loads((Path(root) / "ground_truth.json").read_text())["calibration"])
+    doc = json.loads((Path(root) / "ground_truth.json").read_text())
+    if speed_m_s is not None and float(speed_m_s) == doc.get("speeds_m_s", {}).get("scanner"):
+        return Calibration.from_dict(doc["calibration_nominal"])
+    if speed_m_s is not None and float(speed_m_s) != doc.get("speeds_m_s", {}).get("calibration_medium", speed_m_s):
+        raise ValueError(f"{root}: no true calibration stored for {speed_m_s} m/s")
+    return Calibration.from_dict(doc["calibration"])

@@ -135,11 +135,17 @@ def coverage_markdown(table: list[dict], dataset: str) -> str:
     return "\n".join(L) + "\n"
 
 
-def dataset_coverage(rows: list[dict], ds, ground_truth: dict | None) -> tuple[list[dict], str]:
+def dataset_coverage(rows: list[dict], ds, ground_truth: dict | None,
+                     estimate_speed: float | None = None) -> tuple[list[dict], str]:
     """The coverage table of a dataset's trials and its Markdown (the ``uncertainty_coverage``
-    rule); without ground truth an empty table and a note saying so."""
+    rule); without ground truth an empty table and a note saying so. ``estimate_speed``: the
+    speed of sound the trials' calibrations are for (default the calibration medium's): they
+    are judged against the truth for that medium."""
+    from planecal.dataset.truth import truth_for_speed
+
     if ground_truth is None:
         return [], (f"# Uncertainty coverage: {ds.name}\n\nNo ground truth for this dataset: coverage is measured on "
                     "simulated datasets only.\n")
-    table = coverage_table(rows, Calibration.from_dict(ground_truth["calibration"]), tuple(ds.ultrasound.image_size))
+    c_e = float(ds.speed_of_sound.calibration_medium if estimate_speed is None else estimate_speed)
+    table = coverage_table(rows, truth_for_speed(ground_truth, c_e), tuple(ds.ultrasound.image_size))
     return table, coverage_markdown(table, ds.name)

@@ -244,15 +244,17 @@ def budget_session(ds, ground_truth: dict, tracking, wires: dict, segments: dict
                          session_frames(ds, ground_truth, tracking, segments, seq))
 
 
-def budget_corrections(ds, evaluation) -> dict:
+def budget_corrections(ds, evaluation, estimate_speed: float | None = None) -> dict:
     """The speed-of-sound corrections the budget compares: ``ours`` (the configured one),
-    ``scale`` (the paper's, on the configured axes) and ``scale_axial`` (ay only)."""
+    ``scale`` (the paper's, on the configured axes) and ``scale_axial`` (ay only), from the
+    medium the calibrations are for (``estimate_speed``, m/s; default the calibration medium)."""
     from planecal.study.evaluate import sound_speed_correction
 
-    return {"ours": sound_speed_correction(ds, evaluation),
-            "scale": sound_speed_correction(ds, evaluation.replace(speed_of_sound_correction="scale")),
+    c = estimate_speed
+    return {"ours": sound_speed_correction(ds, evaluation, c),
+            "scale": sound_speed_correction(ds, evaluation.replace(speed_of_sound_correction="scale"), c),
             "scale_axial": sound_speed_correction(ds, evaluation.replace(speed_of_sound_correction="scale",
-                                                                         speed_of_sound_axes="axial"))}
+                                                                         speed_of_sound_axes="axial"), c)}
 
 
 def error_budget_rows(session: BudgetSession, base_trials: list[dict], dataset: str, corrections: dict, *,

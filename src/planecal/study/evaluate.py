@@ -188,7 +188,8 @@ def evaluate_trials(
         all-frame calibration, and the primary (single-plane) one used as the common
         reference of Fig. 12.
     truth : Calibration or None
-        The ground-truth calibration in the calibration medium.
+        The ground-truth calibration for the medium the calibrations are for
+        (:func:`planecal.dataset.truth.truth_for_speed`).
     alternative : SoundSpeedCorrection, optional
         A second correction (e.g. the paper's scale adjustment) whose mean PRA is reported
         as ``pra_alt_mm``, to show what the choice of correction does.
@@ -271,8 +272,13 @@ POINT_COLUMNS = (
 )
 
 
-def sound_speed_correction(ds, options: EvaluationOptions | None = None) -> SoundSpeedCorrection:
-    """The correction from the dataset's calibration medium to its validation medium.
+def sound_speed_correction(ds, options: EvaluationOptions | None = None,
+                           estimate_speed: float | None = None) -> SoundSpeedCorrection:
+    """The correction from the medium a calibration is for to the dataset's validation medium.
+
+    ``estimate_speed`` (m/s): the speed the calibrations are estimated for
+    (:func:`planecal.imaging.model.dataset_estimate_speed`: the scanner's with the scan-geometry
+    model); default the calibration medium's (the paper's 8-DOF model).
 
     ``options`` (:class:`~planecal.evaluation.options.EvaluationOptions`, default the schema's)
     give the method (``speed_of_sound_correction``) and the axes of ``scale``. For ``scanline``
@@ -289,7 +295,8 @@ def sound_speed_correction(ds, options: EvaluationOptions | None = None) -> Soun
     method, axes = options.speed_of_sound_correction, options.speed_of_sound_axes
     if ds.validation is None or ds.speed_of_sound.validation_medium is None:
         return SoundSpeedCorrection(ratio=1.0, method="none")
-    ratio = float(ds.speed_of_sound.validation_medium) / float(ds.speed_of_sound.calibration_medium)
+    c_e = float(ds.speed_of_sound.calibration_medium if estimate_speed is None else estimate_speed)
+    ratio = float(ds.speed_of_sound.validation_medium) / c_e
     geometry = None
     if method == "scanline":
         geometry = dataset_scan_geometry(
@@ -311,18 +318,20 @@ def dataset_scan_geometry(ds, needed_for: str = "the depth of the validation poi
     """
     from planecal.dataset.frames import ultrasound_frames, ultrasound_mask
     from planecal.errors import DatasetError
-    from planecal.scan_geometry import estimate_scan_geometry
+    from planecal.scan_geometry import estimate_scan_geometry, fan_from_images
 
     mask = ultrasound_mask(ds)
-    if mask is None and ds.validation is not None:
-        for _, img in ultrasound_frames(ds, "validation"):
-            mask = (img > 0) if mask is None else (mask | (img > 0))
-    if mask is None or not mask.any():
+    if mask is not None and mask.any():
+        return estimate_scan_geometry(mask, ds.ultrasound.nominal_spacing_mm)
+    geometry = None
+    if ds.validation is not None:
+        geometry = fan_from_images((img for _, img in ultrasound_frames(ds, "validation")), ds.ultrasound.nominal_spacing_mm)
+    if geometry is None or (geometry.source or "").startswith("assumed"):
         raise DatasetError(
             f"{ds.file}: ultrasound.mask: {needed_for} needs the scan geometry, read off a fan mask "
             f"(or validation images showing the fan); give one{', ' + remedy if remedy else ''}"
         )
-    return estimate_scan_geometry(mask, ds.ultrasound.nominal_spacing_mm)
+    return geometry
 
 
 #: Columns the evaluation adds to a trial row (before the per-band ones: see :func:`evaluated_trial_columns`).
@@ -366,14 +375,19 @@ def evaluate_dataset(ds, tracking, wires: dict, calibration_all: dict, rows: lis
     trial_columns : list of str
         :func:`evaluated_trial_columns` of these bands (with the ground-truth columns when given).
     """
+    from planecal.dataset.truth import truth_for_speed
     from planecal.errors import DatasetError
     from planecal.estimation.outcome import CalibrationOutcome
+    from planecal.imaging.model import document_estimate_speed
 
     options = EvaluationOptions() if options is None else options
-    truth = Calibration.from_dict(ground_truth["calibration"]) if ground_truth else None
+    # the trials are calibrated as the all-frame calibrations are: for the same speed of sound
+    c_e = document_estimate_speed(calibration_all["sequences"][calibration_all["primary"]],
+                                  ds.speed_of_sound.calibration_medium)
+    truth = truth_for_speed(ground_truth, c_e) if ground_truth else None
     own = {k: CalibrationOutcome.from_dict(v).calibration for k, v in calibration_all["sequences"].items()}
     refs = {"own": own, "common": own[calibration_all["primary"]]}
-    correction = sound_speed_correction(ds, options)
+    correction = sound_speed_correction(ds, options, c_e)
     if correction.geometry is not None:
         log.info("scan geometry from the fan mask: %s", correction.geometry.to_dict())
     pts = validation_points(ds, tracking, wires, ground_truth, geometry=correction.geometry)
@@ -382,7 +396,7 @@ def evaluate_dataset(ds, tracking, wires: dict, calibration_all: dict, rows: lis
     method = options.speed_of_sound_correction
     try:  # the other method, for comparison (pra_alt_mm), where it can be built
         alternative = sound_speed_correction(ds, options.replace(
-            speed_of_sound_correction="scale" if method != "scale" else "scanline"))
+            speed_of_sound_correction="scale" if method != "scale" else "scanline"), c_e)
     except DatasetError as exc:
         log.info("no alternative speed-of-sound correction: %s", exc)
         alternative = None

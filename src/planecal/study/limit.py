@@ -286,8 +286,12 @@ def plot_limit(rows: list[dict], path, title: str = "", image_map=None) -> None:
     plt.close(fig)
 
 
-def limit_study(ds, ground_truth: dict, tracking, segments: dict, trials: list[dict]):
+def limit_study(ds, ground_truth: dict, tracking, segments: dict, trials: list[dict], estimate_speed: float | None = None):
     """The accuracy limit of a simulated dataset's single-plane sequences (the ``limit`` rule).
+
+    ``estimate_speed`` (m/s): the speed of sound the trials' calibrations are for
+    (:func:`planecal.imaging.model.dataset_estimate_speed`; default the calibration medium's):
+    the bound is taken at the truth for that medium, the points on its display.
 
     For each single-plane sequence with ground truth: the noise measured on the session
     (:func:`session_noise`), the bound per N beside the trials' errors (:func:`limit_rows`), and
@@ -304,12 +308,24 @@ def limit_study(ds, ground_truth: dict, tracking, segments: dict, trials: list[d
     title : str
         The figure's title.
     """
+    from planecal.dataset.truth import truth_for_speed
+
     seqs = [s for s in ds.sequences if ds.sequence_kind(s) == "single_plane" and s in ground_truth.get("sequences", {})]
     rows, noise_info, image_map = [], {}, None
     size = tuple(ds.ultrasound.image_size)
-    truth = ground_truth["calibration_obj"]
+    c_cal = float(ds.speed_of_sound.calibration_medium)
+    c_e = c_cal if estimate_speed is None else float(estimate_speed)
+    truth = truth_for_speed(ground_truth, c_e)  # the truth for the medium the trials are for
+    geometry = None
+    if c_e != c_cal:  # the points where the trials' calibrations saw them: on the estimate's display
+        from planecal.measurements.prior import sequence_geometry
+
+        geometry = sequence_geometry(ds, seqs[0]) if seqs else None
     for seq in seqs:
         frames = session_frames(ds, ground_truth, tracking, segments, seq)
+        if geometry is not None:
+            for f in frames.values():
+                f["points"] = geometry.remap(f["points"], c_cal / c_e)
         try:
             noise, info = session_noise(ground_truth, tracking, frames, seq)
         except ValueError as exc:  # no candidate on the echo: nothing to measure the noise on

@@ -120,10 +120,14 @@ def estimate_methods(meas, trial_rows: list[dict], *, oracle: dict | None = None
     from planecal.estimation.options import CalibrationOptions
     from planecal.estimation.procedure import calibrate_sequence
     from planecal.estimation.refine import refine
+    from planecal.imaging.model import imaging_model_for
     from planecal.study.evaluate import calibration_from_row
     from planecal.study.trials import trial_options
 
     options = options if options is not None else CalibrationOptions()
+    imaging = imaging_model_for(meas, options.imaging.kind)
+    if imaging is not None:  # every method sees the measurements the trials' calibrations saw
+        meas = meas.displayed_for(imaging)
     refine_points = options.refine.points
     solver = known_scale_solver(meas.nominal_spacing_mm)
     out = []
@@ -247,17 +251,20 @@ def dataset_methods(meas: dict, trial_rows: list[dict], time_rows: list[dict], g
 
 
 def dataset_method_rows(ds, tracking, wires: dict, estimates: list[dict], ground_truth: dict | None,
-                        evaluation=None) -> list[dict]:
+                        evaluation=None, imaging_kind: str = "scan_geometry") -> list[dict]:
     """:func:`method_rows` of a dataset's estimates (the ``methods_report`` rule), summary logged.
 
     ``evaluation``: :class:`~planecal.evaluation.options.EvaluationOptions` (the
-    speed-of-sound correction; default the schema's).
+    speed-of-sound correction; default the schema's). ``imaging_kind``: the imaging model the
+    estimates were made with (config ``imaging_model.kind``): which speed of sound they are for.
     """
-    from planecal.calibration import Calibration
+    from planecal.dataset.truth import truth_for_speed
+    from planecal.imaging.model import dataset_estimate_speed
     from planecal.study.evaluate import sound_speed_correction, validation_points
 
-    truth = Calibration.from_dict(ground_truth["calibration"]) if ground_truth else None
-    correction = sound_speed_correction(ds, evaluation)
+    c_e = dataset_estimate_speed(ds, imaging_kind)
+    truth = truth_for_speed(ground_truth, c_e) if ground_truth else None
+    correction = sound_speed_correction(ds, evaluation, c_e)
     pts = validation_points(ds, tracking, wires, ground_truth, geometry=correction.geometry)
     rows = method_rows(estimates, pts, correction, truth, tuple(ds.ultrasound.image_size))
     for line in summary_lines(rows):

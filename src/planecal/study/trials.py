@@ -99,8 +99,13 @@ def run_trials(
     ``time_ms``, the calibration's wall time (not in :data:`TRIAL_COLUMNS`: it varies from
     run to run; see :data:`TIME_COLUMNS`).
     """
+    from planecal.imaging.model import imaging_model_for
+
     rows = []
     options = options if options is not None else CalibrationOptions()
+    imaging = imaging_model_for(meas, options.imaging.kind)
+    if imaging is not None:  # once, not in every trial: calibrate_sequence finds them moved
+        meas = meas.displayed_for(imaging)
     available = meas.frame_ids
     if n > len(available):
         return [{

@@ -105,31 +105,45 @@ def power(cons: dict, sens: dict, decl: DeclaredGeometry) -> list:
     return out
 
 
-def speed_consistency(cal, uncertainty: dict | None, covariance, decl: DeclaredGeometry) -> dict | None:
-    """The declared speeds and nominal spacing against the estimated axial scale (module docstring)."""
+def predicted_axial_scale(nominal_ay: float, scanner_speed: float, estimate_speed: float) -> float:
+    """The axial scale (mm/px) the declared numbers predict for a calibration estimated for
+    images at ``estimate_speed`` m/s: the nominal spacing is the scanner's at its own speed."""
+    return float(nominal_ay) * float(estimate_speed) / float(scanner_speed)
+
+
+def speed_consistency(cal, uncertainty: dict | None, covariance, decl: DeclaredGeometry,
+                      estimate_speed: float | None = None) -> dict | None:
+    """The declared speeds and nominal spacing against the estimated axial scale (module docstring).
+
+    ``estimate_speed``: the speed of sound the calibration is for (the scanner's with the
+    scan-geometry model; default the calibration medium's, the 8-DOF model)."""
     sp = decl.speeds_m_s or {}
     if decl.nominal_spacing_mm is None or not sp.get("scanner") or not sp.get("calibration_medium"):
         return None
+    c_e = float(sp["calibration_medium"] if estimate_speed is None else estimate_speed)
     ay = float(cal.scale[1])
     std = None
     if uncertainty and "std" in uncertainty and "ay" in uncertainty["std"]:
         std = float(uncertainty["std"]["ay"])
     if std is None:
         std = float(np.sqrt(max(np.asarray(covariance)[7, 7], 0.0)))
-    predicted = decl.nominal_spacing_mm[1] * sp["calibration_medium"] / sp["scanner"]
+    predicted = predicted_axial_scale(decl.nominal_spacing_mm[1], sp["scanner"], c_e)
     ratio = ay / predicted
-    implied = sp["scanner"] * ay / decl.nominal_spacing_mm[1]
+    # the medium's speed that makes the axial scale the nominal one (the echoes were moved, or
+    # displayed, with the declared calibration medium's speed)
+    per_ay = sp["calibration_medium"] * sp["scanner"] / (c_e * decl.nominal_spacing_mm[1])
+    implied = per_ay * ay
     off = abs(ratio - 1.0)
     contradicted = bool(off > SPEED_TOLERANCE and off > 3 * std / predicted)
     return {"ay_mm_per_px": ay, "ay_std_mm_per_px": std, "predicted_ay_mm_per_px": predicted, "ratio": ratio,
-            "implied_calibration_medium_m_s": implied, "implied_std_m_s": sp["scanner"] * std / decl.nominal_spacing_mm[1],
+            "implied_calibration_medium_m_s": implied, "implied_std_m_s": per_ay * std,
             "declared_calibration_medium_m_s": sp["calibration_medium"], "tolerance": SPEED_TOLERANCE,
             "contradicted": contradicted}
 
 
 def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, points, image_size, *,
                    uncertainty: dict | None = None, covariance=None, goodness_of_fit: dict | None = None,
-                   alpha: float = 0.01) -> DeclaredCheck:
+                   alpha: float = 0.01, estimate_speed: float | None = None) -> DeclaredCheck:
     """Sensitivity and consistency of a calibration's declared numbers.
 
     Parameters
@@ -147,6 +161,8 @@ def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, point
         are no evidence about the speeds and the speed check is not judged.
     alpha : float
         Level of the plane test.
+    estimate_speed : float, optional
+        The speed of sound the calibration is for (:func:`speed_consistency`).
     """
     sens = sensitivity(cal, decl, frames, plane_ids, planes, points, image_size)
     cons = plane_consistency(cal, decl, frames, plane_ids, points, image_size, alpha=alpha)
@@ -158,7 +174,8 @@ def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, point
             also = ", ".join(f"{e['plane']} ({e['offset_mm']:+.1f} mm, {e['tilt_deg']:.2f} deg)" for e in hit[1:])
             text = text.replace("; a ", f"; so do {also}; a ", 1) if "; a " in text else text + f"; so do {also}"
         warnings.append(text)
-    speed = speed_consistency(cal, uncertainty, covariance if covariance is not None else np.zeros((8, 8)), decl)
+    speed = speed_consistency(cal, uncertainty, covariance if covariance is not None else np.zeros((8, 8)), decl,
+                              estimate_speed=estimate_speed)
     judged = (goodness_of_fit or {}).get("consistent") is not False and not cons["contradicted"]
     if speed is not None:
         speed["judged"] = judged

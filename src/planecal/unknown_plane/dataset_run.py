@@ -15,10 +15,11 @@ from planecal.io.atomic import write_text
 from planecal.io.calibration_document import write_calibration
 from planecal.measurements.moving_frames import moving_inputs
 from planecal.unknown_plane.moving import calibrate_moving_dataset_frames
+from planecal.unknown_plane.options import PlaneUnknownOptions
 from planecal.unknown_plane.procedure import UnknownPlaneOutcome, calibrate_unknown_plane, frames_from_tracking
 
-__all__ = ["unknown_plane_sequence", "calibrate_dataset_unknown_plane", "dataset_repeatability",
-           "write_unknown_plane_outputs"]
+__all__ = ["unknown_plane_sequence", "calibrate_dataset_unknown_plane", "dataset_imaging_model", "dataset_repeatability",
+           "displayed_frames", "write_unknown_plane_outputs"]
 
 
 def unknown_plane_sequence(ds, sequence: str | None = None) -> str | None:
@@ -63,6 +64,10 @@ def calibrate_dataset_unknown_plane(ds, tracking, segments: dict, *, sequence: s
     options.setdefault("nominal_spacing_mm", ds.ultrasound.nominal_spacing_mm)
     options.setdefault("image_size", tuple(ds.ultrasound.image_size))
     frames = frames_from_tracking(track, segments[name])
+    if "imaging" not in options:
+        kind = (options.get("options") or PlaneUnknownOptions()).imaging.kind
+        options["imaging"] = dataset_imaging_model(ds, name, kind)
+    frames = displayed_frames(frames, options["imaging"])
     inputs = moving_inputs(ds, tracking, name)
     if inputs is None:
         return name, calibrate_unknown_plane(frames, dropped=track.dropped, name=f"{ds.name}/{name}", **options)
@@ -70,6 +75,34 @@ def calibrate_dataset_unknown_plane(ds, tracking, segments: dict, *, sequence: s
     return name, calibrate_moving_dataset_frames(
         frames, inputs, lambda fr: calibrate_unknown_plane(fr, dropped=track.dropped, name=f"{ds.name}/{name}", **quick),
         final=lambda fr: calibrate_unknown_plane(fr, dropped=track.dropped, name=f"{ds.name}/{name}", **options))
+
+
+def dataset_imaging_model(ds, sequence: str, kind: str):
+    """The :class:`~planecal.imaging.model.ImagingModel` of a dataset's sequence: its speeds of
+    sound, image size, depth and the scan geometry of its fan (mask, or the images)."""
+    from planecal.imaging.model import ImagingModel
+    from planecal.measurements.plane_lines import dataset_speeds
+    from planecal.measurements.prior import sequence_geometry
+
+    sp = dataset_speeds(ds)
+    return ImagingModel(kind=kind, geometry=sequence_geometry(ds, sequence), scanner_speed=sp["scanner"],
+                        calibration_speed=sp["calibration_medium"], imaging_speed=sp["imaging_medium"],
+                        image_size=tuple(int(x) for x in ds.ultrasound.image_size), depth_mm=ds.ultrasound.depth_mm,
+                        nominal_spacing_mm=tuple(float(x) for x in ds.ultrasound.nominal_spacing_mm))
+
+
+def displayed_frames(frames, imaging) -> list:
+    """PoseFrames with their candidates moved to the display of ``imaging``'s estimate (the
+    scanner's own speed with the scan-geometry model; unchanged with the affine one or None)."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    if imaging is None or imaging.measurement_ratio == 1.0:
+        return list(frames)
+    return [replace(f, segments=np.asarray(imaging.to_estimate_display(f.segments), float).reshape(-1, 2, 2)
+                    if len(f.segments) else f.segments,
+                    points=[imaging.to_estimate_display(p) if len(p) else p for p in f.points]) for f in frames]
 
 
 def write_unknown_plane_outputs(path, ds, name: str, up: UnknownPlaneOutcome, *, xml_path=None, tfm_path=None,
@@ -107,7 +140,6 @@ def dataset_repeatability(ds, tracking, segments: dict, *, options=None, progres
     """
     import logging
 
-    from planecal.unknown_plane.options import PlaneUnknownOptions
     from planecal.unknown_plane.repeatability import split_half
 
     log = logging.getLogger("planecal.unknown_plane")
@@ -116,7 +148,9 @@ def dataset_repeatability(ds, tracking, segments: dict, *, options=None, progres
     if name is None:
         raise DatasetError(f"{ds.file}: no sequence is on a plane with 'pose: unknown'")
     n = options.unknown_plane.repeatability_halves
-    rep = split_half(frames_from_tracking(tracking.sequences[name], segments[name]), options=options,
+    frames = displayed_frames(frames_from_tracking(tracking.sequences[name], segments[name]),
+                              dataset_imaging_model(ds, name, options.imaging.kind))
+    rep = split_half(frames, options=options,
                      image_size=ds.ultrasound.image_size,
                      progress=progress(n, f"split-half {ds.name}/{name}") if progress else None)
     log.info("%d/%d halves; points %.3f mm RMS spread", rep["n_calibrated"], rep["n_halves"], rep["points"]["rms_mm"])

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from planecal.estimation.options import RansacOptions, RefineOptions
+from planecal.imaging.options import ImagingModelOptions
 from planecal.options import Options, section
 
 
@@ -43,24 +44,29 @@ class PlaneUnknownOptions:
     """Everything :func:`~planecal.unknown_plane.procedure.calibrate_unknown_plane` is told.
 
     ``ransac`` gives the threshold, seed and confidence; ``unknown_plane`` the sample size and
-    the iteration bounds; ``refine.points`` what the final LM fits.
+    the iteration bounds; ``refine.points`` what the final LM fits; ``imaging`` the imaging model
+    (the dataset's frames are moved to the scanner's display before they reach
+    :func:`~planecal.unknown_plane.procedure.calibrate_unknown_plane`).
     """
 
     ransac: RansacOptions = field(default_factory=RansacOptions)
     refine: RefineOptions = field(default_factory=RefineOptions)
     unknown_plane: UnknownPlaneOptions = field(default_factory=UnknownPlaneOptions)
+    imaging: ImagingModelOptions = field(default_factory=ImagingModelOptions)
 
     @classmethod
     def from_config(cls, config=None) -> PlaneUnknownOptions:
-        """From a whole configuration mapping (its ``ransac``, ``refine`` and ``unknown_plane``
-        sections; unknown keys within them refused)."""
+        """From a whole configuration mapping (its ``ransac``, ``refine``, ``unknown_plane`` and
+        ``imaging_model`` sections; unknown keys within them refused)."""
         config = dict(config or {})
         return cls(RansacOptions.from_config(config.get("ransac")), RefineOptions.from_config(config.get("refine")),
-                   UnknownPlaneOptions.from_config(config.get("unknown_plane")))
+                   UnknownPlaneOptions.from_config(config.get("unknown_plane")),
+                   ImagingModelOptions.from_config(config.get("imaging_model")))
 
-    def replace(self, *, ransac=None, refine=None, unknown_plane=None) -> PlaneUnknownOptions:
+    def replace(self, *, ransac=None, refine=None, unknown_plane=None, imaging=None) -> PlaneUnknownOptions:
         """A copy with options changed by section: ``replace(ransac={"seed": 3})``."""
         return PlaneUnknownOptions(self.ransac if ransac is None else self.ransac.replace(**ransac),
                                    self.refine if refine is None else self.refine.replace(**refine),
                                    self.unknown_plane if unknown_plane is None
-                                   else self.unknown_plane.replace(**unknown_plane))
+                                   else self.unknown_plane.replace(**unknown_plane),
+                                   self.imaging if imaging is None else self.imaging.replace(**imaging))

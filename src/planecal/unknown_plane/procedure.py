@@ -134,6 +134,7 @@ def calibrate_unknown_plane(
     dropped=(),
     jackknife: bool = True,
     name: str = "sequence",
+    imaging=None,
 ) -> UnknownPlaneOutcome:
     """Calibration and plane from tracked frames with line candidates, the plane unknown.
 
@@ -156,6 +157,10 @@ def calibrate_unknown_plane(
         Compute the delete-one-frame jackknife uncertainty (and refuse on it, below).
     name : str
         Names the sequence in messages.
+    imaging : planecal.imaging.model.ImagingModel, optional
+        How the frames' images were formed: recorded in the outcome (which speed of sound the
+        calibration is for, the media it is exported for). The frames must already be in the
+        display of its estimate (:func:`planecal.unknown_plane.dataset_run.displayed_frames`).
 
     Raises
     ------
@@ -252,6 +257,7 @@ def calibrate_unknown_plane(
         confident=res.confident,
         diagnostics=diagnostics,
         uncertainty=uncertainty,
+        imaging=imaging,
     )
     weak = weak_warning(obs)
     warnings = plausibility_warnings(replace(out, confident=True), nominal_spacing_mm)  # its RANSAC advice names ransac.*
