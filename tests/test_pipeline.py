@@ -71,7 +71,7 @@ REPORT_FILES = [
     "fig12_single_vs_multi_plane.png",
     "calibration.json",
     "calibration_plus.xml",
-    "ImageToProbe.tfm",
+    "calibration_ImageToProbe.tfm",
     "trials.csv",
     "measurement_quality.md",
     "diagnostics.md",

@@ -10,7 +10,7 @@ rule calibrate_all:
         all="results/{dataset}/calibration_all.json",
         json="reports/{dataset}/calibration.json",
         xml="reports/{dataset}/calibration_plus.xml",
-        tfm="reports/{dataset}/ImageToProbe.tfm",
+        tfm="reports/{dataset}/calibration_ImageToProbe.tfm",
     params:
         calibration=calibration_config(),
     log:

@@ -19,7 +19,7 @@ rule calibrate_unknown_plane:
             labels={"figure": "calibration (plane unknown)"},
         ),
         xml="reports/{dataset}/calibration_plus.xml",
-        tfm="reports/{dataset}/ImageToProbe.tfm",
+        tfm="reports/{dataset}/calibration_ImageToProbe.tfm",
         residuals="reports/{dataset}/residuals.csv",
     params:
         calibration=plane_unknown_config(),

@@ -107,6 +107,9 @@ def main_transfer(args) -> int:
     spacing = np.asarray(im.geometry.spacing_mm, float) * res.zoom
     geometry = replace(target.geometry, spacing_mm=spacing if target.nominal_spacing_mm is None
                        else np.asarray(target.nominal_spacing_mm, float))
+    if geometry.kind == "curvilinear":  # the probe's face radius, as calibrated (the target's mask checked it)
+        geometry = replace(geometry, radius_mm=float(im.geometry.radius_mm) * float(geometry.spacing_mm[1])
+                           / (float(im.geometry.spacing_mm[1]) * float(res.zoom[1])))
     new_im = ImagingModel(kind=im.kind, geometry=geometry, scanner_speed=im.scanner_speed,
                           calibration_speed=im.calibration_speed, imaging_speed=imaging_speed,
                           image_size=target.image_size, depth_mm=target.depth_mm,

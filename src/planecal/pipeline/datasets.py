@@ -43,7 +43,7 @@ STUDY_LEVELS = ("none", "trials", "paper")
 CALIBRATION_FILES = (
     "calibration.json",
     "calibration_plus.xml",
-    "ImageToProbe.tfm",
+    "calibration_ImageToProbe.tfm",
     "diagnostics.md",
     "measurement_quality.md",
     "debug.rrd",
@@ -70,7 +70,7 @@ GROUND_TRUTH_STUDY_FILES = ("limit.csv", "fig_limit.png", "error_budget.csv", "f
 UNKNOWN_PLANE_FILES = (
     "calibration.json",
     "calibration_plus.xml",
-    "ImageToProbe.tfm",
+    "calibration_ImageToProbe.tfm",
     "residuals.csv",
     "repeatability.json",
     "repeatability.png",

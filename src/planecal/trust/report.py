@@ -74,6 +74,21 @@ def competing_line(rec: dict | None, bullet: str = "- ") -> list[str]:
     return []
 
 
+def medium_lines(doc: dict, bullet: str = "- ") -> list[str]:
+    """Which medium and depth the exported matrix is for, from a document's ``media`` (none without)."""
+    m = (doc.get("media") or {}).get("imaging_medium")
+    if not m:
+        return []
+    im = doc.get("imaging_model") or {}
+    cal = (doc.get("media") or {}).get("calibration_medium") or {}
+    depth = f" at {m['depth_mm']:g} mm depth" if m.get("depth_mm") else ""
+    return [f"{bullet}the matrix written for PLUS and 3D Slicer is the calibration for images taken at "
+            f"{m['speed_m_s']:g} m/s (the imaging medium){depth}; the calibration was made at "
+            f"{cal.get('speed_m_s', float('nan')):g} m/s (the calibration medium, whose own matrix is "
+            f"media.calibration_medium) and estimated for {im.get('estimated_for_speed_m_s', float('nan')):g} m/s "
+            f"({im.get('kind', '?')} model)"]
+
+
 def diagnostics_markdown(sequences: dict, dataset: str) -> str:
     """A report section on the diagnostics of each sequence's all-frame calibration.
 
@@ -104,6 +119,7 @@ def diagnostics_markdown(sequences: dict, dataset: str) -> str:
         obs, c, g = dg.get("observability", {}), dg.get("section_4_3", {}), dg.get("goodness_of_fit", {})
         L.append(f"- confident: **{'yes' if dg.get('confident') else 'no'}**; consistent with the data: "
                  f"**{'no' if dg.get('consistent') is False else 'yes'}**")
+        L += medium_lines(d)
         if obs.get("directions"):
             w = obs["directions"][0]
             L.append(f"- worst direction (noise-only): {w.get('text', '')}: {w['std_mm']:.3g} mm "
