@@ -267,3 +267,22 @@ def test_implausible_imaging_speed_is_refused_before_any_work(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 2 and len(err) == 1
     assert "--imaging-speed 1.54" in err[0] and "km/s" in err[0]
+
+
+def test_the_calibration_mediums_speed_is_a_declared_number_with_its_sensitivity(exact, exact_outcomes):
+    """The water's speed declared 1 % high (the echoes simulated at 1482 m/s): the exported calibration
+    moves from the truth by what the document's sensitivity states for a 1 % error (within 10 %),
+    and the speed is listed among the numbers the calibration depends on, not as unused."""
+    from dataclasses import replace
+
+    sens = exact_outcomes["scan_geometry"].sensitivity
+    entry = next(e for e in sens["numbers"] if e["number"] == "speed_of_sound_m_s.calibration_medium")
+    assert "speed_of_sound_m_s.calibration_medium" not in [e["number"] for e in sens["not_used"]]
+    wrong = replace(exact.meas, speeds={**exact.meas.speeds, "calibration_medium": WATER * 1.01})
+    out = calibrate_sequence(wrong, options=GEOMETRY)
+    from planecal.trust.metric import image_grid
+
+    g = image_grid(exact.model.image_size)
+    moved = np.sqrt(np.mean(np.sum((out.exported.image_to_marker(g) - exact.truth_scanner.image_to_marker(g)) ** 2, 1)))
+    assert moved == pytest.approx(entry["moves_mm"]["rms"], rel=0.1)
+    assert 0.3 < moved < 2.0

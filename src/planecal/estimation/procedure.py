@@ -136,6 +136,9 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
                                  goodness_of_fit=diagnostics.get("goodness_of_fit"),
                                  estimate_speed=None if imaging is None else imaging.estimate_speed)
         out.diagnostics["consistency"] = checked.consistency
+        if imaging is not None:
+            add_medium_sensitivity(checked.sensitivity, ref.calibration, imaging, arr.planes[keep], pts,
+                                   image_size if image_size is not None else _extent(pts))
     notes = tuple(checked.notes) if checked else ()
     warnings = (plausibility_warnings(out, meas.nominal_spacing_mm) + ((comp_warning,) if comp_warning else ())
                 + tuple(diag_warnings) + (tuple(checked.warnings) if checked else ()) + notes)
@@ -143,6 +146,22 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
     out.diagnostics.update(verdict(res.confident, warnings, informational=notes))
     out.diagnostics.update(consistency_verdict(out.diagnostics.get("goodness_of_fit"), out.diagnostics.get("consistency")))
     return replace(out, warnings=warnings, sensitivity=checked.sensitivity if checked else None)
+
+
+def add_medium_sensitivity(sens: dict, cal, imaging, planes, points, image_size) -> None:
+    """Put the calibration medium's speed among the numbers the calibration depends on (in place):
+    its entry (:func:`planecal.estimation.medium_sensitivity.medium_sensitivity`) replaces the
+    "not used" one, and the numbers are re-sorted by their move."""
+    from planecal.estimation.medium_sensitivity import medium_sensitivity
+
+    entry = medium_sensitivity(cal, imaging, planes, points, image_size)
+    sens["not_used"] = [e for e in sens.get("not_used", []) if e["number"] != entry["number"]]
+    for e in sens["not_used"]:
+        if e["number"] == "speed_of_sound_m_s.scanner":
+            e["why"] = "the scanner's own setting, which formed the images: taken as exact"
+    sens["numbers"] = sorted(sens.get("numbers", []) + [entry], key=lambda e: -e["moves_mm"]["rms"])
+    if sens["numbers"]:
+        sens["largest"] = sens["numbers"][0]["number"]
 
 
 def _extent(points) -> tuple:
