@@ -17,27 +17,17 @@ candidates the first model left unused) and the unknown-plane calibration
   best, and of at most :data:`PROMISING_LO_BUDGET` *promising* minimal models that do not but
   would explain more measurements than the best at the estimator's wide threshold. A refined
   model is kept only if the sampling could have drawn an all-inlier sample of it (its stopping
-  rule is finite): on one of the default session's 150 trials the refinement walked from the
-  surface onto the back face, whose lines are all demoted, and the search then ran to
-  ``max_iterations`` (100 000 samples) unable to confirm it;
+  rule is finite);
 - **the degenerate bail-out**: after :data:`DEGENERATE_BAIL_OUT` samples without one scored
   hypothesis the loop gives up (the caller raises its own named error).
 
-Demoted candidates: **masks, not weights.** A measurement is sampleable or not; one that is
+Demoted candidates are **masks, not weights**: a measurement is sampleable or not; one that is
 not (a candidate the physics prior :mod:`planecal.measurements.prior` demoted as a back face or
-reverberation) is never drawn into a minimal sample but still scored, so it can support a
-model it did not seed. The alternative, drawing it with a small weight (as the unknown-plane
-search did with ``0.2 ** rank``), was measured (``tools/robust_estimation.py mask-vs-weights``,
-``docs/robust_estimation.md``). Known plane, demoted candidates drawn with weight 0.2: on the
-synthetic back-face sessions of ``tests/test_competing.py`` (20 seeds; the back face is the
-cleaner, cheaper line) RANSAC's own model became the back face in 0, 11 and 19 of 20 runs of
-50, 1000 and 5000 samples, never with the mask (the prior exists to prevent exactly that; the
-longer the search, the surer a weight defeats it); on the default session's trials (N = 20) the
-models were the same either way but the exact stopping rule asked for 21 samples at the true
-inliers instead of 6. Unknown plane (each frame's first candidate as the mask, against
-``0.2 ** rank``): 36 against 189 samples on the default session's detections, 24 against 24 on
-``unknown_plane_session``. Each caller decides what is sampleable (the known-plane path: the
-prior; the unknown-plane path: see its module).
+reverberation) is never drawn into a minimal sample but still scored, so it can support a model
+it did not seed. Each caller decides what is sampleable (the known-plane path: the prior; the
+unknown-plane path: see its module). Why masks and not weights, and why a refined model must be
+one the sampling could confirm, measured: docs/robust_estimation.md (``python
+tools/robust_estimation.py mask-vs-weights``).
 
 The interface an estimator implements (duck-typed, see :class:`Estimator`)::
 
