@@ -18,8 +18,9 @@ def spacing_comparison(doc: dict, repeatability: dict | None, nominal_mm, *, c_s
     nominal_mm : (2,)
         The nominal spacing (e.g. PLUS's ``MmPerPixelInX/Y``).
     c_scanner, c_medium : float, optional
-        Speeds of sound (m/s) assumed by the scanner and in the recording's medium: the axial
-        scale of a correctly set scanner is expected at ``nominal * c_medium / c_scanner``.
+        Speeds of sound (m/s) assumed by the scanner and of the medium the recovered scales are
+        for (the calibration's ``imaging_model.estimated_for_speed_m_s``): the axial scale of a
+        correctly set scanner is expected at ``nominal * c_medium / c_scanner``.
     image_size : (w, h), optional
         For the image extent in mm.
     """
@@ -151,8 +152,9 @@ def spacing_reading(spacing: dict) -> str:
     if sos:
         parts.append(
             f"If the nominal spacing were the scanner's, for its assumed {sos['scanner_m_s']:.0f} m/s, the axial "
-            f"spacing in a {sos['medium_m_s']:.0f} m/s medium would be {100 * (sos['expected_axial_ratio'] - 1):+.1f} % "
-            f"from it; the recovered {ay['difference_percent']:+.1f} % does not match that either.")
+            f"spacing of a calibration for {sos['medium_m_s']:.0f} m/s would be "
+            f"{100 * (sos['expected_axial_ratio'] - 1):+.1f} % from it; the recovered {ay['difference_percent']:+.1f} % "
+            "does not match that either.")
     parts.append(
         "The nominal values are those PLUS's test assumed (a round 50 x 40 mm field of view), not measurements, so "
         "the recovered spacing is the better estimate, with two caveats: the split-half spread does not contain "
@@ -202,8 +204,13 @@ def dataset_spacing(ds, doc: dict, rep: dict) -> dict:
     """:func:`spacing_comparison` of a dataset's unknown-plane calibration against its nominal
     spacing (the speeds of sound from the dataset), with its reading (:func:`spacing_reading`)
     under ``"reading"`` (the pipeline's ``spacing.json``)."""
+    from planecal.imaging.model import document_estimate_speed
+
     sos = ds.speed_of_sound
+    # the recovered scales are the calibration's: for the speed it was estimated for (the scanner's
+    # own with the scan-geometry model, the calibration medium's with the 8-DOF one)
     spacing = spacing_comparison(doc, rep, ds.ultrasound.nominal_spacing_mm, c_scanner=sos.scanner,
-                                 c_medium=sos.calibration_medium, image_size=ds.ultrasound.image_size)
+                                 c_medium=document_estimate_speed(doc, sos.calibration_medium),
+                                 image_size=ds.ultrasound.image_size)
     spacing["reading"] = spacing_reading(spacing)
     return spacing
