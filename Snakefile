@@ -34,12 +34,14 @@ include: "workflow/rules/unknown_plane.smk"
 include: "workflow/rules/temporal.smk"
 
 
+# The run's summary: the datasets skipped (before any job, or refused by one of their jobs)
+# with their reasons; exit status 3 when there are any and nothing else failed (docs/pipeline.md).
 onsuccess:
-    print_skipped()
+    finish_run(False)
 
 
 onerror:
-    print_skipped()
+    finish_run(True)
 
 
 rule all:

@@ -8,6 +8,7 @@ Plain functions (no fixtures, those live in ``conftest.py``); import them with
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -85,6 +86,44 @@ def write_dataset(root: Path, doc: dict, files_from: dict | None = None) -> Path
     return root
 
 
+def tracked_single_plane(src: Path, dst: Path) -> None:
+    """A drop-in variant of a simulated session, as a user with a tracker and only a plane
+    phantom has it: ``tracking: tracker``, the single-plane sequence's ultrasound images with
+    their marker poses (the simulation's true ones, in the camera's frame as the tracker's
+    reference) and the floor's pose; no camera images, no validation, no ground truth."""
+    d = yaml.safe_load((src / "dataset.yaml").read_text())
+    gt = yaml.safe_load((src / "ground_truth.yaml").read_text())
+    poses = {f["id"]: f["camera_from_marker"] for f in gt["sequences"]["single_plane"]["frames"]}
+    frames = [{"id": f["id"], "ultrasound": f["ultrasound"], "pose": poses[f["id"]]} for f in d["sequences"]["single_plane"]["frames"]]
+    doc = {
+        "format_version": 1, "name": dst.name, "tracking": "tracker", "ultrasound": d["ultrasound"],
+        "speed_of_sound_m_s": {k: d["speed_of_sound_m_s"][k] for k in ("scanner", "calibration_medium")},
+        "phantoms": {"floor": {"pose": gt["phantoms"]["floor"]["camera_from_phantom"], "planes": d["phantoms"]["floor"]["planes"]}},
+        "sequences": {"single_plane": {"phantom": "floor", "frames": frames}},
+    }
+    for rel in [d["ultrasound"]["mask"]] + [f["ultrasound"] for f in frames]:
+        (dst / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src / rel, dst / rel)
+    (dst / "dataset.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+def undecodable_png(png: bytes) -> bytes:
+    """A PNG whose header and chunk checksums are right but whose pixel data are not a zlib
+    stream: the loader's header check passes it, the decoder refuses it (at a job, not before)."""
+    import struct
+    import zlib
+
+    out, pos = [png[:8]], 8
+    while pos < len(png):
+        (n,) = struct.unpack(">I", png[pos : pos + 4])
+        kind, body = png[pos + 4 : pos + 8], png[pos + 8 : pos + 8 + n]
+        if kind == b"IDAT":
+            body = bytes(len(body))
+        out.append(struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body)))
+        pos += 12 + n
+    return b"".join(out)
+
+
 # --------------------------------------------------------------------------- the pipeline
 SIM_OVERRIDES = {
     "session": {"n_intrinsics_images": 8, "n_single_plane": 12, "n_multi_plane": 10, "n_validation": 3, "workers": 2},
@@ -104,7 +143,31 @@ def tiny_config(workdir: Path) -> dict:
     cfg["rerun"] = {"max_frames": 3}
     cfg["error_budget"] = {**cfg.get("error_budget", {}), "n_frames": [10], "count": 2}
     cfg["temporal"] = []  # the water-tank lag is not part of the tiny run (its data are not in workdir)
+    cfg["unknown_plane"] = {**cfg.get("unknown_plane", {}), "repeatability_halves": 2}  # plus_subset: two halves
     return cfg
+
+
+def plus_subset(dst: Path, step: int = 3) -> Path:
+    """A drop-in PLUS recording on a plane of unknown pose: every ``step``-th frame of the
+    vendored single-wall sweep (``pose: unknown``), its second frame blanked (no candidate line)
+    and its third frame's pose marked INVALID (dropped by the tracking)."""
+    from planecal.io.plus import read_sequence, write_sequence
+
+    src = REPO / "data" / "plus-single-wall"
+    dst.mkdir(parents=True, exist_ok=True)
+    seq = read_sequence(src / "SingleWallCalibrationTest.mha")
+    idx = np.arange(0, seq.n_frames, step)
+    images = seq.images[idx].copy()
+    images[1] = 0
+    valid = np.ones(len(idx), bool)
+    valid[2] = False
+    write_sequence(dst / "sweep.mha", images, {"ProbeToReference": seq.transforms["ProbeToReference"][idx]},
+                   {"ProbeToReference": valid}, timestamps=seq.timestamps[idx])
+    doc = yaml.safe_load((src / "dataset.yaml").read_text())
+    doc["name"] = dst.name
+    doc["sequences"] = {"sweep": {"phantom": "tank_floor", "plus": {"file": "sweep.mha", "transform": "ProbeToReference"}}}
+    (dst / "dataset.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    return dst
 
 
 def write_config(workdir: Path, cfg: dict) -> None:
@@ -121,3 +184,23 @@ def snakemake(workdir: Path, *args, check=True):
     if check and r.returncode != 0:
         raise AssertionError(f"snakemake {' '.join(args)} failed ({r.returncode}):\n{r.stdout[-4000:]}\n{r.stderr[-6000:]}")
     return r
+
+
+# --------------------------------------------------------------------------- Rerun recordings
+def rrd_columns(path) -> dict:
+    """A Rerun recording read back with ``rerun.chunk``: ``{entity path: {column: [values]}}``,
+    every chunk's rows concatenated (``frame`` the time of each row; static rows without it); a
+    row's batch of one scalar or text is given as that value (a strip stays a list of strips)."""
+    import rerun.chunk as rc
+
+    out: dict = {}
+    for chunk in rc.RrdReader(str(path)).store().stream():
+        batch = chunk.to_record_batch()
+        cols = out.setdefault(chunk.entity_path, {})
+        for name in batch.schema.names:
+            if name in ("log_time", "rerun.controls.RowId"):
+                continue
+            values = batch.column(name).to_pylist()
+            cols.setdefault(name, []).extend(v[0] if isinstance(v, list) and len(v) == 1 and not isinstance(v[0], list)
+                                             else v for v in values)
+    return out

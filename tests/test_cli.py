@@ -253,3 +253,81 @@ def test_an_inconsistent_calibration_is_written_and_exits_3(tiny_session, tmp_pa
     assert d["diagnostics"]["inconsistencies"] and "sensitivity" in d
     assert "sensitivity to the declared numbers" in captured.out
     assert main(["calibrate", str(ds), "--out", str(tmp_path / "cal2.json"), "--accept-inconsistent"]) == 0
+
+
+# --------------------------------------------------------------------------- frictions (issue 28)
+def _numeric_options():
+    """Every option of every subcommand that takes a number: (command, option, action)."""
+    for name, p in _parsers():
+        for a in p._actions:
+            if a.option_strings and a.type is not None and a.type is not str:
+                yield name, a.option_strings[0], a
+
+
+def test_every_numeric_option_is_checked_when_parsed(capsys):
+    """No numeric option is a bare int or float (which lets -3, nan or 1e12 through to the
+    work): each refuses a value outside its range at parse time, in one line naming the option."""
+    opts = list(_numeric_options())
+    assert len(opts) >= 20, [o for _, o, _ in opts]
+    for command, option, action in opts:
+        assert action.type not in (int, float), (command, option)
+        words = command.split()[1:]
+        required = {"calibrate": ["x"], "temporal": ["a", "b", "--out", "c"], "export-plus": ["x", "--config", "a", "--out", "b"],
+                    "live": ["--plane", "unknown", "--out", "o"], "serve": ["x"], "simulate": ["--out", "o"]}[words[0]]
+        values = ["nan"] * (action.nargs if isinstance(action.nargs, int) else 1)
+        with pytest.raises(SystemExit) as exc:
+            main([*words, *required, option, *values])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert exc.value.code == 2 and len(err) == 1, (command, option, err)
+        assert err[0].startswith(f"{command}: error: argument {option}") and "nan" in err[0], err
+
+
+def test_a_negative_threshold_is_refused_before_any_work(monkeypatch, capsys):
+    """`--threshold-px -3` ran the tracking and the segmentation, then blamed the data."""
+    import planecal.cli.calibrate as calibrate
+
+    monkeypatch.setattr(calibrate, "main_calibrate", lambda args: pytest.fail("the work started"))
+    with pytest.raises(SystemExit) as exc:
+        main(["calibrate", "data/plus-single-wall", "--threshold-px", "-3"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and err == ["planecal calibrate: error: argument --threshold-px: expected a number > 0 (px), "
+                                           "got -3 (see planecal calibrate --help)"]
+    for args, words in ((["--nominal-spacing", "50", "0.1"], "given in um/px"), (["--seed", "-1"], ">= 0"),
+                        (["--seed", "1.5"], "an integer")):
+        with pytest.raises(SystemExit):
+            main(["calibrate", "x.mha", *args])
+        err = capsys.readouterr().err
+        assert words in err and args[0] in err, err
+    with pytest.raises(SystemExit):
+        main(["serve", "x.mha", "--port", "65536"])
+    assert "argument --port: expected an integer >= 0 and <= 65535, got 65536" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["live", "--plane", "unknown", "--out", "o", "--tracker-lag-s", "80"])
+    assert "given in ms? 80 ms = 0.08 s" in capsys.readouterr().err
+
+
+def test_the_transform_hint_proposes_a_transform_the_file_has(tmp_path, capsys):
+    """`--transform ProbeToTracker` on a file with only ProbeToReference proposed ProbeToTracker."""
+    from pathlib import Path
+
+    real = Path(__file__).resolve().parents[1] / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha"
+    assert main(["calibrate", str(real), "--transform", "ProbeToTracker", "--out", str(tmp_path / "c.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "no transform 'ProbeToTracker'" in err and "(available: ProbeToReference)" in err
+    assert err.endswith("e.g. --transform ProbeToReference"), err
+    from planecal.io.plus_transforms import suggested_transform
+
+    assert suggested_transform("ProbeToTracker", ["ProbeToTracker", "StylusToTracker"]) == "StylusToTracker"
+    assert suggested_transform("ProbeToRefrence", ["ReferenceToTracker", "ProbeToTracker"]) == "ProbeToTracker"
+    assert suggested_transform("ProbeToReference", []) is None
+
+
+@pytest.mark.parametrize("text", ["", "# only a comment\n", "\n\n"])
+def test_an_empty_dataset_file_says_it_is_empty_and_what_it_must_hold(tmp_path, capsys, text):
+    (tmp_path / "dataset.yaml").write_text(text)
+    assert main(["calibrate", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dataset.yaml: the file is empty" in err[0], err
+    for field in ("format_version", "tracking", "ultrasound", "speed_of_sound_m_s", "phantoms", "sequences"):
+        assert field in err[0]
+    assert "got None" not in err[0]

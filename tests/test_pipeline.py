@@ -15,45 +15,85 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from builders import snakemake, tiny_config, write_config
+from builders import REPO, plus_subset, snakemake, tiny_config, tracked_single_plane, undecodable_png, write_config
 
 pytestmark = [pytest.mark.xdist_group("pipeline"), pytest.mark.slow]
 
 
-def tracked_single_plane(src: Path, dst: Path) -> None:
-    """A drop-in variant of a simulated session, as a user with a tracker and only a plane
-    phantom has it: ``tracking: tracker``, the single-plane sequence's ultrasound images with
-    their marker poses (the simulation's true ones, in the camera's frame as the tracker's
-    reference) and the floor's pose; no camera images, no validation, no ground truth."""
-    d = yaml.safe_load((src / "dataset.yaml").read_text())
-    gt = yaml.safe_load((src / "ground_truth.yaml").read_text())
-    poses = {f["id"]: f["camera_from_marker"] for f in gt["sequences"]["single_plane"]["frames"]}
-    frames = [{"id": f["id"], "ultrasound": f["ultrasound"], "pose": poses[f["id"]]} for f in d["sequences"]["single_plane"]["frames"]]
-    doc = {
-        "format_version": 1, "name": dst.name, "tracking": "tracker", "ultrasound": d["ultrasound"],
-        "speed_of_sound_m_s": {k: d["speed_of_sound_m_s"][k] for k in ("scanner", "calibration_medium")},
-        "phantoms": {"floor": {"pose": gt["phantoms"]["floor"]["camera_from_phantom"], "planes": d["phantoms"]["floor"]["planes"]}},
-        "sequences": {"single_plane": {"phantom": "floor", "frames": frames}},
-    }
-    for rel in [d["ultrasound"]["mask"]] + [f["ultrasound"] for f in frames]:
-        (dst / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(src / rel, dst / rel)
-    (dst / "dataset.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+def bad_datasets(data: Path, good: Path) -> dict:
+    """Datasets that cannot be used, beside the good ones: the faults the pre-run checks find (a
+    key typo, a wrong transform, a missing file, a speed given in km/s, an empty .mha, a .mha
+    that is no image, a dataset.yaml that is no YAML, a .mha cut in half) and one only a job
+    finds (an image whose pixel data do not decode). Returns ``{name: what its skip line says}``."""
+    from workflow_data import plus_dataset
+
+    def copy(name):
+        shutil.copytree(good, data / name)
+        return data / name, yaml.safe_load((data / name / "dataset.yaml").read_text())
+
+    out = {}
+    folder, doc = copy("key_typo")
+    doc["ultrasund"] = doc.pop("ultrasound")
+    (folder / "dataset.yaml").write_text(yaml.safe_dump(doc))
+    out["key_typo"] = "did you mean 'ultrasound'"
+    plus_dataset(data / "wrong_transform", "ProbeToRefrence", transforms=("ProbeToTracker", "ReferenceToTracker"))
+    out["wrong_transform"] = "no transform 'ProbeToRefrence'"
+    folder, doc = copy("missing_file")
+    (folder / doc["sequences"]["single_plane"]["frames"][3]["ultrasound"]).unlink()
+    out["missing_file"] = "file not found: '" + doc["sequences"]["single_plane"]["frames"][3]["ultrasound"]
+    folder, doc = copy("km_s")
+    doc["speed_of_sound_m_s"]["scanner"] = 1.54
+    (folder / "dataset.yaml").write_text(yaml.safe_dump(doc))
+    out["km_s"] = "given in km/s?"
+    plus_dataset(data / "empty_mha", "ProbeToReference").joinpath("sweep.mha").write_bytes(b"")
+    out["empty_mha"] = "sweep.mha: empty file"
+    plus_dataset(data / "not_an_image", "ProbeToReference").joinpath("sweep.mha").write_bytes(
+        (good / doc["ultrasound"]["mask"]).read_bytes())  # a PNG named .mha
+    out["not_an_image"] = "sweep.mha: header"
+    (data / "not_yaml").mkdir()
+    (data / "not_yaml" / "dataset.yaml").write_text("sequences: [unclosed\n  - {a: \n")
+    out["not_yaml"] = "not_yaml/dataset.yaml"
+    src = REPO / "data" / "plus-single-wall"
+    (data / "truncated").mkdir()
+    shutil.copy2(src / "dataset.yaml", data / "truncated" / "dataset.yaml")
+    whole = (src / "SingleWallCalibrationTest.mha").read_bytes()
+    (data / "truncated" / "SingleWallCalibrationTest.mha").write_bytes(whole[: len(whole) // 2])
+    out["truncated"] = "truncated: CompressedDataSize = 208348 bytes but only 86241 follow the header"
+    folder, doc = copy("undecodable")
+    victim = folder / doc["sequences"]["single_plane"]["frames"][2]["ultrasound"]
+    victim.write_bytes(undecodable_png(victim.read_bytes()))
+    out["undecodable"] = f"step 'segment' refused it: DatasetError: {victim}"
+    return out
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory, tiny_session):
+def built(tmp_path_factory, tiny_session):
     """One full run of the tiny configuration from an empty results folder, shared by the
-    tests of this module: the simulated session ``sim_tiny`` (made by the ``acquire`` rule)
-    and ``dropped_in``, the suite's tiny session (another seed) as a tracker's single-plane
-    recording, dropped into data/ beforehand (no validation, no ground truth).
+    tests of this module: the simulated session ``sim_tiny`` (made by the ``acquire`` rule),
+    ``dropped_in``, the suite's tiny session (another seed) as a tracker's single-plane
+    recording, dropped into data/ beforehand (no validation, no ground truth), and
+    ``plus_subset``, 34 frames of the real PLUS single-wall sweep on a plane of unknown pose
+    (one frame without a line, one pose INVALID; not confident: a 6.7 mm jackknife spread):
+    every kind of dataset the pipeline calibrates; and beside them the datasets of
+    :func:`bad_datasets`, which are skipped.
 
-    Returns (working folder, the run's log).
+    Returns ``(working folder, the completed snakemake process, {bad dataset: its skip line's text})``.
     """
     wd = tmp_path_factory.mktemp("pipeline")
     write_config(wd, tiny_config(wd))
     tracked_single_plane(tiny_session, wd / "data" / "dropped_in")
-    r = snakemake(wd)
+    plus_subset(wd / "data" / "plus_subset")
+    bad = bad_datasets(wd / "data", wd / "data" / "dropped_in")
+    r = snakemake(wd, check=False)
+    if r.returncode not in (0, 3):
+        raise AssertionError(f"snakemake failed ({r.returncode}):\n{r.stdout[-4000:]}\n{r.stderr[-6000:]}")
+    return wd, r, bad
+
+
+@pytest.fixture(scope="module")
+def run(built):
+    """(working folder, the run's log) of :func:`built`."""
+    wd, r, _ = built
     return wd, r.stdout + r.stderr
 
 
@@ -122,9 +162,12 @@ def test_all_frame_calibration_is_close_to_truth(run):
 
 
 def test_second_run_has_nothing_to_do(run):
+    """Only the dataset a job refused is tried again; everything else is up to date."""
+    from workflow_data import dry_run_jobs
+
     wd, _ = run
-    r = snakemake(wd, "-n")
-    assert "Nothing to be done" in (r.stdout + r.stderr)
+    jobs = dry_run_jobs(wd)
+    assert jobs.pop("all", None) is not None and jobs and all(names == {"undecodable"} for names in jobs.values()), jobs
 
 
 def test_debug_recording_holds_the_expected_entities(run):
@@ -149,9 +192,142 @@ def test_debug_recording_holds_the_expected_entities(run):
         "/world/validation/wire_crossings",
         "/study/single_plane/pra_mm/median",
         "/calibration/single_plane/diagnostics",
+        "/calibration/single_plane/verdict",
+        "/ultrasound/single_plane/candidates/detected",
+        "/residuals/single_plane/rms_px",
+        "/world/single_plane/path",
+        "/world/single_plane/marker/weak_direction/plus_1_sigma",
+        "/world/single_plane/marker/weak_direction/minus_1_sigma",
     ]
     missing = [p for p in expected if p not in paths]
     assert not missing, f"missing {missing}; have {sorted(paths)[:60]}"
+
+
+def _outline_sigma_mm(base, moved, size, n=9) -> float:
+    """RMS over an n x n grid of the image of how far the image moved between two outlines
+    (closed strips of its corners (0,0), (w-1,0), (w-1,h-1), (0,h-1) in the marker frame): the
+    map is affine in the pixel, so three corners give it everywhere."""
+    base, moved = np.asarray(base)[:4], np.asarray(moved)[:4]
+    w, h = size
+    d0, du, dv = moved[0] - base[0], (moved[1] - base[1]) - (moved[0] - base[0]), (moved[3] - base[3]) - (moved[0] - base[0])
+    g = np.stack(np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n)), -1).reshape(-1, 2)
+    D = d0 + g[:, :1] * du + g[:, 1:] * dv
+    return float(np.sqrt(np.mean(np.sum(D**2, axis=1))))
+
+
+def _weak_outlines(cols, seq):
+    base = cols[f"/world/{seq}/marker/scan_plane_outline"]["LineStrips3D:strips"][0][0]
+    plus = cols[f"/world/{seq}/marker/weak_direction/plus_1_sigma"]["LineStrips3D:strips"][0][0]
+    minus = cols[f"/world/{seq}/marker/weak_direction/minus_1_sigma"]["LineStrips3D:strips"][0][0]
+    return base, plus, minus
+
+
+def test_the_weak_direction_is_drawn_at_the_documented_sigma(run):
+    """The +-1 sigma outlines of the known-plane recording move the image by the jackknife's worst
+    direction, as the diagnostics (trust.observability's misfit_directions) state it."""
+    import json
+
+    from builders import rrd_columns
+
+    from planecal.dataset import load
+
+    wd, _ = run
+    cols = rrd_columns(wd / "reports" / "sim_tiny" / "debug.rrd")
+    doc = json.loads((wd / "results" / "sim_tiny" / "calibration_all.json").read_text())["sequences"]["single_plane"]
+    stated = doc["diagnostics"]["observability"]["misfit_directions"][0]["std_mm"]
+    size = load(wd / "data" / "sim_tiny").ultrasound.image_size
+    base, plus, minus = _weak_outlines(cols, "single_plane")
+    for moved in (plus, minus):
+        assert _outline_sigma_mm(base, moved, size) == pytest.approx(stated, rel=0.02)
+    text = cols["/world/single_plane/marker/weak_direction/what"]["TextDocument:text"][0]
+    assert f"{stated:.3g} mm" in text
+
+
+def test_an_unknown_plane_dataset_gets_its_diagnostics_and_recording(run):
+    """plus_subset (a PLUS recording, plane unknown, not confident) gets diagnostics.md from the
+    trust report's writer and a debug recording with what a user debugging it needs: every
+    frame's image, its candidates, the predicted line and residual, the frames dropped and why
+    (no candidate; an INVALID pose), the probe's path and the estimated plane in 3D, the weak
+    direction at +-1 sigma, and the verdict's reasons beside what they concern. Checked against
+    the calibration document, whose numbers come from the estimator (the residuals, the plane,
+    the jackknife's worst direction), not from the recording's code."""
+    import json
+
+    from builders import rrd_columns
+
+    from planecal.pipeline.datasets import UNKNOWN_PLANE_FILES
+
+    wd, _ = run
+    rep = wd / "reports" / "plus_subset"
+    for f in UNKNOWN_PLANE_FILES:
+        assert (rep / f).is_file() and (rep / f).stat().st_size > 0, f
+    doc = json.loads((rep / "calibration.json").read_text())
+    assert doc["diagnostics"]["confident"] is False and doc["warnings"]
+    md = (rep / "diagnostics.md").read_text()
+    assert md.index("## Verdict") < md.index("## sweep") and "**sweep: not confident**" in md
+    assert "plane (estimated with the calibration" in md and "frames dropped: 2 of" in md
+    assert all(w in md for w in doc["warnings"])
+
+    cols = rrd_columns(rep / "debug.rrd")
+    n = 34
+    image = cols["/ultrasound/sweep/image"]
+    assert sorted(image["frame"]) == list(range(n)) and set(image["EncodedImage:media_type"]) == {"image/jpeg"}
+    for e in ("candidates/detected", "candidates/inlier", "candidates/outlier", "reprojected_plane"):
+        assert len(cols[f"/ultrasound/sweep/{e}"]["frame"]) >= n - 1, e
+    dropped: dict = {}
+    for f, text in zip(cols["/ultrasound/sweep/dropped"]["frame"], cols["/ultrasound/sweep/dropped"]["TextLog:text"]):
+        dropped.setdefault(f, []).append(text)
+    assert "frame 1: no candidate line found" in dropped[1] and any("INVALID" in t for t in dropped[2]), dropped
+    assert "INVALID" in cols["/world/sweep/path/dropped"]["TextLog:text"][0]
+    # the residual of each inlier frame, from its echo points and the predicted line, is the refinement's
+    res = dict(zip(cols["/residuals/sweep/rms_px"]["frame"], cols["/residuals/sweep/rms_px"]["Scalars:scalars"]))
+    truth = {r["frame"]: r["rms_px"] for r in doc["frame_residuals"]}
+    assert set(res) == set(truth)
+    for f, v in truth.items():
+        assert np.ravel(res[f])[0] == pytest.approx(v, rel=1e-3, abs=1e-4), f
+    # the path, the marker poses of every tracked frame, and the plane estimated with the calibration
+    assert len(cols["/world/sweep/path"]["LineStrips3D:strips"][0][0]) == n - 1
+    plane = np.array(doc["plane"]["normal"] + [doc["plane"]["d_mm"]])
+    quad = np.asarray(cols["/world/sweep/estimated_plane"]["Mesh3D:vertex_positions"][0])
+    assert np.abs(quad @ plane[:3] + plane[3]).max() < 1e-3
+    # the weak direction at the jackknife's worst-direction std of the document
+    base, plus, minus = _weak_outlines(cols, "sweep")
+    for moved in (plus, minus):
+        assert _outline_sigma_mm(base, moved, (488, 356)) == pytest.approx(doc["uncertainty"]["worst_direction_std_mm"], rel=0.02)
+    assert "/world/sweep/estimated_plane/plus_1_sigma" in cols
+    # every reason beside its entity, and all of them in the verdict
+    beside = {p: c["TextDocument:text"][0] for p, c in cols.items() if p.endswith("/reasons")}
+    for w in doc["warnings"]:
+        assert sum(w in t for t in beside.values()) == 1, w
+        assert w in cols["/calibration/sweep/verdict"]["TextDocument:text"][0]
+    poorly = next(w for w in doc["warnings"] if w.startswith("poorly determined"))
+    assert poorly in beside["/world/sweep/marker/weak_direction/reasons"]
+
+
+def test_a_bad_dataset_skips_only_itself(built):
+    """Each of the faults of :func:`bad_datasets` skips its own dataset, found before any job or
+    by the job that refused it, while the good datasets run to the end and get their reports; the
+    run's summary lists each skipped dataset with its reason and the run exits with status 3;
+    every line of a dataset's logs names it."""
+    from planecal.pipeline.datasets import CALIBRATION_FILES, UNKNOWN_PLANE_FILES
+    from planecal.pipeline.skips import EXIT_SKIPPED
+
+    wd, r, bad = built
+    assert r.returncode == EXIT_SKIPPED
+    tail = r.stderr[r.stderr.rindex("skipped, the others processed"):]
+    summary = [x for x in tail.splitlines() if x.startswith("planecal:   ")]
+    assert len(summary) == len(bad), summary
+    for name, text in bad.items():
+        line = next((x for x in summary if f"'{name}' skipped" in x), None)
+        assert line is not None and text in line, (name, text, line)
+    for name, files in (("dropped_in", CALIBRATION_FILES), ("plus_subset", UNKNOWN_PLANE_FILES), ("sim_tiny", REPORT_FILES)):
+        for f in files:
+            assert (wd / "reports" / name / f).is_file(), (name, f)
+    assert not (wd / "results" / "undecodable" / "segments.json").exists()
+    assert not any((wd / "logs" / name).exists() for name in bad if name != "undecodable")
+    for log in (wd / "logs").glob("*/*.log"):
+        stamped = [x for x in log.read_text().splitlines() if x[:2].isdigit() and x[2:3] == ":"]
+        assert stamped and all(f"dataset={log.parent.name}" in x for x in stamped), log
 
 
 DETERMINISTIC = [  # outputs of the forced rules below, compared byte for byte
@@ -241,21 +417,6 @@ def test_invalid_config_is_refused(run, tmp_path):
     assert "count" in (r.stdout + r.stderr)
 
 
-def _undecodable_png(png: bytes) -> bytes:
-    import struct
-    import zlib
-
-    out, pos = [png[:8]], 8
-    while pos < len(png):
-        (n,) = struct.unpack(">I", png[pos : pos + 4])
-        kind, body = png[pos + 4 : pos + 8], png[pos + 8 : pos + 8 + n]
-        if kind == b"IDAT":
-            body = bytes(len(body))
-        out.append(struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body)))
-        pos += 12 + n
-    return b"".join(out)
-
-
 def test_failing_job_names_dataset_frame_and_step_and_leaves_nothing(run, tmp_path):
     wd, _ = run
     wd5 = tmp_path / "corrupt"
@@ -269,7 +430,7 @@ def test_failing_job_names_dataset_frame_and_step_and_leaves_nothing(run, tmp_pa
     victim = ds / frames[2]["ultrasound"]
     # Header and chunk checksums right, pixel data not a zlib stream: the loader's header check
     # passes it (a file it sees as broken is dropped as a bad frame), the decoder does not.
-    victim.write_bytes(_undecodable_png(victim.read_bytes()))
+    victim.write_bytes(undecodable_png(victim.read_bytes()))
     r = snakemake(wd5, "results/corrupt_ds/segments.json", check=False)
     assert r.returncode != 0
     msg = r.stdout + r.stderr

@@ -152,6 +152,69 @@ def test_the_header_is_read_without_the_pixels(tmp_path):
     assert h.pixels is None and h.n_frames == 5 and transform_names(h.frames) == ["ProbeToTracker", "ReferenceToTracker"]
 
 
+def _cuts(tmp_path):
+    """PLUS files whose pixel block is not what the header announces, beside intact ones: the
+    vendored recording cut in half and short by a byte, tiny MetaImage and NRRD files (zlib, gzip,
+    raw) cut short or one byte too long. Yields (path, intact)."""
+    import numpy as np
+
+    from planecal.io.plus import write_sequence
+
+    real = (REPO / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha").read_bytes()
+    images = np.random.default_rng(0).integers(0, 255, (4, 8, 10), dtype=np.uint8)
+    poses = {"ProbeToReference": np.tile(np.eye(4), (4, 1, 1))}
+    files = {"real.mha": real}
+    for name, compress in (("z.mha", True), ("raw.mha", False), ("g.seq.nrrd", True), ("raw.nrrd", False)):
+        files[name] = write_sequence(tmp_path / f"src_{name}", images, poses, compress=compress).read_bytes()
+    for name, raw in files.items():
+        for tag, data in (("intact", raw), ("half", raw[: len(raw) // 2]), ("short", raw[:-1]), ("long", raw + b"\0")):
+            if tag == "half" and name != "real.mha":
+                continue  # a tiny file's half cuts its header: read_header refuses it
+            path = tmp_path / f"{tag}_{name}"
+            path.write_bytes(data)
+            yield path, tag == "intact" or (tag == "long" and name in ("z.mha", "real.mha", "g.seq.nrrd"))
+
+
+def test_a_file_cut_short_is_found_from_its_header_and_size(tmp_path):
+    """The pre-run check of the pixel block (header and file size only) agrees with the full
+    reader, which decodes every pixel: both pass the intact files, both refuse the cut ones
+    (a compressed block followed by a stray byte passes both: the decoder stops at the
+    stream's end)."""
+    from planecal.io.plus import read_sequence
+    from planecal.io.plus_header import read_header
+    from planecal.pipeline.preflight import pixel_block_problem
+
+    seen = 0
+    for path, intact in _cuts(tmp_path):
+        why = pixel_block_problem(path, read_header(path))
+        try:
+            read_sequence(path)
+            decoded = True
+        except DatasetError:
+            decoded = False
+        assert decoded == intact, (path.name, decoded)
+        assert (why == "") == intact, (path.name, why)
+        if not intact:
+            assert str(path) in why and ("truncated" in why or "size mismatch" in why), why
+        seen += 1
+    assert seen == 16
+    whole = (REPO / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha").read_bytes()
+    why = pixel_block_problem(tmp_path / "half_real.mha", read_header(tmp_path / "half_real.mha"))
+    assert f"truncated: CompressedDataSize = 208348 bytes but only {len(whole) // 2 - 35866} follow the header" in why
+
+
+def test_a_dataset_with_a_truncated_recording_is_skipped_before_any_job(tmp_path):
+    from planecal.dataset import load
+
+    folder = tmp_path / "cut"
+    shutil.copytree(REPO / "data" / "plus-single-wall", folder)
+    mha = folder / "SingleWallCalibrationTest.mha"
+    mha.write_bytes(mha.read_bytes()[:100000])
+    with pytest.raises(DatasetError, match=r"dataset.yaml: sequences.floor_sweep.plus.file: .*SingleWallCalibrationTest.mha: "
+                                           r"truncated: CompressedDataSize = 208348 bytes but only 64134 follow"):
+        check_plus_sources(load(folder))
+
+
 def test_the_vendored_recordings_pass_the_checks():
     from planecal.dataset import load
 

@@ -75,7 +75,8 @@ def test_a_config_typo_gets_one_line_not_the_schema(tmp_path):
     cfg = (wd / "config" / "config.yaml").read_text()
     (wd / "config" / "config.yaml").write_text(cfg.replace("ransac:", "ransca:", 1))
     r = snakemake(wd, "-n")
-    out = (r.stdout + r.stderr).strip()
+    out = "\n".join(x for x in (r.stdout + r.stderr).strip().splitlines()
+                    if not x.startswith("Using workflow specific profile"))  # Snakemake's line: profiles/default
     assert r.returncode != 0
     assert "config/config.yaml: unknown key 'ransca'; did you mean 'ransac'?" in out
     assert len(out.splitlines()) == 1 and "additionalProperties" not in out

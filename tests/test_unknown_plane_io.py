@@ -80,8 +80,9 @@ def test_dataset_pose_unknown(tmp_path):
 
 
 def test_pipeline_gives_an_unknown_plane_dataset_its_own_outputs(tmp_path):
-    """Dry run: the vendored recording is calibrated with the plane unknown, and the known-plane
-    study (Table 1, trials, ...) is not asked of it."""
+    """Dry run: the vendored recording is calibrated with the plane unknown, gets its diagnostics
+    and its debug recording (three Rerun stages: no wire validation), and the known-plane study
+    (Table 1, trials, ...) is not asked of it."""
     import os
     import shutil
     import subprocess
@@ -97,7 +98,10 @@ def test_pipeline_gives_an_unknown_plane_dataset_its_own_outputs(tmp_path):
                        env=dict(os.environ), timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     out = r.stdout + r.stderr
-    for rule in ("calibrate_unknown_plane", "unknown_plane_repeatability", "unknown_plane_report", "track", "segment"):
+    for rule in ("calibrate_unknown_plane", "unknown_plane_repeatability", "unknown_plane_report", "track", "segment",
+                 "trust_report", "debug_recording"):
         assert rule in out, out
-    for rule in ("calibrate_all", "trials", "report ", "wires"):
-        assert rule not in out.replace("unknown_plane_report", ""), out
+    counts = {w[0]: int(w[1]) for w in (x.split() for x in out.splitlines()) if len(w) == 2 and w[1].isdigit()}
+    assert counts["rerun_stage"] == 3, counts
+    for rule in ("calibrate_all", "trials", "report", "wires", "measurements", "measurement_quality"):
+        assert rule not in counts, counts

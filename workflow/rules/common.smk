@@ -4,6 +4,7 @@
 # of the rules are here too.
 import re
 import sys
+import time
 
 from snakemake.exceptions import WorkflowError
 
@@ -12,6 +13,7 @@ from planecal.pipeline.datasets import discover, discover_temporal, processed
 from planecal.pipeline.rerun_log import STAGES
 from planecal.study.options import ErrorBudgetOptions, TrialsOptions
 
+RUN_START = time.time()  # a job's record of a skipped dataset counts when written after this (pipeline.skips)
 CONFIG_NAME = ", ".join(workflow.configfiles) or "config"
 try:
     DISCOVERY = discover(config, ".", where=CONFIG_NAME)
@@ -29,6 +31,18 @@ EB = ErrorBudgetOptions.from_config(config["error_budget"])
 def print_skipped():
     for line in SKIPPED.values():
         print(f"planecal: {line}", file=sys.stderr)
+
+
+def finish_run(failed_jobs):
+    """The run's last lines: every dataset skipped (before any job, or refused by a job) with
+    its reason; exit status 3 when datasets were skipped and nothing else failed."""
+    from planecal.pipeline.skips import run_summary
+
+    lines, status = run_summary(SKIPPED, since=RUN_START, failed_jobs=failed_jobs)
+    for line in lines:
+        print(line, file=sys.stderr)
+    if status is not None:
+        raise SystemExit(status)
 
 
 print_skipped()
@@ -100,18 +114,34 @@ def method_outputs(wildcards):
     return [f"results/{wildcards.dataset}/methods/N{n}.csv" for n in TRIALS.n_frames]
 
 
+def calibration_input(wildcards):
+    """A dataset's calibrations: every sequence's (known plane), or the document (plane unknown)."""
+    if plan(wildcards).unknown_plane:
+        return f"reports/{wildcards.dataset}/calibration.json"
+    return f"results/{wildcards.dataset}/calibration_all.json"
+
+
 def rerun_inputs(wildcards):
     d = f"results/{wildcards.dataset}"
+    p = plan(wildcards)
+    if wildcards.stage not in p.rerun_stages:
+        raise WorkflowError(f"dataset '{wildcards.dataset}' has no Rerun stage '{wildcards.stage}' (its stages: {', '.join(p.rerun_stages)})")
     base = {"dataset": dataset_yaml(wildcards), "tracking": f"{d}/tracking.json"}
-    calibration = {"calibration": f"{d}/calibration_all.json"}
-    study = {"trials": f"reports/{wildcards.dataset}/trials.csv"} if plan(wildcards).trials else {}
+    calibration = {"calibration": calibration_input(wildcards)}
+    wires = {} if p.unknown_plane else {"wires": f"{d}/wires.json"}
+    measurements = {} if p.unknown_plane else {"measurements": f"{d}/measurements.json"}
+    study = {"trials": f"reports/{wildcards.dataset}/trials.csv"} if p.trials else {}
     extra = {
         "tracking": {},
-        "segmentation": {"segments": f"{d}/segments.json", "wires": f"{d}/wires.json", **calibration},
-        "calibration": calibration,
-        "evaluation": {"wires": f"{d}/wires.json", **calibration, **study},
+        "segmentation": {"segments": f"{d}/segments.json", **wires},
+        "calibration": {"segments": f"{d}/segments.json", **calibration, **measurements},
+        "evaluation": {**wires, **calibration, **study},
     }[wildcards.stage]
     return {**base, **extra}
+
+
+def rerun_stage_files(wildcards):
+    return [f"results/{wildcards.dataset}/rerun/{stage}.rrd" for stage in plan(wildcards).rerun_stages]
 
 
 def error_budget_inputs(wildcards):

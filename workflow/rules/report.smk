@@ -93,7 +93,7 @@ rule rerun_stage:
 
 rule debug_recording:
     input:
-        expand("results/{{dataset}}/rerun/{stage}.rrd", stage=STAGES),
+        rerun_stage_files,
     output:
         "reports/{dataset}/debug.rrd",
     params:
@@ -111,7 +111,7 @@ rule debug_recording:
 rule trust_report:
     input:
         dataset=dataset_yaml,
-        calibration="results/{dataset}/calibration_all.json",
+        calibration=calibration_input,
     output:
         diagnostics=report(
             "reports/{dataset}/diagnostics.md",

@@ -49,15 +49,16 @@ def _ransac_defaults() -> tuple[float, int]:
 def build_parser() -> argparse.ArgumentParser:
     """The ``planecal`` argument parser (every option's help states its default)."""
     from planecal import __version__
+    from planecal.cli.values import Parser, number, quantity
 
-    p = argparse.ArgumentParser(prog="planecal", description=DESCRIPTION, epilog=EPILOG)
+    p = Parser(prog="planecal", description=DESCRIPTION, epilog=EPILOG)
     p.add_argument("--version", action="version", version=f"planecal {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     s = sub.add_parser("simulate", help="simulate an acquisition session into a dataset folder",
                        description="Simulate a complete acquisition session (camera-tracked probe, floor plane, "
                                    "multi-plane and wire phantoms) into a dataset folder.")
-    s.add_argument("--seed", type=int, default=0, help="random seed; same seed, same bytes (default: 0)")
+    s.add_argument("--seed", type=number(lo=0, integer=True), default=0, help="random seed; same seed, same bytes (default: 0)")
     s.add_argument("--out", required=True, help="output dataset folder, e.g. data/sim_default (required)")
     s.add_argument("--config", default=None,
                    help="YAML file overriding simulation parameters (default: none, the built-in defaults of "
@@ -72,15 +73,15 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--sequence", default=None,
                    help="calibration sequence (default: the first single-plane one, else the first)")
     c.add_argument("--out", default=None, help="output JSON (default: ./<dataset name>_calibration.json)")
-    c.add_argument("--threshold-px", type=float, default=None,
+    c.add_argument("--threshold-px", type=number(lo=0, lo_open=True, unit="px"), default=None,
                    help=f"RANSAC inlier threshold, px (default: {threshold:g}, the configuration's ransac.threshold_px)")
-    c.add_argument("--seed", type=int, default=seed, help=f"RANSAC random seed (default: {seed})")
+    c.add_argument("--seed", type=number(lo=0, integer=True), default=seed, help=f"RANSAC random seed (default: {seed})")
     c.add_argument("--accept-inconsistent", action="store_true",
                    help="exit 0 on a calibration inconsistent with its data (default: written, exit status 3)")
     c.add_argument("--transform", default=None,
                    help="PLUS recording: the probe pose (default: ProbeToReference, composed from ProbeToTracker "
                         "and ReferenceToTracker when the file has only those)")
-    c.add_argument("--nominal-spacing", type=float, nargs=2, metavar=("AX", "AY"), default=None,
+    c.add_argument("--nominal-spacing", type=quantity("spacing"), nargs=2, metavar=("AX", "AY"), default=None,
                    help="PLUS recording: nominal mm/px, for a plausibility warning only; the scales are estimated "
                         "(default: none, no such check)")
 

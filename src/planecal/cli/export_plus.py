@@ -17,6 +17,8 @@ from planecal.errors import DatasetError
 
 def add_parser(sub) -> None:
     """Add the ``export-plus`` subcommand to the ``planecal`` parser's subparsers."""
+    from planecal.cli.values import number
+
     e = sub.add_parser("export-plus", help="write a calibration (and a time offset) into a PLUS device-set file",
                        description="Write planecal's ImageToProbe calibration (and, with --lag, the video device's "
                                    "LocalTimeOffsetSec) into a copy of a PLUS device-set configuration file; "
@@ -30,7 +32,7 @@ def add_parser(sub) -> None:
     e.add_argument("--video-device", default=None,
                    help="Id of the device whose LocalTimeOffsetSec --lag sets (default: the one Device with a "
                         "Video data source)")
-    e.add_argument("--error-mm", type=float, default=None,
+    e.add_argument("--error-mm", type=number(lo=0, unit="mm"), default=None,
                    help="the Error attribute, mm, e.g. your validation's point reconstruction accuracy (default: "
                         "uncertainty.point_error_mm.p50 of the document, or no Error when it has none)")
     e.add_argument("--image-frame", default=None,

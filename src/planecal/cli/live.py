@@ -15,6 +15,7 @@ from pathlib import Path
 
 def add_parsers(sub) -> None:
     """Register ``live`` and ``serve`` on the ``planecal`` subparsers."""
+    from planecal.cli.values import number, port, quantity
     from planecal.live.defaults import DEFAULT_TARGET_MM, MIN_MOTION_MM
 
     p = sub.add_parser("live", help="calibrate live from an OpenIGTLink stream (PlusServer, 3D Slicer), with guidance",
@@ -23,7 +24,7 @@ def add_parsers(sub) -> None:
                                    "help most, and stops when the calibration is confident and determined to the "
                                    "target (or at the end of the stream, or on Ctrl-C). See docs/live.md.")
     p.add_argument("--host", default="127.0.0.1", help="the OpenIGTLink server (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=18944, help="its port (default 18944, PlusServer's)")
+    p.add_argument("--port", type=port(), default=18944, help="its port (default 18944, PlusServer's)")
     p.add_argument("--image", default="Image", help="device name of the IMAGE messages (default Image)")
     p.add_argument("--transform", default="ProbeToReference",
                    help="device name of the probe's TRANSFORM messages (default ProbeToReference)")
@@ -34,24 +35,24 @@ def add_parsers(sub) -> None:
     p.add_argument("--sequence", default=None, help="--dataset: whose phantom (default: the first single-plane one)")
     p.add_argument("--out", required=True, help="output folder: the calibration, the recording as a dataset, the log (required)")
     p.add_argument("--force", action="store_true", help="replace the outputs of an earlier session in --out (default: refuse)")
-    p.add_argument("--tracker-lag-s", type=float, default=0.0,
+    p.add_argument("--tracker-lag-s", type=quantity("lag"), default=0.0,
                    help="the tracker's lag behind the video, s, PLUS convention (default 0)")
-    p.add_argument("--timeout", type=float, default=10.0, help="stop when no message arrives for this long, s (default 10)")
-    p.add_argument("--target-mm", type=float, default=DEFAULT_TARGET_MM,
+    p.add_argument("--timeout", type=number(lo=0, lo_open=True, unit="s"), default=10.0, help="stop when no message arrives for this long, s (default 10)")
+    p.add_argument("--target-mm", type=number(lo=0, lo_open=True, unit="mm"), default=DEFAULT_TARGET_MM,
                    help=f"stop when every direction is determined to this, mm of mapped points (default "
                         f"{DEFAULT_TARGET_MM:g}: half the 1 mm tolerance, i.e. within it at 2 sigma)")
-    p.add_argument("--nominal-spacing", type=float, nargs=2, metavar=("AX", "AY"), default=None,
+    p.add_argument("--nominal-spacing", type=quantity("spacing"), nargs=2, metavar=("AX", "AY"), default=None,
                    help="--plane unknown: the scanner's nominal mm/px, for the scale plausibility check only (default: no check)")
-    p.add_argument("--min-motion-mm", type=float, default=MIN_MOTION_MM,
+    p.add_argument("--min-motion-mm", type=number(lo=0, unit="mm"), default=MIN_MOTION_MM,
                    help=f"drop a frame whose image moved less than this from a kept one (default {MIN_MOTION_MM:g})")
     p.add_argument("--every-frame", action="store_true",
                    help="process every image even when falling behind the stream (replays) (default: skip to the newest)")
-    p.add_argument("--max-frames", type=int, default=None, help="stop after this many images (default: no limit)")
+    p.add_argument("--max-frames", type=number(lo=1, integer=True), default=None, help="stop after this many images (default: no limit)")
     view = p.add_mutually_exclusive_group()
     view.add_argument("--viewer", action="store_true", help="show the session in a spawned Rerun viewer (default: one terminal line)")
     view.add_argument("--serve-web", action="store_true", help="serve a Rerun web viewer (headless machines) (default: off)")
     view.add_argument("--rrd", default=None, help="record the session's viewer data to this .rrd file (default: none)")
-    p.add_argument("--web-port", type=int, default=None, help="--serve-web: the web viewer's port (default: Rerun's)")
+    p.add_argument("--web-port", type=port(), default=None, help="--serve-web: the web viewer's port (default: Rerun's)")
 
     s = sub.add_parser("serve", help="replay a PLUS recording or a dataset folder as an OpenIGTLink server",
                        description="Stream a recording the way PlusServer does (IMAGE 'Image', TRANSFORM "
@@ -59,13 +60,13 @@ def add_parsers(sub) -> None:
                                    "to one client. For tests, demos and users without a scanner at hand.")
     s.add_argument("recording", help="a PLUS sequence file (.mha, .igs.mha, .nrrd) or a dataset folder")
     s.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
-    s.add_argument("--port", type=int, default=18944, help="port (default 18944; 0 picks a free one and prints it)")
-    s.add_argument("--speed", type=float, default=1.0, help="recorded rate times this (default 1; 0: as fast as read)")
+    s.add_argument("--port", type=port(allow_zero=True), default=18944, help="port (default 18944; 0 picks a free one and prints it)")
+    s.add_argument("--speed", type=number(lo=0), default=1.0, help="recorded rate times this (default 1; 0: as fast as read)")
     s.add_argument("--transform", default=None, help="the recording's probe transform and the TRANSFORM device name "
                                                      "(default ProbeToReference)")
     s.add_argument("--image", default="Image", help="the IMAGE device name (default Image)")
-    s.add_argument("--rate-hz", type=float, default=10.0, help="frames without time stamps: sent at this rate, Hz (default 10)")
-    s.add_argument("--accept-timeout", type=float, default=None, help="give up when no client connects within this, s (default: wait)")
+    s.add_argument("--rate-hz", type=number(lo=0, lo_open=True, unit="Hz"), default=10.0, help="frames without time stamps: sent at this rate, Hz (default 10)")
+    s.add_argument("--accept-timeout", type=number(lo=0, lo_open=True, unit="s"), default=None, help="give up when no client connects within this, s (default: wait)")
 
 
 def main_live(args) -> int:

@@ -19,6 +19,8 @@ from pathlib import Path
 
 def add_parser(sub) -> None:
     """Add the ``temporal`` subcommand to the ``planecal`` parser's subparsers."""
+    from planecal.cli.values import number
+    from planecal.dataset.ranges import QUANTITIES
     from planecal.temporal.lag import DEFAULT_MAX_LAG_S, DEFAULT_STEP_S
 
     t = sub.add_parser("temporal", help="estimate the tracker's time lag behind the video (plane moved up and down)",
@@ -31,12 +33,12 @@ def add_parser(sub) -> None:
                    help="the probe's pose (default: ProbeToReference, composed from ProbeToTracker and "
                         "ReferenceToTracker when the file has only those)")
     t.add_argument("--out", required=True, help="output JSON, e.g. lag.json; the plot is written beside it as .png (required)")
-    t.add_argument("--max-lag", type=float, default=None,
+    t.add_argument("--max-lag", type=number(lo=0, lo_open=True, hi=QUANTITIES["lag"].hi, unit="s"), default=None,
                    help=f"searched lag range, plus or minus this many seconds (default: {DEFAULT_MAX_LAG_S:g})")
-    t.add_argument("--step", type=float, default=None, help=f"coarse lag grid step, s (default: {DEFAULT_STEP_S:g})")
+    t.add_argument("--step", type=number(lo=0, lo_open=True, unit="s"), default=None, help=f"coarse lag grid step, s (default: {DEFAULT_STEP_S:g})")
     t.add_argument("--mask", default=None,
                    help="fan mask PNG, nonzero inside the imaged region (default: estimated from the frames)")
-    t.add_argument("--direction", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
+    t.add_argument("--direction", type=number(), nargs=3, default=None, metavar=("X", "Y", "Z"),
                    help="project the probe's position on this direction of the reference frame (e.g. the "
                         "plane's normal, once known) (default: its principal direction of motion)")
 

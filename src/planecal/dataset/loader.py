@@ -45,7 +45,7 @@ from planecal.dataset.model import (
 )
 from planecal.dataset.names import plain_name_problem
 from planecal.dataset.ranges import range_problem
-from planecal.dataset.yaml_schema import describe_value, load_yaml, non_finite_numbers, validate_schema
+from planecal.dataset.yaml_schema import describe_value, load_yaml, non_finite_numbers, schema, validate_schema
 from planecal.errors import DatasetError
 from planecal.geometry import normalize_planes, pose_problem
 from planecal.io.images import image_problem
@@ -392,6 +392,9 @@ def load(path) -> Dataset:
     """
     file = _resolve_file(path).absolute()
     raw = load_yaml(file)
+    if raw is None:
+        raise DatasetError(f"{file}: the file is empty (or only comments): a dataset.yaml is a mapping of fields, at "
+                           f"least {', '.join(schema()['required'])} (docs/dataset_format.md)")
     if not isinstance(raw, dict):
         raise DatasetError(f"{file}: (top level): expected a mapping of fields, got {describe_value(raw)}")
     validate_schema(raw, file)

@@ -43,6 +43,7 @@ class Header:
     channels: int
     dtype: np.dtype
     pixels: bytes | None  # decoded (decompressed) pixel bytes
+    data_offset: int | None = None  # read_header: bytes up to the end of the header (where a local pixel block starts)
 
 
 def _split_header_lines(p: Path, raw: bytes, is_end):
@@ -350,7 +351,9 @@ def read_header(path) -> Header:
     raw = b"".join(chunks)
     if not raw:
         raise DatasetError(f"{p}: empty file, not a PLUS sequence file")
-    return parse_nrrd(p, raw, pixels=False) if nrrd else parse_metaimage(p, raw, pixels=False)
+    h = parse_nrrd(p, raw, pixels=False) if nrrd else parse_metaimage(p, raw, pixels=False)
+    h.data_offset = len(raw)
+    return h
 
 
 def transform_names(frames: dict) -> list[str]:

@@ -15,7 +15,7 @@ import numpy as np
 from planecal.errors import DatasetError
 from planecal.geometry import invert_rigid
 
-__all__ = ["DEFAULT_TRANSFORM", "missing_transform_message", "resolve_transform", "transform_factors"]
+__all__ = ["DEFAULT_TRANSFORM", "missing_transform_message", "resolve_transform", "suggested_transform", "transform_factors"]
 
 DEFAULT_TRANSFORM = "ProbeToReference"
 
@@ -62,6 +62,16 @@ def missing_transform_message(name: str | None, available) -> str:
             f"(available: {', '.join(sorted(available)) or 'none'})")
 
 
+def suggested_transform(name: str | None, available) -> str | None:
+    """A pose of the file to propose instead of ``name``: one of ``available`` (never ``name``),
+    preferring the same tool (``ProbeToReference`` for ``ProbeToTracker``); None when there is none."""
+    name = name or DEFAULT_TRANSFORM
+    tool = next((a for a, _ in _splits(name)), name)
+    others = [t for t in sorted(available) if t != name]
+    same = [t for t in others if any(a == tool for a, _ in _splits(t))]
+    return (same or others or [None])[0]
+
+
 def resolve_transform(seq, name: str | None = None):
     """The per-sample pose ``name`` of a PLUS sequence, stored or composed through a common frame.
 
@@ -92,8 +102,9 @@ def resolve_transform(seq, name: str | None = None):
     name = name or DEFAULT_TRANSFORM
     factors = transform_factors(seq.transforms, name)
     if factors is None:
+        other = suggested_transform(name, seq.transforms)
         raise DatasetError(f"{seq.path}: {missing_transform_message(name, seq.transforms)}; pass the name of the "
-                           f"probe's pose, e.g. --transform ProbeToTracker")
+                           "probe's pose" + (f", e.g. --transform {other}" if other else ""))
     if len(factors) == 1:
         return (np.asarray(seq.transforms[name], float), np.asarray(seq.valid[name], bool), name,
                 {i: f"{name} {r}" for i, r in seq.dropped(name)})

@@ -9,7 +9,8 @@ one line naming its file and field, and the others run.
 What a dataset gets (docs/pipeline.md):
 
 - a plane of unknown pose (``pose: unknown``, no validation frames): its calibration with the
-  plane, the split-half repeatability and the summary (:data:`UNKNOWN_PLANE_FILES`);
+  plane, the split-half repeatability, the summary, the diagnostics and the debug recording
+  (:data:`UNKNOWN_PLANE_FILES`);
 - any other dataset: its all-frame calibration (JSON, PLUS XML), diagnostics, measurement
   quality and debug recording (:data:`CALIBRATION_FILES`); with a ``study`` of ``trials`` or
   ``paper`` also the paper's trial study (:data:`STUDY_FILES`; with ground truth
@@ -71,6 +72,8 @@ UNKNOWN_PLANE_FILES = (
     "calibration.json",
     "calibration_plus.xml",
     "ImageToProbe.tfm",
+    "diagnostics.md",
+    "debug.rrd",
     "residuals.csv",
     "repeatability.json",
     "repeatability.png",
@@ -172,6 +175,13 @@ class DatasetPlan:
         if self.trials:
             files += STUDY_FILES + (GROUND_TRUTH_STUDY_FILES if self.ground_truth else ())
         return files
+
+    @property
+    def rerun_stages(self) -> tuple[str, ...]:
+        """The stages of its debug recording (:mod:`planecal.pipeline.rerun_log`)."""
+        from planecal.pipeline.rerun_log import STAGES, UNKNOWN_PLANE_STAGES
+
+        return UNKNOWN_PLANE_STAGES if self.unknown_plane else STAGES
 
     def outputs(self) -> list[str]:
         """The dataset's targets, ``reports/<name>/<file>``."""

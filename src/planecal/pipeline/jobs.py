@@ -1,7 +1,9 @@
 """Support for the thin Snakemake scripts: logging to the rule's log file, failure context.
 
-Nothing here imports Snakemake; the ``snakemake`` object a script receives is only read
-for ``log``, ``wildcards`` and ``rule``.
+Every line a job logs names its dataset (``dataset=<name>``, the job's wildcards). A job
+whose data are refused (a :class:`~planecal.errors.PlanecalError`) skips its dataset, not the
+run (:mod:`planecal.pipeline.skips`). Nothing here imports Snakemake; the ``snakemake`` object
+a script receives is only read for ``log`` and ``wildcards``.
 """
 
 from __future__ import annotations
@@ -15,17 +17,19 @@ from contextlib import contextmanager
 log = logging.getLogger("planecal")
 
 
-def setup_logging(logfile=None, level=logging.INFO) -> None:
+def setup_logging(logfile=None, level=logging.INFO, context: str = "") -> None:
     """Log planecal's messages to ``logfile`` (and warnings and errors to stderr).
 
     Without a log file (the command line) INFO messages go to stderr too. The stderr handler
     clears a :class:`Progress` line drawn on a terminal before it writes, and redraws it after.
+    ``context`` (e.g. ``"dataset=mine"``) is written in every line, after the logger's name.
     """
     root = logging.getLogger("planecal")
     root.setLevel(level)
     for h in list(root.handlers):
         root.removeHandler(h)
-    fmt = logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s", "%H:%M:%S")
+    where = f" [{context}]".replace("%", "%%") if context else ""
+    fmt = logging.Formatter(f"%(asctime)s %(levelname)s %(name)s{where}: %(message)s", "%H:%M:%S")
     if logfile:
         fh = logging.FileHandler(logfile, mode="w")
         fh.setFormatter(fmt)
@@ -41,22 +45,42 @@ def setup_logging(logfile=None, level=logging.INFO) -> None:
 def job(snakemake, step: str):
     """Run a pipeline step with logging; on failure say which dataset and step failed.
 
-    The exception is logged with its traceback to the rule's log file, and re-raised as
-    a ``SystemExit`` whose message names the dataset, the step and the cause (the cause
-    names the file or frame where the library knows it).
+    Every line logged names the job's wildcards (its dataset). On failure the exception is
+    logged with its traceback to the rule's log file, recorded beside it
+    (:func:`planecal.pipeline.skips.record`: a :class:`~planecal.errors.PlanecalError` skips
+    the dataset, anything else is a failure) and re-raised as a ``SystemExit`` whose message
+    names the dataset, the step and the cause (the cause names the file or frame where the
+    library knows it).
     """
+    from planecal.errors import PlanecalError
+    from planecal.pipeline import skips
+
     logfile = snakemake.log[0] if len(snakemake.log) else None
-    setup_logging(logfile)
     wc = dict(snakemake.wildcards.items()) if hasattr(snakemake.wildcards, "items") else {}
     where = ", ".join(f"{k}={v}" for k, v in wc.items())
-    log.info("step %s (%s) started", step, where)
+    setup_logging(logfile, context=where)
+    if logfile:
+        skips.clear(logfile)
+    log.info("step %s started", step)
     t0 = time.perf_counter()
     try:
         yield log
     except Exception as exc:  # noqa: BLE001 - report every failure with its context
-        log.error("step %s (%s) failed: %s\n%s", step, where, exc, traceback.format_exc())
-        raise SystemExit(f"planecal: step '{step}' failed for {where}: {type(exc).__name__}: {exc}") from exc
-    log.info("step %s (%s) done in %.1f s", step, where, time.perf_counter() - t0)
+        name = wc.get("dataset", wc.get("name", where))
+        cause = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        if isinstance(exc, PlanecalError):  # the data refused: this dataset is skipped, the others run
+            line = f"dataset '{name}' skipped: step '{step}' refused it: {cause}"
+            log.error("%s", line)
+            log.info("the refusal's traceback:\n%s", traceback.format_exc())
+            kind = skips.SKIPPED
+        else:
+            line = f"step '{step}' failed for {where}: {cause}"
+            log.error("step %s failed: %s\n%s", step, exc, traceback.format_exc())
+            kind = skips.FAILED
+        if logfile:
+            skips.record(logfile, kind, line)
+        raise SystemExit(f"planecal: {line}") from exc
+    log.info("step %s done in %.1f s", step, time.perf_counter() - t0)
 
 
 class _ProgressAwareHandler(logging.StreamHandler):

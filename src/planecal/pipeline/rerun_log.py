@@ -4,19 +4,33 @@ Each pipeline stage writes its own ``.rrd`` (one ``RecordingStream`` per job) wi
 application and recording id, so ``rerun rrd merge`` joins them into one recording:
 ``reports/<dataset>/debug.rrd``; open it with ``rerun reports/<dataset>/debug.rrd``.
 
-Entity layout (the station/camera frame is ``world``; OpenCV camera axes, x right, y down)::
+Every dataset that gets a calibration gets a recording: known plane (stages :data:`STAGES`)
+and plane unknown (:data:`UNKNOWN_PLANE_STAGES`: no wire validation, no study), camera- or
+tracker-tracked, PLUS recordings included. Entity layout (the station frame, the camera's or the
+tracker's reference, is ``world``; OpenCV camera axes, x right, y down)::
 
     world/camera                       Pinhole of the stationary camera
     world/phantoms/<name>              phantom pose, its plane(s) as quads, its wires
     world/<sequence>/marker            probe marker pose per frame (timeline "frame")
-    world/<sequence>/marker/ultrasound the frame's B-mode image placed by the calibration
+    world/<sequence>/path              the tracked probe path (marker origins), dropped poses
+    world/<sequence>/marker/...        the images placed by the calibration, the weak direction
+                                       at +-1 sigma; world/<sequence>/estimated_plane (plane
+                                       unknown): :mod:`planecal.pipeline.rerun_scene`
     camera/<sequence>                  camera image, detected board corners (cyan) and the
                                        corners re-projected by the pose (magenta), board axes
-    ultrasound/<sequence>              B-mode image, candidates (inlier / outlier of the
-                                       final RANSAC), the re-projected plane line(s)
+    ultrasound/<sequence>, residuals/<sequence>
+                                       every frame: B-mode image, candidates (detected; inlier /
+                                       outlier of the calibration), the predicted plane line,
+                                       the residual, dropped frames and why
+                                       (:mod:`planecal.pipeline.rerun_frames`)
+    calibration/<sequence>             the calibration, diagnostics, verdict; its reasons also
+                                       beside the entities they concern (``<entity>/reasons``)
     ultrasound/validation              validation frames, blobs, matched wires
     world/validation                   reconstructed wire points vs wire crossings
     study/<sequence>/...               trial errors as scalars over N (timeline "n_frames")
+
+Size: images are JPEG-encoded; the recording of the default simulated session is about
+NN MB, that of the PLUS single-wall sweep (100 frames) about NN MB (docs/pipeline.md).
 
 Usage analytics. The ``rerun`` command (``rerun rrd merge``) writes usage analytics under the
 user's home (``~/.config/rerun/analytics.json``, ``~/.local/share/rerun/analytics/``) and
@@ -35,11 +49,9 @@ import uuid
 import numpy as np
 
 from planecal.options import Options, section
+from planecal.pipeline.rerun_draw import INLIER, evenly_spaced, jpeg, plane_quad
 
 APP_ID = "planecal"
-INLIER = (40, 200, 80)
-OUTLIER = (230, 60, 50)
-REPROJECTED = (255, 200, 0)
 
 
 @section("rerun")
@@ -49,7 +61,8 @@ class RerunOptions(Options):
     Attributes
     ----------
     max_frames : int
-        Frames per sequence logged with their images.
+        Frames per sequence whose images are placed in the 3D scene and whose camera images are
+        logged (evenly spaced); every frame's ultrasound image and candidates are logged.
     analytics : bool
         Let the ``rerun`` command write and send Rerun's usage analytics.
     """
@@ -60,6 +73,9 @@ class RerunOptions(Options):
 
 STAGES = ("tracking", "segmentation", "calibration", "evaluation")
 """The stages of the debug recording, one ``.rrd`` each, in order."""
+
+UNKNOWN_PLANE_STAGES = ("tracking", "segmentation", "calibration")
+"""The stages of a dataset on a plane of unknown pose (no validation, no study)."""
 
 
 def recording(dataset: str, path):
@@ -108,59 +124,30 @@ def merge_recordings(inputs, output, *, analytics: bool = RerunOptions.analytics
     return r.stdout
 
 
-def blueprint(sequences: list[str]):
-    """The default layout: 3D scene, camera and ultrasound views, study plots."""
+def blueprint(sequences: list[str], camera: bool = True, study: bool = True):
+    """The default layout: 3D scene, ultrasound views, the residuals and the verdict; camera
+    views (``camera``) and the study's plots (``study``) when the dataset has them."""
     import rerun.blueprint as rrb
 
     us = [rrb.Spatial2DView(origin=f"ultrasound/{s}", name=f"ultrasound {s}") for s in sequences]
-    cam = [rrb.Spatial2DView(origin=f"camera/{s}", name=f"camera {s}") for s in sequences]
-    return rrb.Blueprint(
-        rrb.Tabs(
-            rrb.Horizontal(
-                rrb.Spatial3DView(origin="world", name="3D scene"),
-                rrb.Vertical(*(us[:1] + cam[:1])),
-                column_shares=[3, 2],
-                name="calibration",
-            ),
-            rrb.Grid(*us, rrb.Spatial2DView(origin="ultrasound/validation", name="validation"), name="ultrasound"),
-            rrb.Grid(*cam, name="camera"),
-            rrb.Grid(rrb.TimeSeriesView(origin="study", name="trial errors over N"), name="study"),
-        ),
-        collapse_panels=True,
-    )
-
-
-def _encoded(path, jpeg: bool = False):
-    import rerun as rr
-
-    if not jpeg:
-        return rr.EncodedImage(contents=open(path, "rb").read(), media_type="image/png")
-    import cv2
-
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])
-    return rr.EncodedImage(contents=buf.tobytes(), media_type="image/jpeg")
-
-
-def _plane_quad(plane, centre, half=120.0):
-    """Vertices (4, 3) and triangles of a square patch of a plane around ``centre``."""
-    n = plane[:3] / np.linalg.norm(plane[:3])
-    c = centre - (n @ centre + plane[3]) * n
-    a = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
-    a /= np.linalg.norm(a)
-    b = np.cross(n, a)
-    v = np.array([c + half * (sa * a + sb * b) for sa, sb in [(-1, -1), (1, -1), (1, 1), (-1, 1)]])
-    return v, np.array([[0, 1, 2], [0, 2, 3]])
-
-
-def _frames_subset(ids, max_frames):
-    ids = list(ids)
-    return ids if max_frames is None or len(ids) <= max_frames else ids[:max_frames]
+    cam = [rrb.Spatial2DView(origin=f"camera/{s}", name=f"camera {s}") for s in sequences] if camera else []
+    side = rrb.Vertical(*(us[:1] + cam[:1]), rrb.TimeSeriesView(origin="residuals", name="residuals per frame (px)"),
+                        rrb.TextDocumentView(origin="calibration", name="verdict"))
+    tabs = [rrb.Horizontal(rrb.Spatial3DView(origin="world", name="3D scene"), side, column_shares=[3, 2],
+                           name="calibration"),
+            rrb.Grid(*us, *([rrb.Spatial2DView(origin="ultrasound/validation", name="validation")] if study else []),
+                     name="ultrasound")]
+    if cam:
+        tabs.append(rrb.Grid(*cam, name="camera"))
+    if study:
+        tabs.append(rrb.Grid(rrb.TimeSeriesView(origin="study", name="trial errors over N"), name="study"))
+    return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=True)
 
 
 # --------------------------------------------------------------------------- stages
 def log_tracking(rec, ds, tracking, max_frames: int | None = RerunOptions.max_frames) -> None:
-    """Camera frames with the board corners and axes; the 3D scene of poses and phantoms."""
+    """The 3D scene of poses (every tracked frame, the probe's path) and phantoms; camera frames
+    (``max_frames``, evenly spaced) with the board corners and axes; dropped poses and why."""
     import cv2
     import rerun as rr
 
@@ -173,12 +160,12 @@ def log_tracking(rec, ds, tracking, max_frames: int | None = RerunOptions.max_fr
         T = ph.camera_from_phantom
         rec.log(f"world/phantoms/{name}", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]), static=True)
         spec = ds.phantoms[name]
-        if spec.planes is not None:
+        if getattr(spec, "planes", None) is not None:
             for k, pl in enumerate(spec.planes):
-                v, tri = _plane_quad(pl, np.zeros(3))
+                v, tri = plane_quad(pl, np.zeros(3))
                 rec.log(f"world/phantoms/{name}/plane_{k}", rr.Mesh3D(vertex_positions=v, triangle_indices=tri,
                                                                        vertex_colors=[(90, 140, 220, 90)] * 4), static=True)
-        if spec.wires is not None:
+        if getattr(spec, "wires", None) is not None:
             strips = [np.array([w.point - 60 * w.direction, w.point + 60 * w.direction]) for w in spec.wires]
             rec.log(f"world/phantoms/{name}/wires", rr.LineStrips3D(strips, colors=[(230, 230, 230)], labels=[w.id for w in spec.wires]), static=True)
     seqs = dict(tracking.sequences)
@@ -189,17 +176,21 @@ def log_tracking(rec, ds, tracking, max_frames: int | None = RerunOptions.max_fr
         frames_spec["validation"] = {f.id: f for f in ds.validation.frames}
     for name, st in seqs.items():
         board = ds.markers.get("probe") if ds.markers else None
-        for fid in _frames_subset(st.ids, max_frames):
+        if st.frames:
+            rec.log(f"world/{name}/path", rr.LineStrips3D([st.poses[:, :3, 3]], colors=[(200, 200, 200)], radii=0.3),
+                    static=True)
+        with_image = set(evenly_spaced(st.ids, max_frames))
+        rec.log(f"world/{name}/marker/axes", rr.Arrows3D(origins=np.zeros((3, 3)), vectors=np.eye(3) * 30,
+                                                          colors=[(255, 0, 0), (0, 255, 0), (0, 0, 255)]), static=True)
+        for fid in st.ids:
             ft = st.frame(fid)
             rec.set_time("frame", sequence=int(fid))
             T = ft.camera_from_marker
             rec.log(f"world/{name}/marker", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
-            rec.log(f"world/{name}/marker/axes", rr.Arrows3D(origins=np.zeros((3, 3)), vectors=np.eye(3) * 30,
-                                                              colors=[(255, 0, 0), (0, 255, 0), (0, 0, 255)]))
             spec = frames_spec.get(name, {}).get(fid)
-            if spec is None or spec.camera is None or intr is None:
+            if fid not in with_image or spec is None or getattr(spec, "camera", None) is None or intr is None:
                 continue
-            rec.log(f"camera/{name}/image", _encoded(spec.camera, jpeg=True))
+            rec.log(f"camera/{name}/image", jpeg(cv2.imread(str(spec.camera), cv2.IMREAD_GRAYSCALE)))
             if ft.corners is not None:
                 rec.log(f"camera/{name}/corners", rr.Points2D(np.asarray(ft.corners).reshape(-1, 2), radii=2.0, colors=[(0, 255, 255)]))
             if board is not None:
@@ -217,99 +208,8 @@ def log_tracking(rec, ds, tracking, max_frames: int | None = RerunOptions.max_fr
                 rec.log(f"camera/{name}/rms_px", rr.TextLog(f"frame {fid}: board reprojection RMS {ft.rms_px:.3f} px"))
         for fid, why in st.dropped:
             rec.set_time("frame", sequence=int(fid))
-            rec.log(f"camera/{name}/dropped", rr.TextLog(f"frame {fid} dropped: {why}", level="WARN"))
-
-
-def log_segmentation(rec, ds, segments: dict, wires: dict, tracking, calibration_all: dict, max_frames: int | None = RerunOptions.max_frames) -> None:
-    """Ultrasound frames with every candidate, coloured by the final RANSAC's label, and the
-    plane line(s) re-projected by the all-frame calibration; validation blobs and matches."""
-    import rerun as rr
-
-    from planecal.estimation.outcome import CalibrationOutcome
-
-    for name, frames in segments["sequences"].items():
-        res = calibration_all["sequences"].get(name)
-        oc = CalibrationOutcome.from_dict(res) if res else None
-        inl = {(f, c) for f, c, _ in oc.inliers} if oc else set()
-        spec = {f.id: f for f in ds.sequences[name].frames}
-        st = tracking.sequences.get(name)
-        tracked = {f.id: f for f in st.frames} if st else {}
-        for fid_s in _frames_subset(frames.keys(), max_frames):
-            fid = int(fid_s)
-            rec.set_time("frame", sequence=fid)
-            sp = spec.get(fid)
-            if sp is not None and sp.ultrasound is not None:
-                rec.log(f"ultrasound/{name}/image", _encoded(sp.ultrasound))
-            cands = frames[fid_s]
-            good = [np.asarray(c["segment"]) for k, c in enumerate(cands) if (fid, k) in inl]
-            bad = [np.asarray(c["segment"]) for k, c in enumerate(cands) if (fid, k) not in inl]
-            rec.log(f"ultrasound/{name}/candidates/inlier", rr.LineStrips2D(good, colors=[INLIER], radii=1.5))
-            rec.log(f"ultrasound/{name}/candidates/outlier", rr.LineStrips2D(bad, colors=[OUTLIER], radii=1.5))
-            pts = [np.asarray(c["points"]) for c in cands]
-            rec.log(f"ultrasound/{name}/candidates/points", rr.Points2D(np.concatenate(pts) if pts else np.zeros((0, 2)), radii=0.6, colors=[(200, 200, 255)]))
-            if oc is not None and fid in tracked and tracked[fid].planes_marker is not None:
-                from planecal.geometry import clip_line_to_image
-
-                lines = oc.calibration.plane_to_image_line(np.asarray(tracked[fid].planes_marker))
-                strips = [s for s in (clip_line_to_image(l, tuple(ds.ultrasound.image_size)) for l in lines if np.all(np.isfinite(l))) if s is not None]
-                rec.log(f"ultrasound/{name}/reprojected_plane", rr.LineStrips2D(strips, colors=[REPROJECTED], radii=0.8))
-    if wires.get("frames") and ds.validation is not None:
-        spec = {f.id: f for f in ds.validation.frames}
-        for fid_s in _frames_subset(wires["frames"].keys(), max_frames):
-            fid = int(fid_s)
-            fr = wires["frames"][fid_s]
-            rec.set_time("frame", sequence=fid)
-            if fid in spec and spec[fid].ultrasound is not None:
-                rec.log("ultrasound/validation/image", _encoded(spec[fid].ultrasound))
-            b = np.asarray(fr["blobs"]).reshape(-1, 4)
-            rec.log("ultrasound/validation/blobs", rr.Points2D(b[:, :2], radii=b[:, 3], colors=[(255, 120, 0)]))
-            m = fr["matches"]
-            rec.log("ultrasound/validation/matched", rr.Points2D([x["uv"] for x in m], labels=[x["wire"] for x in m],
-                                                                 radii=2.5, colors=[INLIER]))
-
-
-def log_calibration(rec, ds, tracking, calibration_all: dict, max_frames: int | None = RerunOptions.max_frames) -> None:
-    """Each ultrasound image placed in 3D (in its marker frame) by the all-frame calibration."""
-    import cv2
-    import rerun as rr
-
-    from planecal.estimation.outcome import CalibrationOutcome
-
-    w, h = ds.ultrasound.image_size
-    corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
-    primary = CalibrationOutcome.from_dict(calibration_all["sequences"][calibration_all["primary"]]).calibration
-    for name, st in list(tracking.sequences.items()) + ([("validation", tracking.validation)] if tracking.validation else []):
-        res = calibration_all["sequences"].get(name)
-        cal = CalibrationOutcome.from_dict(res).calibration if res else primary
-        verts = cal.image_to_marker(corners)
-        spec = {f.id: f for f in (ds.validation.frames if name == "validation" else ds.sequences[name].frames)}
-        rec.log(f"world/{name}/marker/scan_plane_outline", rr.LineStrips3D([np.vstack([verts, verts[:1]])], colors=[(255, 255, 0)]), static=True)
-        for fid in _frames_subset(st.ids, max_frames):
-            sp = spec.get(fid)
-            if sp is None or sp.ultrasound is None:
-                continue
-            rec.set_time("frame", sequence=int(fid))
-            img = cv2.imread(str(sp.ultrasound), cv2.IMREAD_GRAYSCALE)
-            small = cv2.resize(img, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
-            tex = np.repeat(small[..., None], 3, axis=2)
-            rec.log(
-                f"world/{name}/marker/ultrasound",
-                rr.Mesh3D(
-                    vertex_positions=verts,
-                    triangle_indices=[[0, 1, 2], [0, 2, 3]],
-                    vertex_texcoords=[[0, 0], [1, 0], [1, 1], [0, 1]],
-                    albedo_texture=tex,
-                ),
-            )
-    for name, res in calibration_all["sequences"].items():
-        oc = CalibrationOutcome.from_dict(res)
-        rec.log(f"calibration/{name}", rr.TextDocument(f"{name}: {oc.calibration}\nrms {oc.rms_px:.3f} px, "
-                                                        f"{len(oc.inlier_frames)}/{len(oc.frames_used)} frames inliers"), static=True)
-        if oc.diagnostics:
-            from planecal.trust.report import diagnostics_markdown
-
-            rec.log(f"calibration/{name}/diagnostics", rr.TextDocument(diagnostics_markdown({name: res}, ds.name),
-                                                                         media_type=rr.MediaType.MARKDOWN), static=True)
+            where = f"camera/{name}" if intr is not None else f"world/{name}/path"
+            rec.log(f"{where}/dropped", rr.TextLog(f"frame {fid} dropped by the tracking: {why}", level="WARN"))
 
 
 def log_evaluation(rec, ds, tracking, wires: dict, calibration_all: dict, trials: list[dict], correction) -> None:
@@ -346,42 +246,53 @@ def log_evaluation(rec, ds, tracking, wires: dict, calibration_all: dict, trials
                     rec.log(f"study/{seq}/{col}/{q}", rr.Scalars(float(x)))
 
 
-def log_stage(stage: str, path, ds, tracking, *, calibration_all: dict | None = None, segments: dict | None = None,
-              wires: dict | None = None, trials: list[dict] | None = None, options: RerunOptions | None = None,
-              evaluation=None) -> None:
+def log_stage(stage: str, path, ds, tracking, *, calibration: dict | None = None, segments: dict | None = None,
+              wires: dict | None = None, trials: list[dict] | None = None, dropped: dict | None = None,
+              options: RerunOptions | None = None, evaluation=None) -> None:
     """Write one stage's recording (``results/<dataset>/rerun/<stage>.rrd``).
 
     Parameters
     ----------
     stage : str
-        One of :data:`STAGES`.
+        One of :data:`STAGES` (a plane of unknown pose: :data:`UNKNOWN_PLANE_STAGES`).
     path : path-like
         The ``.rrd`` to write.
     ds, tracking
         The dataset and its :class:`~planecal.tracking.TrackingResult`.
-    calibration_all, segments, wires : dict, optional
-        What the stage shows (``calibration_all.json``, ``segments.json``, ``wires.json``):
-        every stage but ``tracking`` needs the calibration, ``segmentation`` the segments and
-        wires, ``evaluation`` the wires.
+    calibration : dict, optional
+        ``calibration`` and ``evaluation``: ``calibration_all.json`` (known plane) or the
+        calibration document ``reports/<dataset>/calibration.json`` (plane unknown).
+    segments, wires : dict, optional
+        ``segments.json`` (``segmentation``, ``calibration``), ``wires.json`` (``segmentation``
+        and ``evaluation`` of a dataset with validation frames).
     trials : list of dict, optional
         ``evaluation``: the evaluated trials of the study (none: the all-frame calibration only).
+    dropped : dict of str to list of (frame id, reason), optional
+        ``calibration``: per sequence, the frames its measurements left out (known plane;
+        a document's ``dropped_frames`` are read from it).
     options : RerunOptions, optional
     evaluation : EvaluationOptions, optional
         ``evaluation``: the speed-of-sound correction.
     """
+    from planecal.pipeline.rerun_frames import log_frame_fits, log_segmentation
+    from planecal.pipeline.rerun_scene import log_scene, log_verdict
+
     options = RerunOptions() if options is None else options
     if stage not in STAGES:
         raise ValueError(f"unknown stage {stage!r} (stages: {', '.join(STAGES)})")
     rec = recording(ds.name, path)
     if stage == "tracking":
-        rec.send_blueprint(blueprint(list(ds.sequences)))
+        rec.send_blueprint(blueprint(list(ds.sequences), camera=tracking.intrinsics is not None,
+                                     study=ds.validation is not None))
         log_tracking(rec, ds, tracking, options.max_frames)
     elif stage == "segmentation":
-        log_segmentation(rec, ds, segments, wires, tracking, calibration_all, options.max_frames)
+        log_segmentation(rec, ds, segments, wires)
     elif stage == "calibration":
-        log_calibration(rec, ds, tracking, calibration_all, options.max_frames)
+        log_frame_fits(rec, ds, segments, tracking, calibration, dropped)
+        log_scene(rec, ds, tracking, calibration, options.max_frames)
+        log_verdict(rec, ds, calibration)
     else:
         from planecal.study.evaluate import sound_speed_correction
 
-        log_evaluation(rec, ds, tracking, wires, calibration_all, trials or [], sound_speed_correction(ds, evaluation))
+        log_evaluation(rec, ds, tracking, wires, calibration, trials or [], sound_speed_correction(ds, evaluation))
     rec.flush()

@@ -74,6 +74,44 @@ def competing_line(rec: dict | None, bullet: str = "- ") -> list[str]:
     return []
 
 
+def unknown_plane_lines(d: dict, bullet: str = "- ") -> list[str]:
+    """What an unknown-plane calibration document adds (``method: unknown_plane``): the plane
+    estimated with it, the weakest combination of the 11 parameters, the motion check, the
+    dropped frames."""
+    if d.get("method") != "unknown_plane" and (d.get("diagnostics") or {}).get("method") != "unknown_plane":
+        return []
+    dg, u = d.get("diagnostics") or {}, d.get("uncertainty") or {}
+    lines = []
+    pl = d.get("plane")
+    if pl:
+        jk = (f"; jackknife {pl['jackknife_std_d_mm']:.3g} mm, {pl['jackknife_std_normal_deg']:.3g} deg"
+              if "jackknife_std_d_mm" in pl else "")
+        lines.append(f"{bullet}plane (estimated with the calibration, in the tracker's reference frame): n = "
+                     f"{[round(x, 5) for x in pl['normal']]}, d = {pl['d_mm']:.3f} mm (formal std {pl['std_d_mm']:.3g} mm, "
+                     f"{pl['std_normal_deg']:.3g} deg{jk})")
+    obs = dg.get("observability") or {}
+    if obs.get("weakest_direction"):
+        combo = " ".join(f"{v:+.2f} {k}" for k, v in obs["weakest_direction"].items())
+        lines.append(f"{bullet}weakest combination of the 11 parameters: {combo} (information eigenvalue ratio "
+                     f"{obs['min_eigen_ratio']:.2g}; weak below {obs.get('weak_threshold', 1e-6):g})")
+    if u.get("worst_direction_std_mm") is not None:
+        lines.append(f"{bullet}least determined direction of the calibration (jackknife): "
+                     f"{u['worst_direction_std_mm']:.3g} mm of mapped points (tolerance 1 mm)")
+    m = dg.get("motion")
+    if m:
+        lines.append(f"{bullet}motion: rotation spreads {', '.join(f'{x:.1f}' for x in m['spread_deg'])} deg about the "
+                     f"probe's principal axes ({m['frames']} frames); at {m['tracking_noise_mm']:g} mm of tracking error "
+                     f"per frame it allows {m['predicted_std_mm']:.3g} mm at best (refused above {m['limit_mm']:g} mm)")
+    if d.get("residuals"):
+        lines.append(f"{bullet}residuals: {d['residuals']['rms_px']:.3f} px in the image, {d['residuals']['rms_mm']:.3f} mm "
+                     "from the plane")
+    if d.get("dropped_frames") is not None:
+        dropped = d["dropped_frames"]
+        shown = "; ".join(f"{f}: {r}" for f, r in dropped[:5]) + ("; ..." if len(dropped) > 5 else "")
+        lines.append(f"{bullet}frames dropped: {len(dropped)} of {len(d.get('frames_used', []))}" + (f" ({shown})" if dropped else ""))
+    return lines
+
+
 def diagnostics_markdown(sequences: dict, dataset: str) -> str:
     """A report section on the diagnostics of each sequence's all-frame calibration.
 
@@ -81,7 +119,8 @@ def diagnostics_markdown(sequences: dict, dataset: str) -> str:
     ----------
     sequences : dict
         ``{sequence: calibration dict}`` as ``calibration_all.json`` holds them
-        (:meth:`CalibrationOutcome.to_dict` plus ``kind``).
+        (:meth:`CalibrationOutcome.to_dict` plus ``kind``), or an unknown-plane calibration
+        document (``{sequence: document}``: its plane, motion and dropped frames too).
     """
     L = [f"# Calibration diagnostics: {dataset}", "", "## Verdict", ""]
     for name, d in sequences.items():
@@ -113,8 +152,9 @@ def diagnostics_markdown(sequences: dict, dataset: str) -> str:
                 L.append(f"- worst direction (jackknife): {md[0].get('text', '')}: {md[0]['std_mm']:.3g} mm")
         if u and "point_error_mm" in u:
             pe = u["point_error_mm"]
+            n = u.get("n_replicates", u.get("frames"))
             L.append(f"- misfit-aware mapped-point std: p50 {pe['p50']:.3f} mm, p95 {pe['p95']:.3f} mm "
-                     f"({u['n_replicates']} replicates; trustworthy: {'yes' if u.get('trustworthy') else 'no'}; "
+                     f"({n} replicates; trustworthy: {'yes' if u.get('trustworthy') else 'no'}; "
                      "errors in the declared numbers are not in it)")
         if c.get("line_angle_spread_deg") is not None:
             cp = c.get("common_point_angle_deg")
@@ -125,6 +165,7 @@ def diagnostics_markdown(sequences: dict, dataset: str) -> str:
             L.append(f"- goodness of fit: residuals {g['ratio']:.2f} x the reported noise (critical {g['critical_ratio']:.2f}, "
                      f"chi-square {g['chi2']:.1f} on {g['dof']} dof, p = {g['p_value']:.2g}): "
                      f"{'consistent' if g['consistent'] else 'INCONSISTENT'}")
+        L += unknown_plane_lines(d)
         L += sensitivity_lines(d.get("sensitivity"))
         L += consistency_lines(dg.get("consistency"))
         L += competing_line(dg.get("competing_models"))

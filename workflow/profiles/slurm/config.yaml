@@ -15,3 +15,5 @@ default-resources:
 set-resources:
   acquire:
     cpus_per_task: 2
+# as profiles/default (which this profile replaces): a dataset a job refuses is skipped, the others run
+keep-going: true
