@@ -11,7 +11,8 @@ and a job that refuses its dataset leaves the record the main process's summary 
 cluster user depends on (docs/pipeline.md, "On a cluster").
 
 Three jobs on the suite's tiny session as a tracker's recording (its tracking and segmentation)
-and a copy of it with one undecodable frame (its segmentation fails: that dataset is skipped).
+and a copy of it with one undecodable frame (its segmentation fails: that dataset is skipped),
+beside a dataset the checks before any job skip.
 """
 
 from __future__ import annotations
@@ -60,6 +61,9 @@ def test_the_workflow_runs_through_a_cluster_executor(tmp_path, tiny_session):
     frames = yaml.safe_load((wd / "data" / "bad" / "dataset.yaml").read_text())["sequences"]["single_plane"]["frames"]
     victim = wd / "data" / "bad" / frames[1]["ultrasound"]
     victim.write_bytes(undecodable_png(victim.read_bytes()))
+    (wd / "data" / "typo").mkdir()  # skipped before any job: the summary of the main process has both kinds
+    (wd / "data" / "typo" / "dataset.yaml").write_text(
+        (wd / "data" / "good" / "dataset.yaml").read_text().replace("ultrasound:", "ultrasund:", 1))
     queue = tmp_path / "queue"
     queue.mkdir()
     (tmp_path / "submit.sh").write_text(SUBMIT.format(queue=queue))
@@ -82,8 +86,10 @@ def test_the_workflow_runs_through_a_cluster_executor(tmp_path, tiny_session):
     out = r.stdout + r.stderr
     # the bad dataset is skipped (recorded by its job on the "node", read by the main process), the run says so
     assert r.returncode == 3, out[-4000:]
-    summary = [x for x in r.stderr.splitlines() if "skipped" in x and "'bad'" in x]
-    assert summary and "segment" in summary[-1] and victim.name in summary[-1], out[-3000:]
+    tail = r.stderr[r.stderr.rindex("2 skipped, the others processed"):].splitlines()
+    bad = [x for x in tail if "dataset 'bad' skipped" in x]
+    assert bad and "step 'segment' refused it" in bad[0] and victim.name in bad[0], out[-3000:]
+    assert any("dataset 'typo' skipped" in x and "did you mean 'ultrasound'" in x for x in tail), tail
     assert (wd / "logs" / "bad" / "segment.skipped").is_file()
     assert not (wd / "results" / "bad" / "segments.json").exists()
     # every job went through the submit script, with the resources its rule declares, and ran

@@ -124,9 +124,10 @@ def merge_recordings(inputs, output, *, analytics: bool = RerunOptions.analytics
     return r.stdout
 
 
-def blueprint(sequences: list[str], camera: bool = True, study: bool = True):
+def blueprint(sequences: list[str], camera: bool = True, study: bool = True, validation: bool = True):
     """The default layout: 3D scene, ultrasound views, the residuals and the verdict; camera
-    views (``camera``) and the study's plots (``study``) when the dataset has them."""
+    views (``camera``), the validation frames (``validation``) and the study's plots (``study``)
+    when the dataset has them."""
     import rerun.blueprint as rrb
 
     us = [rrb.Spatial2DView(origin=f"ultrasound/{s}", name=f"ultrasound {s}") for s in sequences]
@@ -135,7 +136,7 @@ def blueprint(sequences: list[str], camera: bool = True, study: bool = True):
                         rrb.TextDocumentView(origin="calibration", name="verdict"))
     tabs = [rrb.Horizontal(rrb.Spatial3DView(origin="world", name="3D scene"), side, column_shares=[3, 2],
                            name="calibration"),
-            rrb.Grid(*us, *([rrb.Spatial2DView(origin="ultrasound/validation", name="validation")] if study else []),
+            rrb.Grid(*us, *([rrb.Spatial2DView(origin="ultrasound/validation", name="validation")] if validation else []),
                      name="ultrasound")]
     if cam:
         tabs.append(rrb.Grid(*cam, name="camera"))
@@ -144,7 +145,6 @@ def blueprint(sequences: list[str], camera: bool = True, study: bool = True):
     return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=True)
 
 
-# --------------------------------------------------------------------------- stages
 def log_tracking(rec, ds, tracking, max_frames: int | None = RerunOptions.max_frames) -> None:
     """The 3D scene of poses (every tracked frame, the probe's path) and phantoms; camera frames
     (``max_frames``, evenly spaced) with the board corners and axes; dropped poses and why."""
@@ -282,8 +282,9 @@ def log_stage(stage: str, path, ds, tracking, *, calibration: dict | None = None
         raise ValueError(f"unknown stage {stage!r} (stages: {', '.join(STAGES)})")
     rec = recording(ds.name, path)
     if stage == "tracking":
-        rec.send_blueprint(blueprint(list(ds.sequences), camera=tracking.intrinsics is not None,
-                                     study=ds.validation is not None))
+        known = any(ds.sequence_kind(k) != "unknown_plane" for k in ds.sequences)
+        rec.send_blueprint(blueprint(list(ds.sequences), camera=tracking.intrinsics is not None, study=known,
+                                     validation=ds.validation is not None))
         log_tracking(rec, ds, tracking, options.max_frames)
     elif stage == "segmentation":
         log_segmentation(rec, ds, segments, wires)
