@@ -29,8 +29,8 @@ tracker's reference, is ``world``; OpenCV camera axes, x right, y down)::
     world/validation                   reconstructed wire points vs wire crossings
     study/<sequence>/...               trial errors as scalars over N (timeline "n_frames")
 
-Size: images are JPEG-encoded; the recording of the default simulated session is about
-NN MB, that of the PLUS single-wall sweep (100 frames) about NN MB (docs/pipeline.md).
+Size: images are JPEG-encoded; the recording of the default simulated session is 9.8 MB, that
+of the PLUS single-wall sweep (100 frames) 0.60 MB (docs/pipeline.md, "The debug recording").
 
 Usage analytics. The ``rerun`` command (``rerun rrd merge``) writes usage analytics under the
 user's home (``~/.config/rerun/analytics.json``, ``~/.local/share/rerun/analytics/``) and
