@@ -349,6 +349,9 @@ def test_rerun_is_deterministic(run, tmp_path):
     results, write the same bytes. (Table 1 and the figures are drawn from that table.)"""
     wd, _ = run
     wd2 = copy_of(wd, tmp_path / "again")
+    for folder in (wd2 / "data").iterdir():  # the session alone: no dataset skipped (the run would exit 3)
+        if folder.is_dir() and folder.name != "sim_tiny":
+            shutil.rmtree(folder)
     before = {f: (wd / f).read_bytes() for f in DETERMINISTIC}
     forced = ("segment", "measurements", "calibrate_all", "trials", "evaluate")
     r = snakemake(wd2, "reports/sim_tiny/trials.csv", "--forcerun", *forced)
