@@ -247,3 +247,33 @@ def test_the_dataset_schema_documents_the_study_key():
     assert schema["properties"]["study"]["enum"] == ["none", "trials", "paper"]
     assert schema["properties"]["study"]["default"] == "none"
     assert "study:" in (REPO / "docs" / "dataset_format.md").read_text()
+
+
+def test_the_readmes_outputs_table_is_what_each_kind_of_dataset_gets():
+    """The README's table of reports/<dataset>/ files against what the pipeline plans for each
+    kind: the first five rows are every calibrated dataset's (known plane and plane unknown), and
+    every file a known-plane or unknown-plane dataset gets is in the table (tests/test_pipeline.py
+    checks that a run writes them)."""
+    import fnmatch
+    import re
+
+    text = (REPO / "README.md").read_text()
+    table = text[text.index("| file in `reports/<dataset>/` |"):].split("\n\n", 1)[0].splitlines()[2:]
+    rows = []
+    for line in table:
+        names = re.findall(r"`([^`]+)`", line.split("|")[1])
+        expanded = []
+        for n in names:
+            m = re.fullmatch(r"(.*)\{([^}]+)\}(.*)", n)
+            expanded += [f"{m.group(1)}{e}{m.group(3)}" for e in m.group(2).split(",")] if m else [n]
+        rows.append(expanded)
+    assert "first five files" in text
+    for files in rows[:5]:
+        for f in files:
+            assert f in CALIBRATION_FILES and f in UNKNOWN_PLANE_FILES, f
+    listed = [f for files in rows for f in files]
+    for f in set(CALIBRATION_FILES) | set(UNKNOWN_PLANE_FILES):
+        assert any(fnmatch.fnmatch(f, pat) for pat in listed), f"{f} is not in the README's outputs table"
+    planned = set(CALIBRATION_FILES) | set(UNKNOWN_PLANE_FILES) | set(STUDY_FILES) | set(GROUND_TRUTH_STUDY_FILES)
+    for pat in listed:
+        assert pat in ("lag.json", "lag.png") or any(fnmatch.fnmatch(f, pat) for f in planned), pat
