@@ -105,3 +105,34 @@ def predicted_lines(entry: dict, cal, track, image_size) -> dict:
         lines = cal.plane_to_image_line(planes)
         out[int(fid)] = [s for s in (clip_line_to_image(l, size) for l in lines if np.all(np.isfinite(l))) if s is not None]
     return out
+
+
+def entry_imaging(entry: dict):
+    """The :class:`~planecal.imaging.model.ImagingModel` a calibration dict records, or None."""
+    im = entry.get("imaging_model")
+    if not im:
+        return None
+    from planecal.imaging.model import ImagingModel
+
+    return ImagingModel.from_dict(im)
+
+
+def to_recorded(imaging, segments, samples: int = 24) -> list:
+    """Segments (each (2, 2)) in the estimate's display -> polylines (samples, 2) where the
+    recorded images (the calibration medium) show them: a straight line at the scanner's own
+    speed is curved in water (a curvilinear probe's range remap is not affine)."""
+    if imaging is None or imaging.measurement_ratio == 1.0:
+        return [np.asarray(s, float) for s in segments]
+    t = np.linspace(0.0, 1.0, samples)[:, None]
+    return [imaging.geometry.remap(np.asarray(s, float)[0] + t * (np.asarray(s, float)[1] - np.asarray(s, float)[0]),
+                                   1.0 / imaging.measurement_ratio) for s in segments]
+
+
+def calibration_for_speed(entry: dict, speed: float):
+    """The calibration (:class:`~planecal.Calibration`) of a calibration dict for images taken at
+    ``speed`` m/s (its estimate when it records no imaging model)."""
+    from planecal.calibration import Calibration
+
+    cal = Calibration.from_dict(entry)
+    im = entry_imaging(entry)
+    return cal if im is None else im.for_medium(cal, float(speed)).calibration

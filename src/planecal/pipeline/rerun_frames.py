@@ -23,7 +23,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from planecal.pipeline.rerun_draw import DETECTED, INLIER, OUTLIER, REPROJECTED, calibration_entries, jpeg, predicted_lines
+from planecal.pipeline.rerun_draw import (
+    DETECTED,
+    INLIER,
+    OUTLIER,
+    REPROJECTED,
+    calibration_entries,
+    entry_imaging,
+    jpeg,
+    predicted_lines,
+    to_recorded,
+)
 
 __all__ = ["frame_residuals_px", "log_frame_fits", "log_segmentation"]
 
@@ -115,6 +125,9 @@ def log_frame_fits(rec, ds, segments: dict, tracking, calibration: dict, dropped
         frames = segments["sequences"].get(name, {})
         inl = {(int(f), int(c)) for f, c, *_ in entry.get("inliers", [])}
         used = {int(f) for f in entry.get("frames_used", [])}
+        # the calibration predicts lines in its estimate's display (the scanner's own speed with the
+        # scan-geometry model): drawn where the recorded images show them; residuals where it fitted
+        imaging = entry_imaging(entry)
         lines = predicted_lines(entry, cal, track, size)
         reasons = {int(f): str(r) for f, r in (dropped or {}).get(name, [])}
         reasons.update({int(f): str(r) for f, r in entry.get("dropped_frames", [])})
@@ -129,10 +142,14 @@ def log_frame_fits(rec, ds, segments: dict, tracking, calibration: dict, dropped
             rec.log(f"ultrasound/{name}/candidates/outlier",
                     rr.LineStrips2D([np.asarray(c["segment"]) for k, c in enumerate(cands) if k not in good],
                                     colors=[OUTLIER], radii=1.5))
-            rec.log(f"ultrasound/{name}/reprojected_plane", rr.LineStrips2D(lines.get(fid, []), colors=[REPROJECTED], radii=0.8))
+            rec.log(f"ultrasound/{name}/reprojected_plane", rr.LineStrips2D(to_recorded(imaging, lines.get(fid, [])),
+                                                                           colors=[REPROJECTED], radii=0.8))
             if good:
                 c = cands[good[0]]
-                r = frame_residuals_px(c["points"] if len(c.get("points", [])) >= 2 else c["segment"], lines.get(fid, []))
+                pts = np.asarray(c["points"] if len(c.get("points", [])) >= 2 else c["segment"], float).reshape(-1, 2)
+                if imaging is not None:
+                    pts = imaging.to_estimate_display(pts)
+                r = frame_residuals_px(pts, lines.get(fid, []))
                 if np.isfinite(r):
                     rec.log(f"residuals/{name}/rms_px", rr.Scalars(r))
             why = reasons.get(fid)

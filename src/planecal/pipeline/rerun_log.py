@@ -293,7 +293,9 @@ def log_stage(stage: str, path, ds, tracking, *, calibration: dict | None = None
         log_scene(rec, ds, tracking, calibration, options.max_frames)
         log_verdict(rec, ds, calibration)
     else:
+        from planecal.imaging.model import document_estimate_speed
         from planecal.study.evaluate import sound_speed_correction
 
-        log_evaluation(rec, ds, tracking, wires, calibration, trials or [], sound_speed_correction(ds, evaluation))
+        c_e = document_estimate_speed(calibration["sequences"][calibration["primary"]], ds.speed_of_sound.calibration_medium)
+        log_evaluation(rec, ds, tracking, wires, calibration, trials or [], sound_speed_correction(ds, evaluation, c_e))
     rec.flush()

@@ -27,7 +27,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from planecal.pipeline.rerun_draw import MINUS_SIGMA, PLUS_SIGMA, calibration_entries, evenly_spaced, plane_quad
+from planecal.pipeline.rerun_draw import (
+    MINUS_SIGMA,
+    PLUS_SIGMA,
+    calibration_entries,
+    calibration_for_speed,
+    evenly_spaced,
+    plane_quad,
+)
 
 __all__ = ["REASON_ENTITIES", "log_scene", "log_verdict", "reason_entity", "weak_direction"]
 
@@ -157,8 +164,11 @@ def log_scene(rec, ds, tracking, calibration: dict, max_frames: int | None) -> N
     for name, st in seqs:
         entry = entries.get(name, entries[primary])
         cal = Calibration.from_dict(entry)
-        verts = cal.image_to_marker(np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float))
-        rec.log(f"world/{name}/marker/scan_plane_outline", rr.LineStrips3D([_outline(cal, w, h)], colors=[(255, 255, 0)]),
+        # each image placed by the calibration for the medium it was taken in
+        speed = ds.speed_of_sound.validation_medium if name == "validation" else ds.speed_of_sound.calibration_medium
+        placed = calibration_for_speed(entry, speed) if speed else cal
+        verts = placed.image_to_marker(np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float))
+        rec.log(f"world/{name}/marker/scan_plane_outline", rr.LineStrips3D([_outline(placed, w, h)], colors=[(255, 255, 0)]),
                 static=True)
         keep = set(evenly_spaced(st.ids, max_frames))
         for fid, img in ultrasound_frames(ds, name):
