@@ -85,7 +85,7 @@ def declared_session(n: int, seed: int, *, probe: float = 1.0, phantom: float = 
                                 nominal_spacing_mm=(0.30, 0.30))
     decl = DeclaredGeometry(
         sequence="single_plane", phantom="floor", planes=declared_plane[None], station_from_phantom=tracked_floor,
-        station_from_marker=station_from_marker, probe_marker="probe", probe_square_mm=10.0, phantom_marker="floor",
+        station_from_marker=station_from_marker, probe_marker="probe", probe_square_mm=10.0, phantom_marker="floor", camera=True,
         phantom_square_mm=12.0, probe_squares_across=7, phantom_squares_across=9,
         speeds_m_s={"scanner": 1540.0, "calibration_medium": 1482.0, "validation_medium": None},
         nominal_spacing_mm=(0.30, 0.30))

@@ -10,7 +10,8 @@ docs/calibration_document.md) and the same transform beside it for PLUS (``*_plu
 Exit status: 0 when written; 2 when refused (bad input, undetermined calibration: nothing is
 written); 3 (:data:`planecal.trust.verdict.EXIT_INCONSISTENT`) when the calibration was written
 for inspection but is known to be inconsistent with its data (the goodness-of-fit test failed,
-or the data contradict a declared plane or board), unless ``--accept-inconsistent``.
+the data contradict a declared plane or board, or the validation frames' PRA is beyond what the
+stated uncertainty predicts), unless ``--accept-inconsistent``.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from planecal.io.slicer import slicer_path
 from planecal.measurements import dataset_measurements
 from planecal.segmentation.driver import segment_dataset
 from planecal.trust.declared import declared_geometry
-from planecal.trust.report import competing_line, consistency_lines, sensitivity_lines
+from planecal.trust.report import basis_lines, competing_line, consistency_lines, sensitivity_lines, validation_lines
 from planecal.trust.verdict import EXIT_INCONSISTENT
 
 log = logging.getLogger("planecal")
@@ -96,6 +97,8 @@ def format_diagnostics(out) -> list[str]:
                      + ("consistent" if g["consistent"] else "INCONSISTENT"))
     lines += sensitivity_lines(out.sensitivity, bullet="  ")
     lines += consistency_lines(d.get("consistency"), bullet="  ")
+    lines += validation_lines(d.get("validation"), bullet="  ")
+    lines += basis_lines(d.get("accuracy_basis"), bullet="  ")
     lines += competing_line(d.get("competing_models"), bullet="  ")
     if "confident" in d:
         lines.append("  confident: " + ("yes" if d["confident"] else "NO (see the warnings)"))
@@ -125,8 +128,9 @@ def main_calibrate(args) -> int:
     if name not in meas:
         raise DatasetError(f"{ds.file}: --sequence {name!r}: no such calibration sequence (have: {', '.join(meas)})")
     options = CalibrationOptions().replace(ransac=ransac_overrides(args))  # the schema's defaults, as the pipeline's
-    out, timing = calibrate_moving_sequence(meas[name], ds, tracking, name, options=options,
-                                            declared=declared_geometry(ds, tracking, name))
+    decl = declared_geometry(ds, tracking, name)
+    out, timing = calibrate_moving_sequence(meas[name], ds, tracking, name, options=options, declared=decl)
+    out = _validated(out, ds, tracking, decl, options)
     print(format_calibration(out, f"{ds.name}/{name}"))
     if timing is not None:
         print("  " + timing_line(timing))
@@ -137,6 +141,17 @@ def main_calibrate(args) -> int:
                       extra=None if timing is None else {"line_timing": timing})
     print(written(target), file=sys.stderr)
     return inconsistent_status(out, args)
+
+
+def _validated(out, ds, tracking, decl, options):
+    """``out`` with the validation frames' check in its verdict (:func:`planecal.trust.validated.validate`)."""
+    if ds.validation is None or decl is None:
+        return out
+    from planecal.trust.validated import validate
+    from planecal.wires.driver import detect_wires_dataset
+
+    return validate(out, ds, tracking, detect_wires_dataset(ds), decl,
+                    tracking_noise_mm=options.diagnostics.tracking_noise_mm)
 
 
 def timing_line(rec: dict) -> str:

@@ -124,7 +124,31 @@ def _board(ctx: _Ctx, b: dict, fp: str, *, marker: bool = True) -> Board:
                      "corners along the marker's y and x axes, and x runs along the board's longer side "
                      f"(the larger count is 'columns'); declare this board as rows: {cols}, columns: {rows}. "
                      "Swapped counts would be accepted by the detector and turn the marker frame by 90 degrees")
-    return Board(rows, cols, s)
+    tol = b.get("square_tolerance_mm")
+    if tol is not None and not float(tol) < 0.1 * s:
+        ctx.fail(f"{fp}.square_tolerance_mm", f"expected a tolerance below a tenth of the square ({s:g} mm), got {tol:g} mm: "
+                                              "it is how well the measured square is known, e.g. 0.01-0.05 mm")
+    return Board(rows, cols, s, None if tol is None else float(tol))
+
+
+def _plane_tolerances(ctx: _Ctx, p: dict, fp: str) -> tuple | None:
+    """A plane phantom's ``plane_tolerance``: per plane ``(offset_mm, normal_deg)``, or None."""
+    tol = p.get("plane_tolerance")
+    if tol is None:
+        return None
+    if "planes" not in p:
+        ctx.fail(f"{fp}.plane_tolerance", "given for a phantom without 'planes'")
+    n = len(p["planes"])
+    items = [tol] * n if isinstance(tol, dict) else list(tol)
+    if len(items) != n:
+        ctx.fail(f"{fp}.plane_tolerance", f"expected one mapping for every plane or a list of {n} (one per plane), "
+                                          f"got a list of {len(items)}")
+    for k, t in enumerate(items):
+        if float(t.get("normal_deg", 0.0)) >= 10.0:
+            ctx.fail(f"{fp}.plane_tolerance" + ("" if isinstance(tol, dict) else f"[{k}]") + ".normal_deg",
+                     f"expected an angle below 10 deg, got {t['normal_deg']:g}: it is how well the measured normal is known")
+    return tuple((None if "offset_mm" not in t else float(t["offset_mm"]),
+                  None if "normal_deg" not in t else float(t["normal_deg"])) for t in items)
 
 
 def _frames(ctx: _Ctx, frames: list, fp: str, tracking: str) -> list[Frame]:
@@ -300,6 +324,7 @@ def _phantom(ctx: _Ctx, name: str, p: dict, markers: dict[str, Board], tracking:
         pose=ctx.rigid(p.get("pose"), f"{fp}.pose"),
         planes=_planes(ctx, p["planes"], f"{fp}.planes") if "planes" in p else None,
         wires=_wires(ctx, p["wires"], f"{fp}.wires") if "wires" in p else None,
+        plane_tolerances=_plane_tolerances(ctx, p, fp),
     )
 
 

@@ -18,11 +18,14 @@ class Board:
 
     The board's frame (the marker frame): origin at the first inner corner, x along the
     first row of inner corners, y along the first column, z = x cross y.
+    ``square_tolerance_mm``: the square is declared as measured, known to +- this (mm); None:
+    the nominal printed size (docs/dataset_format.md, "Declared as measured").
     """
 
     rows: int
     columns: int
     square_mm: float
+    square_tolerance_mm: float | None = None
 
     def object_points(self) -> np.ndarray:
         """Inner corners in the board frame, shape (rows*columns, 3), mm.
@@ -115,6 +118,9 @@ class Phantom:
     pose_unknown : bool
         ``pose: unknown``: one flat plane whose pose in the station frame is estimated with
         the calibration (``pose`` and ``planes`` are then None).
+    plane_tolerances : tuple or None
+        Per plane, ``(offset_mm, normal_deg)`` it is declared as measured to (either may be
+        None); None when no ``plane_tolerance`` is declared.
     """
 
     name: str
@@ -124,6 +130,7 @@ class Phantom:
     planes: np.ndarray | None
     wires: list[Wire] | None
     pose_unknown: bool = False
+    plane_tolerances: tuple | None = None
 
 
 @dataclass(frozen=True, eq=False)

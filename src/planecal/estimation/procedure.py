@@ -124,8 +124,10 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
         checked = check_declared(ref.calibration, declared, in_frames, arr.plane_ids[keep], arr.planes[keep], pts,
                                  image_size if image_size is not None else _extent(pts),
                                  uncertainty=unc, covariance=ref.covariance,
-                                 goodness_of_fit=diagnostics.get("goodness_of_fit"))
+                                 goodness_of_fit=diagnostics.get("goodness_of_fit"), tolerance_mm=dg.tolerance_mm,
+                                 motion=out.diagnostics.get("motion"))
         out.diagnostics["consistency"] = checked.consistency
+        out.diagnostics["accuracy_basis"] = checked.basis
     notes = tuple(checked.notes) if checked else ()
     warnings = (plausibility_warnings(out, meas.nominal_spacing_mm) + ((comp_warning,) if comp_warning else ())
                 + tuple(diag_warnings) + (tuple(checked.warnings) if checked else ()) + notes)

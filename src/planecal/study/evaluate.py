@@ -271,8 +271,12 @@ POINT_COLUMNS = (
 )
 
 
-def sound_speed_correction(ds, options: EvaluationOptions | None = None) -> SoundSpeedCorrection:
+def sound_speed_correction(ds, options: EvaluationOptions | None = None, *,
+                           calibration_speed_m_s: float | None = None) -> SoundSpeedCorrection:
     """The correction from the dataset's calibration medium to its validation medium.
+
+    ``calibration_speed_m_s``: the speed the calibration is for (default the dataset's
+    ``speed_of_sound_m_s.calibration_medium``); the ratio is ``c_validation`` over it.
 
     ``options`` (:class:`~planecal.evaluation.options.EvaluationOptions`, default the schema's)
     give the method (``speed_of_sound_correction``) and the axes of ``scale``. For ``scanline``
@@ -289,7 +293,8 @@ def sound_speed_correction(ds, options: EvaluationOptions | None = None) -> Soun
     method, axes = options.speed_of_sound_correction, options.speed_of_sound_axes
     if ds.validation is None or ds.speed_of_sound.validation_medium is None:
         return SoundSpeedCorrection(ratio=1.0, method="none")
-    ratio = float(ds.speed_of_sound.validation_medium) / float(ds.speed_of_sound.calibration_medium)
+    c_cal = float(ds.speed_of_sound.calibration_medium if calibration_speed_m_s is None else calibration_speed_m_s)
+    ratio = float(ds.speed_of_sound.validation_medium) / c_cal
     geometry = None
     if method == "scanline":
         geometry = dataset_scan_geometry(

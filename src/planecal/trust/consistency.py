@@ -256,7 +256,8 @@ def plane_consistency(cal: Calibration, decl: DeclaredGeometry, frames, plane_id
         entry = {"plane": decl.plane_key(i), "n_frames": n_frames, "pivot_mm": c.tolist(),
                  "offset_mm": offset, "offset_std_mm": float(np.sqrt(C[2, 2])),
                  "tilt_deg": float(np.degrees(np.linalg.norm(tilt))),
-                 "tilt_std_deg": float(np.degrees(np.sqrt(np.trace(C[:2, :2]) / 2)))}
+                 "tilt_std_deg": float(np.degrees(np.sqrt(np.trace(C[:2, :2]) / 2))),
+                 "tilt_cov_rad2": C[:2, :2].tolist(), "tilt_axes": E.tolist(), "n_replicates": F}
         probe_side = np.mean([np.sign((Tp[:3, :3] @ n0) @ T[:3, 3] + d0 - (Tp[:3, :3] @ n0) @ Tp[:3, 3])
                               for T in decl.station_from_marker.values()])
         entry["towards_probe"] = bool(offset * probe_side > 0)
@@ -292,6 +293,38 @@ def _detectable(std: float, F: int, alpha: float, power: float = 0.95) -> float:
     """The smallest plane offset (mm) the offset test catches with probability ``power``."""
     dof = max(F - 1, 1)
     return float(OFFSET_ALLOWANCE_MM + (t_ppf(dof, 1 - alpha / 4) + t_ppf(dof, power)) * std)
+
+
+def detectable_tilt_deg(entry: dict, direction, alpha: float, power: float = 0.95) -> float | None:
+    """The smallest tilt (deg) of the declared normal along ``direction`` (3,), phantom frame,
+    that the tilt test of ``entry`` (a plane of :func:`plane_consistency`) catches with
+    probability at least ``power``.
+
+    A lower bound of the T^2 statistic for a tilt ``q`` along the unit tangent ``e`` is
+    ``(e^T C^-1 q)^2 / (e^T C^-1 e)``, a squared normal with mean ``|q - allowance| / s_e``,
+    ``s_e = (e^T C^-1 e)^-1/2``: the test then rejects with at least ``power`` once
+    ``|q| >= allowance + (sqrt(T^2_crit) + t(power)) s_e`` (conservative: the offset the tilt
+    also makes at the scanned region, which the offset test sees, is not counted).
+    """
+    if entry.get("tilt_cov_rad2") is None or entry.get("n_replicates") is None:
+        return None
+    F = int(entry["n_replicates"])
+    dof = F - 1
+    if dof <= 2:
+        return None
+    e = np.asarray(entry["tilt_axes"], float).T @ np.asarray(direction, float)
+    if not np.linalg.norm(e) > 0:
+        return None
+    e = e / np.linalg.norm(e)
+    try:
+        info = float(e @ np.linalg.solve(np.asarray(entry["tilt_cov_rad2"], float), e))
+    except np.linalg.LinAlgError:
+        return None
+    if not info > 0:
+        return None
+    n = dof - 1  # T^2 (dof - 1) / (2 dof) ~ F(2, dof - 1)
+    t2_crit = n / 2 * ((alpha / 2) ** (-2.0 / n) - 1.0) * 2 * dof / n
+    return float(TILT_ALLOWANCE_DEG + np.degrees((np.sqrt(t2_crit) + t_ppf(dof, power)) / np.sqrt(info)))
 
 
 def _shrunk(tilt, offset) -> np.ndarray:

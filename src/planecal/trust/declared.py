@@ -60,6 +60,12 @@ class DeclaredGeometry:
     speeds_m_s : dict
         ``scanner``, ``calibration_medium``, ``validation_medium`` (may be None).
     nominal_spacing_mm : tuple or None
+    probe_square_tolerance_mm, phantom_square_tolerance_mm : float or None
+        The boards' ``square_tolerance_mm``: declared as measured to +- this (None: nominal).
+    plane_tolerances : tuple or None
+        Per plane, ``(offset_mm, normal_deg)`` declared as measured (either may be None).
+    camera : bool
+        Camera tracking (the boards' common print scale matters: :mod:`planecal.trust.axial`).
     """
 
     sequence: str
@@ -75,6 +81,10 @@ class DeclaredGeometry:
     phantom_squares_across: int | None = None
     speeds_m_s: dict | None = None
     nominal_spacing_mm: tuple | None = None
+    probe_square_tolerance_mm: float | None = None
+    phantom_square_tolerance_mm: float | None = None
+    plane_tolerances: tuple | None = None
+    camera: bool = False
 
     def plane_key(self, i: int) -> str:
         """The dataset.yaml field of plane ``i``."""
@@ -147,6 +157,10 @@ def declared_geometry(ds, tracking, sequence: str) -> DeclaredGeometry | None:
         speeds_m_s={"scanner": float(sos.scanner), "calibration_medium": float(sos.calibration_medium),
                     "validation_medium": None if sos.validation_medium is None else float(sos.validation_medium)},
         nominal_spacing_mm=tuple(float(x) for x in ds.ultrasound.nominal_spacing_mm),
+        probe_square_tolerance_mm=ds.markers[probe_marker].square_tolerance_mm if probe_marker else None,
+        phantom_square_tolerance_mm=ds.markers[ph.marker].square_tolerance_mm if from_image else None,
+        plane_tolerances=ph.plane_tolerances,
+        camera=camera,
     )
 
 

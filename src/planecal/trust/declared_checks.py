@@ -6,12 +6,15 @@ declared number (:mod:`planecal.trust.sensitivity`), the free-plane consistency 
 find. It is run for the all-frame calibration (``planecal calibrate`` and the pipeline's
 ``calibrate_all``), not for the trials: the trial study's draws share the dataset's numbers.
 
-Speed of sound: the calibration does not use the declared speeds (its scales are estimated),
-but the estimated axial scale tests them with the nominal spacing: on a scanner that converts
-time to range at ``c_scanner``, ``ay = nominal_ay * c_medium / c_scanner``. A mismatch of more
-than :data:`SPEED_TOLERANCE` (2 %, 30 m/s in water; water from 15 to 25 degC spans 1466-1497
-m/s) beyond 3 standard deviations is a warning about ``dataset.yaml`` (it matters for the
-validation's speed-of-sound correction), not a reason to distrust the calibration.
+The axial scale (:mod:`planecal.trust.axial`): the calibration does not use the declared speeds
+(its scales are estimated), but the estimated ``ay`` tests them with the nominal spacing and,
+with camera tracking, every board's common print scale, which nothing else sees. A disagreement
+is a reason (not confident) while the boards' common scale is an open explanation; once every
+board is declared measured tightly enough (or with a tracker, which has no boards) it is
+information: the speeds or the spacing, which do not move the calibration.
+
+What the accuracy rests on (:mod:`planecal.trust.basis`): each number's tolerance and cost, and
+the reasons for the numbers no check could verify.
 """
 
 from __future__ import annotations
@@ -20,11 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planecal.trust.axial import axial_reason, axial_scale_check, ay_std, estimate_speed_m_s, predicted_axial_scale
+from planecal.trust.basis import accuracy_basis, basis_reasons
 from planecal.trust.consistency import board_equivalents, plane_consistency
 from planecal.trust.declared import DeclaredGeometry
+from planecal.trust.options import TOLERANCE_MM
 from planecal.trust.sensitivity import sensitivity
-
-SPEED_TOLERANCE = 0.02
 
 
 @dataclass(frozen=True)
@@ -38,15 +42,20 @@ class DeclaredCheck:
     consistency : dict
         ``diagnostics.consistency``: ``planes`` (:func:`plane_consistency`) and ``speed_of_sound``.
     warnings : list of str
-        Reasons not to be confident (a contradicted plane or board).
+        Reasons not to be confident (a contradicted plane or board, the axial scale off while the
+        boards' common scale may explain it, a number no check could verify).
     notes : list of str
-        Warnings that are not reasons (a declared speed the calibration does not use).
+        Warnings that are not reasons (the axial scale off where only the speeds or the spacing,
+        which the calibration does not use, can explain it).
+    basis : dict or None
+        ``diagnostics.accuracy_basis`` (:func:`planecal.trust.basis.accuracy_basis`).
     """
 
     sensitivity: dict
     consistency: dict
     warnings: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    basis: dict | None = None
 
     @property
     def contradicted(self) -> bool:
@@ -105,31 +114,41 @@ def power(cons: dict, sens: dict, decl: DeclaredGeometry) -> list:
     return out
 
 
-def speed_consistency(cal, uncertainty: dict | None, covariance, decl: DeclaredGeometry) -> dict | None:
-    """The declared speeds and nominal spacing against the estimated axial scale (module docstring)."""
+def speed_consistency(cal, uncertainty: dict | None, covariance, decl: DeclaredGeometry) -> dict:
+    """The estimated axial scale against the declared speeds and nominal spacing
+    (:func:`planecal.trust.axial.axial_scale_check`), with the medium's speed the data imply;
+    ``made: false`` and ``why`` without a nominal spacing or the speeds."""
     sp = decl.speeds_m_s or {}
     if decl.nominal_spacing_mm is None or not sp.get("scanner") or not sp.get("calibration_medium"):
-        return None
-    ay = float(cal.scale[1])
-    std = None
-    if uncertainty and "std" in uncertainty and "ay" in uncertainty["std"]:
-        std = float(uncertainty["std"]["ay"])
-    if std is None:
-        std = float(np.sqrt(max(np.asarray(covariance)[7, 7], 0.0)))
-    predicted = decl.nominal_spacing_mm[1] * sp["calibration_medium"] / sp["scanner"]
-    ratio = ay / predicted
-    implied = sp["scanner"] * ay / decl.nominal_spacing_mm[1]
-    off = abs(ratio - 1.0)
-    contradicted = bool(off > SPEED_TOLERANCE and off > 3 * std / predicted)
-    return {"ay_mm_per_px": ay, "ay_std_mm_per_px": std, "predicted_ay_mm_per_px": predicted, "ratio": ratio,
-            "implied_calibration_medium_m_s": implied, "implied_std_m_s": sp["scanner"] * std / decl.nominal_spacing_mm[1],
-            "declared_calibration_medium_m_s": sp["calibration_medium"], "tolerance": SPEED_TOLERANCE,
-            "contradicted": contradicted}
+        return {"made": False, "disagrees": False, "contradicted": False,
+                "why": "no ultrasound.nominal_spacing_mm or speed_of_sound_m_s declared: the axial scale cannot be "
+                       "compared with a prediction, so every board's common print scale is not checked"}
+    nominal = float(decl.nominal_spacing_mm[1])
+    rec = axial_scale_check(float(cal.scale[1]), ay_std(uncertainty, covariance),
+                            predicted_axial_scale(nominal, estimate_speed_m_s(sp), sp["scanner"]))
+    rec.update(nominal_ay_mm_per_px=nominal, implied_calibration_medium_m_s=sp["scanner"] * rec["ay_mm_per_px"] / nominal,
+               implied_std_m_s=sp["scanner"] * rec["ay_std_mm_per_px"] / nominal,
+               declared_calibration_medium_m_s=estimate_speed_m_s(sp), tolerance=rec["margin"],
+               contradicted=rec["disagrees"], made=True)
+    return rec
+
+
+def _boards_closed(decl: DeclaredGeometry, sens: dict, tolerance_mm: float) -> bool:
+    """Whether every board's common print scale is excluded as an explanation: no boards
+    (a tracker), or every board declared measured to a tolerance that costs at most ``tolerance_mm``."""
+    every = sens.get("every_board")
+    if not decl.camera or every is None:
+        return True
+    rel = [(t, v) for t, v in ((decl.probe_square_tolerance_mm, decl.probe_square_mm),
+                               (decl.phantom_square_tolerance_mm, decl.phantom_square_mm)) if v is not None]
+    if not all(t is not None for t, _ in rel):
+        return False
+    return 100 * max(t / v for t, v in rel) * every["moves_mm"]["rms"] <= tolerance_mm
 
 
 def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, points, image_size, *,
                    uncertainty: dict | None = None, covariance=None, goodness_of_fit: dict | None = None,
-                   alpha: float = 0.01) -> DeclaredCheck:
+                   alpha: float = 0.01, tolerance_mm: float = TOLERANCE_MM, motion: dict | None = None) -> DeclaredCheck:
     """Sensitivity and consistency of a calibration's declared numbers.
 
     Parameters
@@ -147,6 +166,10 @@ def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, point
         are no evidence about the speeds and the speed check is not judged.
     alpha : float
         Level of the plane test.
+    tolerance_mm : float
+        The calibration's tolerance (``diagnostics.tolerance_mm``): what a number's error may cost.
+    motion : dict, optional
+        ``diagnostics.motion`` (the tilt spreads the remedies scale).
     """
     sens = sensitivity(cal, decl, frames, plane_ids, planes, points, image_size)
     cons = plane_consistency(cal, decl, frames, plane_ids, points, image_size, alpha=alpha)
@@ -160,16 +183,17 @@ def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, point
         warnings.append(text)
     speed = speed_consistency(cal, uncertainty, covariance if covariance is not None else np.zeros((8, 8)), decl)
     judged = (goodness_of_fit or {}).get("consistent") is not False and not cons["contradicted"]
-    if speed is not None:
-        speed["judged"] = judged
-    if speed is not None and speed["contradicted"] and judged:
-        notes.append(
-            f"declared speed of sound contradicted: the axial scale {speed['ay_mm_per_px']:.5f} mm/px is "
-            f"{speed['ratio']:.3f} x what ultrasound.nominal_spacing_mm and speed_of_sound_m_s predict "
-            f"({speed['predicted_ay_mm_per_px']:.5f}): the data put the calibration medium at "
-            f"{speed['implied_calibration_medium_m_s']:.0f} +- {speed['implied_std_m_s']:.0f} m/s, declared "
-            f"{speed['declared_calibration_medium_m_s']:g} (or the nominal spacing or the scanner's speed is off). "
-            "The calibration does not use the speeds (its scales are estimated); the validation's speed-of-sound "
-            "correction does: check speed_of_sound_m_s")
-    return DeclaredCheck(sens, {"planes": cons, "speed_of_sound": speed, "power": power(cons, sens, decl)}, warnings,
-                         notes)
+    speed["judged"] = judged
+    sp = decl.speeds_m_s or {}
+    open_boards = not _boards_closed(decl, sens, tolerance_mm)
+    if speed["disagrees"] and judged:
+        every = sens.get("every_board")
+        text = axial_reason(speed, sp, every["moves_mm"]["rms"] if every else None, camera=open_boards)
+        speed["boards_explain"] = open_boards
+        (warnings if open_boards else notes).append(
+            text if open_boards else text + " (information: the boards are excluded, so it is the speeds or the spacing, "
+                                             "which this calibration does not use; the validation's medium correction does)")
+    consistency = {"planes": cons, "speed_of_sound": speed, "power": power(cons, sens, decl)}
+    basis = accuracy_basis(sens, consistency, decl, tolerance_mm=tolerance_mm, motion=motion)
+    warnings += basis_reasons(basis, consistency)
+    return DeclaredCheck(sens, consistency, warnings, notes, basis)

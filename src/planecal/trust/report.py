@@ -2,7 +2,8 @@
 
 :func:`verdict_lines` words the verdict of one calibration (inconsistent, not confident,
 confident) for the top of the report and for ``planecal calibrate``'s summary;
-:func:`sensitivity_lines` and :func:`consistency_lines` the checks of the declared numbers.
+:func:`sensitivity_lines` and :func:`consistency_lines` the checks of the declared numbers,
+:func:`basis_lines` what the accuracy rests on, :func:`validation_lines` the wire phantom's PRA.
 """
 
 from __future__ import annotations
@@ -60,11 +61,45 @@ def consistency_lines(cons: dict | None, bullet: str = "- ") -> list[str]:
         lines.append(f"{bullet}power of that test: it catches a plane offset of {pw['detectable_offset_mm']:.1f} mm with "
                      "95 % probability" + (f", i.e. board errors of {b}; smaller ones go unseen" if b else ""))
     sp = cons.get("speed_of_sound")
-    if sp:
-        lines.append(f"{bullet}axial scale vs the declared speeds and nominal spacing: {sp['ratio']:.3f} x predicted "
+    if sp and not sp.get("made", True):
+        lines.append(f"{bullet}axial scale vs the declared speeds and nominal spacing: the check could not be made ({sp['why']})")
+    elif sp:
+        verdict = ("not judged (the fit or a plane is inconsistent)" if sp.get("judged") is False else
+                   "DISAGREES" if sp.get("disagrees") else "agrees")
+        lines.append(f"{bullet}axial scale vs the declared speeds and nominal spacing: {sp['ratio']:.4f} x predicted "
                      f"(the data put the calibration medium at {sp['implied_calibration_medium_m_s']:.0f} +- "
-                     f"{sp['implied_std_m_s']:.0f} m/s, declared {sp['declared_calibration_medium_m_s']:g})")
+                     f"{sp['implied_std_m_s']:.0f} m/s, declared {sp['declared_calibration_medium_m_s']:g}; margin "
+                     f"{100 * sp.get('margin', 0.0):.1f} %): {verdict}")
     return lines
+
+
+def basis_lines(basis: dict | None, bullet: str = "- ") -> list[str]:
+    """What the calibration's accuracy rests on: each declared number, its tolerance, its cost."""
+    if not basis:
+        return []
+    lines = [f"{bullet}what the accuracy rests on (each declared number: the tolerance it is known to, what an error of "
+             f"that size would move the calibration, and what checks it; tolerance {basis['tolerance_mm']:g} mm):"]
+    for r in basis["numbers"]:
+        value = "" if r["value"] is None else (f" {r['value']:g}" if isinstance(r["value"], (int, float)) else
+                                               " [" + ", ".join(f"{x:.4g}" for x in r["value"]) + "]")
+        tol = f"+-{r['tolerance']:.2g} {r['unit']}" + (" declared measured" if r["declared_measured"] else " plausible, not measured")
+        how = {"measured": "taken as declared", "within tolerance": "within the tolerance, not checked",
+               "verified": f"verified: {r['checked_by']} catches it"
+                           + (f" ({r['detectable']:.2g} {r['unit']} at 95 %)" if r["checked_by"] != "the validation" and
+                              r["detectable"] is not None else f" (probability {r.get('validation_power', 0):.2f})"),
+               "unverified": "NOT VERIFIED" + (f": {r['checked_by']} catches only {r['detectable']:.2g} {r['unit']}"
+                                               if r["detectable"] is not None else ": no check could be made"),
+               "not judged": "not judged (the fit or a plane is inconsistent)"}[r["status"]]
+        lines.append(f"{bullet}  {r['number']}{value}: {tol}, costs {r['cost_mm']:.2f} mm; {how}")
+    return lines
+
+
+def validation_lines(rec: dict | None, bullet: str = "- ") -> list[str]:
+    """The validation frames' PRA against the prediction (:mod:`planecal.trust.validation`)."""
+    from planecal.trust.validation import validation_line
+
+    line = validation_line(rec)
+    return [] if line is None else [f"{bullet}{line}"]
 
 
 def competing_line(rec: dict | None, bullet: str = "- ") -> list[str]:
@@ -127,6 +162,8 @@ def diagnostics_markdown(sequences: dict, dataset: str) -> str:
                      f"{'consistent' if g['consistent'] else 'INCONSISTENT'}")
         L += sensitivity_lines(d.get("sensitivity"))
         L += consistency_lines(dg.get("consistency"))
+        L += basis_lines(dg.get("accuracy_basis"))
+        L += validation_lines(dg.get("validation"))
         L += competing_line(dg.get("competing_models"))
         for w in dg.get("warnings", []):
             L.append(f"- WARNING: {w}")

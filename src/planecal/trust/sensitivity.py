@@ -13,8 +13,11 @@ from the derivatives of the marker-frame planes: with ``r = (A u + B v + C) / g`
 
 The calibration's move is stated in millimetres of mapped points over the image
 (:mod:`planecal.trust.metric`), for a stated perturbation of each number: 1 % of a square size,
-1 mm of a plane's offset, 1 deg of its normal (the worst tilt direction). It is not in the
-jackknife: an error in a declared number is shared by every frame.
+1 mm of a plane's offset, 1 deg of its normal (the worst tilt direction); ``response`` is the
+calibration's move (8,) over ``(delta, t, ax, ay)`` for it. ``every_board`` is the move when every
+board is printed 1 % off together (the probe's and the phantom's squares scaled alike: what a
+printer's fit-to-page does, and what the plane test cannot see, :mod:`planecal.trust.axial`). It
+is not in the jackknife: an error in a declared number is shared by every frame.
 """
 
 from __future__ import annotations
@@ -103,7 +106,8 @@ def _advice(entry: dict, decl: DeclaredGeometry) -> str:
         what = f"the {'probe' if k == 'probe_square' else decl.phantom} board"
         n = f"its {across} squares" if across else "all its squares"
         return (f"{lead}: measure {what}'s printed squares with a ruler over {n} (printers scale by 1-3 % "
-                "when fitting to the page) and enter the width divided by their number")
+                "when fitting to the page) and enter the width divided by their number, with its tolerance "
+                "(square_tolerance_mm: declared as measured)")
     if k == "plane_offset":
         return f"{lead}: measure where the plane lies relative to {decl.phantom}'s marker origin (along its normal) to 0.5 mm"
     return (f"{lead}: check the plane's declared normal against the phantom (is the marker glued flat on it, "
@@ -130,7 +134,8 @@ def sensitivity(cal: Calibration, decl: DeclaredGeometry, frames, plane_ids, pla
     dict
         ``method``, ``numbers`` (one entry per declared number, largest move first: ``number``
         (dataset.yaml field), ``kind``, ``value``, ``perturbation``, ``moves_mm`` {``rms``,
-        ``max``}), ``not_used`` (declared numbers the calibration does not depend on, each with
+        ``max``}, ``response`` (8,): the calibration's move), ``every_board`` (the same for every
+        board 1 % off together; None without boards), ``not_used`` (declared numbers the calibration does not depend on, each with
         ``number``, ``value`` and ``why``), ``largest`` and ``advice``.
     """
     n, d, p, owner = stack_measurements(planes, points)
@@ -143,25 +148,28 @@ def sensitivity(cal: Calibration, decl: DeclaredGeometry, frames, plane_ids, pla
     M, G = mapping_metric(cal, grid), mapping_jacobian(cal, grid)
     col = {name: j for j, name in enumerate(deriv.names)}
     out = []
+
+    def entry(number, kind, value, perturbation, resp, **extra):
+        rms, mx = _move(resp, M, G)
+        return {"number": number, "kind": kind, "value": value, "perturbation": perturbation,
+                "moves_mm": {"rms": rms, "max": mx}, "response": resp.tolist(), **extra}
+
     if "probe_scale" in col:
-        rms, mx = _move(D[:, col["probe_scale"]] * SQUARE_STEP, M, G)
-        out.append({"number": f"markers.{decl.probe_marker}.square_mm", "kind": "probe_square",
-                    "value": decl.probe_square_mm, "perturbation": "1 %", "moves_mm": {"rms": rms, "max": mx}})
+        out.append(entry(f"markers.{decl.probe_marker}.square_mm", "probe_square", decl.probe_square_mm, "1 %",
+                         D[:, col["probe_scale"]] * SQUARE_STEP))
     if "phantom_scale" in col:
-        rms, mx = _move(D[:, col["phantom_scale"]] * SQUARE_STEP, M, G)
-        out.append({"number": f"markers.{decl.phantom_marker}.square_mm", "kind": "phantom_square",
-                    "value": decl.phantom_square_mm, "perturbation": "1 %", "moves_mm": {"rms": rms, "max": mx}})
+        out.append(entry(f"markers.{decl.phantom_marker}.square_mm", "phantom_square", decl.phantom_square_mm, "1 %",
+                         D[:, col["phantom_scale"]] * SQUARE_STEP))
+    boards = [col[k] for k in ("probe_scale", "phantom_scale") if k in col]
+    every = entry("markers.*.square_mm (every board together)", "every_board", None, "1 %",
+                  D[:, boards].sum(axis=1) * SQUARE_STEP) if boards else None
     for i in sorted(deriv.tilt_axes):
         key, pl = decl.plane_key(i), decl.planes[i]
-        rms, mx = _move(D[:, col[f"plane{i}_offset"]] * OFFSET_STEP_MM, M, G)
-        out.append({"number": f"{key} d", "kind": "plane_offset", "value": float(pl[3]), "perturbation": "1 mm",
-                    "moves_mm": {"rms": rms, "max": mx}})
+        out.append(entry(f"{key} d", "plane_offset", float(pl[3]), "1 mm", D[:, col[f"plane{i}_offset"]] * OFFSET_STEP_MM))
         D2 = D[:, [col[f"plane{i}_tilt1"], col[f"plane{i}_tilt2"]]] * TILT_STEP_RAD
-        rms, mx, v = _worst_tilt(D2, M, G)
-        e = deriv.tilt_axes[i] @ v
-        out.append({"number": f"{key} normal", "kind": "plane_tilt", "value": pl[:3].tolist(),
-                    "perturbation": "1 deg", "moves_mm": {"rms": rms, "max": mx},
-                    "worst_tilt_direction": e.tolist()})
+        _, _, v = _worst_tilt(D2, M, G)
+        out.append(entry(f"{key} normal", "plane_tilt", pl[:3].tolist(), "1 deg", D2 @ v,
+                         worst_tilt_direction=(deriv.tilt_axes[i] @ v).tolist()))
     out.sort(key=lambda e: -e["moves_mm"]["rms"])
     not_used = []
     sp = decl.speeds_m_s or {}
@@ -175,6 +183,6 @@ def sensitivity(cal: Calibration, decl: DeclaredGeometry, frames, plane_ids, pla
                          "why": "a starting value and the scale plausibility check only"})
     res = {"method": "implicit differentiation of the refinement's optimum, d theta = -(J^T J)^-1 J^T dr/dq; "
                      "moves are RMS / max over a 9 x 9 grid of the image of the mapped points, mm",
-           "numbers": out, "not_used": not_used, "largest": out[0]["number"] if out else None,
+           "numbers": out, "every_board": every, "not_used": not_used, "largest": out[0]["number"] if out else None,
            "advice": _advice(out[0], decl) if out else None}
     return res
