@@ -37,6 +37,12 @@ def test_calibrate_command_writes_calibration(tiny_session, tmp_path, capsys):
     xml = (tmp_path / "cal_plus.xml").read_text()
     assert 'From="Image" To="Probe"' in xml
     assert np.asarray(d["covariance"]).shape == (8, 8)
+    # the validation frames are in the verdict, and the summary says what the accuracy rests on
+    val = d["diagnostics"]["validation"]
+    assert val["made"] and val["n_frames"] == 3 and "validation (wire phantom): PRA" in printed
+    assert "what the accuracy rests on" in printed and "markers.floor.square_mm 12" in printed
+    assert {r["number"] for r in d["diagnostics"]["accuracy_basis"]["numbers"]} >= {"markers.floor.square_mm",
+                                                                                  "markers.probe.square_mm"}
 
 
 def test_calibrate_command_reports_bad_input(tmp_path, capsys):
@@ -57,7 +63,13 @@ def test_calibrate_command_routes_an_unknown_plane_folder(tmp_path, capsys):
 
     folder = Path(__file__).resolve().parents[1] / "data" / "plus-single-wall"
     assert main(["calibrate", str(folder), "--out", str(tmp_path / "cal.json")]) == 0
-    assert "plane in the reference frame" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "plane in the reference frame" in printed
+    # the axial scale is information with a tracker (no boards): PLUS's nominal spacing is its
+    # test's round field of view, 1.05 x what the estimate gives; no warning says so
+    axial = next(line for line in printed.splitlines() if "axial scale vs" in line)
+    assert "(information): 1.05" in axial and "no effect on this calibration" in axial
+    assert not any("axial" in line for line in printed.splitlines() if "WARNING" in line)
     d = json.loads((tmp_path / "cal.json").read_text())
     assert d["method"] == "unknown_plane" and d["sequence"] == "floor_sweep"
     assert (tmp_path / "cal_plus.xml").exists()

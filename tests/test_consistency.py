@@ -9,6 +9,8 @@ numbers, where nothing sees the error (the goodness of fit passes).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from declared_session import declared_session, inlier_measurements, mapped_rms_mm
@@ -23,14 +25,20 @@ def _plane(out):
 
 @pytest.mark.parametrize("seed", [21, 22, 23])
 def test_right_numbers_are_not_contradicted(seed):
+    """Right numbers are consistent. With 20 frames the plane test does not catch a 1 % board
+    error on every motion (docs/trust.md: 1.15 % at the median), so nominal boards may leave the
+    calibration not confident, for that reason alone; declared as measured, it is confident."""
     meas, decl, truth = declared_session(20, seed)
     out = calibrate_sequence(meas, declared=decl)
     e = _plane(out)
     assert out.diagnostics["consistency"]["planes"]["determined"]
     assert not e["contradicted"] and e["p_value"] > 0.01
-    assert out.diagnostics["consistent"] is True and out.diagnostics["confident"] is True
-    assert out.warnings == ()
+    assert out.diagnostics["consistent"] is True
+    assert all(w.startswith("this motion cannot check") and "square_mm" in w for w in out.warnings)
     assert abs(e["offset_mm"]) < 3 * e["offset_std_mm"]
+    measured = replace(decl, probe_square_tolerance_mm=0.014, phantom_square_tolerance_mm=0.011)
+    out = calibrate_sequence(meas, declared=measured)
+    assert out.diagnostics["confident"] is True and out.diagnostics["consistent"] is True and out.warnings == ()
 
 
 @pytest.mark.parametrize("kw, board, sign", [(dict(phantom=1.01), "floor", +1), (dict(phantom=0.99), "floor", -1),

@@ -33,6 +33,7 @@ from planecal.io.calibration_document import plus_xml_path, write_calibration
 from planecal.io.slicer import slicer_path
 from planecal.measurements import dataset_measurements
 from planecal.segmentation.driver import segment_dataset
+from planecal.trust.axial import tracker_axial_line
 from planecal.trust.declared import declared_geometry
 from planecal.trust.report import basis_lines, competing_line, consistency_lines, sensitivity_lines, validation_lines
 from planecal.trust.verdict import EXIT_INCONSISTENT
@@ -211,6 +212,9 @@ def _calibrate_unknown_plane(args, ds, tracking, segments) -> int:
           f"residual RMS {out.rms_px:.3f} px, {up.rms_mm:.3f} mm")
     if up.line_timing is not None:
         print("  " + timing_line(up.line_timing))
+    axial = tracker_axial_line(out.calibration, out.uncertainty, out.covariance, ds)
+    if axial:
+        print("  " + axial)
     for w in out.warnings:
         print(f"  WARNING: {w}")
     target = _target(args, ds)

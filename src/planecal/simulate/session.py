@@ -200,6 +200,12 @@ def _run_jobs(session: Session, tmp: Path, workers: int, progress=None) -> list[
 
 
 # ---------------------------------------------------------------------- documents
+#: The head of a simulated dataset.yaml: what it declares is what a user would type.
+DATASET_HEADER = ("# Simulated by planecal.simulate; format: docs/dataset_format.md\n"
+                  "# The boards' square_mm are the nominal printed sizes and the planes as designed, not declared as "
+                  "measured (measured: add square_tolerance_mm, plane_tolerance)\n")
+
+
 def _dataset_doc(session: Session, name: str) -> dict:
     s, cfg, m = session.setup, session.cfg, session.model
     b = lambda k: {"rows": s.boards[k].rows, "columns": s.boards[k].columns, "square_mm": s.boards[k].square_mm}
@@ -337,7 +343,7 @@ def simulate_session(out, seed: int = 0, config=None, force: bool = False, worke
         write_png(tmp / "us_mask.png", session.model.fan_mask())
         extras = _run_jobs(session, tmp, workers, progress)
         dump_yaml(_dataset_doc(session, name), tmp / "dataset.yaml",
-                  header="# Simulated by planecal.simulate; format: docs/dataset_format.md\n")
+                  header=DATASET_HEADER)
         dump_yaml(_ground_truth_doc(session, extras), tmp / "ground_truth.yaml",
                   header="# Ground truth of the simulated session: for evaluation only, never for estimation.\n")
     return out

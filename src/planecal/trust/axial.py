@@ -114,3 +114,20 @@ def axial_reason(rec: dict, speeds: dict, move_per_percent_mm: float | None, *, 
     else:
         text += ". Measure the water's temperature, or check the spacing, to decide"
     return text
+
+
+def tracker_axial_line(cal, uncertainty: dict | None, covariance, ds) -> str | None:
+    """The axial scale against the prediction for a calibration without boards (a tracker, e.g.
+    the plane-unknown path): information only, since only the speeds or the spacing, which the
+    calibration does not use, can explain a disagreement there."""
+    sos, nominal = ds.speed_of_sound, ds.ultrasound.nominal_spacing_mm
+    if nominal is None:
+        return None
+    speeds = {"scanner": sos.scanner, "calibration_medium": sos.calibration_medium}
+    rec = axial_scale_check(float(cal.scale[1]), ay_std(uncertainty, covariance),
+                            predicted_axial_scale(float(nominal[1]), estimate_speed_m_s(speeds), sos.scanner))
+    implied = sos.scanner * rec["ay_mm_per_px"] / float(nominal[1])
+    return (f"axial scale vs the declared speeds and nominal spacing (information): {rec['ratio']:.4f} x predicted "
+            f"(the data put the medium at {implied:.0f} m/s, declared {estimate_speed_m_s(speeds):g}): "
+            + ("disagrees: the declared speed or ultrasound.nominal_spacing_mm is off; no effect on this calibration, "
+               "whose scales are estimated (a tracker has no boards to scale it)" if rec["disagrees"] else "agrees"))

@@ -23,9 +23,10 @@ from planecal.trust.options import TRACKING_NOISE_MM
 from planecal.trust.validation import check_validation, inconsistency_text, medium_correction
 
 
-def apply_validation(out, rec: dict, decl=None):
+def apply_validation(out, rec: dict, decl=None, own: str | None = None):
     """``out`` (a CalibrationOutcome) with the validation record ``rec`` in its diagnostics and
-    verdict (module docstring); ``decl`` (the DeclaredGeometry) re-judges the accuracy basis."""
+    verdict (module docstring); ``decl`` (the DeclaredGeometry) re-judges the accuracy basis;
+    ``own`` names the wire phantom's numbers in an inconsistency."""
     d = dict(out.diagnostics or {})
     d["validation"] = rec
     warnings, reasons = list(out.warnings), list(d.get("reasons", []))
@@ -39,7 +40,7 @@ def apply_validation(out, rec: dict, decl=None):
         d["accuracy_basis"] = new
     if rec.get("made") and not rec["consistent"]:
         units = {r["number"]: r["unit"] for r in (old or {}).get("numbers", [])}
-        text = inconsistency_text(rec, units)
+        text = inconsistency_text(rec, units, *([own] if own else []))
         warnings.append(text)
         reasons.append(text)
         d["inconsistencies"] = [*d.get("inconsistencies", []), text]
@@ -78,4 +79,6 @@ def validate(out, ds, tracking, wires: dict, decl=None, *, options=None, trackin
     T = np.asarray(tracking.phantoms[ds.validation.phantom].camera_from_phantom, float)
     rec = check_validation(out, pts, correction, basis=(out.diagnostics or {}).get("accuracy_basis"), sens=out.sensitivity,
                            phantom_translation=T[:3, 3], tracking_noise_mm=tracking_noise_mm)
-    return apply_validation(out, rec, decl)
+    ph = ds.phantoms[ds.validation.phantom]
+    own = ", ".join(([f"markers.{ph.marker}.square_mm"] if ph.marker else []) + [f"phantoms.{ph.name}.wires"])
+    return apply_validation(out, rec, decl, own)

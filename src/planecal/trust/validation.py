@@ -56,6 +56,8 @@ ALPHA = 0.001
 #: Seeded draws of the null model.
 DRAWS = 4000
 SEED = 20260
+#: The name of the validation correction's speed ratio among the explanations (per 1 %).
+SPEED_RATIO = "speed_of_sound_m_s.validation_medium / calibration_medium"
 #: At least this many wire points in two frames for a test.
 MIN_POINTS = 10
 
@@ -222,7 +224,7 @@ def check_validation(out, pts, correction, *, basis: dict | None = None, sens: d
     rec.update(made=True, n_points=len(pts), n_frames=n_frames, pra_mm=float(lengths.mean()),
                pra_rms_mm=float(np.sqrt(np.mean(lengths ** 2))), predicted_pra_mm=float(plain.mean()),
                predicted_pra_p95_mm=float(np.quantile(plain, 0.95)), statistic_mm=float(stat), critical_mm=crit,
-               p_value=float((np.sum(stat_null >= stat) + 1) / (len(stat_null) + 1)), speed_fit=float(k),
+               p_value=float((np.sum(stat_null >= stat) + 1) / (len(stat_null) + 1)), speed_fit=float(-k),
                consistent=consistent)
     shifts = number_shifts(out, pts, correction, basis, sens, np.zeros(3) if phantom_translation is None else phantom_translation)
     power = {}
@@ -233,8 +235,9 @@ def check_validation(out, pts, correction, *, basis: dict | None = None, sens: d
         p = [float(np.mean(statistic(null + sign * r["tolerance"] * s, dk)[0] > crit)) for sign in (1, -1)]
         power[r["number"]] = min(p)
     rec["power"] = power
-    if not consistent:
-        rec["explained_by"] = _explanations(v, shifts, dk, float(np.quantile(stat_null, 0.5)))
+    if not consistent:  # the declared numbers, and the ratio of the declared speeds beyond its tolerance
+        cand = {**shifts, SPEED_RATIO: -0.01 * dk}
+        rec["explained_by"] = _explanations(v, cand, dk, float(np.quantile(stat_null, 0.5)))
     return rec
 
 
@@ -253,13 +256,14 @@ def validation_line(rec: dict | None) -> str | None:
             + ("consistent" if rec["consistent"] else "INCONSISTENT"))
 
 
-def inconsistency_text(rec: dict, units: dict) -> str:
-    """The inconsistency a failed validation names: the evidence and the numbers it implicates."""
+def inconsistency_text(rec: dict, units: dict, own: str = "the wire phantom's marker square and its wires") -> str:
+    """The inconsistency a failed validation names: the evidence and the numbers it implicates
+    (``own``: the wire phantom's own numbers, which only the validation uses)."""
     expl = [e for e in rec.get("explained_by", []) if e["explains"]] or rec.get("explained_by", [])[:2]
+    units = {**units, SPEED_RATIO: "%"}
     names = "; ".join(f"{e['number']} off by {e['error']:+.2g} {units.get(e['number'], '')}".rstrip() for e in expl)
     return (f"validation: the wire phantom's PRA is {rec['pra_mm']:.2f} mm where this calibration's stated uncertainty "
             f"predicts {rec['predicted_pra_mm']:.2f} mm ({rec['statistic_mm']:.2f} against {rec['critical_mm']:.2f} mm "
             f"with the validation medium's speed fitted, p = {rec['p_value']:.2g}): an error every frame shares, which the "
             "plane data could not see" + (f"; it fits {names}" if names else "")
-            + "; or the wire phantom's own numbers (markers of the wire phantom, its wires, "
-              "speed_of_sound_m_s.validation_medium)")
+            + f"; or the wire phantom's own numbers ({own}, speed_of_sound_m_s.validation_medium)")
