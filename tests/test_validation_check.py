@@ -22,7 +22,7 @@ from planecal.trust.validation import check_validation, validation_line
 
 
 def wire_points(truth, seed: int, *, n_frames: int = 10, per_frame: int = 16, ratio: float = 1.0,
-                true_ratio: float | None = None) -> ValidationPoints:
+                true_ratio: float | None = None, track_mm: float = 0.1, detect_px: float = 0.2) -> ValidationPoints:
     """Validation frames under ``truth``: the wires cross the true scan plane at a grid of pixels.
 
     With ``ratio`` != 1 the frames are in a medium ``true_ratio`` (default ``ratio``) times faster
@@ -41,7 +41,7 @@ def wire_points(truth, seed: int, *, n_frames: int = 10, per_frame: int = 16, ra
     true_ratio = ratio if true_ratio is None else true_ratio
     u, v = np.meshgrid(np.linspace(180, 460, 4), np.linspace(120, 420, per_frame // 4))
     uv = np.column_stack([u.ravel(), v.ravel()])
-    phantom_error = rng.normal(scale=0.1, size=3)
+    phantom_error = rng.normal(scale=track_mm, size=3)
     cols = {k: [] for k in ("frame", "uv", "T", "p", "d")}
     for i, p in enumerate(poses):
         T = setup.camera_from_tank @ p.tank_from_probe @ invert_rigid(setup.marker_from_probe)
@@ -53,9 +53,9 @@ def wire_points(truth, seed: int, *, n_frames: int = 10, per_frame: int = 16, ra
             cols["p"].append(x - 40.0 * d + phantom_error)
             cols["d"].append(d)
         Tt = T.copy()
-        Tt[:3, 3] += rng.normal(scale=0.1, size=3)
+        Tt[:3, 3] += rng.normal(scale=track_mm, size=3)
         cols["T"] += [Tt] * len(uv)
-        cols["uv"].append(uv / true_ratio + rng.normal(scale=0.2, size=uv.shape))
+        cols["uv"].append(uv / true_ratio + rng.normal(scale=detect_px, size=uv.shape))
         cols["frame"] += [i] * len(uv)
     V = len(cols["frame"])
     return ValidationPoints(frame=np.array(cols["frame"]), wire=np.array(["W"] * V, dtype=object),
@@ -80,6 +80,23 @@ def test_a_right_calibration_is_consistent_with_its_validation(seed):
     assert rec["pra_mm"] < rec["predicted_pra_p95_mm"]
     assert rec["pra_mm"] > 0.4 * rec["predicted_pra_mm"]
     assert "consistent" in validation_line(rec) and "INCONSISTENT" not in validation_line(rec)
+
+
+def test_the_predicted_noise_is_the_noise():
+    """The prediction's noise terms against wire points made with exactly that noise (0.15 mm of
+    tracking per frame and on the wire phantom, 0.33 px = 0.1 mm of detection) under the true
+    calibration (no calibration error): the mean PRA is the predicted one, session after session."""
+    from dataclasses import replace
+
+    meas, decl, truth = declared_session(20, 59)
+    out = calibrate_sequence(meas, declared=decl)
+    exact = replace(out, calibration=truth, uncertainty={**out.uncertainty, "cov_local": np.zeros((8, 8)).tolist()})
+    ratios, ps = [], []
+    for seed in range(160, 168):
+        rec = check_validation(exact, wire_points(truth, seed, track_mm=0.15, detect_px=0.1 / truth.scale.mean()), NONE)
+        ratios.append(rec["pra_mm"] / rec["predicted_pra_mm"])
+        ps.append(rec["p_value"])
+    assert 0.8 < np.mean(ratios) < 1.25 and min(ps) > 0.001, (ratios, ps)  # measured: 1.11, p 0.06-0.56
 
 
 @pytest.mark.parametrize("offset, seed", [(3.0, 55), (-3.0, 58)])

@@ -36,8 +36,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from planecal.trust.consistency import OFFSET_ALLOWANCE_MM, detectable_tilt_deg
 
 #: Plausible errors of a number that is not declared as measured (module docstring): relative for
@@ -241,11 +239,3 @@ def basis_reasons(basis: dict | None, consistency: dict | None) -> list:
     ax = (consistency or {}).get("speed_of_sound") or {}
     said = bool(ax.get("boards_explain") and ax.get("disagrees") and ax.get("judged"))
     return [r["reason"] for r in (basis or {}).get("numbers", []) if r["reason"] and not (said and r["kind"] == "every_board")]
-
-
-def basis_cost_rss_mm(basis: dict | None) -> float | None:
-    """Root-sum-square of the costs of the numbers taken on trust (measured or within tolerance)."""
-    if not basis:
-        return None
-    c = [r["cost_mm"] for r in basis["numbers"] if r["status"] in ("measured", "within tolerance")]
-    return float(np.sqrt(np.sum(np.square(c)))) if c else 0.0
