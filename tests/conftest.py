@@ -98,7 +98,7 @@ def memoised_segmentation():
 
 @pytest.fixture(scope="module")
 def memoised_board_detection():
-    """``planecal.tracking.board.find_board`` memoised on (image, board, options) for the
+    """``planecal.tracking.board.find_board`` memoised on (image, board size, options) for the
     modules that track the same camera images several times (copies of one session with one
     thing changed, the command and the library's route to the same folder).
 
@@ -113,7 +113,7 @@ def memoised_board_detection():
     cache = _BOARD_CACHE
 
     def find_board(image, board, *, exhaustive=True, refine=True):
-        key = (_array_key(np.asarray(image)), repr(board), exhaustive, refine)
+        key = (_array_key(np.asarray(image)), (board.rows, board.columns), exhaustive, refine)  # square_mm is not used
         if key not in cache:
             cache[key] = real(image, board, exhaustive=exhaustive, refine=refine)
         corners, reason = cache[key]

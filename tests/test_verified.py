@@ -72,6 +72,22 @@ def test_the_default_motion_verifies_the_boards_and_the_plane():
     assert b["markers.*.square_mm (every board together)"]["checked_by"] == "the axial scale"
 
 
+def test_the_summary_and_the_report_list_what_the_accuracy_rests_on():
+    """``planecal calibrate``'s summary and diagnostics.md: each number, its tolerance, its cost."""
+    from planecal.cli.calibrate import format_diagnostics
+    from planecal.trust.report import diagnostics_markdown
+
+    meas, decl, truth = declared_session(30, 33, heading_deg=15.0)
+    out = calibrate_sequence(meas, declared=replace(decl, probe_square_tolerance_mm=0.014))
+    printed = "\n".join(format_diagnostics(out))
+    md = diagnostics_markdown({"single_plane": {**out.to_dict(), "kind": "single_plane"}}, "x")
+    for text in (printed, md):
+        assert "what the accuracy rests on" in text
+        assert "markers.probe.square_mm 10: +-0.14 % declared measured, costs 0.6" in text and "taken as declared" in text
+        assert "markers.floor.square_mm 12: +-1 % plausible, not measured, costs 6." in text and "NOT VERIFIED" in text
+        assert "phantoms.floor.planes[0] d 0: +-0.5 mm plausible, not measured, costs 0.50 mm; within the tolerance" in text
+
+
 def test_a_declared_tolerance_too_loose_for_the_motion_is_a_reason():
     """A board declared as measured to 0.05 mm (0.4 %): on the small motion that costs more than
     1 mm and the plane test cannot check it: a reason naming the tolerance needed."""

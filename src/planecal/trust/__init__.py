@@ -14,7 +14,11 @@ One module per concern:
 - :mod:`~planecal.trust.declared`: the numbers typed into dataset.yaml behind the planes;
 - :mod:`~planecal.trust.sensitivity`: how far each of them moves the calibration;
 - :mod:`~planecal.trust.consistency`: what the data say about the declared planes;
-- :mod:`~planecal.trust.declared_checks`: both, with their warnings;
+- :mod:`~planecal.trust.axial`: the axial scale against the declared speeds and spacing;
+- :mod:`~planecal.trust.basis`: what the accuracy rests on, and whether each number is verified;
+- :mod:`~planecal.trust.declared_checks`: all of these, with their warnings;
+- :mod:`~planecal.trust.validation`, :mod:`~planecal.trust.validated`: the wire phantom's PRA
+  against the prediction, and in the verdict;
 - :mod:`~planecal.trust.verdict`: plausibility checks, ``confident`` and ``consistent``;
 - :mod:`~planecal.trust.report`: the Markdown report section;
 - :mod:`~planecal.trust.options`: :class:`DiagnosticsOptions` (config section ``diagnostics``).
