@@ -130,15 +130,19 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
     )
     checked = None
     if declared is not None:
-        checked = check_declared(ref.calibration, declared, in_frames, arr.plane_ids[keep], arr.planes[keep], pts,
-                                 image_size if image_size is not None else _extent(pts),
+        size = image_size if image_size is not None else _extent(pts)
+        medium = None
+        if imaging is not None:  # the estimate's speed for the axial check, the medium's speed a declared number
+            from planecal.estimation.medium_sensitivity import medium_sensitivity
+
+            declared = replace(declared, speeds_m_s={**(declared.speeds_m_s or {}), "estimate": imaging.estimate_speed})
+            medium = medium_sensitivity(ref.calibration, imaging, arr.planes[keep], pts, size)
+        checked = check_declared(ref.calibration, declared, in_frames, arr.plane_ids[keep], arr.planes[keep], pts, size,
                                  uncertainty=unc, covariance=ref.covariance,
-                                 goodness_of_fit=diagnostics.get("goodness_of_fit"),
-                                 estimate_speed=None if imaging is None else imaging.estimate_speed)
+                                 goodness_of_fit=diagnostics.get("goodness_of_fit"), tolerance_mm=dg.tolerance_mm,
+                                 motion=out.diagnostics.get("motion"), medium=medium)
         out.diagnostics["consistency"] = checked.consistency
-        if imaging is not None:
-            add_medium_sensitivity(checked.sensitivity, ref.calibration, imaging, arr.planes[keep], pts,
-                                   image_size if image_size is not None else _extent(pts))
+        out.diagnostics["accuracy_basis"] = checked.basis
     notes = tuple(checked.notes) if checked else ()
     warnings = (plausibility_warnings(out, meas.nominal_spacing_mm) + ((comp_warning,) if comp_warning else ())
                 + tuple(diag_warnings) + (tuple(checked.warnings) if checked else ()) + notes)
@@ -146,22 +150,6 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
     out.diagnostics.update(verdict(res.confident, warnings, informational=notes))
     out.diagnostics.update(consistency_verdict(out.diagnostics.get("goodness_of_fit"), out.diagnostics.get("consistency")))
     return replace(out, warnings=warnings, sensitivity=checked.sensitivity if checked else None)
-
-
-def add_medium_sensitivity(sens: dict, cal, imaging, planes, points, image_size) -> None:
-    """Put the calibration medium's speed among the numbers the calibration depends on (in place):
-    its entry (:func:`planecal.estimation.medium_sensitivity.medium_sensitivity`) replaces the
-    "not used" one, and the numbers are re-sorted by their move."""
-    from planecal.estimation.medium_sensitivity import medium_sensitivity
-
-    entry = medium_sensitivity(cal, imaging, planes, points, image_size)
-    sens["not_used"] = [e for e in sens.get("not_used", []) if e["number"] != entry["number"]]
-    for e in sens["not_used"]:
-        if e["number"] == "speed_of_sound_m_s.scanner":
-            e["why"] = "the scanner's own setting, which formed the images: taken as exact"
-    sens["numbers"] = sorted(sens.get("numbers", []) + [entry], key=lambda e: -e["moves_mm"]["rms"])
-    if sens["numbers"]:
-        sens["largest"] = sens["numbers"][0]["number"]
 
 
 def _extent(points) -> tuple:

@@ -280,6 +280,9 @@ def sound_speed_correction(ds, options: EvaluationOptions | None = None,
     (:func:`planecal.imaging.model.dataset_estimate_speed`: the scanner's with the scan-geometry
     model); default the calibration medium's (the paper's 8-DOF model).
 
+    ``calibration_speed_m_s``: the speed the calibration is for (default the dataset's
+    ``speed_of_sound_m_s.calibration_medium``); the ratio is ``c_validation`` over it.
+
     ``options`` (:class:`~planecal.evaluation.options.EvaluationOptions`, default the schema's)
     give the method (``speed_of_sound_correction``) and the axes of ``scale``. For ``scanline``
     the scan geometry is read off the dataset's fan mask, or, without one, off the validation

@@ -6,12 +6,15 @@ declared number (:mod:`planecal.trust.sensitivity`), the free-plane consistency 
 find. It is run for the all-frame calibration (``planecal calibrate`` and the pipeline's
 ``calibrate_all``), not for the trials: the trial study's draws share the dataset's numbers.
 
-Speed of sound: the calibration does not use the declared speeds (its scales are estimated),
-but the estimated axial scale tests them with the nominal spacing: on a scanner that converts
-time to range at ``c_scanner``, ``ay = nominal_ay * c_medium / c_scanner``. A mismatch of more
-than :data:`SPEED_TOLERANCE` (2 %, 30 m/s in water; water from 15 to 25 degC spans 1466-1497
-m/s) beyond 3 standard deviations is a warning about ``dataset.yaml`` (it matters for the
-validation's speed-of-sound correction), not a reason to distrust the calibration.
+The axial scale (:mod:`planecal.trust.axial`): the calibration does not use the declared speeds
+(its scales are estimated), but the estimated ``ay`` tests them with the nominal spacing and,
+with camera tracking, every board's common print scale, which nothing else sees. A disagreement
+is a reason (not confident) while the boards' common scale is an open explanation; once every
+board is declared measured tightly enough (or with a tracker, which has no boards) it is
+information: the speeds or the spacing, which do not move the calibration.
+
+What the accuracy rests on (:mod:`planecal.trust.basis`): each number's tolerance and cost, and
+the reasons for the numbers no check could verify.
 """
 
 from __future__ import annotations
@@ -20,11 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planecal.trust.axial import axial_reason, axial_scale_check, ay_std, estimate_speed_m_s, predicted_axial_scale
+from planecal.trust.basis import accuracy_basis, basis_reasons
 from planecal.trust.consistency import board_equivalents, plane_consistency
 from planecal.trust.declared import DeclaredGeometry
+from planecal.trust.options import TOLERANCE_MM
 from planecal.trust.sensitivity import sensitivity
-
-SPEED_TOLERANCE = 0.02
 
 
 @dataclass(frozen=True)
@@ -38,15 +42,20 @@ class DeclaredCheck:
     consistency : dict
         ``diagnostics.consistency``: ``planes`` (:func:`plane_consistency`) and ``speed_of_sound``.
     warnings : list of str
-        Reasons not to be confident (a contradicted plane or board).
+        Reasons not to be confident (a contradicted plane or board, the axial scale off while the
+        boards' common scale may explain it, a number no check could verify).
     notes : list of str
-        Warnings that are not reasons (a declared speed the calibration does not use).
+        Warnings that are not reasons (the axial scale off where only the speeds or the spacing,
+        which the calibration does not use, can explain it).
+    basis : dict or None
+        ``diagnostics.accuracy_basis`` (:func:`planecal.trust.basis.accuracy_basis`).
     """
 
     sensitivity: dict
     consistency: dict
     warnings: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    basis: dict | None = None
 
     @property
     def contradicted(self) -> bool:
@@ -105,45 +114,46 @@ def power(cons: dict, sens: dict, decl: DeclaredGeometry) -> list:
     return out
 
 
-def predicted_axial_scale(nominal_ay: float, scanner_speed: float, estimate_speed: float) -> float:
-    """The axial scale (mm/px) the declared numbers predict for a calibration estimated for
-    images at ``estimate_speed`` m/s: the nominal spacing is the scanner's at its own speed."""
-    return float(nominal_ay) * float(estimate_speed) / float(scanner_speed)
-
-
-def speed_consistency(cal, uncertainty: dict | None, covariance, decl: DeclaredGeometry,
-                      estimate_speed: float | None = None) -> dict | None:
-    """The declared speeds and nominal spacing against the estimated axial scale (module docstring).
-
-    ``estimate_speed``: the speed of sound the calibration is for (the scanner's with the
-    scan-geometry model; default the calibration medium's, the 8-DOF model)."""
+def speed_consistency(cal, uncertainty: dict | None, covariance, decl: DeclaredGeometry) -> dict:
+    """The estimated axial scale against the declared speeds and nominal spacing
+    (:func:`planecal.trust.axial.axial_scale_check`), with the medium's speed the data imply;
+    ``made: false`` and ``why`` without a nominal spacing or the speeds."""
     sp = decl.speeds_m_s or {}
     if decl.nominal_spacing_mm is None or not sp.get("scanner") or not sp.get("calibration_medium"):
-        return None
-    c_e = float(sp["calibration_medium"] if estimate_speed is None else estimate_speed)
-    ay = float(cal.scale[1])
-    std = None
-    if uncertainty and "std" in uncertainty and "ay" in uncertainty["std"]:
-        std = float(uncertainty["std"]["ay"])
-    if std is None:
-        std = float(np.sqrt(max(np.asarray(covariance)[7, 7], 0.0)))
-    predicted = predicted_axial_scale(decl.nominal_spacing_mm[1], sp["scanner"], c_e)
-    ratio = ay / predicted
-    # the medium's speed that makes the axial scale the nominal one (the echoes were moved, or
-    # displayed, with the declared calibration medium's speed)
-    per_ay = sp["calibration_medium"] * sp["scanner"] / (c_e * decl.nominal_spacing_mm[1])
-    implied = per_ay * ay
-    off = abs(ratio - 1.0)
-    contradicted = bool(off > SPEED_TOLERANCE and off > 3 * std / predicted)
-    return {"ay_mm_per_px": ay, "ay_std_mm_per_px": std, "predicted_ay_mm_per_px": predicted, "ratio": ratio,
-            "implied_calibration_medium_m_s": implied, "implied_std_m_s": per_ay * std,
-            "declared_calibration_medium_m_s": sp["calibration_medium"], "tolerance": SPEED_TOLERANCE,
-            "contradicted": contradicted}
+        return {"made": False, "disagrees": False, "contradicted": False,
+                "why": "no ultrasound.nominal_spacing_mm or speed_of_sound_m_s declared: the axial scale cannot be "
+                       "compared with a prediction, so every board's common print scale is not checked"}
+    nominal = float(decl.nominal_spacing_mm[1])
+    rec = axial_scale_check(float(cal.scale[1]), ay_std(uncertainty, covariance),
+                            predicted_axial_scale(nominal, estimate_speed_m_s(sp), sp["scanner"]))
+    # the declared medium's speed scales the axial scale either way (the 8-DOF model's estimate is
+    # displayed with it; the scan-geometry model moves the echoes with it): the data's speed is the
+    # declared one times the ratio
+    c_d = float(sp["calibration_medium"])
+    rec.update(nominal_ay_mm_per_px=nominal, implied_calibration_medium_m_s=c_d * rec["ratio"],
+               implied_std_m_s=c_d * rec["relative_std"], declared_calibration_medium_m_s=c_d,
+               estimated_for_speed_m_s=estimate_speed_m_s(sp), tolerance=rec["margin"],
+               contradicted=rec["disagrees"], made=True)
+    return rec
+
+
+def _boards_closed(decl: DeclaredGeometry, sens: dict, tolerance_mm: float) -> bool:
+    """Whether every board's common print scale is excluded as an explanation: no boards
+    (a tracker), or every board declared measured to a tolerance that costs at most ``tolerance_mm``."""
+    every = sens.get("every_board")
+    if not decl.camera or every is None:
+        return True
+    rel = [(t, v) for t, v in ((decl.probe_square_tolerance_mm, decl.probe_square_mm),
+                               (decl.phantom_square_tolerance_mm, decl.phantom_square_mm)) if v is not None]
+    if not all(t is not None for t, _ in rel):
+        return False
+    return 100 * max(t / v for t, v in rel) * every["moves_mm"]["rms"] <= tolerance_mm
 
 
 def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, points, image_size, *,
                    uncertainty: dict | None = None, covariance=None, goodness_of_fit: dict | None = None,
-                   alpha: float = 0.01, estimate_speed: float | None = None) -> DeclaredCheck:
+                   alpha: float = 0.01, tolerance_mm: float = TOLERANCE_MM, motion: dict | None = None,
+                   medium: dict | None = None) -> DeclaredCheck:
     """Sensitivity and consistency of a calibration's declared numbers.
 
     Parameters
@@ -161,10 +171,23 @@ def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, point
         are no evidence about the speeds and the speed check is not judged.
     alpha : float
         Level of the plane test.
-    estimate_speed : float, optional
-        The speed of sound the calibration is for (:func:`speed_consistency`).
+    tolerance_mm : float
+        The calibration's tolerance (``diagnostics.tolerance_mm``): what a number's error may cost.
+    motion : dict, optional
+        ``diagnostics.motion`` (the tilt spreads the remedies scale).
+    medium : dict, optional
+        The sensitivity entry of the calibration medium's speed
+        (:func:`planecal.estimation.medium_sensitivity.medium_sensitivity`): a number the exported
+        calibration depends on, in the sensitivity and the accuracy basis.
     """
     sens = sensitivity(cal, decl, frames, plane_ids, planes, points, image_size)
+    if medium is not None:  # the calibration medium's speed, which the exported calibration depends on
+        sens["not_used"] = [e for e in sens.get("not_used", []) if e["number"] != medium["number"]]
+        for e in sens["not_used"]:
+            if e["number"] == "speed_of_sound_m_s.scanner":
+                e["why"] = "the scanner's own setting, which formed the images: taken as exact"
+        sens["numbers"] = sorted(sens.get("numbers", []) + [medium], key=lambda e: -e["moves_mm"]["rms"])
+        sens["largest"] = sens["numbers"][0]["number"]
     cons = plane_consistency(cal, decl, frames, plane_ids, points, image_size, alpha=alpha)
     warnings, notes = [], []
     hit = sorted((e for e in cons["planes"] if e["contradicted"]), key=lambda e: e["p_value"])
@@ -174,19 +197,20 @@ def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, point
             also = ", ".join(f"{e['plane']} ({e['offset_mm']:+.1f} mm, {e['tilt_deg']:.2f} deg)" for e in hit[1:])
             text = text.replace("; a ", f"; so do {also}; a ", 1) if "; a " in text else text + f"; so do {also}"
         warnings.append(text)
-    speed = speed_consistency(cal, uncertainty, covariance if covariance is not None else np.zeros((8, 8)), decl,
-                              estimate_speed=estimate_speed)
+    speed = speed_consistency(cal, uncertainty, covariance if covariance is not None else np.zeros((8, 8)), decl)
     judged = (goodness_of_fit or {}).get("consistent") is not False and not cons["contradicted"]
-    if speed is not None:
-        speed["judged"] = judged
-    if speed is not None and speed["contradicted"] and judged:
-        notes.append(
-            f"declared speed of sound contradicted: the axial scale {speed['ay_mm_per_px']:.5f} mm/px is "
-            f"{speed['ratio']:.3f} x what ultrasound.nominal_spacing_mm and speed_of_sound_m_s predict "
-            f"({speed['predicted_ay_mm_per_px']:.5f}): the data put the calibration medium at "
-            f"{speed['implied_calibration_medium_m_s']:.0f} +- {speed['implied_std_m_s']:.0f} m/s, declared "
-            f"{speed['declared_calibration_medium_m_s']:g} (or the nominal spacing or the scanner's speed is off). "
-            "The calibration does not use the speeds (its scales are estimated); the validation's speed-of-sound "
-            "correction does: check speed_of_sound_m_s")
-    return DeclaredCheck(sens, {"planes": cons, "speed_of_sound": speed, "power": power(cons, sens, decl)}, warnings,
-                         notes)
+    speed["judged"] = judged
+    sp = decl.speeds_m_s or {}
+    open_boards = not _boards_closed(decl, sens, tolerance_mm)
+    if speed["disagrees"] and judged:
+        every = sens.get("every_board")
+        med = next((e for e in sens["numbers"] if e["kind"] == "medium_speed"), None)
+        text = axial_reason(speed, sp, every["moves_mm"]["rms"] if every else None, camera=open_boards,
+                            medium_move_per_percent_mm=med["moves_mm"]["rms"] if med else None)
+        speed["boards_explain"] = open_boards
+        (warnings if open_boards else notes).append(
+            text if open_boards else text + " (information: the boards are excluded, so it is the speeds or the spacing)")
+    consistency = {"planes": cons, "speed_of_sound": speed, "power": power(cons, sens, decl)}
+    basis = accuracy_basis(sens, consistency, decl, tolerance_mm=tolerance_mm, motion=motion)
+    warnings += basis_reasons(basis, consistency)
+    return DeclaredCheck(sens, consistency, warnings, notes, basis)
