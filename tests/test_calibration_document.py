@@ -24,9 +24,15 @@ def test_every_written_key_is_documented():
     top = text[: text.index("### `diagnostics`")]
     documented = set(re.findall(r"^\| `([a-z_]+)` \|", top, flags=re.M))
     documented |= set(re.findall(r"^### `([a-z_]+)`", text, flags=re.M))
+    from planecal.imaging.model import ImagingModel
+    from planecal.scan_geometry import ScanGeometry
+
     unknown_plane = {"method": "unknown_plane", "plane": [0, 0, 1, 0], "residuals": {}, "source": {}, "frame_residuals": [],
-                     "line_timing": {}}
-    doc = calibration_document(_outcome(diagnostics={"x": 1}, uncertainty={"method": "m"}, sensitivity={"numbers": []}),
+                     "line_timing": {}, "transfer": {}}
+    imaging = ImagingModel("scan_geometry", ScanGeometry("linear", np.array([0.3, 0.25]), face_row=0.0), 1540.0, 1482.0,
+                           1540.0, (640, 480), 130.0, (0.3, 0.25))
+    doc = calibration_document(_outcome(diagnostics={"x": 1}, uncertainty={"method": "m"}, sensitivity={"numbers": []},
+                                        imaging=imaging),
                                dataset="d", sequence="s", kind="single_plane", extra=unknown_plane)
     missing = set(doc) - documented
     assert not missing, f"keys written but not described in {DOC.name}: {sorted(missing)}"

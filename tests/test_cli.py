@@ -68,7 +68,7 @@ def test_calibrate_command_routes_an_unknown_plane_folder(tmp_path, capsys):
     # the axial scale is information with a tracker (no boards): PLUS's nominal spacing is its
     # test's round field of view, 1.05 x what the estimate gives; no warning says so
     axial = next(line for line in printed.splitlines() if "axial scale vs" in line)
-    assert "(information): 1.05" in axial and "no effect on this calibration" in axial
+    assert "(information): 1.05" in axial and "a wrong nominal spacing does not" in axial
     assert not any("axial" in line for line in printed.splitlines() if "WARNING" in line)
     d = json.loads((tmp_path / "cal.json").read_text())
     assert d["method"] == "unknown_plane" and d["sequence"] == "floor_sweep"
@@ -299,7 +299,8 @@ def test_every_numeric_option_is_checked_when_parsed(capsys):
         assert action.type not in (int, float), (command, option)
         words = command.split()[1:]
         required = {"calibrate": ["x"], "temporal": ["a", "b", "--out", "c"], "export-plus": ["x", "--config", "a", "--out", "b"],
-                    "live": ["--plane", "unknown", "--out", "o"], "serve": ["x"], "simulate": ["--out", "o"]}[words[0]]
+                    "live": ["--plane", "unknown", "--out", "o"], "serve": ["x"], "simulate": ["--out", "o"],
+                    "transfer": ["x", "--to", "t", "--out", "o"]}[words[0]]
         values = ["nan"] * (action.nargs if isinstance(action.nargs, int) else 1)
         with pytest.raises(SystemExit) as exc:
             main([*words, *required, option, *values])

@@ -263,10 +263,11 @@ def test_planecal_transfer_writes_the_three_files(at_130, tmp_path, capsys):
 def test_implausible_imaging_speed_is_refused_before_any_work(tmp_path, capsys):
     from planecal.cli import main
 
-    status = main(["calibrate", str(tmp_path), "--imaging-speed", "1.54"])
+    with pytest.raises(SystemExit) as e:
+        main(["calibrate", str(tmp_path), "--imaging-speed", "1.54"])
     err = capsys.readouterr().err.strip().splitlines()
-    assert status == 2 and len(err) == 1
-    assert "--imaging-speed 1.54" in err[0] and "km/s" in err[0]
+    assert e.value.code == 2 and len(err) == 1
+    assert "--imaging-speed" in err[0] and "1.54" in err[0] and "km/s" in err[0]
 
 
 def test_the_calibration_mediums_speed_is_a_declared_number_with_its_sensitivity(exact, exact_outcomes):

@@ -147,7 +147,8 @@ def test_export_plus_command(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
     cal = tmp_path / "cal.json"
-    cal.write_text(json.dumps({"matrix": M.tolist(), "uncertainty": {"point_error_mm": {"p50": 2.179, "p95": 2.3}}}))
+    cal.write_text(json.dumps({"matrix": M.tolist(), "uncertainty": {"point_error_mm": {"p50": 2.179, "p95": 2.3}},
+                               "diagnostics": {"confident": True, "consistent": True, "reasons": []}}))
     lag = tmp_path / "lag.json"
     lag.write_text(json.dumps({"tracker_lag_s": -0.0123}))
     out = tmp_path / "new.xml"

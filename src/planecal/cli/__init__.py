@@ -88,14 +88,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="PLUS recording: nominal mm/px, for a plausibility warning only; the scales are estimated "
                         "(default: none, no such check)")
 
-    c.add_argument("--imaging-speed", type=float, default=None, metavar="M_S",
+    c.add_argument("--imaging-speed", type=quantity("imaging_speed"), default=None, metavar="M_S",
                    help="speed of sound (m/s) of the medium the calibration is used in (the patient): the PLUS and "
                         "3D Slicer matrices written are the calibration for it (default: the dataset's "
                         "speed_of_sound_m_s.imaging_medium, else the scanner's own speed: soft tissue)")
-    c.add_argument("--calibration-speed", type=float, default=None, metavar="M_S",
+    c.add_argument("--calibration-speed", type=quantity("speed_of_sound"), default=None, metavar="M_S",
                    help="PLUS recording: speed of sound (m/s) of the medium it was recorded in (default: 1482, "
                         "water at 20 C; a dataset folder gives speed_of_sound_m_s.calibration_medium)")
-    c.add_argument("--scanner-speed", type=float, default=None, metavar="M_S",
+    c.add_argument("--scanner-speed", type=quantity("speed_of_sound"), default=None, metavar="M_S",
                    help="PLUS recording: the speed of sound the scanner assumes (default: 1540)")
     c.add_argument("--lag", default=None, metavar="LAG_JSON",
                    help="PLUS recording: the lag.json of planecal temporal for this scanner and tracker; its "
@@ -133,7 +133,6 @@ def _run(args) -> int:
             from planecal.errors import DatasetError
 
             raise DatasetError(f"{args.dataset}: --lag-in-poses needs --lag")
-        check_speed_options(args)
         if is_plus_file(args.dataset):
             return int(main_calibrate_plus(args) or 0)
         if args.transform or args.nominal_spacing or args.lag or args.lag_in_poses or args.calibration_speed \
@@ -152,7 +151,6 @@ def _run(args) -> int:
     if args.command == "transfer":
         from planecal.cli.transfer import main_transfer
 
-        check_speed_options(args)
         return int(main_transfer(args) or 0)
     if args.command == "export-plus":
         from planecal.cli.export_plus import main_export_plus
@@ -163,21 +161,6 @@ def _run(args) -> int:
 
         return int((live.main_live if args.command == "live" else live.main_serve)(args) or 0)
     return 1
-
-
-def check_speed_options(args) -> None:
-    """Refuse, before any work, a speed of sound outside its plausible range (one line naming the option)."""
-    from planecal.dataset.ranges import range_problem
-    from planecal.errors import DatasetError
-
-    for opt, quantity in (("imaging_speed", "imaging_speed"), ("calibration_speed", "speed_of_sound"),
-                          ("scanner_speed", "speed_of_sound")):
-        v = getattr(args, opt, None)
-        if v is None:
-            continue
-        why = range_problem(v, quantity) if v == v else "not a number"
-        if why:
-            raise DatasetError(f"--{opt.replace('_', '-')} {v:g}: {why}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,7 +24,7 @@ from planecal.errors import DatasetError
 
 def add_parser(sub) -> None:
     """Add the ``export-plus`` subcommand to the ``planecal`` parser's subparsers."""
-    from planecal.cli.values import number
+    from planecal.cli.values import number, quantity
 
     e = sub.add_parser("export-plus", help="write a calibration (and a time offset) into a PLUS device-set file",
                        description="Write planecal's ImageToProbe calibration (and, with --lag, the video device's "
@@ -48,7 +48,7 @@ def add_parser(sub) -> None:
     e.add_argument("--probe-frame", default=None,
                    help="the probe marker's frame name (default: ProbeCoordinateFrame of the file's calibration "
                         "sections, else Probe; refused when the file has no such frame)")
-    e.add_argument("--imaging-speed", type=float, default=None, metavar="M_S",
+    e.add_argument("--imaging-speed", type=quantity("imaging_speed"), default=None, metavar="M_S",
                    help="speed of sound (m/s) of the medium the calibration is used in (default: the document's "
                         "imaging medium, media.imaging_medium)")
     e.add_argument("--form", choices=("auto", "image-to-probe", "transducer", "device"), default="auto",
@@ -60,7 +60,7 @@ def add_parser(sub) -> None:
                         "auto (default): device when the file has such a device, else image-to-probe")
     e.add_argument("--device-recording", default=None, metavar="RECORDING",
                    help="--form device: a PLUS recording the device made at the calibration's depth (its frames "
-                        "carry the device's ImageToTransducer)")
+                        "carry the device's ImageToTransducer) (default: none)")
     e.add_argument("--accept-not-confident", action="store_true",
                    help="write a calibration that is not confident or is inconsistent with its data (default: "
                         "refused, exit 2, with the verdict's reasons)")
@@ -132,7 +132,7 @@ def main_export_plus(args) -> int:
         for r in problem[1]:
             print(f"  reason: {r}", file=sys.stderr)
     doc = _for_imaging_speed(doc, args.imaging_speed, args.calibration)
-    cal = exported_calibration(doc)
+    cal = exported_calibration(doc) if "rotation" in ((doc.get("media") or {}).get("imaging_medium") or doc) else None
     config = DeviceSetFile(args.config)
     frames = device_set_frames(config)
     img, prb = frame_names(config, args.image_frame, args.probe_frame)
@@ -207,7 +207,12 @@ def _form_transforms(form, doc, cal, img, prb, device, error, date, args):
     from planecal.io.plus_forms import PlusTransform, device_form, transducer_form
 
     if form == "image-to-probe":
-        return [PlusTransform(img, prb, cal.matrix, error, date)], []
+        from planecal.io.calibration_document import exported_matrix
+
+        return [PlusTransform(img, prb, exported_matrix(doc), error, date)], []
+    if cal is None:
+        raise DatasetError(f"{args.calibration}: rotation, scale: the document holds only a matrix: --form {form} needs "
+                           "the calibration's parts (a document planecal calibrate wrote)")
     if form == "transducer":
         im = doc.get("imaging_model")
         if not im:

@@ -26,6 +26,8 @@ __all__ = ["add_parser", "main_transfer", "target_images"]
 
 
 def add_parser(sub) -> None:
+    from planecal.cli.values import quantity
+
     t = sub.add_parser(
         "transfer", help="carry a calibration over to another depth or zoom of the same probe",
         description="Carry a calibration (made with the scan-geometry model) over to images of the same probe at "
@@ -37,13 +39,13 @@ def add_parser(sub) -> None:
                    help="the target: a dataset folder (dataset.yaml) or a PLUS recording (.mha, .igs.mha, .nrrd) "
                         "made at that depth (required)")
     t.add_argument("--out", required=True, help="output JSON, e.g. probe_90mm_calibration.json (required)")
-    t.add_argument("--imaging-speed", type=float, default=None, metavar="M_S",
+    t.add_argument("--imaging-speed", type=quantity("imaging_speed"), default=None, metavar="M_S",
                    help="speed of sound (m/s) of the medium the transferred calibration is used in (default: the "
                         "target dataset's speed_of_sound_m_s.imaging_medium, else the calibration's imaging medium)")
-    t.add_argument("--spacing", type=float, nargs=2, metavar=("AX", "AY"), default=None,
+    t.add_argument("--spacing", type=quantity("spacing"), nargs=2, metavar=("AX", "AY"), default=None,
                    help="PLUS recording: the scanner's nominal mm/px at that depth (default: the file's "
                         "ElementSpacing when not 1 1; without it a curvilinear probe's fan gives the zoom)")
-    t.add_argument("--depth-mm", type=float, default=None,
+    t.add_argument("--depth-mm", type=quantity("depth"), default=None,
                    help="PLUS recording: the depth set on the scanner, mm (default: none)")
 
 

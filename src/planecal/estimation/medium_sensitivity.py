@@ -43,8 +43,10 @@ def medium_sensitivity(cal, imaging, planes, points, image_size) -> dict:
     from planecal.estimation.refine import refine
     from planecal.trust.metric import image_grid
 
+    from planecal.geometry import matrix_to_rotvec
+
     grid = image_grid(image_size)
-    moved = []
+    moved, params = [], []
     for sign in (1.0, -1.0):
         k = 1.0 + sign * SPEED_STEP
         if imaging.kind == "scan_geometry":
@@ -54,8 +56,11 @@ def medium_sensitivity(cal, imaging, planes, points, image_size) -> dict:
         else:
             c, im = cal, replace(imaging, calibration_speed=imaging.calibration_speed * k)
         moved.append(_exported(im, c).image_to_marker(grid))
+        # the estimate's move in the refinement's increments (rotation increment, t, ax, ay)
+        params.append(np.concatenate([matrix_to_rotvec(c.rotation @ cal.rotation.T), c.translation, c.scale]))
     d = np.linalg.norm(moved[0] - moved[1], axis=1) / 2.0
     return {"number": "speed_of_sound_m_s.calibration_medium", "kind": "medium_speed",
             "value": float(imaging.calibration_speed), "perturbation": "1 %",
             "moves_mm": {"rms": float(np.sqrt(np.mean(d**2))), "max": float(d.max())},
+            "response": ((params[0] - params[1]) / 2.0).tolist(),
             "what_moves": f"the calibration exported for the imaging medium ({imaging.imaging_speed:g} m/s)"}

@@ -116,14 +116,23 @@ def write_calibration(json_path, outcome, *, dataset: str, sequence: str, kind: 
     return doc
 
 
+def exported_matrix(doc: dict):
+    """The 4 x 4 ``marker_from_image`` a document gives PLUS and 3D Slicer (:func:`exported_calibration`'s
+    matrix; a document with only a ``matrix`` gives that)."""
+    import numpy as np
+
+    m = (doc.get("media") or {}).get("imaging_medium") or doc
+    return np.asarray(m["matrix"], float)
+
+
 def exported_calibration(doc: dict):
     """The calibration a document gives PLUS and 3D Slicer: the one for the imaging medium
     (``media.imaging_medium``), or, in a document without media (written before planecal
     modelled the imaging medium, or from measurements that do not say), its top-level one."""
     from planecal.calibration import Calibration
 
-    m = (doc.get("media") or {}).get("imaging_medium")
-    return Calibration.from_dict(m if m else doc)
+    m = (doc.get("media") or {}).get("imaging_medium") or doc
+    return Calibration.from_dict(m)
 
 
 def export_comment(doc: dict) -> str:
