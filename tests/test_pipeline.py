@@ -381,8 +381,11 @@ def test_dropped_in_dataset_is_processed(run, tiny_session):
     assert not (wd / "results" / "dropped_in" / "trials").exists()
     import json
 
-    cal = Calibration.from_dict(json.loads((wd / "reports" / "dropped_in" / "calibration.json").read_text()))
-    truth = Calibration.from_dict(load_ground_truth(tiny_session)["calibration"])
+    from planecal.dataset.truth import truth_for_speed
+
+    doc = json.loads((wd / "reports" / "dropped_in" / "calibration.json").read_text())
+    cal = Calibration.from_dict(doc)  # the estimate, for the speed it records (the scanner's own)
+    truth = truth_for_speed(load_ground_truth(tiny_session), doc["imaging_model"]["estimated_for_speed_m_s"])
     e = calibration_error(cal, truth)
     # 6 frames with their true poses: the echoes' detection and the 8-DOF model's fit are the
     # error left (measured: 0.24 deg, 0.73 mm, 0.45 %); a wrong solution or wrong inliers are

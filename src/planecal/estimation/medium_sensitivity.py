@@ -41,9 +41,8 @@ def medium_sensitivity(cal, imaging, planes, points, image_size) -> dict:
     image_size : (w, h)
     """
     from planecal.estimation.refine import refine
-    from planecal.trust.metric import image_grid
-
     from planecal.geometry import matrix_to_rotvec
+    from planecal.trust.metric import image_grid
 
     grid = image_grid(image_size)
     moved, params = [], []

@@ -32,6 +32,7 @@ from planecal.pipeline.rerun_draw import (
     PLUS_SIGMA,
     calibration_entries,
     calibration_for_speed,
+    entry_imaging,
     evenly_spaced,
     plane_quad,
 )
@@ -183,6 +184,10 @@ def log_scene(rec, ds, tracking, calibration: dict, max_frames: int | None) -> N
         if name == "validation":
             continue
         weak = weak_direction(entry, cal, (w, h))
+        im = entry_imaging(entry)
+        if weak is not None and im is not None and speed:  # the same move of the images as placed
+            weak = {**weak, "plus": im.for_medium(weak["plus"], speed).calibration,
+                    "minus": im.for_medium(weak["minus"], speed).calibration}
         if weak is not None:
             base = f"world/{name}/marker/weak_direction"
             rec.log(f"{base}/plus_1_sigma", rr.LineStrips3D([_outline(weak["plus"], w, h)], colors=[PLUS_SIGMA],
