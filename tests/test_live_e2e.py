@@ -63,7 +63,7 @@ def test_sweep_live_result_equals_the_offline_calibration_of_its_recording(sweep
     from planecal.cli import main
 
     res, out, _, _ = sweep_run
-    assert res.error is None and "end of the stream" in res.stop_reason
+    assert res.error is None and res.ending.key == "end_of_replay" and "announced the end" in res.stop_reason
     assert res.session.received == 50 and len(res.session.records) == 50  # a moving sweep: nothing dropped
     doc = json.loads((out / "calibration.json").read_text())
     assert (out / "calibration_plus.xml").exists() and (out / "live.json").exists()
@@ -308,17 +308,17 @@ def test_cli_serve_and_live(tmp_path, capsys):
     rec = write_sequence(tmp_path / "rec.igs.mha", rp.images, {"ProbeToReference": rp.poses}, timestamps=rp.timestamps)
     env = {**__import__("os").environ, "PYTHONPATH": str(ROOT / "src")}
     proc = subprocess.Popen([sys.executable, "-m", "planecal", "serve", str(rec), "--port", "0", "--speed", "0",
-                             "--accept-timeout", "60"], stderr=subprocess.PIPE, text=True, env=env)
+                             "--accept-timeout", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
-        line = proc.stderr.readline()
-        port = int(line.split(" on 127.0.0.1:")[1].split()[0])
+        port = int(proc.stdout.readline())  # the port alone on stdout (issue 28)
         code = main(["live", "--port", str(port), "--plane", "unknown", "--out", str(tmp_path / "out"), "--every-frame",
                      "--timeout", "30"])
         proc.wait(timeout=60)
     finally:
         proc.kill()
     err = capsys.readouterr().err
-    assert "end of the stream" in err and "16 frames received" in err
-    assert code in (0, 2) and (tmp_path / "out" / "recording.igs.mha").exists()
+    assert "the server announced the end of its stream" in err and "16 images received" in err
+    assert code == 4 and (tmp_path / "out" / "recording.igs.mha").exists()  # end_of_replay
+    assert "server closed" not in err
     assert main(["live", "--port", str(port), "--plane", "unknown", "--out", str(tmp_path / "out2")]) == 2
     assert "cannot connect to an OpenIGTLink server" in capsys.readouterr().err

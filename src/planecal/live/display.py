@@ -1,9 +1,19 @@
-"""What the user sees during ``planecal live``: one updating terminal line, and the Rerun viewer.
+"""What the user sees during ``planecal live``: a status of two lines, and the Rerun viewer.
 
-:func:`status_line` puts the state in words and numbers: frames received, kept and used, the
-worst direction's determinacy against the target (and how many directions meet it), the
-verdict, and the motion advised. :class:`TerminalDisplay` rewrites it in place on a terminal
-(one line per recalibration when the output is not a terminal, e.g. a CI log).
+:func:`status_lines` puts the state in words and numbers, the first line what the written
+calibration will state and whether it is confident, the second what to do:
+
+    100 frames, 100 kept | Error 2.26 mm, p95 2.35 | not confident: weakly determined
+    worst direction 2.24 mm; stop at p95 <= 1 | next: tilt front-to-back 15-30 deg
+
+``Error`` is the figure the calibration document writes as PLUS's ``Error``
+(:func:`planecal.io.plus_xml.transform_error_mm`: the misfit-aware mapped points' p50), ``p95``
+its 95th percentile over the image, ``worst direction`` the least determined direction's
+misfit-aware std (the one ``confident`` asks to be at most 1 mm); the stop rule compares the
+p95 with ``--target-mm`` (:meth:`planecal.live.recalibrate.Recalibration.stated`). Before the library accepts the frames
+the first line says why ("not determined: ..."). Each line is at most 79 characters and is cut
+to the terminal's width (never wrapped). :class:`TerminalDisplay` rewrites the two lines in place
+on a terminal (one line per recalibration when the output is not a terminal, e.g. a CI log).
 
 :class:`RerunDisplay` logs the same to a Rerun recording stream, spawned viewer, served web
 viewer or ``.rrd`` file (timeline ``frame``: the stream's image count)::
@@ -19,43 +29,79 @@ viewer or ``.rrd`` file (timeline ``frame``: the stream's image count)::
 
 from __future__ import annotations
 
+import os
 import sys
 
 import numpy as np
 
 from planecal.geometry import clip_line_to_image
 
-__all__ = ["status_line", "state_markdown", "TerminalDisplay", "RerunDisplay", "live_blueprint"]
+__all__ = ["status_line", "status_lines", "state_markdown", "TerminalDisplay", "RerunDisplay", "live_blueprint",
+           "short_reason", "WIDTH"]
 
 GREY, GREEN, YELLOW, BLUE = (150, 150, 150), (40, 200, 80), (255, 200, 0), (90, 140, 255)
+#: The longest status line (characters): fits an 80-column terminal without touching its last column.
+WIDTH = 79
+
+#: The guidance's motions in a few words (planecal.trust.guidance.MOTIONS has them in full).
+SHORT_MOTION = {"tilt_sideways": "tilt sideways (in the scan plane) 15-30 deg",
+                "tilt_front_back": "tilt front-to-back 15-30 deg",
+                "turn_vertical": "turn about the vertical 30-60 deg",
+                "raise_lower": "raise or lower 10-20 mm",
+                "move_region": "move 30-60 mm along the floor"}
 
 
-def _verdict(session) -> str:
+def short_reason(text: str, n: int = 34) -> str:
+    """A verdict's reason or a refusal in a few words: its head (before the first colon), cut to
+    ``n`` characters at a word."""
+    t = " ".join(str(text).split())
+    for sep in (": ", "; ", " (", ", "):
+        if sep in t:
+            t = t.split(sep)[0]
+    if len(t) > n:
+        t = t[: n - 3].rsplit(" ", 1)[0] + "..."
+    return t
+
+
+def _fit(text: str, width: int) -> str:
+    return text if len(text) <= width else text[: max(width - 3, 0)] + "..."
+
+
+def status_lines(session, width: int = WIDTH) -> list[str]:
+    """The state in one or two lines, each at most ``min(width, WIDTH)`` characters."""
+    width = min(int(width), WIDTH)
     r = session.recal
+    n = f"{session.received} frames, {len(session.records)} kept"
+    second = ""
     if r is None:
-        return f"collecting (first calibration at {session.mode.min_frames} frames)"
-    if r.outcome is None:
-        return "not determined yet" if r.calibration is not None else "no calibration yet"
-    return "confident" if r.confident else "not confident"
+        first = f"{n} | collecting: the first calibration at {session.mode.min_frames} kept"
+    elif r.outcome is None:
+        first = f"{n} | no calibration yet | not determined: {short_reason(r.error or 'too few frames', 40)}"
+    else:
+        st = r.stated() or {}
+        err = st.get("error_mm")
+        fig = "Error n/a" if err is None else f"Error {err:.2f} mm"
+        if st.get("p95_mm") is not None:
+            fig += f", p95 {st['p95_mm']:.2f}"
+        verdict = "confident" if r.confident else "not confident"
+        if not r.confident and r.reasons:
+            head = f"{n} | {fig} | {verdict}: "
+            verdict += ": " + short_reason(r.reasons[0], max(width - len(head), 12))
+        first = f"{n} | {fig} | {verdict}"
+        w = st.get("worst_mm")
+        second = (f"worst direction {w:.2f} mm; stop at p95 <= {session.target_mm:g}" if w is not None else "")
+    if session.done:
+        second = (second + " | " if second else "") + "DONE"
+    else:
+        a = session.advice
+        if a is not None and a.motion is not None:
+            second = (second + " | " if second else "") + "next: " + SHORT_MOTION.get(a.motion.key, a.motion.key)
+    return [_fit(x, width) for x in (first, second) if x]
 
 
 def status_line(session) -> str:
-    """The state in one line."""
-    parts = [f"frames {session.received} received, {len(session.records)} kept"]
-    if session.recal is not None:
-        parts[0] += f", {len(session.explained())} used"
-    a = session.advice
-    if a is not None:
-        d = a.determinacy
-        n_ok = int(np.sum(d.std_mm <= d.target_mm))
-        worst = "undetermined" if not np.isfinite(d.worst_mm) else f"{d.worst_mm:.2f} mm"
-        parts.append(f"worst direction {worst} (target {d.target_mm:g}; {n_ok}/8 met)")
-    parts.append(_verdict(session))
-    if session.done:
-        parts.append("DONE: " + session.stop_reason)
-    elif a is not None and a.motion is not None:
-        parts.append("next: " + a.motion.text)
-    return " | ".join(parts)
+    """The state in one line (a log): the status lines joined."""
+    return " | ".join(status_lines(session, 10**6))
 
 
 def state_markdown(session) -> str:
@@ -78,33 +124,60 @@ def state_markdown(session) -> str:
 
 
 class TerminalDisplay:
-    """The status line on ``stream`` (default stderr): rewritten in place on a terminal."""
+    """The status on ``stream`` (default stderr): two lines rewritten in place on a terminal,
+    each cut to the terminal's width less one (so that it never wraps); elsewhere one line per
+    recalibration. :meth:`note` prints a line above the status (a new segment)."""
 
     def __init__(self, stream=None):
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self._last = None
+        self._shown = 0  # lines of the status now on the screen
+
+    def width(self) -> int:
+        try:
+            cols = os.get_terminal_size(self.stream.fileno()).columns
+        except (OSError, ValueError, AttributeError):
+            cols = 80
+        return max(min(cols - 1, WIDTH), 10)
 
     def frame(self, session, event, image=None) -> None:
         if self.tty:
-            self._write(status_line(session))
+            self._write(status_lines(session, self.width()))
 
     def state(self, session) -> None:
-        self._write(status_line(session), newline=not self.tty)
-
-    def _write(self, text: str, newline: bool = False) -> None:
-        if text == self._last and not newline:
-            return
-        self._last = text
         if self.tty:
-            self.stream.write("\r\033[K" + text[: 400])
+            self._write(status_lines(session, self.width()))
         else:
-            self.stream.write(text + "\n")
+            self._write([status_line(session)], log=True)
+
+    def note(self, text: str) -> None:
+        self._clear()
+        self.stream.write(text + "\n")
+        self._last = None
+        self.stream.flush()
+
+    def _clear(self) -> None:
+        if self.tty and self._shown:
+            self.stream.write("\r" + "\033[1A" * (self._shown - 1) + "\033[J")
+            self._shown = 0
+
+    def _write(self, lines: list[str], log: bool = False) -> None:
+        if lines == self._last and not log:
+            return
+        self._last = lines
+        if self.tty:
+            self._clear()
+            self.stream.write("\n".join(lines))
+            self._shown = len(lines)
+        else:
+            self.stream.write("\n".join(lines) + "\n")
         self.stream.flush()
 
     def close(self) -> None:
-        if self.tty:
+        if self.tty and self._shown:
             self.stream.write("\n")
+            self._shown = 0
             self.stream.flush()
 
 

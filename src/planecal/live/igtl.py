@@ -18,18 +18,28 @@ import queue
 import socket
 import struct
 import threading
+import time
 
 import numpy as np
 
 from planecal.errors import PlanecalError
 
 __all__ = ["StreamError", "MalformedMessage", "read_message", "send_message", "IgtlReceiver", "image_message",
-           "transform_message", "image_array", "HEADER_SIZE"]
+           "transform_message", "string_message", "image_array", "image_spacing", "HEADER_SIZE", "END_DEVICE",
+           "END_PREFIX", "RECEIVE_QUEUE"]
 
 HEADER_SIZE = 58
 _HEADER = struct.Struct("> H 12s 20s II Q Q")
 #: A body larger than this (bytes) is taken as a corrupt header (a 4K RGB frame is 25 MB).
 MAX_BODY_BYTES = 1 << 30
+#: ``planecal serve`` announces the end of its replay with a STRING message of this device name
+#: whose text starts with :data:`END_PREFIX` (PlusServer announces nothing: it just closes).
+END_DEVICE = "planecal"
+END_PREFIX = "END_OF_REPLAY"
+#: Messages the receiver thread holds before it stops reading (TCP then holds the server back):
+#: at 640 x 480 about 80 MB, the bound on what waits to be taken.
+RECEIVE_QUEUE = 256
+_IMAGE_HEAD = struct.Struct("> H B B B B H H H 12f H H H H H H")
 
 
 class StreamError(PlanecalError):
@@ -94,6 +104,8 @@ def read_message(sock):
     body = _recv_exact(sock, size, what)
     if CRC64(body) != crc:
         raise MalformedMessage(f"{what}: CRC-64 of the body does not match its header (corrupted)")
+    if mtype_s == "IMAGE":
+        _check_image_body(body, version, what)
     msg = MessageBase.create_message(mtype_s)
     if msg is None:
         return (mtype_s, dname_s)
@@ -102,6 +114,24 @@ def read_message(sock):
     except Exception as exc:  # pyigtl raises struct.error, ValueError, NotImplementedError, ...
         raise MalformedMessage(f"{what}: cannot unpack its {size}-byte body ({type(exc).__name__}: {exc})") from None
     return msg
+
+
+def _check_image_body(body: bytes, version: int, what: str) -> None:
+    """Refuse, in words, the IMAGE bodies pyigtl would fail on with a misleading message (an empty
+    image is reported by it as "Subvolume receving is not implemented")."""
+    off = 0
+    if version >= 2 and len(body) >= 12:  # version 2/3: extended header, content, metadata
+        ext = struct.unpack("> H", body[:2])[0]
+        off = ext if 12 <= ext <= len(body) else 0
+    if len(body) - off < _IMAGE_HEAD.size:
+        raise MalformedMessage(f"{what}: a {len(body)}-byte body is shorter than an IMAGE header ({_IMAGE_HEAD.size} bytes)")
+    v = _IMAGE_HEAD.unpack_from(body, off)
+    size, sub0, sub = v[5:8], v[20:23], v[23:26]
+    if 0 in size:
+        raise MalformedMessage(f"{what}: an empty image ({size[0]} x {size[1]} x {size[2]} pixels)")
+    if tuple(sub0) != (0, 0, 0) or tuple(sub) != tuple(size):
+        raise MalformedMessage(f"{what}: a part ({sub[0]} x {sub[1]} x {sub[2]} pixels from {tuple(sub0)}) of a "
+                               f"{size[0]} x {size[1]} x {size[2]} image; only whole images are taken")
 
 
 def send_message(sock, message) -> None:
@@ -130,10 +160,26 @@ def transform_message(matrix, timestamp: float, name: str = "ProbeToReference", 
     return msg
 
 
+def string_message(text: str, name: str = END_DEVICE, timestamp: float | None = None):
+    """A STRING message (``planecal serve`` announces the end of its replay with one)."""
+    import pyigtl
+
+    return pyigtl.StringMessage(str(text), timestamp=timestamp, device_name=name)
+
+
+def image_spacing(msg) -> tuple[float, float]:
+    """The pixel spacing (i, j) an IMAGE message states (the norms of its matrix's first two
+    columns; PlusServer sends 1, 1 unless its video device states one)."""
+    M = np.asarray(msg.ijk_to_world_matrix, float)
+    return float(np.linalg.norm(M[:3, 0])), float(np.linalg.norm(M[:3, 1]))
+
+
 def image_array(msg) -> np.ndarray:
     """The (h, w) uint8 frame of an IMAGE message (one slice; colour to grey by ITU-R BT.601 luma,
     16-bit to its high byte, as :func:`planecal.io.plus.read_sequence` reads a recording)."""
     a = np.asarray(msg.image)
+    if a.size == 0:
+        raise MalformedMessage(f"IMAGE message {msg.device_name!r}: an empty image ({a.shape})")
     if a.ndim == 4:
         if a.shape[3] not in (3, 4):
             raise MalformedMessage(f"IMAGE message {msg.device_name!r}: {a.shape[3]} components per pixel; expected 1, 3 or 4")
@@ -151,8 +197,12 @@ def image_array(msg) -> np.ndarray:
 class IgtlReceiver:
     """A connection to an OpenIGTLink server whose messages a thread reads into :attr:`queue`.
 
-    Items are ``("message", msg)``, ``("other", (type, name))``, ``("malformed", text)``, and last
-    ``("end", None)`` (the server closed the connection) or ``("error", StreamError)``.
+    Items are ``(kind, item, t)`` with ``t`` the local ``time.monotonic()`` when the message was
+    read: ``("message", msg)``, ``("other", (type, name))`` (a type pyigtl does not parse),
+    ``("malformed", text)``, and last ``("end", None)`` (the server closed the connection between
+    messages) or ``("error", StreamError)`` (lost in the middle of a message, or the framing). The
+    queue holds at most ``max_queued`` items; when it is full the thread waits (TCP then holds
+    the server back), so the memory is bounded whatever the stream's rate.
 
     Raises
     ------
@@ -160,7 +210,7 @@ class IgtlReceiver:
         If the connection cannot be made.
     """
 
-    def __init__(self, host: str, port: int, *, connect_timeout_s: float = 5.0):
+    def __init__(self, host: str, port: int, *, connect_timeout_s: float = 5.0, max_queued: int = RECEIVE_QUEUE):
         self.where = f"{host}:{port}"
         try:
             self.sock = socket.create_connection((host, int(port)), timeout=connect_timeout_s)
@@ -168,25 +218,34 @@ class IgtlReceiver:
             raise StreamError(f"cannot connect to an OpenIGTLink server at {self.where}: {exc} (is PlusServer, "
                               "3D Slicer's OpenIGTLinkIF server or 'planecal serve' running there?)") from None
         self.sock.settimeout(0.5)
-        self.queue: queue.Queue = queue.Queue()
+        self.queue: queue.Queue = queue.Queue(maxsize=max(1, int(max_queued)))
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._run, name="igtl-receiver", daemon=True)
         self.thread.start()
+
+    def _put(self, kind, item) -> None:
+        entry = (kind, item, time.monotonic())
+        while not self._stop.is_set():
+            try:
+                self.queue.put(entry, timeout=0.2)
+                return
+            except queue.Full:
+                continue
 
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
                 msg = read_message(self.sock)
             except MalformedMessage as exc:
-                self.queue.put(("malformed", str(exc)))
+                self._put("malformed", str(exc))
                 continue
             except StreamError as exc:
-                self.queue.put(("error", exc if not self._stop.is_set() else None))
+                self._put("error", exc if not self._stop.is_set() else None)
                 return
             if msg is None:
-                self.queue.put(("end", None))
+                self._put("end", None)
                 return
-            self.queue.put(("other", msg) if isinstance(msg, tuple) else ("message", msg))
+            self._put("other", msg) if isinstance(msg, tuple) else self._put("message", msg)
 
     def close(self) -> None:
         self._stop.set()

@@ -49,6 +49,11 @@ class UnknownPlaneMode:
     def set_image_size(self, size) -> None:
         self.image_size = tuple(int(x) for x in size)
 
+    def for_geometry(self, size):
+        """The mode of a new segment whose images are ``size`` (w, h): the same options, no
+        nominal spacing (the one given describes the first geometry; the scale check is off)."""
+        return UnknownPlaneMode(size, None, self.options)
+
     @staticmethod
     def observe(image) -> bool:
         return False
@@ -144,6 +149,23 @@ class KnownPlaneMode:
         self.geometry = (estimate_scan_geometry(self._union, spacing) if self._union.any()
                          else ScanGeometry("linear", np.asarray(spacing, float), face_row=0.0))
         return True
+
+    def for_geometry(self, size):
+        """The mode of a new segment whose images are ``size`` (w, h): the phantom (its pose and
+        planes do not depend on the image) without what the dataset says of its images, which
+        describe another geometry: no fan mask (the scan geometry then comes from the frames'
+        nonzero pixels, as offline for a dataset without a mask) and no nominal spacing (no scale
+        plausibility check); the geometry is estimated with the dataset's nominal spacing."""
+        import copy
+
+        m = copy.copy(self)
+        m.image_size = tuple(int(x) for x in size)
+        m.mask, m.geometry, m._union = None, None, None
+        m.nominal_spacing_mm = None
+        m.new_geometry = True
+        return m
+
+    new_geometry = False
 
     def set_image_size(self, size) -> None:
         if tuple(int(x) for x in size) != self.image_size:

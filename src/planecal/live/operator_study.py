@@ -57,6 +57,7 @@ def run(operator: str, seed: int, *, max_frames: int = 200, every: int = 5, targ
         out["true_error_mm"] = true_error_mm(final.calibration, scene.calibration, image_size)
     if session.advice is not None:
         out["worst_direction_mm"] = session.advice.determinacy.worst_mm
+    out["stated"] = final.stated()
     out["advised"] = {k: motions.count(k) for k in sorted({m for m in motions if m})}
     return out
 

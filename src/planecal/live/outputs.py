@@ -1,15 +1,20 @@
-"""What ``planecal live --out DIR`` writes, all atomically:
+"""What ``planecal live --out DIR`` writes, all atomically, per segment of the stream (one
+geometry of the images; see :mod:`planecal.live.client`): in ``DIR`` itself when the stream had
+one segment, else in ``DIR/segment-1``, ``DIR/segment-2``, ... (:func:`segment_dir`), each:
 
-- ``DIR/recording.igs.mha``: the kept frames as a PLUS sequence file (images, the pose each was
+- ``recording.igs.mha``: the kept frames as a PLUS sequence file (images, the pose each was
   paired with under the transform's name, the image time stamps);
-- ``DIR/dataset.yaml``: a drop-in dataset of that recording (``tracking: tracker``, the plane
+- ``dataset.yaml``: a drop-in dataset of that recording (``tracking: tracker``, the plane
   ``pose: unknown``, or the known phantom with its pose, planes, ultrasound spec and fan mask),
   so that ``planecal calibrate DIR`` and the pipeline take it as they take any dataset;
-- ``DIR/calibration.json`` and ``DIR/calibration_plus.xml`` (and what else
+- ``calibration.json`` and ``calibration_plus.xml`` (and what else
   :func:`planecal.io.calibration_document.write_calibration` writes): the calibration of the kept
   frames, as ``planecal calibrate`` writes it (only when the frames determine one);
-- ``DIR/live.json``: the session: frames received, kept and dropped (with reasons), per-frame
-  latency, every recalibration with its determinacy and advice, why it stopped.
+and ``DIR/live.json``: the session: how it ended (``stop_reason``, :mod:`planecal.live.endings`,
+and the exit status), malformed and ignored messages, and per segment the frames received, kept
+and dropped (with reasons), the latency, every recalibration with its determinacy and advice, and
+where its files are. Each file is written on its own: one that fails is named in ``live.json``'s
+``write_errors`` and the others are still written.
 """
 
 from __future__ import annotations
@@ -21,11 +26,20 @@ from pathlib import Path
 import numpy as np
 
 from planecal.io.atomic import atomic_path, write_json, write_text
+from planecal.live.defaults import WATER_20C_M_S
 
-__all__ = ["write_recording", "write_dataset", "write_live_calibration", "RECORDING", "CALIBRATION"]
+__all__ = ["write_recording", "write_dataset", "write_live_calibration", "write_all", "segment_dir", "RECORDING",
+           "CALIBRATION", "WATER_20C_M_S"]
 
 RECORDING = "recording.igs.mha"
 CALIBRATION = "calibration.json"
+#: The speed a scanner assumes (m/s), written as the dataset's ``speed_of_sound_m_s.scanner``.
+SCANNER_M_S = 1540.0
+
+
+def segment_dir(out_dir, index: int, n_segments: int) -> Path:
+    """Where segment ``index`` (1, 2, ...) of ``n_segments`` is written."""
+    return Path(out_dir) if n_segments == 1 else Path(out_dir) / f"segment-{index}"
 
 
 def dataset_name(out_dir) -> str:
@@ -46,25 +60,39 @@ def write_recording(path, records, transform: str) -> Path:
     return Path(path)
 
 
-def write_dataset(out_dir, mode, *, transform: str, description: str, final=None) -> Path:
-    """``DIR/dataset.yaml`` for the recording (and the known phantom's fan mask beside it)."""
+def _estimated_nominal(mode, final, medium_m_s: float) -> list[float]:
+    """The nominal spacing recorded when none was given (the loader needs one).
+
+    It feeds the checks the live calibration had nothing to check against (the scale
+    plausibility, the declared speed of sound): the spacing a scanner set for
+    :data:`SCANNER_M_S` shows for the estimated scales in the medium, ``scale * scanner /
+    medium``, so that neither fires and the offline calibration reaches the same verdict."""
+    scale = final.calibration.scale if final is not None and final.calibration is not None else (1.0, 1.0)
+    return [float(x) * SCANNER_M_S / float(medium_m_s) for x in scale]
+
+
+def write_dataset(out_dir, mode, *, transform: str, description: str, final=None,
+                  calibration_speed_m_s: float | None = None) -> Path:
+    """``DIR/dataset.yaml`` for the recording (and the known phantom's fan mask beside it).
+
+    ``calibration_speed_m_s``: the medium scanned (``speed_of_sound_m_s.calibration_medium``);
+    default :data:`WATER_20C_M_S` (plane unknown) or the dataset's (known plane)."""
     import yaml
 
     out = Path(out_dir)
     name = dataset_name(out)
-    if mode.plane_unknown:
+    medium = WATER_20C_M_S if calibration_speed_m_s is None else float(calibration_speed_m_s)
+    if mode.plane_unknown or getattr(mode, "new_geometry", False):
         nominal = mode.nominal_spacing_mm
         if nominal is None:
-            # the loader needs a nominal spacing; it feeds the scale plausibility check only, which
-            # the live calibration had nothing to check against: record the estimated scales (a
-            # ratio of 1, no warning), so that the offline calibration reaches the same verdict
-            scale = final.calibration.scale if final is not None and final.calibration is not None else (1.0, 1.0)
-            nominal = [float(x) for x in scale]
+            nominal = _estimated_nominal(mode, final, medium)
         w, h = (int(x) for x in mode.image_size)
+        us = {"image_size": [w, h], "nominal_spacing_mm": [float(x) for x in nominal],
+              "depth_mm": round(float(nominal[1]) * (h - 1), 3)}
+    if mode.plane_unknown:
         doc = {"format_version": 1, "name": name, "description": description, "tracking": "tracker",
-               "ultrasound": {"image_size": [w, h], "nominal_spacing_mm": [float(x) for x in nominal],
-                              "depth_mm": round(float(nominal[1]) * (h - 1), 3)},
-               "speed_of_sound_m_s": {"scanner": 1540, "calibration_medium": 1540},
+               "ultrasound": us,
+               "speed_of_sound_m_s": {"scanner": SCANNER_M_S, "calibration_medium": medium},
                "phantoms": {"plane": {"pose": "unknown"}},
                "sequences": {"live": {"phantom": "plane", "plus": {"file": RECORDING, "transform": transform,
                                                                     "frames": "all"}}}}
@@ -73,8 +101,9 @@ def write_dataset(out_dir, mode, *, transform: str, description: str, final=None
         raw = ds.raw
         ph = dict(raw["phantoms"][mode.phantom_name])
         ph = {k: v for k, v in ph.items() if k in ("pose", "planes")}
-        us = dict(raw["ultrasound"])
-        if ds.ultrasound.mask is not None:
+        if not getattr(mode, "new_geometry", False):
+            us = dict(raw["ultrasound"])
+        if ds.ultrasound.mask is not None and not getattr(mode, "new_geometry", False):
             mask_name = "us_mask" + Path(ds.ultrasound.mask).suffix
             with atomic_path(out / mask_name) as tmp:
                 shutil.copyfile(ds.ultrasound.mask, tmp)
@@ -85,19 +114,23 @@ def write_dataset(out_dir, mode, *, transform: str, description: str, final=None
                "sequences": {mode.sequence: {"phantom": mode.phantom_name,
                                              "plus": {"file": RECORDING, "transform": transform, "frames": "all"}}}}
         doc["speed_of_sound_m_s"].pop("validation_medium", None)
+        if calibration_speed_m_s is not None:
+            doc["speed_of_sound_m_s"]["calibration_medium"] = medium
     path = out / "dataset.yaml"
     write_text(path, "# Recorded by planecal live; format: docs/dataset_format.md\n"
                + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
     return path
 
 
-def write_live_calibration(out_dir, final, mode, *, transform: str, source: str) -> Path | None:
-    """The calibration document (and its PLUS XML) of the final recalibration, or None when the
-    frames did not determine a calibration."""
-    from planecal.io.calibration_document import write_calibration
+def write_live_calibration(out_dir, final, mode, *, transform: str, source: str) -> list[Path]:
+    """The calibration document and the same transform for PLUS and 3D Slicer (all that
+    :func:`planecal.io.calibration_document.write_calibration` writes) of the final
+    recalibration; the paths written (none when the frames did not determine a calibration)."""
+    from planecal.io.calibration_document import plus_xml_path, write_calibration
+    from planecal.io.slicer import slicer_path
 
     if final is None or final.outcome is None:
-        return None
+        return []
     target = Path(out_dir) / CALIBRATION
     name = dataset_name(out_dir)
     if mode.plane_unknown:
@@ -111,10 +144,76 @@ def write_live_calibration(out_dir, final, mode, *, transform: str, source: str)
         write_calibration(target, final.outcome, dataset=name, sequence=mode.sequence, kind="single_plane",
                           extra={"source": {"file": RECORDING, "transform": transform, "frames": final.n_frames,
                                             "stream": source}})
-    return target
+    return [target, plus_xml_path(target), slicer_path(target)]
 
 
 def write_session_log(out_dir, summary: dict) -> Path:
     path = Path(out_dir) / "live.json"
     write_json(path, summary)
     return path
+
+
+def _write_segment(seg, d: Path, n: int, errors: list, *, transform_name, source, calibration_speed_m_s) -> dict:
+    """One segment's recording, dataset and calibration in ``d``; ``{what: path(s)}``, and each
+    failure appended to ``errors`` (one output failing does not lose the others)."""
+    s, final = seg.session, seg.final
+    tag = "" if n == 1 else f" (segment {seg.index})"
+    out: dict = {}
+
+    def attempt(what, fn):
+        try:
+            got = fn()
+        except Exception as exc:
+            errors.append(f"{what}{tag}: {type(exc).__name__}: {exc}")
+            return
+        if got:
+            out[what] = [str(p) for p in got] if isinstance(got, list) else str(got)
+
+    d.mkdir(parents=True, exist_ok=True)
+    if s.records and s.records[0].image is not None:
+        desc = f"Recorded live by planecal from {source}: the frames kept" + (
+            f" (segment {seg.index} of {n}: {seg.why})" if n > 1 else "")
+        attempt("recording", lambda: write_recording(d / RECORDING, s.records, transform_name))
+        attempt("dataset", lambda: write_dataset(d, s.mode, transform=transform_name, final=final, description=desc,
+                                                 calibration_speed_m_s=calibration_speed_m_s))
+    attempt("calibration", lambda: write_live_calibration(d, final, s.mode, transform=transform_name, source=source))
+    return out
+
+
+def write_all(out_dir, result, *, transform_name: str, source: str, calibration_speed_m_s=None,
+              traceback_text: str | None = None) -> dict:
+    """Every output of a live session (see the module docstring); returns ``{what: path}``
+    (``what`` is ``recording``, ``dataset``, ``calibration`` with ``-<segment>`` when there are
+    several segments, and ``log``)."""
+    from planecal.live.endings import EXIT
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    segs, files, errors, seg_logs = result.segments, {}, [], []
+    n = len(segs)
+    for seg in segs:
+        d = segment_dir(out, seg.index, n)
+        tag = "" if n == 1 else f"-{seg.index}"
+        s, final = seg.session, seg.final
+        seg_files = _write_segment(seg, d, n, errors, transform_name=transform_name, source=source,
+                                   calibration_speed_m_s=calibration_speed_m_s)
+        for k, v in seg_files.items():
+            files[k + tag] = v[0] if isinstance(v, list) else v
+        summary = s.summary()
+        summary.update(segment=seg.index, began=seg.why, first_image=seg.first_image,
+                       geometry=None if seg.key is None else {"device": seg.key[0], "image_size": list(seg.key[1:3]),
+                                                               "spacing": list(seg.key[3:5])},
+                       folder=str(d), files=seg_files,
+                       final={"frames": final.n_frames, "confident": final.confident, "error": final.error,
+                              "stated": final.stated(), "written": "calibration" in seg_files})
+        seg_logs.append(summary)
+    e = result.ending
+    log_doc = {"source": source, "stop_reason": e.key, "stop": e.text, "error": e.error,
+               "exit_status": EXIT[e.key], "images_received": result.frames,
+               "malformed_messages": result.malformed, "ignored_messages": result.ignored,
+               "calibration_medium_m_s": WATER_20C_M_S if calibration_speed_m_s is None else calibration_speed_m_s,
+               "segments": seg_logs, "write_errors": errors}
+    if traceback_text:
+        log_doc["traceback"] = traceback_text
+    files["log"] = write_session_log(out, log_doc)
+    return files

@@ -72,6 +72,31 @@ class Recalibration:
     def confident(self) -> bool:
         return bool(self.outcome is not None and (self.outcome.diagnostics or {}).get("confident"))
 
+    @property
+    def reasons(self) -> list[str]:
+        """Why the library's calibration is not confident (empty when it is, or when there is none)."""
+        return list((self.outcome.diagnostics or {}).get("reasons", [])) if self.outcome is not None else []
+
+    def stated(self) -> dict | None:
+        """The uncertainty the written calibration document states, or None without one:
+        ``error_mm`` (PLUS's ``Error``: :func:`planecal.io.plus_xml.transform_error_mm`, the
+        misfit-aware mapped points' p50), ``p95_mm``, and ``worst_mm``, the least determined
+        direction's misfit-aware (jackknife) std in mapped-point mm (plane unknown:
+        ``uncertainty.worst_direction_std_mm``; plane known: the first of
+        ``diagnostics.observability.misfit_directions``); each None when not computed."""
+        if self.outcome is None:
+            return None
+        from planecal.io.plus_xml import transform_error_mm
+
+        u = self.outcome.uncertainty or {}
+        pe = u.get("point_error_mm") or {}
+        worst = u.get("worst_direction_std_mm")
+        if worst is None:
+            md = ((self.outcome.diagnostics or {}).get("observability") or {}).get("misfit_directions") or []
+            worst = md[0]["std_mm"] if md else None
+        fin = (lambda v: None if v is None or not np.isfinite(v) else float(v))
+        return {"error_mm": transform_error_mm(u), "p95_mm": fin(pe.get("p95")), "worst_mm": fin(worst)}
+
 
 def _timed(fn):
     @functools.wraps(fn)

@@ -7,8 +7,9 @@ recording marks invalid), at the recorded rate times ``speed`` (``0``: as fast a
 reads). The recording is a PLUS sequence file (``.mha``, ``.igs.mha``, ``.nrrd``), or a dataset
 folder: its first calibration sequence, from its PLUS file or its frames' poses (tracker mode) or
 the camera-tracked poses (camera mode, tracked first); frames without time stamps are sent at
-``rate_hz``. One client is served, from the first frame to the last; then the connection is
-closed (the client sees the end of the stream).
+``rate_hz``. One client is served, from the first frame to the last; then the end of the replay
+is announced (a STRING message, device :data:`planecal.live.igtl.END_DEVICE`, text
+``END_OF_REPLAY <n> frames``: PlusServer announces nothing) and the connection is closed.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from planecal.errors import DatasetError
-from planecal.live.igtl import image_message, send_message, transform_message
+from planecal.live.igtl import END_PREFIX, image_message, send_message, string_message, transform_message
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +68,8 @@ def load_replay(path, transform: str | None = None, *, rate_hz: float = 10.0) ->
         If the file or folder cannot be read, has no images, or has no such transform.
     """
     p = Path(path)
+    if not p.exists():
+        raise DatasetError(f"{p}: no such file or folder")
     if p.is_file() and p.suffix.lower() in PLUS_SUFFIXES:
         from planecal.io.plus import read_sequence
         from planecal.io.plus_transforms import DEFAULT_TRANSFORM, resolve_transform
@@ -134,6 +137,7 @@ class Server:
         self.listener = socket.create_server((host, int(port)))
         self.host, self.port = self.listener.getsockname()[:2]
         self.sent = 0
+        self.announced = False
         self._stop = threading.Event()
 
     def times(self) -> np.ndarray:
@@ -173,6 +177,10 @@ class Server:
                 send_message(conn, transform_message(r.poses[i], ts[k], self.transform_name,
                                                      "OK" if r.valid[i] else "INVALID"))
                 self.sent += 1
+            if not self._stop.is_set():
+                send_message(conn, string_message(f"{END_PREFIX} {self.sent} frames",
+                                                  timestamp=float(ts[-1]) if len(ts) else 0.0))
+                self.announced = True
         except (BrokenPipeError, ConnectionResetError) as exc:
             log.warning("the client closed the connection after %d frames (%s)", self.sent, exc)
         return self.sent

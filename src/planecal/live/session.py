@@ -10,13 +10,20 @@ In the background (a worker process, so that the foreground keeps its core): the
 far are recalibrated (:mod:`planecal.live.recalibrate`), again as soon as one finishes and new
 frames are there, and the guidance (:func:`planecal.trust.guidance.advise`) is computed on the
 frames the result explains (its inliers), starting from the last frame's pose. The session is
-done when the calibration is ``confident`` and every direction is determined to the target.
+done (the stop rule) when the calibration is ``confident`` and the p95 over the image of its
+mapped points' misfit-aware std, as the written calibration states it
+(:meth:`planecal.live.recalibrate.Recalibration.stated`), is at most the target.
+
+Memory is bounded on an endless stream: at most ``max_kept`` frames are kept (with their images,
+for the recording; then the session ends, ``max_kept``), and the per-frame logs keep the last
+:data:`LOG_FRAMES` entries with running counts.
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,13 +31,15 @@ import numpy as np
 # ``import planecal.trust`` before ``planecal.estimation`` runs into the trust -> estimation ->
 # trust cycle of the package __init__ files; importing estimation first resolves it.
 import planecal.estimation  # noqa: F401
-from planecal.live.defaults import DEFAULT_TARGET_MM
+from planecal.live.defaults import DEFAULT_TARGET_MM, GUIDANCE_FRACTION, MAX_KEPT
 from planecal.live.selection import FrameSelector
 
 log = logging.getLogger(__name__)
 
-__all__ = ["LiveSession", "FrameRecord", "DEFAULT_TARGET_MM"]
+__all__ = ["LiveSession", "FrameRecord", "DEFAULT_TARGET_MM", "MAX_KEPT", "LOG_FRAMES"]
 
+#: Per-frame log entries kept (drop reasons, latencies): the last this many, counts of all.
+LOG_FRAMES = 5000
 
 
 @dataclass(eq=False)
@@ -101,7 +110,7 @@ class LiveSession:
     ----------
     mode : UnknownPlaneMode or KnownPlaneMode
     target_mm : float
-        Every direction's std (mm of mapped points) at most this to stop.
+        The stated p95 of the mapped points' std (mm) at most this to stop (and confident).
     selector : FrameSelector, optional
     segmentation : dict, optional
         ``segmentation`` options (the schema's defaults otherwise).
@@ -110,32 +119,48 @@ class LiveSession:
         frames (False: deterministic, for simulations and tests).
     recalibrate_every : int
         In-line mode only.
+    max_kept : int
+        Kept frames at most; the session then ends (``stop_key`` ``"max_kept"``).
     """
 
     def __init__(self, mode, *, target_mm: float = DEFAULT_TARGET_MM, selector: FrameSelector | None = None,
-                 segmentation: dict | None = None, background: bool = True, recalibrate_every: int = 1):
+                 segmentation: dict | None = None, background: bool = True, recalibrate_every: int = 1,
+                 max_kept: int = MAX_KEPT):
         from planecal.segmentation import SegmentationOptions
 
         self.mode = mode
         self.target_mm = float(target_mm)
         self.selector = selector if selector is not None else FrameSelector()
+        self.segmentation = segmentation
         self.seg_options = SegmentationOptions.from_config(segmentation)
         self.background = bool(background)
         self.recalibrate_every = max(1, int(recalibrate_every))
+        self.max_kept = max(int(max_kept), int(mode.min_frames))
         self.records: list[FrameRecord] = []
-        self.dropped: list[tuple[int, str]] = []  # (received index, reason)
+        self.dropped: deque = deque(maxlen=LOG_FRAMES)  # (received index, reason): the last ones
+        self.n_dropped = 0
+        self.dropped_by_reason: Counter = Counter()
         self.received = 0
         self.recal = None  # the last Recalibration
         self.advice = None
         self.matched: dict[int, int] = {}  # frames matched to the estimate since it was computed
         self.history: list[dict] = []
-        self.frame_cpu_s: list[float] = []
-        self.frame_wall_s: list[float] = []
+        self.frame_cpu_s: deque = deque(maxlen=LOG_FRAMES)
+        self.frame_wall_s: deque = deque(maxlen=LOG_FRAMES)
+        self.latency_s: deque = deque(maxlen=LOG_FRAMES)  # receive to status (planecal.live.client)
         self.stop_reason: str | None = None
+        self.stop_key: str | None = None
         self._submitted = 0
         self._future = None
         self._executor = None
         self._rebuild = False
+
+    def spawn(self, mode) -> LiveSession:
+        """A new session with this one's settings on ``mode`` (a new segment of the stream)."""
+        return LiveSession(mode, target_mm=self.target_mm, selector=FrameSelector(self.selector.min_motion_mm,
+                                                                                  self.selector.lever_mm),
+                           segmentation=self.segmentation, background=self.background,
+                           recalibrate_every=self.recalibrate_every, max_kept=self.max_kept)
 
     # ------------------------------------------------------------------ frames
     def add_image(self, image, pose, timestamp: float, reason: str = "") -> dict:
@@ -150,7 +175,9 @@ class LiveSession:
         if self.mode.image_size is None:
             self.mode.set_image_size((image.shape[1], image.shape[0]))
         elif tuple(self.mode.image_size) != (image.shape[1], image.shape[0]):
-            self.mode.set_image_size((image.shape[1], image.shape[0]))  # refuses (known plane) or adopts
+            # planecal.live.client starts a new segment (a new session) for a new geometry
+            raise ValueError(f"an image of {image.shape[1]}x{image.shape[0]} px in a session of "
+                             f"{self.mode.image_size[0]}x{self.mode.image_size[1]} px images")
         out = self._take(pose, timestamp, reason, image, lambda: detect_segments(image, self.mode.mask,
                                                                                  params=self.seg_options))
         self.frame_cpu_s.append(time.process_time() - c0)
@@ -167,6 +194,8 @@ class LiveSession:
         self.received += 1
         if pose is None:
             return self._drop(i, reason or "no pose")
+        if len(self.records) >= self.max_kept:
+            return self._drop(i, f"the session holds its bound of {self.max_kept} kept frames")
         est = self.recal.calibration if self.recal is not None else None
         dup = self.selector.duplicate_of(pose, est, self.mode.image_size)
         if dup is not None:
@@ -185,10 +214,22 @@ class LiveSession:
         if chosen is not None:
             self.matched[k] = chosen
         self._maybe_submit()
+        if len(self.records) >= self.max_kept and not self.done:
+            self.stop_key = "max_kept"
+            self.stop_reason = f"the session holds its bound of {self.max_kept} kept frames (--max-kept)"
         return {"kept": True, "reason": "", "record": rec, "chosen": chosen}
+
+    def skip(self, why: str) -> None:
+        """An image of the stream not processed (the foreground fell behind; see
+        :mod:`planecal.live.schedule`)."""
+        i = self.received
+        self.received += 1
+        self._drop(i, why)
 
     def _drop(self, i, why) -> dict:
         self.dropped.append((i, why))
+        self.n_dropped += 1
+        self.dropped_by_reason[_reason_key(why)] += 1
         return {"kept": False, "reason": why, "record": None, "chosen": None}
 
     def _match(self, rec: FrameRecord) -> int | None:
@@ -251,7 +292,7 @@ class LiveSession:
         frames = self._frames(n)
         recs = self.records[: len(frames)]
         guidance = {"plane_unknown": self.mode.plane_unknown, "image_size": self.mode.image_size,
-                    "mask": self.mode.mask, "target_mm": self.target_mm}
+                    "mask": self.mode.mask, "target_mm": GUIDANCE_FRACTION * self.target_mm}
         return (self.mode.job(frames), [r.pose for r in recs], [self.mode.lines(r.frame)[1] for r in recs], guidance)
 
     def poll(self, wait: bool = False):
@@ -278,10 +319,20 @@ class LiveSession:
                  "frames_used": len(recal.inliers), "confident": recal.confident, "provisional": recal.provisional,
                  "error": recal.error, "cpu_s": recal.cpu_s, "wall_s": recal.wall_s,
                  "advice": None if self.advice is None else self.advice.to_dict()}
+        stated = recal.stated()
+        entry["stated"] = stated
         self.history.append(entry)
-        if recal.confident and self.advice is not None and self.advice.determinacy.met:
-            self.stop_reason = (f"the calibration is confident and every direction is determined to "
-                                f"{self.target_mm:g} mm")
+        if self.stop_rule_met() and self.stop_key is None:
+            self.stop_key = "stop_rule"
+            self.stop_reason = (f"the calibration is confident and its stated p95 ({stated['p95_mm']:.2f} mm) is "
+                                f"within the target {self.target_mm:g} mm")
+
+    def stop_rule_met(self) -> bool:
+        """The last recalibration is confident and its stated p95 is within the target."""
+        r = self.recal
+        st = r.stated() if r is not None else None
+        return bool(r is not None and r.confident and st is not None and st["p95_mm"] is not None
+                    and st["p95_mm"] <= self.target_mm)
 
     def explained(self) -> dict[int, int]:
         """``{kept index: candidate}`` of the frames the current estimate explains."""
@@ -324,15 +375,19 @@ class LiveSession:
 
     def summary(self) -> dict:
         """JSON-ready: counts, drop reasons, per-frame latency, the recalibrations."""
-        reasons: dict[str, int] = {}
-        for _, why in self.dropped:
-            key = why.split(" (")[0].split(":")[0]
-            reasons[key] = reasons.get(key, 0) + 1
-        lat = np.asarray(self.frame_wall_s, float)
-        cpu = np.asarray(self.frame_cpu_s, float)
         stat = (lambda a: {"median_s": float(np.median(a)), "p95_s": float(np.percentile(a, 95)),
-                           "max_s": float(a.max())} if len(a) else None)
-        return {"frames_received": self.received, "frames_kept": len(self.records), "frames_dropped": len(self.dropped),
-                "dropped_by_reason": reasons, "dropped": [[int(i), str(w)] for i, w in self.dropped],
-                "per_frame_wall": stat(lat), "per_frame_cpu": stat(cpu), "recalibrations": self.history,
-                "stop_reason": self.stop_reason, "target_mm": self.target_mm}
+                           "max_s": float(np.max(a)), "frames": len(a)} if len(a) else None)
+        return {"frames_received": self.received, "frames_kept": len(self.records), "frames_dropped": self.n_dropped,
+                "dropped_by_reason": dict(self.dropped_by_reason),
+                "dropped": [[int(i), str(w)] for i, w in self.dropped],
+                "dropped_listed": f"the last {len(self.dropped)} of {self.n_dropped}",
+                "per_frame_wall": stat(np.asarray(self.frame_wall_s, float)),
+                "per_frame_cpu": stat(np.asarray(self.frame_cpu_s, float)),
+                "latency_receive_to_status": stat(np.asarray(self.latency_s, float)),
+                "recalibrations": self.history, "session_stop": self.stop_reason, "target_mm": self.target_mm,
+                "max_kept": self.max_kept}
+
+
+def _reason_key(why: str) -> str:
+    """A drop reason without its numbers (the key it is counted under)."""
+    return why.split(" (")[0].split(":")[0]
