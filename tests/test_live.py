@@ -161,15 +161,16 @@ def test_garbage_and_truncation_end_the_stream_with_what_was_being_read():
 
 # --------------------------------------------------------------------------- session and stop rule
 def test_session_stops_when_confident_and_determined():
-    """A guided simulated operator (plane unknown) with the default target (1 mm at the stated
-    p95): the session stops by itself, confident, its stated p95 within the target, and the true
-    error is within the stated p95 (seed 1 of the in-process study in docs/live.md)."""
+    """A guided simulated operator (plane unknown) with the default target (0.75 mm, the stated
+    worst direction): the session stops by itself, confident, its stated worst direction within
+    the target, and the true error is within the stated p95 (seed 1 of the in-process study in
+    docs/live.md)."""
     from planecal.live.modes import UnknownPlaneMode
     from planecal.live.operator_study import run
     from planecal.live.session import DEFAULT_TARGET_MM
 
     r = run("guided", 1, max_frames=400, every=10)
     assert r["stopped"] and r["confident"], r
-    assert r["frames"] < 400 and r["stated"]["p95_mm"] <= DEFAULT_TARGET_MM
+    assert r["frames"] < 400 and r["stated"]["worst_mm"] <= DEFAULT_TARGET_MM
     assert r["true_error_mm"] < r["stated"]["p95_mm"]
     assert UnknownPlaneMode.min_frames == 12

@@ -47,8 +47,9 @@ def add_parsers(sub) -> None:
                    help="the tracker's lag behind the video, s, PLUS convention (default 0)")
     p.add_argument("--timeout", type=float, default=10.0, help="stop when no message arrives for this long, s (default 10)")
     p.add_argument("--target-mm", type=float, default=DEFAULT_TARGET_MM,
-                   help=f"stop when the calibration is confident and the p95 over the image of its stated mapped-point "
-                        f"std is at most this, mm (default {DEFAULT_TARGET_MM:g}: the verdict's tolerance)")
+                   help=f"stop when the calibration is confident and its least determined direction, as the written "
+                        f"calibration states it (jackknife std of the mapped points), is at most this, mm (default "
+                        f"{DEFAULT_TARGET_MM:g}: 3/4 of the verdict's 1 mm tolerance)")
     p.add_argument("--nominal-spacing", type=float, nargs=2, metavar=("AX", "AY"), default=None,
                    help="--plane unknown: the scanner's nominal mm/px, for the scale plausibility check only (default: no check)")
     p.add_argument("--min-motion-mm", type=float, default=MIN_MOTION_MM,

@@ -391,6 +391,10 @@ class _second_interrupt_exits:
         sys.stderr.write("\nplanecal live: Ctrl-C again: exiting at once; the files written so far are complete, "
                          "the others were not written\n")
         sys.stderr.flush()
+        import multiprocessing
+
+        for child in multiprocessing.active_children():  # the recalibration worker: it holds our stderr
+            child.kill()
         os._exit(130)
 
     def __exit__(self, *exc):

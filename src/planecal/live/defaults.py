@@ -1,10 +1,13 @@
 """The live session's defaults (kept free of imports, so that the command line's help is quick)."""
 
-#: Default target (mm): the stop rule asks the written calibration's stated p95 of the mapped
-#: points' misfit-aware std over the image (``uncertainty.point_error_mm.p95``) for at most this:
-#: the 1 mm tolerance of ``diagnostics.tolerance_mm`` (the order of the point reconstruction
-#: accuracy a freehand 3D system is used at) over 95 % of the image, not only in its middle.
-DEFAULT_TARGET_MM = 1.0
+#: Default target (mm): the stop rule asks the written calibration's stated least determined
+#: direction (its misfit-aware jackknife std in mapped-point mm, the figure ``confident`` asks to be
+#: at most the 1 mm ``diagnostics.tolerance_mm``) for at most this: three quarters of the
+#: tolerance, so that the session does not stop at the first recalibration whose jackknife
+#: happens to dip below it (docs/live.md). The stated figure has a floor set by the motion and
+#: the tracker's noise (0.52-0.58 mm on the guided session of docs/live.md): a target below it is
+#: never reached.
+DEFAULT_TARGET_MM = 0.75
 
 #: The guidance advises motions until every direction's frame-level std is at most this fraction
 #: of the target (the frame-level information is more optimistic than the jackknife the

@@ -4,13 +4,13 @@
 calibration will state and whether it is confident, the second what to do:
 
     100 frames, 100 kept | Error 2.26 mm, p95 2.35 | not confident: weakly determined
-    worst direction 2.24 mm; stop at p95 <= 1 | next: tilt front-to-back 15-30 deg
+    worst direction 2.24 mm (stop at 0.75) | next: tilt front-to-back 15-30 deg
 
 ``Error`` is the figure the calibration document writes as PLUS's ``Error``
 (:func:`planecal.io.plus_xml.transform_error_mm`: the misfit-aware mapped points' p50), ``p95``
 its 95th percentile over the image, ``worst direction`` the least determined direction's
-misfit-aware std (the one ``confident`` asks to be at most 1 mm); the stop rule compares the
-p95 with ``--target-mm`` (:meth:`planecal.live.recalibrate.Recalibration.stated`). Before the library accepts the frames
+misfit-aware std (the one ``confident`` asks to be at most 1 mm), which the stop rule compares
+with ``--target-mm`` (:meth:`planecal.live.recalibrate.Recalibration.stated`). Before the library accepts the frames
 the first line says why ("not determined: ..."). Each line is at most 79 characters and is cut
 to the terminal's width (never wrapped). :class:`TerminalDisplay` rewrites the two lines in place
 on a terminal (one line per recalibration when the output is not a terminal, e.g. a CI log).
@@ -89,7 +89,7 @@ def status_lines(session, width: int = WIDTH) -> list[str]:
             verdict += ": " + short_reason(r.reasons[0], max(width - len(head), 12))
         first = f"{n} | {fig} | {verdict}"
         w = st.get("worst_mm")
-        second = (f"worst direction {w:.2f} mm; stop at p95 <= {session.target_mm:g}" if w is not None else "")
+        second = (f"worst direction {w:.2f} mm (stop at {session.target_mm:g})" if w is not None else "")
     if session.done:
         second = (second + " | " if second else "") + "DONE"
     else:

@@ -10,9 +10,9 @@ In the background (a worker process, so that the foreground keeps its core): the
 far are recalibrated (:mod:`planecal.live.recalibrate`), again as soon as one finishes and new
 frames are there, and the guidance (:func:`planecal.trust.guidance.advise`) is computed on the
 frames the result explains (its inliers), starting from the last frame's pose. The session is
-done (the stop rule) when the calibration is ``confident`` and the p95 over the image of its
-mapped points' misfit-aware std, as the written calibration states it
-(:meth:`planecal.live.recalibrate.Recalibration.stated`), is at most the target.
+done (the stop rule) when the calibration is ``confident`` and its least determined direction,
+as the written calibration states it (the misfit-aware jackknife std,
+:meth:`planecal.live.recalibrate.Recalibration.stated`), is at most the target.
 
 Memory is bounded on an endless stream: at most ``max_kept`` frames are kept (with their images,
 for the recording; then the session ends, ``max_kept``), and the per-frame logs keep the last
@@ -110,7 +110,8 @@ class LiveSession:
     ----------
     mode : UnknownPlaneMode or KnownPlaneMode
     target_mm : float
-        The stated p95 of the mapped points' std (mm) at most this to stop (and confident).
+        The stated least determined direction's std (mm of mapped points) at most this to stop
+        (and confident).
     selector : FrameSelector, optional
     segmentation : dict, optional
         ``segmentation`` options (the schema's defaults otherwise).
@@ -324,15 +325,15 @@ class LiveSession:
         self.history.append(entry)
         if self.stop_rule_met() and self.stop_key is None:
             self.stop_key = "stop_rule"
-            self.stop_reason = (f"the calibration is confident and its stated p95 ({stated['p95_mm']:.2f} mm) is "
-                                f"within the target {self.target_mm:g} mm")
+            self.stop_reason = (f"the calibration is confident and its least determined direction "
+                                f"({stated['worst_mm']:.2f} mm) is within the target {self.target_mm:g} mm")
 
     def stop_rule_met(self) -> bool:
-        """The last recalibration is confident and its stated p95 is within the target."""
+        """The last recalibration is confident and its stated worst direction is within the target."""
         r = self.recal
         st = r.stated() if r is not None else None
-        return bool(r is not None and r.confident and st is not None and st["p95_mm"] is not None
-                    and st["p95_mm"] <= self.target_mm)
+        return bool(r is not None and r.confident and st is not None and st["worst_mm"] is not None
+                    and st["worst_mm"] <= self.target_mm)
 
     def explained(self) -> dict[int, int]:
         """``{kept index: candidate}`` of the frames the current estimate explains."""
