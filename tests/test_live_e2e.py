@@ -47,15 +47,20 @@ def _live(replay_or_server, session, out, **kw):
 def sweep_run(tmp_path_factory):
     """Every other frame of the sweep (50), served as fast as read, calibrated live (plane
     unknown), the viewer data recorded to a file."""
-    from planecal.live.display import RerunDisplay
+    import io
+
+    from planecal.live.display import RerunDisplay, TerminalDisplay
 
     out = tmp_path_factory.mktemp("live") / "sweep_live"
     replay = load_replay(SWEEP)
     server = Server(replay, port=0, speed=0, frames=np.arange(0, 100, 2))
     rrd = out.parent / "sweep_live.rrd"
     disp = RerunDisplay(rrd)
-    res, _ = _live(server, LiveSession(UnknownPlaneMode(nominal_spacing_mm=NOMINAL)), out, displays=[disp])
+    log = io.StringIO()  # not a terminal: one status line per recalibration
+    res, _ = _live(server, LiveSession(UnknownPlaneMode(nominal_spacing_mm=NOMINAL)), out,
+                   displays=[disp, TerminalDisplay(log)])
     disp.close()
+    res.status_log = log.getvalue().splitlines()
     return res, out, rrd, replay
 
 
@@ -115,6 +120,89 @@ def test_sweep_guidance_names_the_missing_tilt_early(sweep_run):
     assert adv[0]["motion"] in ("tilt_front_back", "tilt_sideways")
     assert all(a["motion"] in ("tilt_front_back", "tilt_sideways") for a in adv)
     assert not res.session.done and adv[-1]["determinacy"]["directions"][0]["std_mm"] > 0.5
+
+
+def test_every_status_states_the_uncertainty_the_written_calibration_states(sweep_run):
+    """Each status line after a recalibration the library accepted states its Error (PLUS's, the
+    mapped points' p50), p95, the verdict and, when not confident, the first reason; the last
+    one the figures written in calibration_plus.xml and calibration.json."""
+    import re
+
+    res, out, _, _ = sweep_run
+    doc = json.loads((out / "calibration.json").read_text())
+    xml = (out / "calibration_plus.xml").read_text()
+    written = float(re.search(r'Error="([0-9.]+)"', xml).group(1))
+    accepted = [h for h in res.session.history if h["stated"]]
+    lines = [x for x in res.status_log if "Error" in x]
+    assert accepted and len(lines) >= len(accepted), res.status_log
+    for x in lines:
+        assert re.search(r"Error \d+\.\d\d mm, p95 \d+\.\d\d \| (confident|not confident: \w+)", x), x
+    last = res.status_log[-1]
+    pe = doc["uncertainty"]["point_error_mm"]
+    assert f"Error {written:.2f} mm, p95 {pe['p95']:.2f}" in last and f"{pe['p50']:.2f}" == f"{written:.2f}"
+    assert f"worst direction {doc['uncertainty']['worst_direction_std_mm']:.2f} mm" in last
+    if not doc["diagnostics"]["confident"]:
+        from planecal.live.display import short_reason
+
+        assert "not confident: " + short_reason(doc["diagnostics"]["reasons"][0], 20)[:12] in last
+
+
+def test_the_status_fits_80_columns_and_never_wraps_on_a_narrower_terminal(sweep_run):
+    """The status written to a pseudo-terminal of 80, then 44 columns: a small terminal
+    emulator replays the bytes; no character reaches the last column (no wrap), the two lines
+    are redrawn in place, and the 80-column one holds the whole first line."""
+    import fcntl
+    import os
+    import pty
+    import re
+    import struct
+    import termios
+
+    from planecal.live.display import TerminalDisplay, status_lines
+
+    res, _, _, _ = sweep_run
+    for cols in (80, 44):
+        master, slave = pty.openpty()
+        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, cols, 0, 0))
+        stream = os.fdopen(slave, "w")
+        d = TerminalDisplay(stream)
+        assert d.tty
+        for _ in range(3):
+            d.state(res.session)
+            d.note("segment 2: images now 244x178 px (were 488x356): a new segment, calibrated on its own")
+            d.frame(res.session, {})
+        width = d.width()
+        d.close()
+        stream.close()
+        data = b""
+        while True:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            data += chunk
+        os.close(master)
+        col, widest, text, row = 0, 0, data.decode(), 0
+        for tok in re.findall(r"\x1b\[\d*[A-Za-z]|.|\n", text, flags=re.S):
+            if tok == "\r":
+                col = 0
+            elif tok == "\n":
+                row += 1
+            elif tok.startswith("\x1b"):
+                row -= int(tok[2:-1] or 1) if tok.endswith("A") else 0
+            else:
+                col += 1
+                widest = max(widest, col)
+        assert widest <= cols - 1, (cols, widest)
+        import textwrap
+
+        note_rows = len(textwrap.wrap("segment 2: images now 244x178 px (were 488x356): a new segment, calibrated on "
+                                      "its own", width))
+        assert row <= 3 * note_rows + 2  # redrawn in place: the notes scroll, the two status lines do not
+        if cols == 80:
+            assert status_lines(res.session)[0] in text
 
 
 def test_sweep_viewer_recording_holds_the_image_candidates_bars_and_advice(sweep_run):

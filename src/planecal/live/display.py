@@ -152,8 +152,12 @@ class TerminalDisplay:
             self._write([status_line(session)], log=True)
 
     def note(self, text: str) -> None:
+        """A line above the status (wrapped at a word to the terminal's width on a terminal)."""
+        import textwrap
+
         self._clear()
-        self.stream.write(text + "\n")
+        lines = textwrap.wrap(text, self.width(), subsequent_indent="  ") if self.tty else [text]
+        self.stream.write("\n".join(lines) + "\n")
         self._last = None
         self.stream.flush()
 
