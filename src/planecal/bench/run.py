@@ -19,7 +19,10 @@ batches of 32, for the array code and, with numba installed, the compiled kernel
 (:func:`planecal.estimation.procedure.calibrate_sequence`, default options, jackknife on) at N = 20
 frames of the default session (the trials study's draws), split into its stages
 (:mod:`planecal.bench.calibration`). ``growth``: the same on synthetic sessions against the number of
-frames (5-200, one candidate each) and of candidates per frame (1-20, 20 frames).
+frames (5-200, one candidate each) and of candidates per frame (1-20, 20 frames). ``live``: ``planecal
+live`` on PlusServer-like streams at 30 and 80 Hz (``--live-rates``): the share of the frames
+processed and the latency from an image's receipt to its status (:func:`planecal.live.bench.stream_bench`;
+run on every core, as live runs, not pinned to one).
 
 Then the success rates that the test suite checks on a few hundred instances, here on many
 (``--check-instances``): ground truth among the solutions and every returned solution a valid
@@ -43,7 +46,7 @@ from planecal.simulate.instances import random_instance, realistic_instance
 #: :func:`main` re-executes the process when they are not set).
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
-SECTIONS = ("solvers", "batch_svd", "robust", "calibration", "growth", "checks")
+SECTIONS = ("solvers", "batch_svd", "robust", "calibration", "growth", "checks", "live")
 
 
 def _rel_error(sol_matrix: np.ndarray, truth_matrix: np.ndarray) -> float:
@@ -406,6 +409,9 @@ def main(argv=None) -> int:
     p.add_argument("--growth-runs", type=int, default=3)
     p.add_argument("--check-instances", type=int, default=10_000, help="instances per success-rate check (0: skip)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--live-rates", type=lambda s: [float(x) for x in s.split(",")], default=[30.0, 80.0],
+                   help="live: stream rates, Hz")
+    p.add_argument("--live-seconds", type=float, default=6.0, help="live: seconds of stream per rate")
     a = p.parse_args(argv)
     sections = [x.strip() for x in a.sections.split(",") if x.strip()]
     unknown = sorted(set(sections) - set(SECTIONS))
@@ -413,6 +419,7 @@ def main(argv=None) -> int:
         p.error(f"unknown sections {unknown}; choose from {', '.join(SECTIONS)}")
     from planecal.solvers import batch
 
+    all_cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     print(f"{single_core()}, BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}; batch solver: "
           f"{'compiled (numba)' if batch.COMPILED else 'array code'} by default")
     print(machine_reference())
@@ -446,7 +453,19 @@ def main(argv=None) -> int:
         print()
     if "checks" in sections and a.check_instances > 0:
         print(format_checks(success_rates(a.check_instances, a.seed)))
+    if "live" in sections:
+        print_live(a, all_cpus)
     return 0
+
+
+def print_live(a, cpus) -> None:
+    from planecal.live.bench import format_stream, stream_bench
+
+    if cpus:
+        os.sched_setaffinity(0, cpus)  # live runs its foreground and its recalibration on two cores
+    print(f"live (on {len(cpus) if cpus else '?'} cores):")
+    for hz in a.live_rates:
+        print(format_stream(stream_bench(hz, a.live_seconds, seed=a.seed)), flush=True)
 
 
 if __name__ == "__main__":  # pragma: no cover

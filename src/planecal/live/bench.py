@@ -9,6 +9,14 @@
 - per recalibration, CPU and wall time at 20, 50 and 100 frames (plane unknown, the sweep) and
   20 / 30 frames (plane known, the simulated session), with the guidance on the result.
 
+``stream_bench`` (``python -m planecal.bench --sections live``, and ``--stream`` here) measures the
+whole path at a stream's rate: a PlusServer-like stream (``planecal serve`` in its own process: per
+frame an IMAGE and a TRANSFORM with the same time stamp, at 30 or 80 Hz, simulated 640 x 480
+B-mode frames of a careless operator over a floor) received by :func:`planecal.live.client.run_live`
+with its background recalibration and a terminal status redrawn for every frame: the share of the
+images processed (the others skipped by :mod:`planecal.live.schedule`) and the latency from an
+image's receipt to its status on the terminal.
+
 Wall times depend on the machine's load (they are printed beside the CPU times, whose ratio to
 them says how loaded it was); the background recalibration runs in its own process, so on two
 cores it does not slow the foreground while its wall time stays below the time between
@@ -62,10 +70,84 @@ def _recal(mode, session, n_list) -> list[dict]:
     return out
 
 
+class _TtyBuffer:
+    """A terminal that keeps nothing (the status is redrawn per frame, as on a terminal)."""
+
+    def write(self, s):
+        return len(s)
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return True
+
+    def fileno(self):
+        raise OSError("no terminal")
+
+
+def stream_bench(rate_hz: float, seconds: float = 6.0, image_size=(640, 480), seed: int = 0) -> dict:
+    """The whole path at ``rate_hz`` for ``seconds`` of stream (see the module docstring)."""
+    import os
+    import subprocess
+    import sys
+
+    from planecal.io.plus import write_sequence
+    from planecal.live.client import run_live
+    from planecal.live.display import TerminalDisplay
+    from planecal.simulate.operator import FloorScene, careless_operator
+
+    n = int(round(rate_hz * seconds))
+    rng = np.random.default_rng(seed)
+    scene = FloorScene.random(rng, image_size)
+    op = careless_operator(scene, rng)
+    states = [next(op) for _ in range(n)]
+    imgs = np.stack([scene.image(s, rng) for s in states])
+    poses = np.stack([scene.pose(s) for s in states])
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = write_sequence(Path(tmp) / "stream.igs.mha", imgs, {"ProbeToReference": poses},
+                             timestamps=np.arange(n) / float(rate_hz))
+        env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+        proc = subprocess.Popen([sys.executable, "-m", "planecal", "serve", str(rec), "--port", "0", "--speed", "1",
+                                 "--accept-timeout", "120"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                text=True, env=env)
+        try:
+            port = int(proc.stdout.readline())
+            session = LiveSession(UnknownPlaneMode(), background=True)
+            c0 = time.process_time()
+            res = run_live(session, port=port, displays=[TerminalDisplay(_TtyBuffer())], timeout_s=20)
+            cpu = time.process_time() - c0
+            proc.wait(timeout=60)
+        finally:
+            proc.kill()
+    s = res.session
+    lat = np.asarray(s.latency_s, float)
+    return {"rate_hz": rate_hz, "sent": n, "received": res.frames, "processed": int(lat.size),
+            "skipped": int(s.dropped_by_reason.get("skipped", 0)), "share": lat.size / max(res.frames, 1),
+            "latency_median_ms": 1e3 * float(np.median(lat)), "latency_p95_ms": 1e3 * float(np.percentile(lat, 95)),
+            "latency_max_ms": 1e3 * float(lat.max()), "frame_cpu_median_ms": 1e3 * float(np.median(s.frame_cpu_s)),
+            "foreground_cpu_s": cpu, "recalibrations": len(s.history), "ending": res.ending.key}
+
+
+def format_stream(r: dict) -> str:
+    return (f"stream {r['rate_hz']:g} Hz, 640x480, {r['sent']} frames (PlusServer-like, planecal serve in its own "
+            f"process): {r['processed']} of {r['received']} processed ({100 * r['share']:.0f} %), {r['skipped']} "
+            f"skipped; latency receive to status median {r['latency_median_ms']:.0f} ms, p95 "
+            f"{r['latency_p95_ms']:.0f} ms, max {r['latency_max_ms']:.0f} ms; CPU per processed frame median "
+            f"{r['frame_cpu_median_ms']:.0f} ms; {r['recalibrations']} recalibrations in the background; ended "
+            f"{r['ending']}")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m planecal.live.bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--frames", type=int, default=30, help="simulated 640 x 480 frames (default 30)")
+    p.add_argument("--stream", type=float, nargs="*", default=None, metavar="HZ",
+                   help="only the whole path at these stream rates (e.g. 30 80)")
     a = p.parse_args(argv)
+    if a.stream is not None:
+        for hz in a.stream or (30.0, 80.0):
+            print(format_stream(stream_bench(hz)), flush=True)
+        return 0
     from planecal.io.plus import read_sequence
 
     seq = read_sequence(SWEEP)

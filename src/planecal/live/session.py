@@ -322,6 +322,7 @@ class LiveSession:
                  "advice": None if self.advice is None else self.advice.to_dict()}
         stated = recal.stated()
         entry["stated"] = stated
+        entry["matrix"] = None if recal.calibration is None else np.asarray(recal.calibration.matrix).tolist()
         self.history.append(entry)
         if self.stop_rule_met() and self.stop_key is None:
             self.stop_key = "stop_rule"

@@ -18,6 +18,7 @@ key or None), a random amount within the motion's range, reached over a few fram
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -168,20 +169,31 @@ class FloorScene:
                 segs, plist = segs + [w], plist + [wp]
         return reported, np.asarray(segs), plist
 
-    def image(self, s: ProbeState, rng: np.random.Generator, *, thickness_px: float = 1.6) -> np.ndarray:
+    def image(self, s: ProbeState, rng: np.random.Generator, *, thickness_px: float = 1.6,
+              speckle: np.ndarray | None = None) -> np.ndarray:
         """A B-mode-like frame (h, w) uint8: Rayleigh speckle, the floor as a bright band with a
-        dark shadow below it (the sound does not pass the floor)."""
+        dark shadow below it (the sound does not pass the floor). ``speckle`` (h, w) float32: the
+        speckle field to use (default: drawn from ``rng``, Rayleigh with scale 7)."""
         w, h = self.image_size
-        img = rng.rayleigh(7.0, size=(h, w)).astype(np.float32)
+        img = (rng.rayleigh(7.0, size=(h, w)).astype(np.float32) if speckle is None
+               else np.array(speckle, np.float32, copy=True))
         line = self.line(s)
         if np.all(np.isfinite(line)):
-            v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+            v, u = _pixel_grid(w, h)
             dist = (line[0] * u + line[1] * v + line[2]).astype(np.float32)
             if line[1] < 0:
                 dist = -dist  # positive below the line (deeper)
             img += 180.0 * np.exp(-0.5 * (dist / thickness_px) ** 2)
             img *= np.where(dist > 3.0 * thickness_px, 0.35, 1.0).astype(np.float32)
         return np.clip(img, 0, 255).astype(np.uint8)
+
+
+@functools.lru_cache(maxsize=4)
+def _pixel_grid(w: int, h: int):
+    v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+    v.setflags(write=False)
+    u.setflags(write=False)
+    return v, u
 
 
 def _clip_state(s: ProbeState, scene: FloorScene) -> ProbeState:
