@@ -22,7 +22,11 @@ Subcommands
 
 Exit status: 0 on success, 2 on refused input or a refused calibration (one line on stderr
 naming the file and the cause), 3 when ``calibrate`` wrote a calibration that is inconsistent with
-its data (``--accept-inconsistent``: 0), 130 when interrupted (Ctrl-C).
+its data (``--accept-inconsistent``: 0), 130 when interrupted (Ctrl-C). ``planecal live`` tells
+how the session ended: 0 the stop rule, 4 the end of a replay announced by the server, 5 a server
+that closed without announcing, 6 a connection lost mid-message, 7 no image ever, 8 no message for
+``--timeout``, 9 ``--max-frames``, 10 ``--max-kept``, 1 an internal error (what was collected is
+written in each case; ``planecal live --help``, docs/live.md).
 """
 
 from __future__ import annotations
@@ -36,7 +40,10 @@ DESCRIPTION = ("planecal: fully automatic spatial calibration of freehand 3D ult
                "Run 'planecal COMMAND --help' for a command's options.")
 EPILOG = ("exit status: 0 success; 2 refused input or calibration (the message names the file and the cause); "
           "3 calibration written but inconsistent with its data (calibrate; --accept-inconsistent: 0); "
-          "130 interrupted (Ctrl-C)")
+          "130 interrupted (Ctrl-C; live: with the summary and what was collected written). planecal live also "
+          "tells how the stream ended: 0 stop rule reached, 4 end of replay announced, 5 server closed without "
+          "announcing, 6 connection lost mid-message, 7 no image ever, 8 --timeout, 9 --max-frames, 10 --max-kept, "
+          "1 internal error (see planecal live --help)")
 
 
 def _ransac_defaults() -> tuple[float, int]:

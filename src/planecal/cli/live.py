@@ -64,7 +64,7 @@ def add_parsers(sub) -> None:
                    help="process every image even when falling behind the stream (replays) (default: skip to the newest)")
     p.add_argument("--max-frames", type=int, default=None, help="stop after this many images (default: no limit)")
     view = p.add_mutually_exclusive_group()
-    view.add_argument("--viewer", action="store_true", help="show the session in a spawned Rerun viewer (default: one terminal line)")
+    view.add_argument("--viewer", action="store_true", help="show the session in a spawned Rerun viewer (default: the two status lines on the terminal)")
     view.add_argument("--serve-web", action="store_true", help="serve a Rerun web viewer (headless machines) (default: off)")
     view.add_argument("--rrd", default=None, help="record the session's viewer data to this .rrd file (default: none)")
     p.add_argument("--web-port", type=int, default=None, help="--serve-web: the web viewer's port (default: Rerun's)")

@@ -17,7 +17,8 @@ __all__ = ["Ending", "ENDINGS", "EXIT", "ending", "exit_help"]
 
 #: key -> (exit status, what it means)
 ENDINGS = {
-    "stop_rule": (0, "the stop rule was reached: the calibration is confident and determined to --target-mm"),
+    "stop_rule": (0, "the stop rule was reached: the calibration is confident and its stated least determined "
+                     "direction is within --target-mm"),
     "refused": (2, "refused input: no server to connect to, --out in use, a bad option, or the stream has images "
                    "but not the named --transform"),
     "end_of_replay": (4, "the server announced the end of its stream (planecal serve's replay is over)"),
@@ -57,6 +58,12 @@ def ending(key: str, text: str, error: str | None = None) -> Ending:
 
 
 def exit_help() -> str:
-    """The exit statuses, one clause each (``planecal live --help``)."""
+    """The exit statuses, one line each (``planecal live --help``)."""
+    import textwrap
+
     order = sorted(ENDINGS.items(), key=lambda kv: kv[1][0])
-    return "exit status: " + "; ".join(f"{code} {key}: {what}" for key, (code, what) in order)
+    lines = textwrap.wrap("exit status (how the session ended; live.json's stop_reason in brackets; what was "
+                          "collected is written in every case but a failed connection):", 78)
+    for key, (code, what) in order:
+        lines += textwrap.wrap(f"{code:>3} [{key}] {what}", 78, subsequent_indent="      ")
+    return "\n".join(lines)
