@@ -174,3 +174,67 @@ def test_session_stops_when_confident_and_determined():
     assert r["frames"] < 400 and r["stated"]["worst_mm"] <= DEFAULT_TARGET_MM
     assert r["true_error_mm"] < r["stated"]["p95_mm"]
     assert UnknownPlaneMode.min_frames == 12
+
+
+# --------------------------------------------------------------------------- keeping up (no network)
+def test_scheduler_processes_bursts_and_skips_only_when_slower_than_the_stream():
+    """Four images released at once (a 5 Hz tracker, 20 Hz video) are all processed while the
+    foreground takes 28 ms per image; at 80 Hz with 40 ms per image the newest ready one is
+    processed and the older ones skipped; a ready image waiting over 0.5 s behind a newer one is
+    skipped whatever the rates."""
+    from planecal.live.pairing import Paired
+    from planecal.live.schedule import FrameScheduler
+
+    def imgs(ts):
+        return [Paired(t, None, np.eye(4)) for t in ts]
+
+    s = FrameScheduler()
+    for t in np.arange(0, 1, 0.05):
+        s.received(t)
+    s.processed(0.028)
+    s.add(imgs([0.05, 0.10, 0.15, 0.20]), now=10.0)
+    got = [s.take(now=10.0 + 0.028 * k) for k in range(4)]
+    assert [p.timestamp for p, _ in got] == [0.05, 0.10, 0.15, 0.20] and all(not sk for _, sk in got)
+
+    f = FrameScheduler()
+    for t in np.arange(0, 1, 1 / 80):
+        f.received(t)
+    f.processed(0.040)
+    f.add(imgs([1.0, 1.0125, 1.025]), now=5.0)
+    p, skipped = f.take(now=5.0)
+    assert p.timestamp == 1.025 and [x.timestamp for x, _ in skipped] == [1.0, 1.0125]
+    assert "slower than the stream (12 ms between images)" in skipped[0][1]
+
+    w = FrameScheduler()
+    for t in np.arange(0, 1, 0.05):
+        w.received(t)
+    w.add(imgs([0.0, 0.05]), now=0.0)
+    p, skipped = w.take(now=0.7)
+    assert p.timestamp == 0.05 and "waited 0.70 s" in skipped[0][1]
+    e = FrameScheduler(every_frame=True)
+    e.processed(1.0)
+    e.add(imgs([0.0, 0.05]), now=0.0)
+    p, skipped = e.take(now=9.0)
+    assert p.timestamp == 0.0 and not skipped
+
+
+def test_the_operator_reads_the_advice_live_prints():
+    """The closed-loop study's operator parses the status lines as planecal live prints them
+    (planecal.live.display): the motion of the last line, None when there is no advice."""
+    import io
+
+    from planecal.live.closed_loop import _AdviceReader
+    from planecal.live.display import SHORT_MOTION
+
+    lines = [f"30 frames, 28 kept | Error 2.10 mm, p95 3.00 | not confident: weakly determined | worst direction "
+             f"2.00 mm (stop at 0.75) | next: {SHORT_MOTION[k]}\n" for k in ("tilt_front_back", "raise_lower")]
+    lines.append("40 frames, 38 kept | Error 0.60 mm, p95 0.80 | confident | worst direction 0.50 mm (stop at 0.75)\n")
+    r = _AdviceReader(io.StringIO(lines[0]))
+    r.thread.join(5)
+    assert r() == "tilt_front_back"
+    r = _AdviceReader(io.StringIO("".join(lines[:2])))
+    r.thread.join(5)
+    assert r() == "raise_lower" and not r.done
+    r = _AdviceReader(io.StringIO("".join(lines) + "planecal live: stopped: the calibration is confident\n"))
+    r.thread.join(5)
+    assert r() is None and r.done

@@ -149,9 +149,12 @@ def run(operator: str, seed: int, *, max_scan_s: float, rate_hz: float = 30.0, c
         pass  # live stopped reading (it stopped by itself)
     finally:
         conn.close()
+    wall = time.perf_counter() - t0
     code = proc.wait(timeout=600)
     advice.thread.join(10)
-    return _row(operator, seed, out, scene, image_size, rate_hz, code, k, late, render_s, advice, tmp)
+    row = _row(operator, seed, out, scene, image_size, rate_hz, code, k, late, render_s, advice, tmp)
+    row["stream_wall_s"] = wall
+    return row
 
 
 def _row(operator, seed, out, scene, image_size, rate_hz, code, sent, late, render_s, advice, tmp) -> dict:
@@ -199,7 +202,7 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     rows = []
     print("| seed | operator | scan s | ending | confident at (s) | true error then (mm) | final: stated Error / p95 "
-          "(mm) | true error (mm) | within p95 | max true error while confident (mm) | processed | late (s) |")
+          "(mm) | true error (mm) | within p95 | max true error while confident (mm) | processed | wall s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for seed in a.seeds:
         for op in a.operators:
@@ -214,7 +217,7 @@ def main(argv=None) -> int:
                   f"{_fmt(r['true_error_at_confident_mm'])} | {_fmt(st.get('error_mm'))} / {_fmt(st.get('p95_mm'))} | "
                   f"{_fmt(r.get('true_error_mm'))} | {'-' if within is None else ('yes' if within else 'no')} | "
                   f"{_fmt(r['max_true_error_while_confident_mm'])} | {100 * r['share_processed']:.0f} % | "
-                  f"{r['late_max_s']:.2f} |", flush=True)
+                  f"{r['stream_wall_s']:.1f} |", flush=True)
     if a.json:
         from planecal.io.atomic import write_json
 

@@ -51,10 +51,19 @@ SHORT_MOTION = {"tilt_sideways": "tilt sideways (in the scan plane) 15-30 deg",
                 "move_region": "move 30-60 mm along the floor"}
 
 
+#: Reasons whose head is not words: (start of the reason, the few words shown).
+_REASON_WORDS = (("scales ", "implausible scales"), ("only ", "few inliers"), ("RANSAC stopped", "RANSAC's bound"),
+                 ("goodness of fit", "residuals too large"), ("declared geometry", "declared plane contradicted"))
+
+
 def short_reason(text: str, n: int = 34) -> str:
-    """A verdict's reason or a refusal in a few words: its head (before the first colon), cut to
-    ``n`` characters at a word."""
+    """A verdict's reason or a refusal in a few words: its head (before the first colon), or the
+    words of :data:`_REASON_WORDS` for one that starts with numbers, cut to ``n`` characters at a
+    word."""
     t = " ".join(str(text).split())
+    for start, words in _REASON_WORDS:
+        if t.startswith(start) and (start != "only " or " inliers" in t):
+            return words[:n]
     for sep in (": ", "; ", " (", ", "):
         if sep in t:
             t = t.split(sep)[0]

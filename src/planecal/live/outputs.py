@@ -71,6 +71,15 @@ def _estimated_nominal(mode, final, medium_m_s: float) -> list[float]:
     return [float(x) * SCANNER_M_S / float(medium_m_s) for x in scale]
 
 
+def _medium(mode, calibration_speed_m_s) -> float:
+    """The medium's speed of sound: as given, else water at 20 C (plane unknown) or the dataset's."""
+    if calibration_speed_m_s is not None:
+        return float(calibration_speed_m_s)
+    if not mode.plane_unknown:
+        return float(mode.dataset.speed_of_sound.calibration_medium)
+    return WATER_20C_M_S
+
+
 def write_dataset(out_dir, mode, *, transform: str, description: str, final=None,
                   calibration_speed_m_s: float | None = None) -> Path:
     """``DIR/dataset.yaml`` for the recording (and the known phantom's fan mask beside it).
@@ -81,7 +90,7 @@ def write_dataset(out_dir, mode, *, transform: str, description: str, final=None
 
     out = Path(out_dir)
     name = dataset_name(out)
-    medium = WATER_20C_M_S if calibration_speed_m_s is None else float(calibration_speed_m_s)
+    medium = _medium(mode, calibration_speed_m_s)
     if mode.plane_unknown or getattr(mode, "new_geometry", False):
         nominal = mode.nominal_spacing_mm
         if nominal is None:
@@ -211,7 +220,7 @@ def write_all(out_dir, result, *, transform_name: str, source: str, calibration_
     log_doc = {"source": source, "stop_reason": e.key, "stop": e.text, "error": e.error,
                "exit_status": EXIT[e.key], "images_received": result.frames,
                "malformed_messages": result.malformed, "ignored_messages": result.ignored,
-               "calibration_medium_m_s": WATER_20C_M_S if calibration_speed_m_s is None else calibration_speed_m_s,
+               "calibration_medium_m_s": _medium(segs[0].session.mode, calibration_speed_m_s),
                "segments": seg_logs, "write_errors": errors}
     if traceback_text:
         log_doc["traceback"] = traceback_text
