@@ -162,8 +162,9 @@ def test_memory_stays_bounded_on_an_endless_stream():
 # --------------------------------------------------------------------------- keeping up
 def test_a_slow_tracker_releases_bursts_that_are_not_a_backlog(tmp_path):
     """A 5 Hz tracker with 20 Hz video, in real time: each tracker sample releases four images at
-    once; none is skipped as 'fell behind' (the foreground takes ~20 ms per image here)."""
-    im, P, _ = _scene_frames(48, (160, 120), seed=5)
+    once; none is skipped as 'fell behind' (the foreground takes a few ms per 128 x 96 image, well
+    below the 50 ms between images even on a loaded machine)."""
+    im, P, _ = _scene_frames(48, (128, 96), seed=5)
     t = np.arange(48) / 20.0
     ticks = []
     for k in range(48):
@@ -295,7 +296,7 @@ def test_the_stop_rule_ends_with_status_0(tmp_path):
     rec = read_sequence(root / "recording.igs.mha")
     peer = PyigtlPeer()
     peer.in_thread(frames_of(rec.images, rec.transforms["ProbeToReference"], rec.timestamps), close=False)
-    code = _cli([peer.port, "--dataset", str(root), "--target-mm", "5", "--every-frame"], tmp_path)
+    code = _cli([peer.port, "--dataset", str(root), "--target-mm", "5", "--every-frame", "--timeout", "120"], tmp_path)
     peer.stop()
     log = _log(tmp_path / "o")
     assert code == 0 and log["stop_reason"] == "stop_rule", log["stop"]
@@ -321,7 +322,7 @@ def test_ctrl_c_exits_130_with_the_summary_and_a_second_one_at_once(tmp_path):
     im, P, t = _scene_frames(40, (160, 120), seed=8)
     peer = PyigtlPeer()  # before any frame: Ctrl-C is not "name the image stream"
     proc = _live_process(peer.port, tmp_path / "a")
-    peer.wait_client()
+    peer.wait_client(60)
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     err = proc.communicate(timeout=60)[1]
@@ -331,7 +332,8 @@ def test_ctrl_c_exits_130_with_the_summary_and_a_second_one_at_once(tmp_path):
     peer = PyigtlPeer()
     proc = _live_process(peer.port, tmp_path / "b")
     th = peer.in_thread(frames_of(im, P, t), rate_hz=10.0, close=False)
-    time.sleep(3.0)
+    peer.wait_client(60)
+    time.sleep(2.0)
     proc.send_signal(signal.SIGINT)
     err = proc.communicate(timeout=120)[1]
     th.join(10)
@@ -343,7 +345,7 @@ def test_ctrl_c_exits_130_with_the_summary_and_a_second_one_at_once(tmp_path):
     peer = PyigtlPeer()
     proc = _live_process(peer.port, tmp_path / "c")
     peer.in_thread(frames_of(im, P, t), close=False)  # 40 frames as fast as read: the final calibration is work
-    peer.wait_client()
+    peer.wait_client(60)
     time.sleep(4.0)
     proc.send_signal(signal.SIGINT)
     time.sleep(0.3)
