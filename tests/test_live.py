@@ -226,9 +226,9 @@ def test_the_operator_reads_the_advice_live_prints():
     from planecal.live.closed_loop import _AdviceReader
     from planecal.live.display import SHORT_MOTION
 
-    lines = [f"30 frames, 28 kept | Error 2.10 mm, p95 3.00 | not confident: weakly determined | worst direction "
+    lines = [f"28 kept of 30 | Error 2.10 mm, p95 3.00 | not confident: weakly determined | worst direction "
              f"2.00 mm (stop at 0.75) | next: {SHORT_MOTION[k]}\n" for k in ("tilt_front_back", "raise_lower")]
-    lines.append("40 frames, 38 kept | Error 0.60 mm, p95 0.80 | confident | worst direction 0.50 mm (stop at 0.75)\n")
+    lines.append("38 kept of 40 | Error 0.60 mm, p95 0.80 | confident | worst direction 0.50 mm (stop at 0.75)\n")
     r = _AdviceReader(io.StringIO(lines[0]))
     r.thread.join(5)
     assert r() == "tilt_front_back"

@@ -66,7 +66,7 @@ class _AdviceReader:
         for line in stream:
             self.lines.append(line.rstrip("\n"))
             m = re.search(r"next: (.+?)\s*$", line)
-            if " frames, " in line and " kept" in line:
+            if " kept of " in line:
                 self.key = self.by_text.get(m.group(1)) if m else None
             if "DONE" in line or line.startswith("planecal live: stopped"):
                 self.done = True

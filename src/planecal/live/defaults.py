@@ -5,13 +5,13 @@
 #: at most the 1 mm ``diagnostics.tolerance_mm``) for at most this: three quarters of the
 #: tolerance, so that the session does not stop at the first recalibration whose jackknife
 #: happens to dip below it (docs/live.md). The stated figure has a floor set by the motion and
-#: the tracker's noise (0.52-0.58 mm on the guided session of docs/live.md): a target below it is
-#: never reached.
+#: the tracker's noise (the guided in-process sessions of docs/live.md stop at 0.59-0.69 mm): a
+#: target below it is never reached.
 DEFAULT_TARGET_MM = 0.75
 
 #: The guidance advises motions until every direction's frame-level std is at most this fraction
 #: of the target (the frame-level information is more optimistic than the jackknife the
-#: calibration states: 0.40 against 0.52 mm on the guided session of docs/live.md).
+#: calibration states: 0.48-0.54 against 0.59-0.69 mm at the stops of docs/live.md's in-process study).
 GUIDANCE_FRACTION = 0.5
 
 #: Default: the image moved less than this (mm) from a kept frame -> near-duplicate. Twice the

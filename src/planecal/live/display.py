@@ -3,8 +3,8 @@
 :func:`status_lines` puts the state in words and numbers, the first line what the written
 calibration will state and whether it is confident, the second what to do:
 
-    100 frames, 100 kept | Error 2.26 mm, p95 2.35 | not confident: weakly determined
-    worst direction 2.24 mm (stop at 0.75) | next: tilt front-to-back 15-30 deg
+    50 kept of 50 | Error 4.63 mm, p95 4.84 | not confident: implausible scales
+    worst direction 4.59 mm (stop at 0.75) | next: tilt front-to-back 15-30 deg
 
 ``Error`` is the figure the calibration document writes as PLUS's ``Error``
 (:func:`planecal.io.plus_xml.transform_error_mm`: the misfit-aware mapped points' p50), ``p95``
@@ -53,7 +53,7 @@ SHORT_MOTION = {"tilt_sideways": "tilt sideways (in the scan plane) 15-30 deg",
 
 #: Reasons whose head is not words: (start of the reason, the few words shown).
 _REASON_WORDS = (("scales ", "implausible scales"), ("only ", "few inliers"), ("RANSAC stopped", "RANSAC's bound"),
-                 ("goodness of fit", "residuals too large"), ("declared geometry", "declared plane contradicted"))
+                 ("goodness of fit", "residuals too large"), ("declared geometry", "plane contradicted"))
 
 
 def short_reason(text: str, n: int = 34) -> str:
@@ -80,7 +80,7 @@ def status_lines(session, width: int = WIDTH) -> list[str]:
     """The state in one or two lines, each at most ``min(width, WIDTH)`` characters."""
     width = min(int(width), WIDTH)
     r = session.recal
-    n = f"{session.received} frames, {len(session.records)} kept"
+    n = f"{len(session.records)} kept of {session.received}"
     second = ""
     if r is None:
         first = f"{n} | collecting: the first calibration at {session.mode.min_frames} kept"
