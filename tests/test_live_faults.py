@@ -312,10 +312,15 @@ def test_no_frame_ever_says_what_arrived_not_to_name_the_image_stream(tmp_path, 
     assert _log(tmp_path / "o")["stop_reason"] == "no_frames"
 
 
+def _default_sigint():  # the child of a test worker may inherit SIGINT ignored: a terminal's child does not
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _live_process(port, out, *extra):
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     return subprocess.Popen([sys.executable, "-m", "planecal", "live", "--port", str(port), "--plane", "unknown",
-                             "--out", str(out), *extra], stderr=subprocess.PIPE, text=True, env=env)
+                             "--out", str(out), *extra], stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=_default_sigint)
 
 
 def test_ctrl_c_exits_130_with_the_summary_and_a_second_one_at_once(tmp_path):

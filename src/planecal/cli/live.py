@@ -59,7 +59,7 @@ def add_parsers(sub) -> None:
                         f"water at 20 C, {WATER_20C_M_S:g}; --dataset: the dataset's calibration_medium)")
     p.add_argument("--max-kept", type=int, default=MAX_KEPT,
                    help=f"keep at most this many frames per segment, then stop (memory and recalibration time "
-                        f"bound; default {MAX_KEPT})")
+                        f"bound) (default {MAX_KEPT})")
     p.add_argument("--every-frame", action="store_true",
                    help="process every image even when falling behind the stream (replays) (default: skip to the newest)")
     p.add_argument("--max-frames", type=int, default=None, help="stop after this many images (default: no limit)")
