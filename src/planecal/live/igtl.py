@@ -8,7 +8,7 @@ loses the samples that the time-stamp pairing interpolates between), it does not
 server closed the connection (its receive loop returns on an empty read and tries again,
 forever), and its server installs process-wide SIGINT/SIGTERM handlers (and fails outside the
 main thread). Here a receiver thread reads every message in order into a queue, checks each
-body's CRC-64, and reports the end of the stream, a connection lost in the middle of a message,
+body's CRC-64, and reports a connection the server closed, a connection lost in the middle of a message,
 and malformed messages, each with what was being read.
 """
 
