@@ -118,8 +118,7 @@ while not srv.is_connected():
 rng = np.random.default_rng(0)
 k = 0
 while True:
-    img = rng.integers(0, 60, (120, 160), dtype=np.uint8)
-    img[60:63] = 250
+    img = rng.integers(0, 60, (120, 160), dtype=np.uint8)  # speckle only: no line, no calibration work
     T = np.eye(4); T[:3, 3] = [k * 1.0, 0.0, 100.0]
     srv.send_message(pyigtl.ImageMessage(img[None], timestamp=k / rate, device_name="Image"), wait=True)
     srv.send_message(pyigtl.TransformMessage(T, timestamp=k / rate, device_name="ProbeToReference"), wait=True)

@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 import yaml
 from igtl_peer import KILLABLE, PyigtlPeer, frames_of, image_msg, raw_server, transform_msg
 
@@ -24,7 +23,6 @@ from planecal.live.modes import UnknownPlaneMode
 from planecal.live.session import LiveSession
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.xdist_group("live_faults")
 
 
 def _scene_frames(n, size=(320, 240), seed=0):

@@ -359,7 +359,7 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
                          frames=run.images_seen)
         for seg in run.segments:
             try:
-                seg.final = seg.session.finish()
+                seg.final = seg.session.finish(wait=end.key != "interrupted")
             except Exception as exc:  # the final recalibration failed: the recording is still written
                 from planecal.live.recalibrate import Recalibration
 

@@ -349,17 +349,20 @@ class LiveSession:
         return self.stop_reason is not None
 
     # ------------------------------------------------------------------ end
-    def finish(self):
+    def finish(self, wait: bool = True):
         """The final calibration of every kept frame (the library's result, exactly what the
-        offline calibration of the saved recording computes), or a Recalibration with ``error``."""
+        offline calibration of the saved recording computes), or a Recalibration with ``error``.
+        ``wait=False`` (after Ctrl-C): the background recalibration in flight is abandoned (it may
+        have been interrupted while its worker started) and the final one runs here."""
         from planecal.live.recalibrate import Recalibration
 
-        if self._future is not None:
+        if self._future is not None and wait:
             try:
                 self.poll(wait=True)
             except Exception as exc:  # a broken worker: the final calibration runs here anyway
                 log.warning("the last background recalibration failed: %s", exc)
                 self._future = None
+        self._future = None
         self.close()
         n = len(self.records)
         if n < self.mode.min_frames:
