@@ -102,8 +102,15 @@ def test_sweep_live_result_equals_the_offline_calibration_of_the_frames_it_kept(
     frames, _, _ = frames_from_plus(orig)
     kept = list(range(0, 100, 2))  # the served frames, in order; all were kept (checked above)
     sub = [f for f in frames if f.id in set(kept)]
-    up = calibrate_unknown_plane(sub, nominal_spacing_mm=NOMINAL, image_size=(488, 356))
-    live = Calibration.from_dict(json.loads((out / "calibration.json").read_text()))
+    # moved to the scanner's display as the live calibration records it (its imaging model)
+    from planecal.imaging.model import ImagingModel
+    from planecal.unknown_plane.dataset_run import displayed_frames
+
+    doc = json.loads((out / "calibration.json").read_text())
+    imaging = ImagingModel.from_dict(doc["imaging_model"])
+    up = calibrate_unknown_plane(displayed_frames(sub, imaging), nominal_spacing_mm=NOMINAL, image_size=(488, 356),
+                                 imaging=imaging)
+    live = Calibration.from_dict(doc)
     d = _grid_rms(up.calibration, live, (488, 356))
     assert d < 0.01, d
     assert d < up.outcome.uncertainty["mapped_point_std_mm"]["rms_mm"] / 200
@@ -246,7 +253,12 @@ def test_simulated_session_known_plane_live_equals_offline_and_truth(sim_dataset
     assert main(["calibrate", str(out), "--out", str(off)]) == 0  # the saved recording as a dataset folder
     o = json.loads(off.read_text())
     assert o["matrix"] == doc["matrix"] and o["warnings"] == doc["warnings"]
-    err = _grid_rms(Calibration.from_dict(doc), truth(sim_dataset), (640, 480))
+    # the estimate is the display grid at the scanner's own speed (the scan-geometry model), judged against
+    # the truth for that speed; the calibration for the water it was made in against the water's truth
+    assert doc["imaging_model"]["estimated_for_speed_m_s"] == 1540.0
+    err = _grid_rms(Calibration.from_dict(doc), truth(sim_dataset, 1540.0), (640, 480))
+    assert err < 1.0, err
+    err = _grid_rms(Calibration.from_dict(doc["media"]["calibration_medium"]), truth(sim_dataset), (640, 480))
     assert err < 1.0, err
     ds = yaml.safe_load((out / "dataset.yaml").read_text())
     assert ds["tracking"] == "tracker" and (out / ds["ultrasound"]["mask"]).exists()

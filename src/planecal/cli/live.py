@@ -94,7 +94,7 @@ def add_parsers(sub) -> None:
 def main_live(args) -> int:
     from planecal.errors import DatasetError
     from planecal.live.client import run_live
-    from planecal.live.defaults import WATER_20C_M_S
+    from planecal.live.defaults import SCANNER_M_S, WATER_20C_M_S
     from planecal.live.display import RerunDisplay, TerminalDisplay
     from planecal.live.modes import KnownPlaneMode, UnknownPlaneMode
     from planecal.live.selection import FrameSelector
@@ -105,19 +105,16 @@ def main_live(args) -> int:
         raise DatasetError(f"{out}: holds the outputs of an earlier session; give --force to replace them")
     if args.target_mm <= 0:
         raise DatasetError(f"--target-mm {args.target_mm:g}: expected a positive number of mm")
-    if args.calibration_speed is not None and not 1000 <= args.calibration_speed <= 2000:
-        hint = " (given in km/s?)" if 1.0 <= args.calibration_speed <= 2.0 else ""
-        raise DatasetError(f"--calibration-speed {args.calibration_speed:g}: expected a speed of sound in m/s, "
-                           f"1000-2000{hint}")
-    if args.max_kept < 1:
-        raise DatasetError(f"--max-kept {args.max_kept}: expected a positive number of frames")
     if args.dataset:
-        mode = KnownPlaneMode(args.dataset, args.sequence)
+        mode = KnownPlaneMode(args.dataset, args.sequence,
+                              speeds={"calibration_medium": args.calibration_speed, "imaging_medium": args.imaging_speed})
         speed = args.calibration_speed
         medium = speed if speed is not None else mode.dataset.speed_of_sound.calibration_medium
     else:
-        mode = UnknownPlaneMode(nominal_spacing_mm=args.nominal_spacing)
         speed = medium = args.calibration_speed if args.calibration_speed is not None else WATER_20C_M_S
+        mode = UnknownPlaneMode(nominal_spacing_mm=args.nominal_spacing,
+                                speeds={"scanner": SCANNER_M_S, "calibration_medium": medium,
+                                        "imaging_medium": args.imaging_speed or SCANNER_M_S})
         if args.calibration_speed is None:
             print(f"planecal live: note: the medium is taken as water at 20 C ({WATER_20C_M_S:g} m/s), written into "
                   "the saved dataset; give --calibration-speed M_S for another medium", file=sys.stderr)

@@ -332,7 +332,7 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
     run = _Run(session, receiver, image_name=image_name, transform_name=transform_name, tracker_lag_s=tracker_lag_s,
                timeout_s=timeout_s, every_frame=every_frame, max_frames=max_frames, displays=displays,
                where=f"{host}:{port}")
-    end = None
+    end, guard = None, None
     try:
         while end is None:
             end = run.drain(0.0 if run.scheduler.ready else 0.05)
@@ -344,6 +344,7 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
                 end = ending("max_frames", f"{max_frames} images received (--max-frames)")
         run.settle(end)
     except KeyboardInterrupt:
+        guard = _second_interrupt_exits().__enter__()  # from the first Ctrl-C on, a second one exits at once
         end = ending("interrupted", "interrupted (Ctrl-C)" if run.images_seen else
                      "interrupted (Ctrl-C) before any image arrived")
         run.settle(end)
@@ -373,6 +374,8 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
                                   source=source or f"OpenIGTLink {host}:{port}",
                                   calibration_speed_m_s=calibration_speed_m_s,
                                   traceback_text=getattr(run, "internal_traceback", None))
+    if guard is not None:
+        guard.__exit__(None, None, None)
     return res
 
 

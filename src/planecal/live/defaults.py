@@ -27,3 +27,6 @@ MAX_KEPT = 600
 
 #: The speed of sound in water at 20 C, m/s (Bilaniuk and Wong 1993: 1482.3): the default medium.
 WATER_20C_M_S = 1482.0
+
+#: The speed of sound a scanner assumes (soft tissue), m/s: the default imaging medium.
+SCANNER_M_S = 1540.0

@@ -34,6 +34,9 @@ class UnknownPlaneMode:
     nominal_spacing_mm : (2,), optional
         For the scale plausibility check only.
     options : PlaneUnknownOptions, optional
+    speeds : dict, optional
+        ``scanner``, ``calibration_medium``, ``imaging_medium`` (m/s); default 1540, water at 20 C
+        (1482) and 1540, as ``planecal calibrate RECORDING.mha`` takes them.
     """
 
     plane_unknown = True
@@ -41,22 +44,42 @@ class UnknownPlaneMode:
     mask = None
     min_frames = 12
 
-    def __init__(self, image_size=None, nominal_spacing_mm=None, options=None):
+    def __init__(self, image_size=None, nominal_spacing_mm=None, options=None, speeds=None):
         self.image_size = None if image_size is None else tuple(int(x) for x in image_size)
         self.nominal_spacing_mm = None if nominal_spacing_mm is None else tuple(float(x) for x in nominal_spacing_mm)
         self.options = options
+        from planecal.live.defaults import SCANNER_M_S, WATER_20C_M_S
+
+        # as planecal calibrate RECORDING.mha takes them when not told: water at 20 C, the scanner's 1540 m/s
+        self.speeds = {"scanner": SCANNER_M_S, "calibration_medium": WATER_20C_M_S, "imaging_medium": SCANNER_M_S,
+                       **{k: float(v) for k, v in (speeds or {}).items() if v is not None}}
+        self._union = None  # the pixels nonzero in any kept frame: the fan, as offline of the saved recording
 
     def set_image_size(self, size) -> None:
         self.image_size = tuple(int(x) for x in size)
 
     def for_geometry(self, size):
-        """The mode of a new segment whose images are ``size`` (w, h): the same options, no
-        nominal spacing (the one given describes the first geometry; the scale check is off)."""
-        return UnknownPlaneMode(size, None, self.options)
+        """The mode of a new segment whose images are ``size`` (w, h): the same options and speeds,
+        no nominal spacing (the one given describes the first geometry; the scale check is off)."""
+        return UnknownPlaneMode(size, None, self.options, self.speeds)
 
-    @staticmethod
-    def observe(image) -> bool:
+    def observe(self, image) -> bool:
+        """Take a kept frame's image into the fan the images outline (the frames themselves do not
+        depend on it: the recalibration moves their echoes); never asks for a rebuild."""
+        nz = np.asarray(image) > 0
+        self._union = nz if self._union is None else (self._union | nz)
         return False
+
+    def imaging(self):
+        """The :class:`~planecal.imaging.model.ImagingModel` of the kept frames so far (None before
+        the first, or without speeds)."""
+        if self.image_size is None:
+            return None
+        from planecal.scan_geometry import fan_from_images
+
+        spacing = self.nominal_spacing_mm or (1.0, 1.0)
+        geometry = fan_from_images([self._union] if self._union is not None else [], spacing)
+        return imaging_of(self, geometry)
 
     def frame(self, fid: int, pose, cands):
         """The PoseFrame of kept frame ``fid`` with its candidates (``detect_segments`` output)."""
@@ -76,7 +99,8 @@ class UnknownPlaneMode:
         from planecal.live.recalibrate import recalibrate_unknown
 
         return recalibrate_unknown, (list(frames),), {"options": self.options, "image_size": self.image_size,
-                                                      "nominal_spacing_mm": self.nominal_spacing_mm}
+                                                      "nominal_spacing_mm": self.nominal_spacing_mm,
+                                                      "imaging": self.imaging()}
 
     def plane_reference(self):
         return None
@@ -98,9 +122,10 @@ class KnownPlaneMode:
     kind = "single_plane"
     min_frames = 4
 
-    def __init__(self, dataset, sequence: str | None = None, options=None):
+    def __init__(self, dataset, sequence: str | None = None, options=None, speeds=None):
         from planecal.dataset import load
         from planecal.dataset.frames import ultrasound_mask
+        from planecal.measurements.plane_lines import dataset_speeds
 
         ds = dataset if hasattr(dataset, "sequences") else load(dataset)
         names = [k for k in ds.sequences if ds.sequence_kind(k) == "single_plane"
@@ -124,6 +149,7 @@ class KnownPlaneMode:
         self.nominal_spacing_mm = tuple(float(x) for x in ds.ultrasound.nominal_spacing_mm)
         self.mask = ultrasound_mask(ds)
         self.options = options
+        self.speeds = {**dataset_speeds(ds), **{k: float(v) for k, v in (speeds or {}).items() if v is not None}}
         self.geometry = None
         self._union = None  # without a fan mask: the pixels nonzero in any kept frame (as offline)
         if self.mask is not None:
@@ -138,16 +164,14 @@ class KnownPlaneMode:
         geometry changed: the frames built before must be rebuilt (:meth:`frame`)."""
         if self.mask is not None:
             return False
-        from planecal.scan_geometry import ScanGeometry, estimate_scan_geometry
+        from planecal.scan_geometry import fan_from_images
 
         nz = np.asarray(image) > 0
         grown = self._union is None or bool(np.any(nz & ~self._union))
         if not grown:
             return False
         self._union = nz if self._union is None else (self._union | nz)
-        spacing = self.dataset.ultrasound.nominal_spacing_mm
-        self.geometry = (estimate_scan_geometry(self._union, spacing) if self._union.any()
-                         else ScanGeometry("linear", np.asarray(spacing, float), face_row=0.0))
+        self.geometry = fan_from_images([self._union], self.dataset.ultrasound.nominal_spacing_mm)
         return True
 
     def for_geometry(self, size):
@@ -200,9 +224,24 @@ class KnownPlaneMode:
         from planecal.measurements.plane_lines import SequenceMeasurements
 
         return SequenceMeasurements(self.sequence, "single_plane", list(frames), [], self.geometry,
-                                    tuple(float(x) for x in self.image_size), self.nominal_spacing_mm)
+                                    tuple(float(x) for x in self.image_size), self.nominal_spacing_mm,
+                                    speeds=dict(self.speeds), depth_mm=float(self.dataset.ultrasound.depth_mm))
 
     def job(self, frames):
         from planecal.live.recalibrate import recalibrate_known
 
         return recalibrate_known, (self.measurements(frames), self.plane_reference()), {"options": self.options}
+
+
+def imaging_of(mode, geometry):
+    """The :class:`~planecal.imaging.model.ImagingModel` of a live mode's images with ``geometry``."""
+    from planecal.imaging.model import ImagingModel
+    from planecal.imaging.options import ImagingModelOptions
+
+    kind = getattr(getattr(mode.options, "imaging", None), "kind", None) or ImagingModelOptions().kind
+    sp = mode.speeds
+    return ImagingModel(kind=kind, geometry=geometry, scanner_speed=float(sp["scanner"]),
+                        calibration_speed=float(sp["calibration_medium"]),
+                        imaging_speed=float(sp.get("imaging_medium") or sp["scanner"]),
+                        image_size=tuple(int(x) for x in mode.image_size),
+                        nominal_spacing_mm=mode.nominal_spacing_mm)

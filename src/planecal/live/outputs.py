@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from planecal.io.atomic import atomic_path, write_json, write_text
-from planecal.live.defaults import WATER_20C_M_S
+from planecal.live.defaults import SCANNER_M_S, WATER_20C_M_S
 
 __all__ = ["write_recording", "write_dataset", "write_live_calibration", "write_all", "segment_dir", "RECORDING",
            "CALIBRATION", "WATER_20C_M_S"]
@@ -34,7 +34,6 @@ __all__ = ["write_recording", "write_dataset", "write_live_calibration", "write_
 RECORDING = "recording.igs.mha"
 CALIBRATION = "calibration.json"
 #: The speed a scanner assumes (m/s), written as the dataset's ``speed_of_sound_m_s.scanner``.
-SCANNER_M_S = 1540.0
 
 
 def segment_dir(out_dir, index: int, n_segments: int) -> Path:
@@ -125,6 +124,9 @@ def write_dataset(out_dir, mode, *, transform: str, description: str, final=None
         doc["speed_of_sound_m_s"].pop("validation_medium", None)
         if calibration_speed_m_s is not None:
             doc["speed_of_sound_m_s"]["calibration_medium"] = medium
+    imaging = (getattr(mode, "speeds", None) or {}).get("imaging_medium")
+    if imaging is not None and float(imaging) != float(doc["speed_of_sound_m_s"]["scanner"]):
+        doc["speed_of_sound_m_s"]["imaging_medium"] = float(imaging)  # the offline calibration exports for it too
     path = out / "dataset.yaml"
     write_text(path, "# Recorded by planecal live; format: docs/dataset_format.md\n"
                + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))

@@ -107,13 +107,27 @@ def _timed(fn):
     return wrapper
 
 
+def recorded(outcome):
+    """The calibration that predicts lines in the recorded images: the one for the calibration
+    medium (the estimate is the scanner-speed display grid with the scan-geometry model)."""
+    im = getattr(outcome, "imaging", None)
+    if im is None:
+        return outcome.calibration
+    return im.for_medium(outcome.calibration, im.calibration_speed).calibration
+
+
 @_timed
-def recalibrate_unknown(frames, *, options=None, image_size=None, nominal_spacing_mm=None, name="live") -> Recalibration:
+def recalibrate_unknown(frames, *, options=None, image_size=None, nominal_spacing_mm=None, name="live",
+                        imaging=None) -> Recalibration:
     """The unknown-plane calibration of ``frames`` (PoseFrame list), or a provisional estimate.
 
-    Parameters are those of :func:`planecal.unknown_plane.calibrate_unknown_plane`.
+    Parameters are those of :func:`planecal.unknown_plane.calibrate_unknown_plane`; ``imaging``
+    (:class:`~planecal.imaging.model.ImagingModel`): the frames' echoes are moved to its
+    estimate's display first, as offline (:func:`planecal.unknown_plane.dataset_run.displayed_frames`).
+    The guidance gets the calibration for the recorded images (:func:`recorded`).
     """
     from planecal.unknown_plane import calibrate_unknown_plane
+    from planecal.unknown_plane.dataset_run import displayed_frames
     from planecal.unknown_plane.options import PlaneUnknownOptions
     from planecal.unknown_plane.refine import refine_unknown_plane
     from planecal.unknown_plane.robust import ransac_unknown_plane
@@ -121,9 +135,9 @@ def recalibrate_unknown(frames, *, options=None, image_size=None, nominal_spacin
     frames = list(frames)
     o = options if options is not None else PlaneUnknownOptions()
     try:
-        up = calibrate_unknown_plane(frames, options=o, nominal_spacing_mm=nominal_spacing_mm, image_size=image_size,
-                                     name=name)
-        return Recalibration(len(frames), up.outcome, up, None, up.calibration, np.asarray(up.plane, float),
+        up = calibrate_unknown_plane(displayed_frames(frames, imaging), options=o, nominal_spacing_mm=nominal_spacing_mm,
+                                     image_size=image_size, name=name, imaging=imaging)
+        return Recalibration(len(frames), up.outcome, up, None, recorded(up.outcome), np.asarray(up.plane, float),
                              {int(f): int(c) for f, c, _ in up.outcome.inliers})
     except RECOVERABLE as exc:
         error = str(exc) if isinstance(exc, PlanecalError) else f"the calibration failed: {type(exc).__name__}: {exc}"
@@ -162,7 +176,7 @@ def recalibrate_known(meas, plane_reference, *, options=None) -> Recalibration:
     n = len(meas.frames)
     try:
         out = calibrate_sequence(meas, options=o)
-        return Recalibration(n, out, None, None, out.calibration, np.asarray(plane_reference, float),
+        return Recalibration(n, out, None, None, recorded(out), np.asarray(plane_reference, float),
                              {int(f): int(c) for f, c, _ in out.inliers})
     except RECOVERABLE as exc:
         error = str(exc) if isinstance(exc, PlanecalError) else f"the calibration failed: {type(exc).__name__}: {exc}"
