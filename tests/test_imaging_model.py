@@ -287,3 +287,27 @@ def test_the_calibration_mediums_speed_is_a_declared_number_with_its_sensitivity
     moved = np.sqrt(np.mean(np.sum((out.exported.image_to_marker(g) - exact.truth_scanner.image_to_marker(g)) ** 2, 1)))
     assert moved == pytest.approx(entry["moves_mm"]["rms"], rel=0.1)
     assert 0.3 < moved < 2.0
+
+
+def test_the_plane_tests_allowance_is_what_the_model_misfits(monkeypatch):
+    """A floor declared 1.2 mm too far (d - 1.2 mm), low-noise echoes, 8 sessions (seeds 7420-7427):
+    the scan-geometry model, whose misfit is gone, tests the plane with a 0.3 mm allowance (the
+    phantom pose's shared error) and catches it (measured 7 of 8); the 8-DOF model's 1 mm allowance,
+    with its misfit moving the free plane 0.3 mm the other way, hides it (0 of 8); with the old
+    allowance forced back onto the scan-geometry model (the fix switched off) it goes unseen (0 of 8);
+    the right numbers are never contradicted."""
+    import planecal.estimation.procedure as procedure
+
+    def caught(offset, options):
+        n = 0
+        for seed in range(7420, 7428):
+            s = echo_session(30, seed, point_noise_px=0.2, track_noise_mm=0.02, plane_offset_mm=offset)
+            planes = calibrate_sequence(s.meas, declared=s.declared, options=options).diagnostics["consistency"]["planes"]
+            n += planes["contradicted"]
+        return n
+
+    assert caught(-1.2, GEOMETRY) >= 6
+    assert caught(-1.2, AFFINE) <= 1
+    assert caught(0.0, GEOMETRY) == 0
+    monkeypatch.setattr(procedure, "plane_test_allowance", lambda imaging: 1.0)
+    assert caught(-1.2, GEOMETRY) <= 1

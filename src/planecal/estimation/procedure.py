@@ -140,7 +140,8 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
         checked = check_declared(ref.calibration, declared, in_frames, arr.plane_ids[keep], arr.planes[keep], pts, size,
                                  uncertainty=unc, covariance=ref.covariance,
                                  goodness_of_fit=diagnostics.get("goodness_of_fit"), tolerance_mm=dg.tolerance_mm,
-                                 motion=out.diagnostics.get("motion"), medium=medium)
+                                 motion=out.diagnostics.get("motion"), medium=medium,
+                                 offset_allowance_mm=plane_test_allowance(imaging))
         out.diagnostics["consistency"] = checked.consistency
         out.diagnostics["accuracy_basis"] = checked.basis
     notes = tuple(checked.notes) if checked else ()
@@ -150,6 +151,15 @@ def calibrate_sequence(meas: SequenceMeasurements, frame_ids=None, *, options: C
     out.diagnostics.update(verdict(res.confident, warnings, informational=notes))
     out.diagnostics.update(consistency_verdict(out.diagnostics.get("goodness_of_fit"), out.diagnostics.get("consistency")))
     return replace(out, warnings=warnings, sensitivity=checked.sensitivity if checked else None)
+
+
+def plane_test_allowance(imaging) -> float:
+    """The plane test's offset allowance for the model the calibration used
+    (:mod:`planecal.trust.consistency`): the 8-DOF model's misfit, or, with the scan-geometry model,
+    only the phantom pose's shared error."""
+    from planecal.trust.consistency import GEOMETRY_OFFSET_ALLOWANCE_MM, OFFSET_ALLOWANCE_MM
+
+    return GEOMETRY_OFFSET_ALLOWANCE_MM if imaging is not None and imaging.kind == "scan_geometry" else OFFSET_ALLOWANCE_MM
 
 
 def _extent(points) -> tuple:

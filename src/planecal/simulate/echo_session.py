@@ -51,7 +51,7 @@ class EchoSession:
 
 
 def echo_session(n: int, seed: int, *, point_noise_px: float = 0.0, track_noise_mm: float = 0.0, config=None,
-                 step_mm: float = 0.5) -> EchoSession:
+                 step_mm: float = 0.5, plane_offset_mm: float = 0.0) -> EchoSession:
     """A single-plane motion-level session of ``n`` frames with exact echoes.
 
     Parameters
@@ -67,6 +67,10 @@ def echo_session(n: int, seed: int, *, point_noise_px: float = 0.0, track_noise_
         Simulation overrides (``planecal.simulate.config``).
     step_mm : float
         Spacing of the echo points along the line in the probe frame.
+    plane_offset_mm : float
+        The floor plane declared this far off (its ``d`` plus this, the normal kept): the
+        measurements' marker-frame planes and the declared geometry are made from it; the echoes
+        from the true plane.
     """
     from planecal.measurements.plane_lines import FrameMeasurements, SequenceMeasurements
     from planecal.scan_geometry import estimate_scan_geometry
@@ -87,6 +91,7 @@ def echo_session(n: int, seed: int, *, point_noise_px: float = 0.0, track_noise_
     poses = calibration_poses(setup, "single_plane", 4 * n, rng, "freehand")
     cam_from_floor = setup.camera_from_tank @ setup.tank_from_marker["floor"]
     plane = setup.phantom_planes["floor"][0]
+    declared = np.asarray(plane, float) + np.array([0.0, 0.0, 0.0, plane_offset_mm])
     rho_max = model.true_range(model.radius + model.depth, c_w)
     frames, station_from_marker = [], {}
     for i, p in enumerate(poses):
@@ -115,7 +120,8 @@ def echo_session(n: int, seed: int, *, point_noise_px: float = 0.0, track_noise_
         if point_noise_px:
             uv = uv + nrm * rng.normal(scale=point_noise_px, size=(len(uv), 1))
         seg = uv[[0, -1]]
-        frames.append(FrameMeasurements(id=i, planes=plane_m[None], segments=seg[None], scores=np.ones(1), points=[uv]))
+        plane_decl = transform_planes(invert_rigid(cam_from_marker) @ cam_from_floor, declared)
+        frames.append(FrameMeasurements(id=i, planes=plane_decl[None], segments=seg[None], scores=np.ones(1), points=[uv]))
         station_from_marker[i] = cam_from_marker
     spacing = (display_spacing(cfg),) * 2
     geometry = estimate_scan_geometry(model.fan_mask(), spacing)
@@ -125,7 +131,7 @@ def echo_session(n: int, seed: int, *, point_noise_px: float = 0.0, track_noise_
                                 depth_mm=float(model.depth))
     b = cfg["boards"]
     decl = DeclaredGeometry(
-        sequence="single_plane", phantom="floor", planes=plane[None], station_from_phantom=cam_from_floor,
+        sequence="single_plane", phantom="floor", planes=declared[None], station_from_phantom=cam_from_floor,
         station_from_marker=station_from_marker, probe_marker="probe", probe_square_mm=float(b["probe"]["square_mm"]),
         phantom_marker="floor", phantom_square_mm=float(b["floor"]["square_mm"]),
         probe_squares_across=int(b["probe"]["columns"]) + 1, phantom_squares_across=int(b["floor"]["columns"]) + 1,

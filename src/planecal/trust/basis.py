@@ -91,7 +91,8 @@ def _data_check(entry: dict, cons: dict | None, axial: dict | None) -> tuple[flo
                 continue
             pct = p["detectable_offset_mm"] / abs(0.01 * lever)
             if best is None or pct < best:
-                best, extra = pct, {"detectable_offset_mm": p["detectable_offset_mm"], "lever_mm_per_percent": abs(0.01 * lever)}
+                best, extra = pct, {"detectable_offset_mm": p["detectable_offset_mm"], "lever_mm_per_percent": abs(0.01 * lever),
+                                    "allowance_mm": (pl.get("allowance") or {}).get("offset_mm", OFFSET_ALLOWANCE_MM)}
         return best, (None if best is None else "the plane test"), extra
     if kind == "plane_tilt":
         best = None
@@ -119,10 +120,11 @@ def _tilt_factor(detail: dict, tol_pct: float) -> float | None:
     d, lever = detail.get("detectable_offset_mm"), detail.get("lever_mm_per_percent")
     if d is None or lever is None:
         return None
+    allowance = detail.get("allowance_mm", OFFSET_ALLOWANCE_MM)
     need = lever * tol_pct
-    if need <= OFFSET_ALLOWANCE_MM:
+    if need <= allowance:
         return None
-    return math.sqrt((d - OFFSET_ALLOWANCE_MM) / (need - OFFSET_ALLOWANCE_MM))
+    return math.sqrt((d - allowance) / (need - allowance))
 
 
 def _what(entry: dict, decl) -> str:

@@ -21,12 +21,15 @@ does). Two tests per plane, each at ``alpha / 2`` (Bonferroni): the offset, a St
 on ``F - 1`` degrees of freedom (``F`` jackknife replicates), where a wrong board shows; and the
 tilt, Hotelling's T^2 on 2 and ``F - 2``, where a wrong normal shows. Before testing, the offset
 is shrunk by :data:`OFFSET_ALLOWANCE_MM` and the tilt by :data:`TILT_ALLOWANCE_DEG` towards
-zero: the 8-DOF model does not fit the scanner's non-affine range map (a curvilinear probe in
-water: ranges are scaled about the probe face along rays from the virtual apex; 0.19 mm RMS,
-0.68 mm max over the fan), and with the right numbers that misfit moved the free plane by
-0.57-0.82 mm (either way) on the four simulated sessions the test was designed on (0.23 mm when
-the medium is at the scanner's 1540 m/s, where the map is affine). The tests are conservative
-for any such bias up to the allowance.
+zero: what the model and the data's shared errors move the free plane by with the right numbers.
+With the paper's 8-DOF model (``imaging_model.kind: affine``) that is the model's misfit to the
+scanner's non-affine range map (a curvilinear probe in water: 0.19 mm RMS over the fan), which
+moved the free plane by 0.31 mm on average (up to 0.48) on exact echoes and 0.57-0.82 mm on the
+rendered sessions the test was designed on: 1 mm. With the scan-geometry model (the default) the
+misfit is gone (0.002 mm on average, 0.005 at most, on exact echoes: docs/imaging_model.md);
+what every frame still shares is the phantom's tracked pose, measured once (0.29 mm on the
+default session's floor board): :data:`GEOMETRY_OFFSET_ALLOWANCE_MM`, 0.3 mm. The tests are
+conservative for any such bias up to the allowance.
 
 The jackknife standard deviation of the offset is itself uncertain from session to session:
 on 82 motion-level sessions of 20 frames with right numbers (the simulator's motion and truth,
@@ -51,6 +54,8 @@ from planecal.trust.sensitivity import least_squares_response, number_columns, p
 
 #: Plane offset (mm) and tilt (deg) the test allows for the 8-DOF model's misfit (module docstring).
 OFFSET_ALLOWANCE_MM = 1.0
+#: The offset allowed with the scan-geometry model: the phantom's shared pose error (module docstring).
+GEOMETRY_OFFSET_ALLOWANCE_MM = 0.3
 TILT_ALLOWANCE_DEG = 0.1
 #: Factor on the jackknife standard deviations (module docstring).
 JACKKNIFE_INFLATION = 1.2
@@ -180,7 +185,7 @@ def jackknife_steps(r, A, frame_of) -> np.ndarray:
 
 
 def plane_consistency(cal: Calibration, decl: DeclaredGeometry, frames, plane_ids, points, image_size, *,
-                      alpha: float = 0.01, min_frames: int = 8) -> dict:
+                      alpha: float = 0.01, min_frames: int = 8, offset_allowance_mm: float = OFFSET_ALLOWANCE_MM) -> dict:
     """Compare each measured plane as the data put it with the declared one.
 
     Parameters
@@ -195,6 +200,9 @@ def plane_consistency(cal: Calibration, decl: DeclaredGeometry, frames, plane_id
         Level of the per-plane test.
     min_frames : int
         Planes seen in fewer inlier frames are not tested (the jackknife needs frames).
+    offset_allowance_mm : float
+        The offset allowed before testing (:data:`OFFSET_ALLOWANCE_MM` for the 8-DOF model,
+        :data:`GEOMETRY_OFFSET_ALLOWANCE_MM` with the scan-geometry one).
 
     Returns
     -------
@@ -220,7 +228,7 @@ def plane_consistency(cal: Calibration, decl: DeclaredGeometry, frames, plane_id
     out = {"method": "each measured plane's tilt and offset (about its scanned region) estimated with the calibration; "
                      "delete-one-frame jackknife; per plane a t test of the offset and a T^2 test of the tilt, "
                      "each at alpha / 2", "alpha": alpha,
-           "allowance": {"offset_mm": OFFSET_ALLOWANCE_MM, "tilt_deg": TILT_ALLOWANCE_DEG},
+           "allowance": {"offset_mm": float(offset_allowance_mm), "tilt_deg": TILT_ALLOWANCE_DEG},
            "jackknife_inflation": JACKKNIFE_INFLATION, "planes": [],
            "determined": False, "contradicted": False}
     fit = fit_planes(cal, decl, frames, plane_ids, points)
@@ -250,7 +258,7 @@ def plane_consistency(cal: Calibration, decl: DeclaredGeometry, frames, plane_id
         offset = float(-(nf @ c + df) / (nf @ n0))
         E = plane_derivatives(decl, frames[:1], np.array([i]), scales=False, planes=[i]).tilt_axes[i]
         tilt = E.T @ nf  # small-angle tilt (rad) along the declared tangent basis
-        q = _shrunk(tilt, offset)
+        q = _shrunk(tilt, offset, offset_allowance_mm)
         C = cov[sl, sl]
         n_frames = int(len(np.unique(frames[plane_ids == i])))
         entry = {"plane": decl.plane_key(i), "n_frames": n_frames, "pivot_mm": c.tolist(),
@@ -261,7 +269,7 @@ def plane_consistency(cal: Calibration, decl: DeclaredGeometry, frames, plane_id
         probe_side = np.mean([np.sign((Tp[:3, :3] @ n0) @ T[:3, 3] + d0 - (Tp[:3, :3] @ n0) @ Tp[:3, 3])
                               for T in decl.station_from_marker.values()])
         entry["towards_probe"] = bool(offset * probe_side > 0)
-        entry["detectable_offset_mm"] = _detectable(entry["offset_std_mm"], F, alpha)
+        entry["detectable_offset_mm"] = _detectable(entry["offset_std_mm"], F, alpha, allowance=offset_allowance_mm)
         if n_frames < min_frames:
             entry.update(offset_p_value=None, tilt_p_value=None, p_value=None, contradicted=False,
                          reason=f"seen in {n_frames} frames < {min_frames}")
@@ -289,10 +297,10 @@ def _tests(q, C, F: int, alpha: float) -> dict:
     return {"offset_p_value": p_off, "tilt_p_value": p_tilt, "p_value": p, "contradicted": bool(p < alpha)}
 
 
-def _detectable(std: float, F: int, alpha: float, power: float = 0.95) -> float:
+def _detectable(std: float, F: int, alpha: float, power: float = 0.95, allowance: float = OFFSET_ALLOWANCE_MM) -> float:
     """The smallest plane offset (mm) the offset test catches with probability ``power``."""
     dof = max(F - 1, 1)
-    return float(OFFSET_ALLOWANCE_MM + (t_ppf(dof, 1 - alpha / 4) + t_ppf(dof, power)) * std)
+    return float(allowance + (t_ppf(dof, 1 - alpha / 4) + t_ppf(dof, power)) * std)
 
 
 def detectable_tilt_deg(entry: dict, direction, alpha: float, power: float = 0.95) -> float | None:
@@ -327,12 +335,12 @@ def detectable_tilt_deg(entry: dict, direction, alpha: float, power: float = 0.9
     return float(TILT_ALLOWANCE_DEG + np.degrees((np.sqrt(t2_crit) + t_ppf(dof, power)) / np.sqrt(info)))
 
 
-def _shrunk(tilt, offset) -> np.ndarray:
+def _shrunk(tilt, offset, allowance: float = OFFSET_ALLOWANCE_MM) -> np.ndarray:
     """(tilt_1, tilt_2, offset) with the tilt's length and the offset's size reduced by the allowances."""
     t = np.linalg.norm(tilt)
     bt = np.radians(TILT_ALLOWANCE_DEG)
     tilt = tilt * (max(t - bt, 0.0) / t) if t > 0 else tilt
-    return np.concatenate([tilt, [np.sign(offset) * max(abs(offset) - OFFSET_ALLOWANCE_MM, 0.0)]])
+    return np.concatenate([tilt, [np.sign(offset) * max(abs(offset) - allowance, 0.0)]])
 
 
 def _calibration_difference(a: Calibration, b: Calibration) -> np.ndarray:

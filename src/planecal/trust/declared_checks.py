@@ -25,7 +25,7 @@ import numpy as np
 
 from planecal.trust.axial import axial_reason, axial_scale_check, ay_std, estimate_speed_m_s, predicted_axial_scale
 from planecal.trust.basis import accuracy_basis, basis_reasons
-from planecal.trust.consistency import board_equivalents, plane_consistency
+from planecal.trust.consistency import OFFSET_ALLOWANCE_MM, board_equivalents, plane_consistency
 from planecal.trust.declared import DeclaredGeometry
 from planecal.trust.options import TOLERANCE_MM
 from planecal.trust.sensitivity import sensitivity
@@ -153,7 +153,7 @@ def _boards_closed(decl: DeclaredGeometry, sens: dict, tolerance_mm: float) -> b
 def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, points, image_size, *,
                    uncertainty: dict | None = None, covariance=None, goodness_of_fit: dict | None = None,
                    alpha: float = 0.01, tolerance_mm: float = TOLERANCE_MM, motion: dict | None = None,
-                   medium: dict | None = None) -> DeclaredCheck:
+                   medium: dict | None = None, offset_allowance_mm: float = OFFSET_ALLOWANCE_MM) -> DeclaredCheck:
     """Sensitivity and consistency of a calibration's declared numbers.
 
     Parameters
@@ -175,6 +175,8 @@ def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, point
         The calibration's tolerance (``diagnostics.tolerance_mm``): what a number's error may cost.
     motion : dict, optional
         ``diagnostics.motion`` (the tilt spreads the remedies scale).
+    offset_allowance_mm : float
+        The plane test's offset allowance (:func:`planecal.trust.consistency.plane_consistency`).
     medium : dict, optional
         The sensitivity entry of the calibration medium's speed
         (:func:`planecal.estimation.medium_sensitivity.medium_sensitivity`): a number the exported
@@ -188,7 +190,8 @@ def check_declared(cal, decl: DeclaredGeometry, frames, plane_ids, planes, point
                 e["why"] = "the scanner's own setting, which formed the images: taken as exact"
         sens["numbers"] = sorted(sens.get("numbers", []) + [medium], key=lambda e: -e["moves_mm"]["rms"])
         sens["largest"] = sens["numbers"][0]["number"]
-    cons = plane_consistency(cal, decl, frames, plane_ids, points, image_size, alpha=alpha)
+    cons = plane_consistency(cal, decl, frames, plane_ids, points, image_size, alpha=alpha,
+                             offset_allowance_mm=offset_allowance_mm)
     warnings, notes = [], []
     hit = sorted((e for e in cons["planes"] if e["contradicted"]), key=lambda e: e["p_value"])
     if hit:  # one warning: the most significant plane, and the others of the phantom with it
