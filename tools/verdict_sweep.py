@@ -13,7 +13,8 @@ rerunning the same command after a change of the checks or the model only recali
 Sessions are rendered by ``planecal.simulate.simulate_session`` with seeds that were not used
 to design the checks, tracked and segmented once (cached under ``--out``), and calibrated as
 ``planecal calibrate`` does (the schema's default options and the dataset's declared numbers).
-Each calibration is judged against ``ground_truth.yaml``: the RMS distance between the marker-
+Each calibration is judged against ``ground_truth.yaml``: what a user loads (the calibration exported
+for the imaging medium, the scanner's own speed) against the truth for that medium, the RMS distance between the marker-
 frame points the estimated and the true calibration map a grid of the fan to (32 x 24 pixels of
 the image, those inside the fan mask). Right: at most 1 mm; a miss: wrong (more than 1 mm) and
 ``confident``; the target is no miss above 2 mm.
@@ -244,6 +245,15 @@ def error_mm(cal, truth, grid) -> float:
     return float(np.sqrt(np.mean(np.sum((cal.image_to_marker(grid) - truth.image_to_marker(grid)) ** 2, axis=1))))
 
 
+def judged(out, truth):
+    """(the calibration a user loads, its truth): the exported calibration (for the imaging medium)
+    against the simulation's truth for that medium (``truth`` is the ground-truth document)."""
+    from planecal.dataset.truth import truth_for_speed
+
+    speed = out.imaging.imaging_speed if out.imaging is not None else truth["ultrasound_model"]["speed_calibration_medium_m_s"]
+    return out.exported, truth_for_speed(truth, speed)
+
+
 def _row(out, truth, grid) -> dict:
     d = out.diagnostics
     pl = ((d.get("consistency") or {}).get("planes") or {}).get("planes") or [{}]
@@ -251,7 +261,7 @@ def _row(out, truth, grid) -> dict:
     val = d.get("validation") or {}
     basis = d.get("accuracy_basis") or {}
     u = out.uncertainty or {}
-    return dict(status="ok", err_mm=error_mm(out.calibration, truth, grid), confident=bool(d["confident"]),
+    return dict(status="ok", err_mm=error_mm(*judged(out, truth), grid), confident=bool(d["confident"]),
                 consistent=bool(d.get("consistent", True)), n_warnings=len(out.warnings),
                 reasons=" | ".join(r[:90] for r in d.get("reasons", [])),
                 notes=" | ".join(w[:60] for w in out.warnings if w not in d.get("reasons", [])),
@@ -326,7 +336,6 @@ def table(rows, validation: bool) -> str:
 
 # --------------------------------------------------------------------------- the sweep
 def run(out: Path, quick: bool, verify: bool, only=None) -> list:
-    from planecal.calibration import Calibration
     from planecal.dataset import load, load_ground_truth
 
     classes = QUICK["classes"] if quick else {k: v for k, v in SESSION_CLASSES.items() if not only or k in only}
@@ -356,7 +365,7 @@ def run(out: Path, quick: bool, verify: bool, only=None) -> list:
             folder = render(out, cname, seed, n_frames, over)
             tracking, segments, wires = track_and_segment(out, folder)
             ds = load(folder)
-            truth = Calibration.from_dict(load_ground_truth(folder)["calibration"])
+            truth = load_ground_truth(folder)
             grid = fan_grid(ds)
             print(f"# {cname} s{seed}: rendered, tracked and segmented in {time.time() - t0:.0f} s", flush=True)
             add(calibrate_case(ds, tracking, segments, truth, grid, wires=wires, timing=True),
