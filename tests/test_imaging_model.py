@@ -78,6 +78,9 @@ def test_the_exported_matrix_is_the_calibration_for_the_imaging_medium(exact, ex
     np.testing.assert_allclose(read_plus_transform(xml), exported.matrix, atol=1e-9)
     np.testing.assert_allclose(read_slicer_transform(tmp_path / "c_ImageToProbe.tfm"), exported.matrix, atol=1e-9)
     assert "1540 m/s (the imaging medium)" in xml and "130 mm depth" in xml
+    from planecal.io.calibration_document import verdict_comment
+
+    assert verdict_comment(doc) in xml and "verdict: " in verdict_comment(doc)
     assert fan_rms(exported, exact.truth_scanner, exact.model) < 0.05
     assert fan_rms(water, exact.truth_water, exact.model) < 0.05
     assert fan_rms(water, exact.truth_scanner, exact.model) > 2.0  # the conversion switched off
@@ -144,9 +147,13 @@ def test_the_depth_series_shares_one_transducer_mount():
     from planecal.simulate.probe import ProbeModel, display_spacing, fit_calibration
     from planecal.simulate.scene import build_setup
 
+    from pathlib import Path
+
+    depths = Path(__file__).resolve().parents[1] / "config" / "depths"
     apexes = []
     for depth, spacing in ((130.0, 0.3001), (90.0, 0.2131), (60.0, 0.1479)):
-        cfg = load_config({"probe": {"depth_mm": depth}, "scanner": {"fit_depth": True}})
+        cfg = load_config(depths / f"depth_{int(depth):03d}mm.yaml")  # the series the docs describe
+        assert cfg["probe"]["depth_mm"] == depth
         model = ProbeModel.from_config(cfg)
         assert display_spacing(cfg) == pytest.approx(spacing, abs=1e-4)
         cal = fit_calibration(model, build_setup(cfg).marker_from_probe, C0).calibration

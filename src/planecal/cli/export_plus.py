@@ -79,32 +79,11 @@ def _read_json(path, what: str, key: str) -> dict:
     return doc
 
 
-def verdict_problem(doc: dict) -> tuple[str, list[str]] | None:
-    """``(what, reasons)`` when a document's calibration is not confident or is inconsistent, else None."""
-    d = doc.get("diagnostics") or {}
-    if d.get("consistent") is False:
-        return "INCONSISTENT with its data", list(d.get("inconsistencies") or []) + list(d.get("reasons") or [])
-    if d.get("confident") is False:
-        return "not confident", list(d.get("reasons") or doc.get("warnings") or [])
-    if "confident" not in d:
-        return "without a verdict (no diagnostics in the document)", []
-    return None
-
-
-def verdict_comment(doc: dict) -> str:
-    """The verdict in one line, for the XML comment beside the transform."""
-    v = verdict_problem(doc)
-    if v is None:
-        return "verdict: confident"
-    what, reasons = v
-    return f"verdict: {what}" + (f": {reasons[0]}" if reasons else "") + (f" (and {len(reasons) - 1} more)" if len(reasons) > 1 else "")
-
-
 def main_export_plus(args) -> int:
     import numpy as np
 
     from planecal.io.atomic import atomic_path
-    from planecal.io.calibration_document import export_comment, exported_calibration
+    from planecal.io.calibration_document import export_comment, exported_calibration, verdict_comment, verdict_problem
     from planecal.io.plus_config import DeviceSetFile, export_to_device_set, find_transform, frame_names
     from planecal.io.plus_forms import device_set_frames, transducer_device
     from planecal.io.plus_xml import plus_date, transform_error_mm

@@ -111,7 +111,7 @@ def write_calibration(json_path, outcome, *, dataset: str, sequence: str, kind: 
     write_json(json_path, doc)
     write_text(xml_path if xml_path is not None else plus_xml_path(json_path),
                plus_transform_xml(exported, error_mm=transform_error_mm(outcome.uncertainty),
-                                  date=date or plus_date(), comment=export_comment(doc)))
+                                  date=date or plus_date(), comment=export_comment(doc) + "; " + verdict_comment(doc)))
     write_slicer_transform(tfm_path if tfm_path is not None else slicer_path(json_path), exported.matrix)
     return doc
 
@@ -133,6 +133,27 @@ def exported_calibration(doc: dict):
 
     m = (doc.get("media") or {}).get("imaging_medium") or doc
     return Calibration.from_dict(m)
+
+
+def verdict_problem(doc: dict) -> tuple[str, list[str]] | None:
+    """``(what, reasons)`` when a document's calibration is not confident or is inconsistent, else None."""
+    d = doc.get("diagnostics") or {}
+    if d.get("consistent") is False:
+        return "INCONSISTENT with its data", list(d.get("inconsistencies") or []) + list(d.get("reasons") or [])
+    if d.get("confident") is False:
+        return "not confident", list(d.get("reasons") or doc.get("warnings") or [])
+    if "confident" not in d:
+        return "without a verdict (no diagnostics in the document)", []
+    return None
+
+
+def verdict_comment(doc: dict) -> str:
+    """The verdict in one line, for the XML comment beside the transform."""
+    v = verdict_problem(doc)
+    if v is None:
+        return "verdict: confident"
+    what, reasons = v
+    return f"verdict: {what}" + (f": {reasons[0]}" if reasons else "") + (f" (and {len(reasons) - 1} more)" if len(reasons) > 1 else "")
 
 
 def export_comment(doc: dict) -> str:
