@@ -143,11 +143,11 @@ def test_the_depth_series_shares_one_transducer_mount():
     """The simulator at 130, 90 and 60 mm (the display zoomed to the depth, the same mount): the true
     display grids share the rotation and the apex's place in the marker frame; only the spacing and
     the apex's pixel change."""
+    from pathlib import Path
+
     from planecal.simulate.config import load_config
     from planecal.simulate.probe import ProbeModel, display_spacing, fit_calibration
     from planecal.simulate.scene import build_setup
-
-    from pathlib import Path
 
     depths = Path(__file__).resolve().parents[1] / "config" / "depths"
     apexes = []

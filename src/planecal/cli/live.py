@@ -131,7 +131,13 @@ def main_live(args) -> int:
                    every_frame=args.every_frame, max_frames=args.max_frames, calibration_speed_m_s=speed)
     for d in displays:
         d.close()
-    return report(res, out, medium)
+    from contextlib import nullcontext
+
+    from planecal.live.client import second_interrupt_exits
+
+    # after a first Ctrl-C a second one exits at once, also while the summary is printed
+    with second_interrupt_exits() if res.ending.key == "interrupted" else nullcontext():
+        return report(res, out, medium)
 
 
 def report(res, out: Path, medium=None) -> int:

@@ -344,7 +344,7 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
                 end = ending("max_frames", f"{max_frames} images received (--max-frames)")
         run.settle(end)
     except KeyboardInterrupt:
-        guard = _second_interrupt_exits().__enter__()  # from the first Ctrl-C on, a second one exits at once
+        guard = second_interrupt_exits().__enter__()  # from the first Ctrl-C on, a second one exits at once
         end = ending("interrupted", "interrupted (Ctrl-C)" if run.images_seen else
                      "interrupted (Ctrl-C) before any image arrived")
         run.settle(end)
@@ -355,7 +355,7 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
         run.internal_traceback = traceback.format_exc()
     finally:
         receiver.close()
-    with _second_interrupt_exits():
+    with second_interrupt_exits():
         res = LiveResult(end, run.segments, malformed=run.malformed, ignored=dict(run.ignored),
                          frames=run.images_seen)
         for seg in run.segments:
@@ -379,7 +379,7 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
     return res
 
 
-class _second_interrupt_exits:
+class second_interrupt_exits:
     """While the outputs are written, Ctrl-C exits at once (status 130): every file written is
     complete (atomic), the rest is not written. Main thread only (signal handlers live there)."""
 
