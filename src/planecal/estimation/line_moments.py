@@ -205,20 +205,28 @@ def line_terms(cal: Calibration, lm: LineMoments) -> LineTerms:
     return line_terms_at(cal.rotation, cal.translation, cal.scale, lm)
 
 
-def line_terms_at(R, t, scale, lm: LineMoments) -> LineTerms:
-    """:func:`line_terms` at ``R`` (3, 3), ``t`` (3,), ``scale`` (2,)."""
+def line_terms_at(R, t, scale, lm: LineMoments, *, planes=None, extra=None) -> LineTerms:
+    """:func:`line_terms` at ``R`` (3, 3), ``t`` (3,), ``scale`` (2,).
+
+    ``planes``: ``(n (L, 3), d (L,))``, the lines' marker-frame planes (unit normals) instead of
+    ``lm``'s (the unknown-plane refinement's, which move with its plane). ``extra``: derivatives
+    (L, 3, E) of each line's ``(A, B, C)`` over further parameters, whose gradients are appended
+    to the 8 (``grads`` is then (L, 3, 8 + E)).
+    """
     ax, ay = scale
-    n = lm.n
+    n, d = (lm.n, lm.d) if planes is None else planes
     L = len(n)
     nr = n @ R[:, :2]
     psi = np.empty((L, 3))
     psi[:, 0] = ax * nr[:, 0]
     psi[:, 1] = ay * nr[:, 1]
-    psi[:, 2] = n @ t + lm.d
+    psi[:, 2] = n @ t + d
     g = np.sqrt(psi[:, 0] ** 2 + psi[:, 1] ** 2)
     psi /= g[:, None]
     # dl/dtheta, rows A, B, C over (delta, t, ax, ay): dA/ddelta = ax (r1 x n) = -ax n [r1]x, ...
-    dl = np.zeros((L, 3, 8))
+    dl = np.zeros((L, 3, 8 + (0 if extra is None else extra.shape[2])))
+    if extra is not None:
+        dl[:, :, 8:] = extra
     rot = n @ np.concatenate([ax * skew(R[:, 0]), ay * skew(R[:, 1])], 1)
     dl[:, 0, 0:3] = -rot[:, 0:3]
     dl[:, 1, 0:3] = -rot[:, 3:6]

@@ -27,31 +27,44 @@ import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import PlanecalError
+from planecal.estimation.line_moments import line_blocks
 from planecal.geometry import left_jacobian_inverse, matrix_to_rotvec, rotvec_to_matrix
 from planecal.trust.conditions import LEVER_MM
 from planecal.trust.motion import offset_covariance
 from planecal.trust.options import TOLERANCE_MM, TRACKING_NOISE_MM
 from planecal.unknown_plane.model import PARAM_NAMES, tangent_basis
 from planecal.unknown_plane.observability import ADVICE, describe
-from planecal.unknown_plane.refine import N_PARAMS, refine_unknown_plane, residuals_jacobian
+from planecal.unknown_plane.refine import N_PARAMS, line_moments, plane_terms, refine_unknown_plane
 
 
 def jackknife_steps(result, poses_per_point, uv, frame_of_point) -> np.ndarray:
-    """Replicate offsets (F, 11) in local increments (rotation increment, t, scales, tilts, d)."""
+    """Replicate offsets (F, 11) in local increments (rotation increment, t, scales, tilts, d),
+    one row per frame of ``frame_of_point`` in increasing order.
+
+    Each frame's block ``J_k^T J_k``, ``J_k^T r_k`` comes from its points' moments
+    (:func:`planecal.unknown_plane.refine.plane_terms`; :func:`residuals_jacobian` per point
+    gives the same to rounding)."""
     cal, pl = result.calibration, result.plane
+    frame_of_point = np.asarray(frame_of_point)
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    order = np.argsort(frame_of_point, kind="stable")
+    frames, first, counts = np.unique(frame_of_point[order], return_index=True, return_counts=True)
+    points = np.split(uv[order], np.cumsum(counts)[:-1])
+    poses = np.asarray(poses_per_point, float)[order][first]
+    lm, Ri, pi = line_moments(poses, points)
     # residuals_jacobian's tilt basis is tangent_basis(n); use the n whose basis it reported
-    n = pl[:3]
-    r, J = residuals_jacobian(cal.rotation, cal.translation, cal.scale, n, pl[3], poses_per_point, uv)
-    H = J.T @ J
-    frames = np.unique(frame_of_point)
-    out = np.empty((len(frames), N_PARAMS))
-    for j, f in enumerate(frames):
-        sel = frame_of_point == f
-        Jk, rk = J[sel], r[sel]
-        try:
-            out[j] = np.linalg.solve(H - Jk.T @ Jk, Jk.T @ rk)
-        except np.linalg.LinAlgError:
-            out[j] = np.nan
+    state = (cal.rotation, cal.translation, cal.scale, pl[:3], float(pl[3]))
+    _, g_l, H_l = line_blocks(lm, plane_terms(state, lm, Ri, pi))
+    H = H_l.sum(axis=0)
+    out = np.full((len(frames), N_PARAMS), np.nan)
+    try:
+        out[lm.index] = np.linalg.solve(H[None] - H_l, g_l[..., None])[..., 0]
+    except np.linalg.LinAlgError:  # a frame the others cannot do without: its row stays NaN
+        for j, k in enumerate(lm.index):
+            try:
+                out[k] = np.linalg.solve(H - H_l[j], g_l[j])
+            except np.linalg.LinAlgError:
+                pass
     return out
 
 
