@@ -84,7 +84,7 @@ def main_calibrate_plus(args) -> int:
         frame_times=list(times.values()), images=seq.images, lag=lag,
         lag_applied_s=shift if lag is not None else None,
         lag_source=("lag document" if shift else "already in the recording's poses (--lag-in-poses)")
-        if lag is not None else "none")
+        if lag is not None else "none", refine_points=options.refine.points)
     out = up.outcome
     wanted = args.transform or DEFAULT_TRANSFORM
     print(f"poses: {used} (in the file)" if used == wanted else f"poses: {wanted} = {used} (composed)")

@@ -138,12 +138,11 @@ def marker_twists(times, poses, query, *, h: float | None = None):
 
 
 def _delta(twist, dt):
-    """Rigid motions (K, 4, 4) ``exp(dt [omega, v])`` to first order in the translation path."""
-    dt = np.asarray(dt, float)
-    D = np.tile(np.eye(4), (dt.size, 1, 1))
-    D[:, :3, :3] = rotvec_to_matrix(np.outer(dt, twist[:3]))
-    D[:, :3, 3] = np.outer(dt, twist[3:])
-    return D
+    """Rigid motions ``exp(dt [omega, v])`` to first order in the translation path: rotations
+    (K, 3, 3) and translations (K, 3) for twists (6,) or (K, 6) and time offsets (K,)."""
+    dt = np.asarray(dt, float).reshape(-1, 1)
+    tw = np.asarray(twist, float)
+    return rotvec_to_matrix(dt * tw[..., :3]), dt * tw[..., 3:]
 
 
 def correct_points(uv, twist, plane, calibration, timing: LineTiming) -> np.ndarray:
@@ -152,10 +151,10 @@ def correct_points(uv, twist, plane, calibration, timing: LineTiming) -> np.ndar
     Parameters
     ----------
     uv : array_like (K, 2)
-        Echo points (px) of one frame.
-    twist : array_like (6,)
+        Echo points (px) of one frame (or of several: with per-point twists and planes).
+    twist : array_like (6,) or (K, 6)
         The marker's velocity at the frame's reference time (:func:`marker_twists`).
-    plane : array_like (4,)
+    plane : array_like (4,) or (K, 4)
         The plane in the frame's marker frame at the reference time (unit normal).
     calibration : planecal.calibration.Calibration
         A calibration good to first order (e.g. one of the uncorrected points).
@@ -168,18 +167,60 @@ def correct_points(uv, twist, plane, calibration, timing: LineTiming) -> np.ndar
     """
     p = np.asarray(uv, float).reshape(-1, 2)
     tw = np.asarray(twist, float)
-    if p.size == 0 or not np.all(np.isfinite(tw)):
+    if p.size == 0:
         return p.copy()
-    n = np.asarray(plane, float)[:3]
+    if tw.ndim == 1 and not np.all(np.isfinite(tw)):
+        return p.copy()
+    n = np.asarray(plane, float)[..., :3]
     X = p @ calibration.h.T + calibration.translation
-    D = _delta(tw, timing.offsets(p))
-    Xm = np.einsum("kij,kj->ki", D[:, :3, :3], X) + D[:, :3, 3]
+    Dr, Dt = _delta(tw, timing.offsets(p))
+    Xm = np.einsum("kij,kj->ki", Dr, X) + Dt
     e = timing.directions(p)
-    den = (e @ calibration.h.T) @ n
+    den = np.sum((e @ calibration.h.T) * n, axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = ((Xm - X) @ n) / den
+        s = np.sum((Xm - X) * n, axis=-1) / den
     s = np.where(np.isfinite(s) & (np.abs(den) > 1e-9), s, 0.0)
     return p + s[:, None] * e
+
+
+def _correct_frames(items, calibration, timing: LineTiming) -> list:
+    """:func:`correct_points` of many point arrays at once: ``items`` is a list of
+    ``(points (k, 2), twist (6,), plane (4,))``; returns the corrected arrays in that order."""
+    if not items:
+        return []
+    arrays = [np.asarray(p, float).reshape(-1, 2) for p, _, _ in items]
+    counts = [len(a) for a in arrays]
+    P = np.concatenate(arrays)
+    tw = np.repeat(np.asarray([t for _, t, _ in items], float).reshape(-1, 6), counts, axis=0)
+    pl = np.repeat(np.asarray([q for _, _, q in items], float).reshape(-1, 4), counts, axis=0)
+    ok = np.all(np.isfinite(tw), axis=1)  # a twist that is not finite leaves its points as they are
+    out = P.copy()
+    if ok.any():
+        out[ok] = correct_points(P[ok], tw[ok], pl[ok], calibration, timing)
+    return np.split(out, np.cumsum(counts)[:-1])
+
+
+def _corrected(frames, twists: dict, planes, calibration, timing: LineTiming) -> list:
+    """Each frame's (segments, points) corrected against its plane (``planes``: one (4,) per
+    frame, or None to leave the frame as it is)."""
+    items, where = [], []
+    for f, pl in zip(frames, planes):
+        tw = twists.get(f.id)
+        if tw is None or pl is None:
+            where.append(None)
+            continue
+        segs = np.asarray(f.segments, float).reshape(-1, 2, 2)
+        where.append((len(items), len(segs), len(f.points)))
+        items += [(s, tw, pl) for s in segs] + [(p, tw, pl) for p in f.points]
+    done = _correct_frames(items, calibration, timing)
+    out = []
+    for w in where:
+        if w is None:
+            out.append(None)
+            continue
+        k, ns, npt = w
+        out.append((np.array(done[k:k + ns]).reshape(-1, 2, 2), list(done[k + ns:k + ns + npt])))
+    return out
 
 
 def corrected_sequence(meas, twists: dict, calibration, timing: LineTiming):
@@ -189,16 +230,9 @@ def corrected_sequence(meas, twists: dict, calibration, timing: LineTiming):
 
     ``twists`` maps frame id -> (6,); frames without one are left as they are.
     """
-    frames = []
-    for f in meas.frames:
-        tw = twists.get(f.id)
-        if tw is None or len(f.planes) == 0:
-            frames.append(f)
-            continue
-        pl = f.planes[0]
-        segs = np.array([correct_points(s, tw, pl, calibration, timing) for s in f.segments]).reshape(-1, 2, 2)
-        pts = [correct_points(p, tw, pl, calibration, timing) for p in f.points]
-        frames.append(replace(f, segments=segs, points=pts))
+    planes = [f.planes[0] if len(f.planes) else None for f in meas.frames]
+    done = _corrected(meas.frames, twists, planes, calibration, timing)
+    frames = [f if c is None else replace(f, segments=c[0], points=c[1]) for f, c in zip(meas.frames, done)]
     return replace(meas, frames=frames)
 
 
@@ -209,31 +243,21 @@ def corrected_pose_frames(frames, twists: dict, calibration, plane_reference, ti
     A PLUS recording's own poses give the twists: ``marker_twists(stamps, poses, stamps)``."""
     from planecal.geometry import invert_rigid, transform_planes
 
-    out = []
-    for f in frames:
-        tw = twists.get(f.id)
-        if tw is None:
-            out.append(f)
-            continue
-        pl = transform_planes(invert_rigid(f.reference_from_marker), np.asarray(plane_reference, float))
-        segs = np.array([correct_points(s, tw, pl, calibration, timing) for s in f.segments]).reshape(-1, 2, 2)
-        out.append(replace(f, segments=segs, points=[correct_points(p, tw, pl, calibration, timing) for p in f.points]))
-    return out
+    pl = np.asarray(plane_reference, float)
+    planes = [transform_planes(invert_rigid(f.reference_from_marker), pl) for f in frames]
+    done = _corrected(frames, twists, planes, calibration, timing)
+    return [f if c is None else replace(f, segments=c[0], points=c[1]) for f, c in zip(frames, done)]
 
 
 def sweep_motion_mm(meas, twists: dict, calibration, timing: LineTiming) -> dict:
     """How far each frame's echo points move along their scan lines because of the sweep, mm:
     ``{frame id: max |s| * scale}`` over the frame's best candidate (what the correction fixes)."""
-    out = {}
-    for f in meas.frames:
-        tw = twists.get(f.id)
-        if tw is None or len(f.planes) == 0 or not len(f.points) or len(f.points[0]) == 0:
-            continue
-        p = np.asarray(f.points[0], float)
-        q = correct_points(p, tw, f.planes[0], calibration, timing)
-        shift = (q - p) * calibration.scale
-        out[f.id] = float(np.max(np.linalg.norm(shift, axis=1)))
-    return out
+    use = [f for f in meas.frames if twists.get(f.id) is not None and len(f.planes) and len(f.points)
+           and len(f.points[0])]
+    items = [(np.asarray(f.points[0], float), twists[f.id], f.planes[0]) for f in use]
+    done = _correct_frames(items, calibration, timing)
+    return {f.id: float(np.max(np.linalg.norm((q - p) * calibration.scale, axis=1)))
+            for f, (p, _, _), q in zip(use, items, done)}
 
 
 def unmodelled_motion_warning(meas, twists: dict, calibration, timing: LineTiming,

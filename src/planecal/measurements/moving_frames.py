@@ -220,8 +220,10 @@ def unmodelled_motion_check(meas, twists: dict, calibration, timing: LineTiming,
 
     The bound on the bias is measured, not guessed: the calibration is repeated with the
     worst-case sweep modelled in either direction (``recalibrate(timing)`` returns the
-    calibration of the corrected frames, one pass), and the larger RMS displacement of mapped
-    points over the image is the bound. A warning (with the cause and the remedy) only when
+    calibration of the corrected frames, one pass: the unknown-plane path refits its inliers
+    from the calibration, :func:`planecal.unknown_plane.moving.refit_inliers`; the known-plane
+    path recalibrates), and the larger RMS displacement of mapped points over the image is the
+    bound. A warning (with the cause and the remedy) only when
     frames moved by more than ``tolerance_mm`` during the sweep *and* the bound exceeds the
     calibration's own misfit-aware uncertainty ``uncertainty_mm``: below it, modelling the
     timing would not change what the calibration can be trusted to, and the check is a

@@ -69,7 +69,8 @@ def calibrate_dataset_unknown_plane(ds, tracking, segments: dict, *, sequence: s
     quick = dict(options, jackknife=False)
     return name, calibrate_moving_dataset_frames(
         frames, inputs, lambda fr: calibrate_unknown_plane(fr, dropped=track.dropped, name=f"{ds.name}/{name}", **quick),
-        final=lambda fr: calibrate_unknown_plane(fr, dropped=track.dropped, name=f"{ds.name}/{name}", **options))
+        final=lambda fr: calibrate_unknown_plane(fr, dropped=track.dropped, name=f"{ds.name}/{name}", **options),
+        refine_points=options["options"].refine.points if options.get("options") is not None else "echo")
 
 
 def write_unknown_plane_outputs(path, ds, name: str, up: UnknownPlaneOutcome, *, xml_path=None, tfm_path=None,

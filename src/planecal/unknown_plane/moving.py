@@ -1,5 +1,7 @@
 """Unknown-plane calibration of frames acquired while moving: with the scan lines' firing times
-when a lag document gives them, else with the check that the motion during a sweep is small.
+when a lag document gives them, else with the check that the motion during a sweep is small
+(the calibration's inliers refitted with a worst-case sweep modelled in either direction,
+:func:`refit_inliers`: two Levenberg-Marquardt runs, not two more calibrations).
 
 See :mod:`planecal.measurements.moving_frames` (the inputs and the record) and
 :mod:`planecal.measurements.line_timing` (the correction).
@@ -12,6 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from planecal.errors import CalibrationFailedError
 from planecal.measurements.line_timing import (
     calibrate_pose_frames_with_line_timing,
     corrected_pose_frames,
@@ -19,14 +22,16 @@ from planecal.measurements.line_timing import (
 )
 from planecal.measurements.moving_frames import applied_record, unmodelled_motion_check, worst_case_timing
 from planecal.trust.verdict import with_warning
+from planecal.unknown_plane.refine import refine_unknown_plane
 
 log = logging.getLogger("planecal")
 
-__all__ = ["calibrate_moving_dataset_frames", "calibrate_moving_pose_frames"]
+__all__ = ["calibrate_moving_dataset_frames", "calibrate_moving_pose_frames", "inlier_frames", "refit_inliers"]
 
 
 def calibrate_moving_pose_frames(frames, calibrate, *, twists: dict, frame_times, images, lag=None,
-                                 lag_applied_s: float | None = None, lag_source: str = "none", final=None):
+                                 lag_applied_s: float | None = None, lag_source: str = "none", final=None,
+                                 refine_points: str = "echo"):
     """Calibrate unknown-plane frames, modelling the scan lines' firing times when ``lag`` has them.
 
     Parameters
@@ -46,6 +51,9 @@ def calibrate_moving_pose_frames(frames, calibrate, *, twists: dict, frame_times
         The tracker lag the poses were paired with (recorded).
     lag_source : str
         Where that lag came from (recorded).
+    refine_points : {"echo", "endpoints"}
+        What ``final`` fits (``refine.points``): the unmodelled-motion check refits the same
+        points (:func:`refit_inliers`).
 
     Returns
     -------
@@ -67,9 +75,10 @@ def calibrate_moving_pose_frames(frames, calibrate, *, twists: dict, frame_times
         return _with_record(up, rec)
     timing, sweep = worst_case_timing(np.asarray(frame_times, float), images)
     u = (up.outcome.uncertainty or {}).get("mapped_point_std_mm") or {}
+    inliers = inlier_frames(frames, up)
 
     def recalibrate(t):
-        return calibrate(corrected_pose_frames(frames, twists, up.calibration, up.plane, t)).calibration
+        return refit_inliers(inliers, up, twists, t, refine_points=refine_points)
 
     warning, check = unmodelled_motion_check(pose_frames_measurements(frames, up.plane), twists, up.calibration,
                                              timing, sweep, recalibrate, uncertainty_mm=u.get("rms_mm"),
@@ -80,13 +89,51 @@ def calibrate_moving_pose_frames(frames, calibrate, *, twists: dict, frame_times
     return _with_record(up, rec)
 
 
+def inlier_frames(frames, up) -> list:
+    """The frames of ``up``'s inliers (UnknownPlaneOutcome), each with its inlier candidate only."""
+    keep = {int(f): int(c) for f, c, _ in up.outcome.inliers}
+    out = []
+    for f in frames:
+        c = keep.get(int(f.id))
+        if c is None:
+            continue
+        out.append(replace(f, segments=np.asarray(f.segments, float).reshape(-1, 2, 2)[c:c + 1],
+                           points=list(f.points[c:c + 1])))
+    return out
+
+
+def refit_inliers(inliers, up, twists: dict, timing, *, refine_points: str = "echo"):
+    """The calibration of ``up``'s inlier frames (:func:`inlier_frames`) corrected for the sweep
+    ``timing``: Levenberg-Marquardt from ``up``'s calibration and plane on the points the final
+    refinement fits (``refine_points``: ``echo``, or ``endpoints``), no new search among the
+    candidates. What the unmodelled-motion check measures: how far modelling a sweep moves this
+    calibration's fit.
+
+    Raises
+    ------
+    CalibrationFailedError
+        The refinement failed (the corrected points are degenerate).
+    """
+    fr = corrected_pose_frames(inliers, twists, up.calibration, up.plane, timing)
+    if refine_points == "echo":
+        pts = [f.points[0] if len(f.points) and len(f.points[0]) >= 2 else f.segments[0] for f in fr]
+    elif refine_points == "endpoints":
+        pts = [f.segments[0] for f in fr]
+    else:
+        raise ValueError(f"refine_points must be 'echo' or 'endpoints', got {refine_points!r}")
+    try:
+        return refine_unknown_plane(up.calibration, up.plane, [f.reference_from_marker for f in fr], pts).calibration
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise CalibrationFailedError(f"the refit with a sweep modelled failed: {exc}") from None
+
+
 def _with_record(up, rec: dict):
     return replace(up, line_timing=rec)
 
 
-def calibrate_moving_dataset_frames(frames, inputs, calibrate, *, final=None):
+def calibrate_moving_dataset_frames(frames, inputs, calibrate, *, final=None, refine_points: str = "echo"):
     """:func:`calibrate_moving_pose_frames` with the
     :class:`~planecal.measurements.moving_frames.MovingInputs` of a dataset sequence."""
     return calibrate_moving_pose_frames(frames, calibrate, twists=inputs.twists, frame_times=inputs.frame_times,
                                         images=inputs.images, lag=inputs.lag, lag_applied_s=inputs.lag_s,
-                                        lag_source=inputs.lag_source, final=final)
+                                        lag_source=inputs.lag_source, final=final, refine_points=refine_points)

@@ -19,19 +19,42 @@ On the PLUS single-wall recording (rotation ranges 32, 6 and 11 degrees) its two
 singular values were 5.3e-5 and 5.2e-5 (the next 2.9e-4, column-equilibrated) and the
 solution gave ``ay = 223 mm/px``. The normal search needs no lifting: for the true normal the
 10-unknown system is well posed whenever the calibration is determined at all.
+
+Compiled: :mod:`planecal.unknown_plane.normal_search_kernel` runs the grid and the cones of one
+search in one call (numba; :func:`fit_for_normals`, the array code, stays the reference and the
+path with ``PLANECAL_COMPILED=0``).
 """
 
 from __future__ import annotations
 
+import os
+from functools import lru_cache
+
 import numpy as np
 
 from planecal.calibration import Calibration
+from planecal.solvers.batch_kernel import load_deferred, load_or_defer
+from planecal.unknown_plane import normal_search_kernel
 
 MIN_FRAMES = 6
+#: Normals of each finer cone around the best normal.
+CONE_DIRS = 60
+
+#: Whether :func:`search_normal` runs the compiled search by default (numba installed and
+#: ``PLANECAL_COMPILED`` not "0"); loaded at import, as the other kernels.
+COMPILED = normal_search_kernel.AVAILABLE and os.environ.get("PLANECAL_COMPILED", "1") != "0"
+if COMPILED:
+    load_or_defer("normal_search", normal_search_kernel.load)
+    load_deferred()
 
 
 def hemisphere(n_dirs: int) -> np.ndarray:
     """``n_dirs`` near-uniform unit vectors (n_dirs, 3) with z > 0 (a Fibonacci lattice)."""
+    return _hemisphere(int(n_dirs)).copy()
+
+
+@lru_cache(maxsize=8)
+def _hemisphere(n_dirs: int) -> np.ndarray:
     i = np.arange(n_dirs) + 0.5
     z = i / n_dirs
     phi = i * np.pi * (3.0 - np.sqrt(5.0))
@@ -131,7 +154,7 @@ def to_model(n, x):
     return cal, np.concatenate([np.asarray(n, float), [d]])
 
 
-def search_normal(poses, uv, *, n_dirs: int = 600, polish_levels: int = 2):
+def search_normal(poses, uv, *, n_dirs: int = 600, polish_levels: int = 2, compiled: bool | None = None):
     """Calibration and plane from points ``uv`` (k, 2) with poses (k, 4, 4), by the normal search.
 
     Parameters
@@ -142,6 +165,9 @@ def search_normal(poses, uv, *, n_dirs: int = 600, polish_levels: int = 2):
         Normals on the hemisphere (600: about 6 degrees apart).
     polish_levels : int
         Refine the best normal on finer cones around it (each 4x finer).
+    compiled : bool, optional
+        The compiled search (:mod:`planecal.unknown_plane.normal_search_kernel`, equal to
+        rounding) or this array code, the reference (default: :data:`COMPILED`).
 
     Returns
     -------
@@ -149,16 +175,21 @@ def search_normal(poses, uv, *, n_dirs: int = 600, polish_levels: int = 2):
         The calibration, the plane ``(n, d)`` in the reference frame and the RMS
         point-to-plane distance (mm) of the fit; None when no normal gives a usable fit.
     """
-    N = hemisphere(n_dirs)
-    rms, x = fit_for_normals(poses, uv, N)
-    k = int(np.argmin(rms))
-    if not np.isfinite(rms[k]):
-        return None
-    n, best, xb = N[k], rms[k], x[k]
-    if polish_levels:
-        step = np.sqrt(4.0 * np.pi / (2 * n_dirs))  # grid spacing, rad
+    step = np.sqrt(4.0 * np.pi / (2 * n_dirs))  # grid spacing, rad
+    if COMPILED if compiled is None else compiled:
+        found = normal_search_kernel.search(poses, uv, _hemisphere(int(n_dirs)), polish_levels, step, CONE_DIRS)
+        if found is None:
+            return None
+        n, xb, best = found
+    else:
+        N = _hemisphere(int(n_dirs))
+        rms, x = fit_for_normals(poses, uv, N)
+        k = int(np.argmin(rms))
+        if not np.isfinite(rms[k]):
+            return None
+        n, best, xb = N[k], rms[k], x[k]
         for _ in range(polish_levels):
-            C = cone(n, 1.5 * step, 60)
+            C = cone(n, 1.5 * step, CONE_DIRS)
             r2, x2 = fit_for_normals(poses, uv, C)
             j = int(np.argmin(r2))
             if r2[j] < best:
