@@ -435,7 +435,7 @@ def test_chi_square_tail_and_quantile_match_scipy():
             if x > 0:
                 ref = float(chdtrc(dof, x))
                 assert chi2_sf(dof, x) == pytest.approx(ref, rel=1e-11, abs=1e-300)
-        for alpha in (1e-6, 1e-3, 0.05, 0.5, 0.99):
+        for alpha in (1e-6, 1e-3, 0.05, 0.5, 0.95, 0.99):  # 0.95: the unknown-plane floor's 5 % quantile
             assert chi2_isf(dof, alpha) == pytest.approx(float(chdtri(dof, alpha)), rel=1e-11)
     assert chi2_sf(5, 0.0) == 1.0 and chi2_sf(5, np.inf) == 0.0
 

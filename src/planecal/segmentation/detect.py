@@ -154,8 +154,10 @@ def _detect(image, mask, params, options):
     else:
         fan_w = fan
     debug["mask"] = fan
-    vals = img[fan]
-    if vals.size == 0 or vals.min() == vals.max():
+    if not fan.any():
+        return [], debug
+    lo, hi, _, _ = cv2.minMaxLoc(img, fan.view(np.uint8))  # of the pixels inside the fan
+    if lo == hi:
         return [], debug
 
     norm = normalise(img, fan)
@@ -222,10 +224,10 @@ def _heaviest_run(t, w, max_gap):
     """(t_lo, t_hi) of the run of sorted t (gaps <= max_gap) with the largest weight."""
     order = np.argsort(t, kind="stable")
     ts, ws = t[order], w[order]
-    breaks = np.nonzero(np.diff(ts) > max_gap)[0]
-    starts = np.r_[0, breaks + 1]
-    ends = np.r_[breaks, ts.size - 1]
-    mass = np.array([ws[s : e + 1].sum() for s, e in zip(starts, ends)])
+    breaks = np.flatnonzero(np.diff(ts) > max_gap)
+    starts = np.concatenate(([0], breaks + 1))
+    ends = np.concatenate((breaks, [ts.size - 1]))
+    mass = np.add.reduceat(ws, starts)
     i = int(np.argmax(mass))
     return ts[starts[i]], ts[ends[i]]
 

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planecal.segmentation import kernels
+
 
 @dataclass(frozen=True)
 class Normalised:
@@ -56,6 +58,14 @@ def robust_std(x: np.ndarray, floor: float = 1e-6) -> float:
     return float(max(1.4826 * np.median(np.abs(x - med)), floor))
 
 
+def masked_difference(a: np.ndarray, b: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """``(a - b)[mask]`` as :func:`robust_std` reads it (every k-th element beyond 20,000), from
+    the mask's flat indices ``inside``: the same values without the whole difference image."""
+    if inside.size > 20000:
+        inside = inside[:: inside.size // 10000]
+    return a.ravel()[inside] - b.ravel()[inside]
+
+
 def normalise(image: np.ndarray, mask: np.ndarray) -> Normalised:
     """Fill the outside of the fan, estimate the background level and the noise.
 
@@ -69,9 +79,9 @@ def normalise(image: np.ndarray, mask: np.ndarray) -> Normalised:
 
     f = np.asarray(image, dtype=np.float32)
     H, W = f.shape
-    inside = f[mask]
-    fill = float(np.median(inside[:: max(1, inside.size // 10000)])) if inside.size else 0.0
-    f = np.where(mask, f, np.float32(fill)).astype(np.float32)
+    idx = np.flatnonzero(mask)
+    fill = float(np.median(f.ravel()[idx[:: max(1, idx.size // 10000)]])) if idx.size else 0.0
+    f = np.where(mask, f, np.float32(fill)).astype(np.float32, copy=False)
     # Background: median over blocks of about 1/12 of the shorter side, computed on a
     # reduced image (fast), then interpolated back.
     q = max(1, int(min(H, W) // 60))
@@ -80,7 +90,7 @@ def normalise(image: np.ndarray, mask: np.ndarray) -> Normalised:
     if k > 1:
         small = cv2.medianBlur(np.clip(small, 0, 255).astype(np.uint8), k).astype(np.float32)
     bg = cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR).astype(np.float32)
-    noise = robust_std((f - bg)[mask], floor=1.0)
+    noise = robust_std(masked_difference(f, bg, idx), floor=1.0)
     return Normalised(image=f, background=bg, noise=noise, mask=mask)
 
 
@@ -115,6 +125,7 @@ def ridge_points(
     flank_factor: float = 2.5,
     min_contrast: float = 2.5,
     max_points: int = 4000,
+    compiled: bool | None = None,
 ) -> RidgePoints:
     """Multi-scale Hessian ridge points, thinned across the ridge and flank-tested.
 
@@ -136,6 +147,10 @@ def ridge_points(
         Minimum ridge-over-brighter-flank contrast, in noise units of the smoothed image.
     max_points : int
         Keep at most this many points, the highest-contrast ones.
+    compiled : bool, optional
+        The per-pixel ridge measure and the non-maximum suppression compiled
+        (:mod:`planecal.segmentation.kernels`, the same float32 arithmetic) or this array code
+        (default: ``kernels.COMPILED``).
 
     Returns
     -------
@@ -146,18 +161,28 @@ def ridge_points(
     H, W = f.shape
     offs = np.array([(1, 0), (1, 1), (0, 1), (-1, 1)])  # (du, dv) for normal 0, 45, 90, 135 deg
     found = []
+    use_kernel = kernels.COMPILED if compiled is None else compiled
+    inside = np.flatnonzero(norm.mask)
+    mask8 = norm.mask if norm.mask.dtype == bool else norm.mask.astype(bool)
     for s in sigmas:
         g, hxx, hyy, hxy = smoothed_hessian(f, float(s), float(s * along_factor))
-        half_tr = 0.5 * (hxx + hyy)
-        disc = np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy**2)
+        noise = robust_std(masked_difference(g, norm.background, inside), floor=1.0)
         # -l1 - |l2| with l1 = half_tr - disc (most negative eigenvalue: curvature across a
-        # bright ridge) and l2 = half_tr + disc: large for ridges, ~0 for blobs and edges
-        r = np.maximum(disc - half_tr - np.abs(half_tr + disc), 0.0)
-        noise = robust_std((g - norm.background)[norm.mask], floor=1.0)
-        # a ridge of contrast C (noise units) has a curvature of about C * noise / sigma^2:
+        # bright ridge) and l2 = half_tr + disc: large for ridges, ~0 for blobs and edges.
+        # A ridge of contrast C (noise units) has a curvature of about C * noise / sigma^2:
         # the loose pre-threshold below only spares the per-pixel work on flat regions
-        cand = norm.mask & (r * np.float32(s * s / noise) > 0.2 * min_contrast)
-        cv_, cu_ = np.nonzero(cand)
+        if use_kernel:
+            r = np.empty_like(hxx)
+            flat = np.empty(H * W, np.int64)
+            n = kernels.ridge_measure(hxx, hyy, hxy, mask8, np.float32(s * s / noise), np.float32(0.2 * min_contrast),
+                                      r, flat)
+            cv_, cu_ = np.divmod(flat[:n], W)
+        else:
+            half_tr = 0.5 * (hxx + hyy)
+            disc = np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy**2)
+            r = np.maximum(disc - half_tr - np.abs(half_tr + disc), 0.0)
+            cand = norm.mask & (r * np.float32(s * s / noise) > 0.2 * min_contrast)
+            cv_, cu_ = np.nonzero(cand)
         if cv_.size == 0:
             continue
         a, b, c = hxx[cv_, cu_], hyy[cv_, cu_], hxy[cv_, cu_]
@@ -165,9 +190,12 @@ def ridge_points(
         # non-maximum suppression across the ridge (normal quantised to 4 directions)
         qd = np.round(theta / (np.pi / 4)).astype(np.int64) % 4
         du, dv = offs[qd, 0], offs[qd, 1]
-        pad = np.pad(r, 1, mode="constant")
-        c0 = r[cv_, cu_]
-        keep = (c0 >= pad[cv_ + 1 + dv, cu_ + 1 + du]) & (c0 > pad[cv_ + 1 - dv, cu_ + 1 - du])
+        if use_kernel:
+            keep = kernels.ridge_nms(r, cv_, cu_, du, dv)
+        else:
+            pad = np.pad(r, 1, mode="constant")
+            c0 = r[cv_, cu_]
+            keep = (c0 >= pad[cv_ + 1 + dv, cu_ + 1 + du]) & (c0 > pad[cv_ + 1 - dv, cu_ + 1 - du])
         vv, uu, th = cv_[keep], cu_[keep], theta[keep]
         # flank test: both sides, flank_factor * sigma away along the normal, are darker
         d = flank_factor * s

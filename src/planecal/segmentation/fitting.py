@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from planecal.segmentation import kernels
+
 
 def fit_line_tls(points: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray | None:
     """Weighted total-least-squares line through points.
@@ -48,6 +50,7 @@ def fit_line_robust(
     *,
     width: float = 2.5,
     n_iter: int = 6,
+    compiled: bool | None = None,
 ) -> np.ndarray | None:
     """Iteratively reweighted TLS line fit with Tukey's biweight.
 
@@ -63,6 +66,9 @@ def fit_line_robust(
         first two iterations use 4x and 2x this width (graduated non-convexity).
     n_iter : int
         Iterations at the final width.
+    compiled : bool, optional
+        The compiled loop (:mod:`planecal.segmentation.kernels`, equal to rounding) or this
+        array code, the reference (default: ``kernels.COMPILED``).
 
     Returns
     -------
@@ -73,6 +79,11 @@ def fit_line_robust(
     line = fit_line_tls(p, w0) if init is None else np.asarray(init, dtype=np.float64)
     if line is None:
         return None
+    if kernels.COMPILED if compiled is None else compiled:
+        out = np.empty(3)
+        kernels.robust_line(np.ascontiguousarray(p), np.ascontiguousarray(w0), np.ascontiguousarray(line),
+                            float(width), int(n_iter), out)
+        return out
     # graduated width: a starting line a few px off must not lock onto its own neighbourhood
     widths = [width * f for f in (4.0, 2.0)] + [width] * n_iter
     for wd in widths:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from planecal.segmentation import kernels
+
 
 def hough_lines(
     uv: np.ndarray,
@@ -17,6 +19,7 @@ def hough_lines(
     n_peaks: int = 12,
     min_rel: float = 0.05,
     band: float = 3.0,
+    compiled: bool | None = None,
 ) -> np.ndarray:
     """Line proposals from a weighted, oriented Hough accumulator, peak by peak.
 
@@ -45,6 +48,9 @@ def hough_lines(
         Stop when the best remaining peak is below this fraction of the first one.
     band : float
         Half-width (px) of the band whose points a peak explains.
+    compiled : bool, optional
+        Withdraw the explained votes by :func:`planecal.segmentation.kernels.hough_withdraw`
+        (the same sums) rather than a second accumulator (default: ``kernels.COMPILED``).
 
     Returns
     -------
@@ -72,6 +78,10 @@ def hough_lines(
     cells = ti * n_rho + ri
     w = np.broadcast_to(np.asarray(weights, dtype=np.float64)[:, None], ti.shape)
     acc = np.bincount(cells.ravel(), weights=w.ravel(), minlength=n_theta * n_rho)
+    use_kernel = kernels.COMPILED if compiled is None else compiled
+    if use_kernel:
+        w1, tmp = np.ascontiguousarray(w[:, 0]), np.zeros_like(acc)
+        cells = np.ascontiguousarray(cells, dtype=np.int64)
     alive = np.ones(N, dtype=bool)
     tol_rad = np.radians(orientation_tol_deg)
     lines = []
@@ -89,7 +99,10 @@ def hough_lines(
         diff = np.abs(np.mod(nrm - t + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
         gone = alive & (np.abs(d) <= band + 0.5 * rho_step) & (diff <= tol_rad)
         if gone.any():
-            acc -= np.bincount(cells[gone].ravel(), weights=w[gone].ravel(), minlength=acc.size)
+            if use_kernel:
+                kernels.hough_withdraw(acc, cells, w1, gone, tmp)
+            else:
+                acc -= np.bincount(cells[gone].ravel(), weights=w[gone].ravel(), minlength=acc.size)
             alive &= ~gone
         acc[k] = 0.0  # never the same cell twice
         lines.append(line)

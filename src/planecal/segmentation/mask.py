@@ -39,7 +39,9 @@ def estimate_fan_mask(image: np.ndarray, *, threshold: int = 0, min_fraction: fl
     big = np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= min_area)[0] + 1
     if big.size == 0:
         return np.ones((H, W), dtype=bool)
-    keep = np.isin(labels, big).astype(np.uint8)
+    lut = np.zeros(n, np.uint8)
+    lut[big] = 1
+    keep = lut[labels]  # np.isin(labels, big), as a lookup
     contours, _ = cv2.findContours(keep, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     hull = cv2.convexHull(np.concatenate(contours, axis=0))
     fan = np.zeros((H, W), np.uint8)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planecal.segmentation import kernels
 from planecal.segmentation.fitting import fit_line_tls
 
 
@@ -100,6 +101,7 @@ def pearl(
     smoothness: float = 0.0,
     neighbours: np.ndarray | None = None,
     max_iter: int = 20,
+    compiled: bool | None = None,
 ) -> PearlResult:
     """Fit several lines to weighted points by PEARL energy minimisation.
 
@@ -125,6 +127,9 @@ def pearl(
     neighbours : ndarray, shape (E, 2), optional
         Neighbour pairs (default: :func:`neighbour_pairs` of ``points``).
     max_iter : int
+    compiled : bool, optional
+        The compiled loop (:func:`planecal.segmentation.kernels.pearl_fit`, equal to rounding)
+        or this array code, the reference (default: ``kernels.COMPILED``).
 
     Returns
     -------
@@ -137,6 +142,9 @@ def pearl(
     K = len(models)
     if N == 0 or K == 0:
         return PearlResult(np.zeros((0, 3)), -np.ones(N, dtype=int), [0.0], 0)
+    if kernels.COMPILED if compiled is None else compiled:
+        return _pearl_compiled(P, w, np.array(models), sigma, outlier_cost, label_cost, normals, orientation_tol,
+                               smoothness, neighbours, max_iter)
     lam, E_pairs, classes = _smoothness_graph(P, smoothness, neighbours)
     cost = _Costs(P, w, sigma, normals, orientation_tol, lam, E_pairs, label_cost, K)
 
@@ -177,6 +185,37 @@ def pearl(
     remap[kept] = np.arange(len(kept))
     lines = np.array([models[k - 1] for k in kept]).reshape(-1, 3)
     return PearlResult(lines=lines, labels=remap[lab], energy=history, iterations=it)
+
+
+def _pearl_compiled(P, w, proposals, sigma, outlier_cost, label_cost, normals, orientation_tol, smoothness,
+                    neighbours, max_iter):
+    """:func:`pearl` by :func:`planecal.segmentation.kernels.pearl_fit`: the same graph, colouring
+    and steps."""
+    N, K = P.shape[0], proposals.shape[0]
+    lam = float(smoothness)
+    pix = np.rint(P).astype(np.int64)
+    if lam > 0:
+        E_pairs = (kernels.neighbour_graph(pix, 2) if neighbours is None and N >= 2
+                   else neighbour_pairs(P) if neighbours is None else np.asarray(neighbours, dtype=np.int64))
+        if E_pairs.shape[0] == 0:
+            lam = 0.0
+    if lam > 0:
+        colour = np.mod(pix[:, 0], 3) + 3 * np.mod(pix[:, 1], 3)
+    else:
+        E_pairs, colour = np.zeros((0, 2), np.int64), np.zeros(N, np.int64)
+    use_normals = normals is not None
+    nrm = np.ascontiguousarray(normals, dtype=np.float64) if use_normals else np.zeros(N)
+    models, labels = np.empty((K, 3)), np.empty(N, np.int64)
+    energy = np.empty(1 + 3 * max(int(max_iter), 0))
+    it, nh = kernels.pearl_fit(np.ascontiguousarray(P), np.ascontiguousarray(w), np.ascontiguousarray(proposals),
+                               float(sigma), float(outlier_cost), float(label_cost), nrm, use_normals,
+                               float(orientation_tol), lam, np.ascontiguousarray(E_pairs), colour, int(max_iter),
+                               models, labels, energy)
+    kept = np.flatnonzero(np.bincount(labels, minlength=K + 1)[1:]) + 1
+    remap = -np.ones(K + 1, dtype=int)
+    remap[kept] = np.arange(len(kept))
+    return PearlResult(lines=models[kept - 1].reshape(-1, 3), labels=remap[labels], energy=[float(e) for e in energy[:nh]],
+                       iterations=int(it))
 
 
 def _smoothness_graph(P, smoothness, neighbours):

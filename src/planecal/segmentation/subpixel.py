@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planecal.segmentation import kernels
+
 
 @dataclass(frozen=True)
 class EchoPoints:
@@ -38,6 +40,7 @@ def echo_points(
     *,
     halfwidth: float,
     min_contrast: float,
+    compiled: bool | None = None,
 ) -> EchoPoints:
     """Centre-of-gravity echo points across ``line`` between two positions along it.
 
@@ -61,6 +64,9 @@ def echo_points(
         Peaks lower than this (noise units) above the local baseline give no point. The
         baseline is the brighter of the window's two ends, averaged along the line over one
         window width (both flanks of an echo are darker than its peak).
+    compiled : bool, optional
+        The compiled loop (:mod:`planecal.segmentation.kernels`, equal to rounding) or this
+        array code, the reference (default: ``kernels.COMPILED``).
 
     Returns
     -------
@@ -83,9 +89,16 @@ def echo_points(
     ulo, uhi = max(ulo, 0), min(uhi, W - 1)
     if uhi < ulo:
         return EchoPoints(np.zeros((0, 2)), np.zeros(0))
+    hw = int(np.ceil(halfwidth))
+    if kernels.COMPILED if compiled is None else compiled:
+        n = uhi - ulo + 1
+        uv, con = np.empty((n, 2)), np.empty(n)
+        # the kernel reads the transposed frame itself (steep lines): the caller's arrays as they are
+        k = kernels.echo_points(smooth.T if steep else smooth, mask.T if steep else mask, steep, a, b, c, ulo, uhi, hw,
+                                float(noise), float(min_contrast), uv, con)
+        return EchoPoints(uv[:k], con[:k])
     u = np.arange(ulo, uhi + 1)
     vl = -(a * u + c) / b
-    hw = int(np.ceil(halfwidth))
     offs = np.arange(-hw, hw + 1)
     vv = np.rint(vl)[:, None].astype(int) + offs[None, :]  # (n, m)
     inside = (vv >= 0) & (vv < H)

@@ -266,12 +266,14 @@ def floor_sigma_mm(frame_offsets_mm, n_params: int = N_PARAMS, budget_mm: float 
 
     Returns ``(sigma_used, s)``.
     """
-    from scipy.stats import chi2
+    from planecal.trust.distributions import chi2_isf
 
     m = np.asarray(frame_offsets_mm, float)
     nu = max(len(m) - n_params, 1)
     s = float(np.sqrt(np.sum(m**2) / nu))
-    return float(min(budget_mm, s * np.sqrt(nu / chi2.ppf(0.05, nu)))), s
+    # the 5 % quantile, chi2_isf(nu, 0.95): scipy.stats.chi2.ppf(0.05, nu) to 1e-12, without
+    # importing scipy.stats (1-2 s) inside the calibration
+    return float(min(budget_mm, s * np.sqrt(nu / chi2_isf(nu, 0.95)))), s
 
 
 def stated_uncertainty(result, steps, poses, grid, *, formal_std, frame_offsets_mm,
