@@ -172,6 +172,51 @@ def test_unknown_plane_calibration_of_a_moving_sweep():
     assert plain > 0.5 and fixed < 0.1 and plain > 10 * fixed, (plain, fixed)
 
 
+def test_unmodelled_motion_check_refits_the_inliers_with_a_sweep_modelled():
+    """The check's hypothetical (:func:`planecal.unknown_plane.moving.refit_inliers`): the
+    uncorrected calibration's inliers refitted by LM with the frames corrected for a sweep. With
+    the true sweep it lands where a full calibration of the corrected frames does (on the truth,
+    as for a still probe); with the opposite sweep it moves the calibration away from the truth.
+    The correction of all of a sequence's points at once equals the frame-by-frame one."""
+    from planecal.geometry import transform_planes
+    from planecal.measurements.line_timing import corrected_pose_frames
+    from planecal.unknown_plane import calibrate_unknown_plane
+    from planecal.unknown_plane.model import PoseFrame
+    from planecal.unknown_plane.moving import inlier_frames, refit_inliers
+
+    rng = np.random.default_rng(4)
+    truth = realistic_calibration()
+    frames, twists = [], {}
+    for i in range(40):
+        tw = _twist(rng, 30.0, 10.0)
+        T, _, pts = _frame(rng, truth, tw)
+        pts = pts + rng.normal(0, 0.15, pts.shape)
+        wrong = np.stack([pts[:, 0], 60.0 + 0.4 * pts[:, 0]], 1)  # a second candidate, wrong: left out of the refit
+        frames.append(PoseFrame(i, T, np.array([[pts[0], pts[-1]], [wrong[0], wrong[-1]]]), [pts, wrong]))
+        twists[i] = tw
+    up = calibrate_unknown_plane(frames, jackknife=False)
+    plain = _error_mm(up.calibration, truth)
+    inl = inlier_frames(frames, up)
+    assert len(inl) == len(up.outcome.inlier_frames) >= 20
+    assert all(len(f.segments) == 1 and f.points[0] is frames[f.id].points[0] for f in inl)
+    fixed = refit_inliers(inl, up, twists, TIMING)
+    full = calibrate_unknown_plane(corrected_pose_frames(frames, twists, up.calibration, up.plane, TIMING),
+                                   jackknife=False).calibration
+    opposite = refit_inliers(inl, up, twists, LineTiming(-TIMING.seconds_per_lateral, TIMING.geometry,
+                                                          TIMING.lateral_centre))
+    assert plain > 0.5 and _error_mm(fixed, truth) < 0.2 * plain, (plain, _error_mm(fixed, truth))
+    assert _error_mm(fixed, full) < 0.05
+    assert _error_mm(opposite, truth) > plain
+    # the batched correction against correct_points frame by frame (the reference)
+    out = corrected_pose_frames(frames[:5], twists, up.calibration, up.plane, TIMING)
+    for f, g in zip(frames[:5], out):
+        pl = transform_planes(invert_rigid(f.reference_from_marker), up.plane)
+        for a, b in zip(f.points, g.points):
+            np.testing.assert_allclose(b, correct_points(a, twists[f.id], pl, up.calibration, TIMING), atol=1e-12)
+        for a, b in zip(f.segments, g.segments):
+            np.testing.assert_allclose(b, correct_points(a, twists[f.id], pl, up.calibration, TIMING), atol=1e-12)
+
+
 def test_timing_from_a_lag_document():
     """``planecal temporal``'s lag.json gives the timing: on the water-tank recording's numbers
     (central column 409, 85 ms over 402 columns, right first) the right edge is fired 42.5 ms

@@ -379,3 +379,75 @@ def test_pearl_degenerate_inputs():
     pts = np.random.default_rng(0).uniform(0, 10, (5, 2))
     res = pearl(pts, np.ones(5), np.zeros((0, 3)), sigma=1, outlier_cost=9, label_cost=10)
     assert np.all(res.labels == -1)
+
+
+# ----------------------------------------------------------------------------- compiled loops
+
+
+def _same_candidates(a, b, tol=1e-9):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert x.points.shape == y.points.shape
+        np.testing.assert_allclose(x.segment, y.segment, rtol=0, atol=tol)
+        np.testing.assert_allclose(x.points, y.points, rtol=0, atol=tol)
+        assert x.score == pytest.approx(y.score, rel=tol)
+
+
+@pytest.mark.skipif(not __import__("planecal.segmentation.kernels", fromlist=["x"]).AVAILABLE,
+                    reason="numba not installed")
+def test_compiled_loops_equal_the_array_code(monkeypatch):
+    """The detector with its compiled loops (:mod:`planecal.segmentation.kernels`) against the
+    array code (the reference, ``kernels.COMPILED`` off) on random synthetic frames (distractors,
+    reverberations, bubbles, no fan) and thick steep echoes: the same ridge points (the same
+    float32 arithmetic: bit for bit), the same Hough proposals, the same PEARL labels, lines and
+    energies to rounding, the same candidates to 1e-9 px; the sub-pixel points of a steep line
+    (scanned along rows) and PEARL with and without its smoothness term alike."""
+    from planecal.segmentation import kernels
+    from planecal.segmentation.subpixel import echo_points
+
+    rng = np.random.default_rng(77)
+    frames = []
+    for _ in range(6):
+        line, kw = random_case(rng)
+        frames.append(make_frame(rng, line=line, **kw)[0])
+    for angle in (-55.0, 50.0):  # steeper than 45 deg: scanned along rows
+        t = np.radians(angle)
+        d = np.array([np.cos(t), np.sin(t)])
+        frames.append(make_frame(rng, line=line_through_points([320, 260] - 100 * d, [320, 260] + 100 * d),
+                                 thickness=5.0, echo_db=24, fan=False)[0])
+    steep = 0
+    for img in frames:
+        got, dg = detect_segments_debug(img, max_tilt_deg=89.0)
+        monkeypatch.setattr(kernels, "COMPILED", False)
+        ref, dr = detect_segments_debug(img, max_tilt_deg=89.0)
+        monkeypatch.setattr(kernels, "COMPILED", True)
+        for f in ("uv", "normal", "contrast", "sigma"):
+            assert getattr(dg["ridges"], f).tobytes() == getattr(dr["ridges"], f).tobytes()
+        assert dg["proposals"].tobytes() == dr["proposals"].tobytes()
+        np.testing.assert_array_equal(dg["pearl"].labels, dr["pearl"].labels)
+        np.testing.assert_allclose(dg["pearl"].lines, dr["pearl"].lines, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(dg["pearl"].energy, dr["pearl"].energy, rtol=1e-12)
+        _same_candidates(got, ref)
+        steep += sum(abs(c.line[0]) > abs(c.line[1]) for c in ref)
+    assert steep >= 2  # the row-scanned path is exercised
+    # the sub-pixel points of a steep line directly, and a window reaching outside the frame
+    norm = detect_segments_debug(frames[-1])[1]["mask"]
+    smooth = frames[-1].astype(np.float32)
+    for line, rng_t in ((np.array([np.cos(-0.6), np.sin(-0.6), -100.0]), (-300.0, 300.0)),
+                        (np.array([0.2, 0.98, -470.0]) / np.hypot(0.2, 0.98), (-800.0, 800.0))):
+        a = echo_points(smooth, 3.0, norm, line, rng_t, halfwidth=12.0, min_contrast=2.5, compiled=True)
+        b = echo_points(smooth, 3.0, norm, line, rng_t, halfwidth=12.0, min_contrast=2.5, compiled=False)
+        assert len(b.uv) > 20
+        np.testing.assert_allclose(a.uv, b.uv, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.contrast, b.contrast, rtol=1e-12)
+    pts, _, _ = _two_lines_with_outliers(np.random.default_rng(5))
+    props = np.array([[0.0, 1.0, -48.0], [0.7, -0.7, 1.0], [1.0, 0.0, -30.0]])
+    props /= np.hypot(props[:, 0], props[:, 1])[:, None]
+    for smoothness in (0.0, 0.5):
+        kw = dict(sigma=1.0, outlier_cost=9.0, label_cost=180.0, smoothness=smoothness)
+        a, b = pearl(pts, np.ones(len(pts)), props, compiled=True, **kw), pearl(pts, np.ones(len(pts)), props,
+                                                                                  compiled=False, **kw)
+        np.testing.assert_array_equal(a.labels, b.labels)
+        np.testing.assert_allclose(a.lines, b.lines, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.energy, b.energy, rtol=1e-12)
+        assert a.iterations == b.iterations

@@ -111,6 +111,81 @@ def test_jackknife_step_matches_a_refit():
         np.testing.assert_allclose(ds, steps[k, 6:8], atol=0.1 * sd[6:8].max())
 
 
+def test_line_moments_give_the_per_point_cost_gradient_and_normal_equations():
+    """The refinement's cost, ``J^T r`` and ``J^T J`` from each line's moments against the
+    per-point residuals and Jacobian (:func:`residuals_jacobian`, the reference) away from the
+    solution; the jackknife's replicates from the per-frame blocks against the per-point ones."""
+    from planecal.estimation.line_moments import total_blocks
+    from planecal.unknown_plane.refine import line_moments, plane_terms, residuals_jacobian
+
+    frames, cal, plane = unknown_plane_session(np.random.default_rng(6), 25, noise_px=0.3)
+    poses = [f.reference_from_marker for f in frames]
+    pts = [f.points[0] for f in frames]
+    pts[3] = np.vstack([pts[3], [[np.nan, 5.0]]])  # a non-finite point is left out by both
+    R = rotvec_to_matrix([0.01, -0.02, 0.005]) @ cal.rotation
+    t, s = cal.translation + np.r_[0.5, -0.3, 1.0], cal.scale * 1.01
+    n = plane[:3] + np.r_[0.01, 0.02, 0.0]
+    n /= np.linalg.norm(n)
+    P, uv = stack_points(poses, pts)
+    r, J = residuals_jacobian(R, t, s, n, plane[3] + 1.0, P, uv)
+    lm, Ri, pi = line_moments(poses, pts)
+    cost, g, H = total_blocks(lm, plane_terms((R, t, s, n, plane[3] + 1.0), lm, Ri, pi))
+    assert cost == pytest.approx(r @ r, rel=1e-12)
+    np.testing.assert_allclose(g, J.T @ r, rtol=0, atol=1e-11 * np.abs(J.T @ r).max())
+    np.testing.assert_allclose(H, J.T @ J, rtol=0, atol=1e-12 * np.abs(J.T @ J).max())
+    full = refine_unknown_plane(cal, plane, poses, pts)
+    P, uv, owner = stack_points(poses, pts, with_owner=True)
+    r, J = residuals_jacobian(full.calibration.rotation, full.calibration.translation, full.calibration.scale,
+                              full.plane[:3], full.plane[3], P, uv)
+    np.testing.assert_allclose(full.residuals, r, rtol=0, atol=1e-9)
+    HJ = J.T @ J
+    ref = np.array([np.linalg.solve(HJ - J[owner == k].T @ J[owner == k], J[owner == k].T @ r[owner == k])
+                    for k in range(len(frames))])
+    steps = jackknife_steps(full, P, uv, owner)
+    assert np.all(np.abs(steps - ref) <= 1e-9 * np.abs(ref).max(axis=0)), np.abs(steps - ref).max(axis=0)
+
+
+def _normal_search_samples(rng, n_sessions=12, per_session=8, **session):
+    from planecal.unknown_plane.estimator import flatten_candidates
+
+    for k in range(n_sessions):
+        frames, _, _ = unknown_plane_session(rng, 20, noise_px=0.3 * (k % 2), outlier_fraction=0.3 * (k % 3 == 2),
+                                             **session)
+        poses = np.array([f.reference_from_marker for f in frames])
+        owner, _, ends = flatten_candidates(frames)
+        for _ in range(per_session):
+            pick = rng.choice(len(owner), 10, replace=False)
+            yield np.repeat(poses[owner[pick]], 2, axis=0), ends[pick].reshape(-1, 2)
+
+
+@pytest.mark.skipif(not __import__("planecal.unknown_plane.normal_search_kernel", fromlist=["x"]).AVAILABLE,
+                    reason="numba not installed")
+def test_compiled_normal_search_equals_the_array_code():
+    """The compiled normal search (grid, the eigenvalue test on the winner, three cones) against
+    the array code (the reference) on 96 samples of simulated sessions, noise-free, noisy and with
+    wrong candidates: the same normal, fit and calibration to rounding. With tilts of +-1 deg a
+    quarter of the grid's systems fail the array code's eigenvalue test although their Cholesky
+    factorisation succeeds: the same model from both; with +-0.5 deg every one fails: no model
+    from either."""
+    from planecal.unknown_plane.normal_search import search_normal
+
+    rng = np.random.default_rng(23)
+    # (the +-1 deg systems have condition numbers up to 1e10, and their RMS is a difference of
+    # large sums: either code's answer is good to 1e-5 only, the fit's RMS to 1e-4)
+    samples = [(s, 1e-7) for s in _normal_search_samples(rng)] + [
+        (s, 1e-5) for s in _normal_search_samples(rng, 4, 4, max_tilt_deg=1.0)]
+    for (poses, uv), tol in samples:
+        ref = search_normal(poses, uv, n_dirs=200, polish_levels=3, compiled=False)
+        got = search_normal(poses, uv, n_dirs=200, polish_levels=3, compiled=True)
+        assert ref is not None and got is not None
+        np.testing.assert_allclose(got[0].matrix, ref[0].matrix, rtol=0, atol=tol * np.abs(ref[0].matrix).max())
+        np.testing.assert_allclose(got[1], ref[1], rtol=0, atol=tol * np.abs(ref[1]).max())
+        assert got[2] == pytest.approx(ref[2], rel=10 * tol, abs=1e-9)
+    for poses, uv in _normal_search_samples(rng, 2, 2, max_tilt_deg=0.5):
+        assert search_normal(poses, uv, n_dirs=200, polish_levels=3, compiled=False) is None
+        assert search_normal(poses, uv, n_dirs=200, polish_levels=3, compiled=True) is None
+
+
 @pytest.mark.slow
 def test_hidden_plane_from_simulated_images(tmp_path):
     """A simulated session (rendered images, the line detector): the estimator gets only the
