@@ -83,3 +83,22 @@ def test_tank_floor_found_in_real_frames():
     assert found / n >= 0.95
     assert first / n >= 0.9
     assert np.mean(n_cands) <= 2.0
+
+
+WATER_TANK = REAL.parents[1] / "plus-water-tank" / "WaterTankBottomTranslationVideoBuffer.igs.mha"
+PLUS_BASELINE = Path(__file__).resolve().parent / "data" / "plus" / "LineSegmentationResultsBaseline.xml"
+
+
+def test_water_tank_lines_agree_with_plus_own_segmentation():
+    """PLUS's baseline of its own line segmentation on the water-tank video buffer
+    (``LineSegmentationResultsBaseline.xml``, PlusLibData: its ``vtkLineSegmentationAlgoTest``; an
+    independent detector, validated by PLUS): the detector's first candidate within 5 px of
+    PLUS's line origin and 3 degrees of its direction in 196 of the 201 frames (measured before and
+    after the detector's loops were compiled), some candidate in 200."""
+    from planecal.bench.segmentation import plus_baseline_agreement, read_plus_baseline
+
+    base = read_plus_baseline(PLUS_BASELINE)
+    seq = read_sequence(WATER_TANK)
+    assert len(base) == seq.n_frames == 201
+    first, any_, missed = plus_baseline_agreement({i: detect_segments(seq.images[i]) for i in base}, base)
+    assert first >= 196 and any_ >= 200, (first, any_, missed)

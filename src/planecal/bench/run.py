@@ -1,7 +1,7 @@
 """Solver and estimator benchmark, PoseLib style: ``python -m planecal.bench``.
 
 Sections (``--sections``, default all): ``solvers``, ``batch_svd``, ``robust``, ``calibration``,
-``growth``, ``checks``.
+``growth``, ``checks``, ``segmentation``, ``unknown_plane``.
 
 For each solver, on random noise-free instances (:func:`planecal.simulate.instances.random_instance`):
 solutions per instance, % of instances with at least one solution ("valid"), % in which
@@ -19,7 +19,11 @@ batches of 32, for the array code and, with numba installed, the compiled kernel
 (:func:`planecal.estimation.procedure.calibrate_sequence`, default options, jackknife on) at N = 20
 frames of the default session (the trials study's draws), split into its stages
 (:mod:`planecal.bench.calibration`). ``growth``: the same on synthetic sessions against the number of
-frames (5-200, one candidate each) and of candidates per frame (1-20, 20 frames).
+frames (5-200, one candidate each) and of candidates per frame (1-20, 20 frames). ``segmentation``:
+CPU ms per frame of the plane-echo detector and its agreement with PLUS's own baseline
+(:mod:`planecal.bench.segmentation`); ``unknown_plane``: the water-tank path on a held-out
+simulated 230-frame freehand sweep, with and without the firing-time document
+(:mod:`planecal.bench.unknown_plane`).
 
 Then the success rates that the test suite checks on a few hundred instances, here on many
 (``--check-instances``): ground truth among the solutions and every returned solution a valid
@@ -43,7 +47,7 @@ from planecal.simulate.instances import random_instance, realistic_instance
 #: :func:`main` re-executes the process when they are not set).
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
-SECTIONS = ("solvers", "batch_svd", "robust", "calibration", "growth", "checks")
+SECTIONS = ("solvers", "batch_svd", "robust", "calibration", "growth", "checks", "segmentation", "unknown_plane")
 
 
 def _rel_error(sol_matrix: np.ndarray, truth_matrix: np.ndarray) -> float:
@@ -405,6 +409,9 @@ def main(argv=None) -> int:
     p.add_argument("--growth-candidates", type=lambda s: [int(x) for x in s.split(",")], default=[1, 2, 5, 10, 20])
     p.add_argument("--growth-runs", type=int, default=3)
     p.add_argument("--check-instances", type=int, default=10_000, help="instances per success-rate check (0: skip)")
+    p.add_argument("--sweep-cache", default="benchmarks", help="where the held-out sweep is simulated (once)")
+    p.add_argument("--sweep-seed", type=int, default=11, help="seed of the held-out sweep (streams seeds 0-3 are the tests')")
+    p.add_argument("--sweep-runs", type=int, default=3, help="calibrations of the sweep timed per case")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
     sections = [x.strip() for x in a.sections.split(",") if x.strip()]
@@ -446,6 +453,16 @@ def main(argv=None) -> int:
         print()
     if "checks" in sections and a.check_instances > 0:
         print(format_checks(success_rates(a.check_instances, a.seed)))
+        print()
+    if "segmentation" in sections:
+        from planecal.bench.segmentation import print_segmentation
+
+        print_segmentation(a)
+        print()
+    if "unknown_plane" in sections:
+        from planecal.bench.unknown_plane import print_unknown_plane
+
+        print_unknown_plane(a)
     return 0
 
 

@@ -49,12 +49,10 @@ def main_calibrate_plus(args) -> int:
     from planecal.cli.calibrate import format_calibration, ransac_overrides, timing_line, written
     from planecal.io.plus import read_sequence
     from planecal.io.plus_transforms import DEFAULT_TRANSFORM, resolve_transform
-    from planecal.measurements.moving_frames import frame_twists, read_lag_document
+    from planecal.measurements.moving_frames import read_lag_document
     from planecal.pipeline.jobs import Progress, setup_logging
-    from planecal.unknown_plane import calibrate_unknown_plane
-    from planecal.unknown_plane.moving import calibrate_moving_pose_frames
     from planecal.unknown_plane.options import PlaneUnknownOptions
-    from planecal.unknown_plane.plus_recording import frames_from_plus
+    from planecal.unknown_plane.plus_recording import calibrate_recording, frames_from_plus
     from planecal.unknown_plane.procedure import check_motion
 
     setup_logging(None)
@@ -75,16 +73,8 @@ def main_calibrate_plus(args) -> int:
     log.info("poses: %s", used)
     nominal = tuple(args.nominal_spacing) if getattr(args, "nominal_spacing", None) else None
     log.info("calibrating (plane unknown, %d frames) ...", len(frames))
-    kw = dict(options=options, nominal_spacing_mm=nominal, dropped=dropped,
-              image_size=(seq.images.shape[2], seq.images.shape[1]), name=path.name)
-    times = {f.id: float(seq.timestamps[f.id]) + shift for f in frames}
-    up = calibrate_moving_pose_frames(
-        frames, lambda fr: calibrate_unknown_plane(fr, jackknife=False, **kw),
-        final=lambda fr: calibrate_unknown_plane(fr, **kw), twists=frame_twists(seq.timestamps[valid], poses[valid], times),
-        frame_times=list(times.values()), images=seq.images, lag=lag,
-        lag_applied_s=shift if lag is not None else None,
-        lag_source=("lag document" if shift else "already in the recording's poses (--lag-in-poses)")
-        if lag is not None else "none", refine_points=options.refine.points)
+    up = calibrate_recording(seq, frames, dropped, transform=args.transform, lag=lag, lag_in_poses=args.lag_in_poses,
+                             options=options, nominal_spacing_mm=nominal, name=path.name)
     out = up.outcome
     wanted = args.transform or DEFAULT_TRANSFORM
     print(f"poses: {used} (in the file)" if used == wanted else f"poses: {wanted} = {used} (composed)")

@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from planecal.geometry import normalize_lines, point_line_distance
+from planecal.segmentation import kernels
 from planecal.segmentation.enhance import normalise, ridge_points, smooth_for_subpixel
 from planecal.segmentation.fitting import fit_line_robust
 from planecal.segmentation.hough import hough_lines
@@ -242,6 +243,8 @@ def _orient(line):
 
 def _refine(line, t_range, smooth, norm, p, halfwidth):
     """Sub-pixel points, robust re-fit, extent and verification of one PEARL line."""
+    if kernels.COMPILED:
+        return _refine_compiled(line, t_range, smooth, norm, p, halfwidth)
     line = _orient(line)
     pts = contrast = None
     for _ in range(2):
@@ -281,6 +284,22 @@ def _refine(line, t_range, smooth, norm, p, halfwidth):
     if seg[0, axis] > seg[1, axis]:
         seg = seg[::-1]
         pts, contrast = pts[::-1], contrast[::-1]
+    return _candidate(line, seg, pts, contrast, p)
+
+
+def _refine_compiled(line, t_range, smooth, norm, p, halfwidth):
+    """:func:`_refine` by :func:`planecal.segmentation.kernels.refine_line` (the same steps)."""
+    cap = max(smooth.shape) + 1
+    pts, con, out, seg = np.empty((cap, 2)), np.empty(cap), np.empty(3), np.empty((2, 2))
+    n = kernels.refine_line(smooth, norm.mask, float(norm.noise), np.asarray(line, float), float(t_range[0]),
+                            float(t_range[1]), float(halfwidth), float(p.min_contrast), float(p.refine_inlier_px),
+                            float(p.max_gap), pts, con, out, seg)
+    return None if n < 0 else _candidate(out, seg, pts[:n].copy(), con[:n], p)
+
+
+def _candidate(line, seg, pts, contrast, p):
+    """The candidate of a refined line, or None when it is too short, too sparse or too steep."""
+    axis = 1 if abs(line[0]) > abs(line[1]) else 0
     length = float(np.linalg.norm(seg[1] - seg[0]))
     span = abs(pts[-1, axis] - pts[0, axis]) + 1.0
     coverage = float(min(1.0, pts.shape[0] / span))

@@ -51,18 +51,25 @@ def robust_std(x: np.ndarray, floor: float = 1e-6) -> float:
     x = np.asarray(x).ravel()
     if x.size > 20000:  # a deterministic subsample is plenty for a median
         x = x[:: x.size // 10000]
-    x = x.astype(np.float64)
     if x.size == 0:
         return float(floor)
+    if kernels.COMPILED and x.dtype in (np.float32, np.float64) and np.isfinite(x).all():
+        return float(max(kernels.mad_std(np.ascontiguousarray(x)), floor))  # the same medians, by quickselect
+    x = x.astype(np.float64)
     med = np.median(x)
     return float(max(1.4826 * np.median(np.abs(x - med)), floor))
 
 
+def mask_sample(mask: np.ndarray) -> np.ndarray:
+    """The flat indices of the mask's pixels that :func:`robust_std` reads of ``x[mask]`` (every
+    k-th beyond 20,000, ``k = count // 10000``)."""
+    inside = np.flatnonzero(mask)
+    return inside[:: inside.size // 10000] if inside.size > 20000 else inside
+
+
 def masked_difference(a: np.ndarray, b: np.ndarray, inside: np.ndarray) -> np.ndarray:
-    """``(a - b)[mask]`` as :func:`robust_std` reads it (every k-th element beyond 20,000), from
-    the mask's flat indices ``inside``: the same values without the whole difference image."""
-    if inside.size > 20000:
-        inside = inside[:: inside.size // 10000]
+    """``(a - b)[mask]`` as :func:`robust_std` reads it, from :func:`mask_sample`'s indices: the
+    same values without the whole difference image."""
     return a.ravel()[inside] - b.ravel()[inside]
 
 
@@ -77,11 +84,19 @@ def normalise(image: np.ndarray, mask: np.ndarray) -> Normalised:
     """
     import cv2
 
-    f = np.asarray(image, dtype=np.float32)
-    H, W = f.shape
-    idx = np.flatnonzero(mask)
-    fill = float(np.median(f.ravel()[idx[:: max(1, idx.size // 10000)]])) if idx.size else 0.0
-    f = np.where(mask, f, np.float32(fill)).astype(np.float32, copy=False)
+    H, W = np.shape(image)
+    fast = kernels.COMPILED and np.asarray(image).dtype == np.uint8 and np.asarray(mask).dtype == bool
+    if fast:
+        # the mask's every k-th pixel as robust_std samples it (the fill's median takes the same ones)
+        idx = mask_sample(mask)
+        fill = float(np.median(image.ravel()[idx].astype(np.float32))) if idx.size else 0.0
+        f = np.empty((H, W), np.float32)
+        kernels.fill_outside(image, mask, np.float32(fill), f)
+    else:
+        f = np.asarray(image, dtype=np.float32)
+        idx = mask_sample(mask)  # (the fill's median takes every max(1, count // 10000)-th: the same ones)
+        fill = float(np.median(f.ravel()[idx])) if idx.size else 0.0
+        f = np.where(mask, f, np.float32(fill)).astype(np.float32, copy=False)
     # Background: median over blocks of about 1/12 of the shorter side, computed on a
     # reduced image (fast), then interpolated back.
     q = max(1, int(min(H, W) // 60))
@@ -90,7 +105,10 @@ def normalise(image: np.ndarray, mask: np.ndarray) -> Normalised:
     if k > 1:
         small = cv2.medianBlur(np.clip(small, 0, 255).astype(np.uint8), k).astype(np.float32)
     bg = cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR).astype(np.float32)
-    noise = robust_std(masked_difference(f, bg, idx), floor=1.0)
+    if fast:
+        noise = float(max(kernels.masked_mad_std(f, bg, idx), 1.0)) if idx.size else 1.0
+    else:
+        noise = robust_std(masked_difference(f, bg, idx), floor=1.0)
     return Normalised(image=f, background=bg, noise=noise, mask=mask)
 
 
@@ -162,11 +180,14 @@ def ridge_points(
     offs = np.array([(1, 0), (1, 1), (0, 1), (-1, 1)])  # (du, dv) for normal 0, 45, 90, 135 deg
     found = []
     use_kernel = kernels.COMPILED if compiled is None else compiled
-    inside = np.flatnonzero(norm.mask)
     mask8 = norm.mask if norm.mask.dtype == bool else norm.mask.astype(bool)
+    inside = mask_sample(mask8)
     for s in sigmas:
         g, hxx, hyy, hxy = smoothed_hessian(f, float(s), float(s * along_factor))
-        noise = robust_std(masked_difference(g, norm.background, inside), floor=1.0)
+        if use_kernel:
+            noise = float(max(kernels.masked_mad_std(g, norm.background, inside), 1.0)) if inside.size else 1.0
+        else:
+            noise = robust_std(masked_difference(g, norm.background, inside), floor=1.0)
         # -l1 - |l2| with l1 = half_tr - disc (most negative eigenvalue: curvature across a
         # bright ridge) and l2 = half_tr + disc: large for ridges, ~0 for blobs and edges.
         # A ridge of contrast C (noise units) has a curvature of about C * noise / sigma^2:
@@ -200,6 +221,11 @@ def ridge_points(
         # flank test: both sides, flank_factor * sigma away along the normal, are darker
         d = flank_factor * s
         nu, nv = np.cos(th), np.sin(th)
+        if use_kernel:
+            contrast = np.empty(len(th), np.float32)
+            ok = kernels.ridge_flank(g, vv, uu, nu, nv, d, np.float32(noise), np.float32(min_contrast), contrast)
+            found.append((uu[ok], vv[ok], th[ok], contrast[ok], np.full(int(ok.sum()), float(s))))
+            continue
         up = np.clip(np.rint(uu + d * nu), 0, W - 1).astype(np.int64)
         vp = np.clip(np.rint(vv + d * nv), 0, H - 1).astype(np.int64)
         um = np.clip(np.rint(uu - d * nu), 0, W - 1).astype(np.int64)

@@ -72,8 +72,8 @@ def hough_lines(
     centre = np.rint(nrm / dth).astype(int)
     offs = np.arange(-tol, tol + 1)
     ti = np.mod(centre[:, None] + offs[None, :], n_theta)  # (N, 2 tol + 1)
-    th = thetas[ti]
-    rho = uv[:, 0:1] * np.cos(th) + uv[:, 1:2] * np.sin(th)
+    # cos and sin per accumulator angle, gathered (the same values as per vote, computed 180 times)
+    rho = uv[:, 0:1] * np.cos(thetas)[ti] + uv[:, 1:2] * np.sin(thetas)[ti]
     ri = np.clip(np.rint((rho + diag) / rho_step).astype(int), 0, n_rho - 1)
     cells = ti * n_rho + ri
     w = np.broadcast_to(np.asarray(weights, dtype=np.float64)[:, None], ti.shape)

@@ -198,6 +198,132 @@ def echo_points(smooth, mask, steep, a, b, c, ulo, uhi, hw, noise, min_contrast,
     return count
 
 
+def _orient_line(line):
+    """``line`` scaled to ``a^2 + b^2 = 1`` with ``b > 0`` (or ``a > 0`` when ``b = 0``), in place
+    (:func:`planecal.segmentation.detect._orient`)."""
+    nn = math.sqrt(line[0] * line[0] + line[1] * line[1])
+    for j in range(3):
+        line[j] /= nn
+    if line[1] < 0 or (line[1] == 0 and line[0] < 0):
+        for j in range(3):
+            line[j] = -line[j]
+
+
+def _heaviest_run_of(t, w, max_gap):
+    """(t_lo, t_hi) of the run of sorted ``t`` (gaps <= max_gap) with the largest total weight,
+    the first of equal ones (:func:`planecal.segmentation.detect._heaviest_run`)."""
+    order = np.argsort(t, kind="mergesort")
+    best = -np.inf
+    lo = hi = 0.0
+    start = 0
+    mass = 0.0
+    n = t.size
+    for i in range(n):
+        mass += w[order[i]]
+        if i == n - 1 or t[order[i + 1]] - t[order[i]] > max_gap:
+            if mass > best:
+                best = mass
+                lo, hi = t[order[start]], t[order[i]]
+            start = i + 1
+            mass = 0.0
+    return lo, hi
+
+
+def refine_line(smooth, mask, noise, line0, t0, t1, halfwidth, min_contrast, inlier_px, max_gap, pts_out, con_out,
+                line_out, seg_out):
+    """:func:`planecal.segmentation.detect._refine` up to the candidate's checks: two rounds of
+    sub-pixel points, robust re-fit, inliers and their heaviest run, then the final fit, the
+    points in order along the line and the segment. Returns the number of points (their
+    coordinates and contrasts in ``pts_out``, ``con_out``; the line and segment in ``line_out``,
+    ``seg_out``), or -1 where the array code returns None before its length and coverage checks."""
+    H0, W0 = smooth.shape
+    line = line0.copy()
+    _orient_line(line)
+    hw = int(math.ceil(halfwidth))
+    cap = max(H0, W0) + 1
+    uv = np.empty((cap, 2))
+    con = np.empty(cap)
+    new = np.empty(3)
+    n = 0
+    ta, tb = t0, t1
+    for _ in range(2):
+        a, b, c = line[0], line[1], line[2]
+        steep = abs(a) > abs(b)
+        W = H0 if steep else W0
+        if steep:
+            a, b = b, a
+        lo_t, hi_t = min(ta, tb), max(ta, tb)
+        # the scan columns the t range covers (planecal.segmentation.subpixel._point_at)
+        if steep:
+            p0u, p1u = -c * a + lo_t * b, -c * a + hi_t * b
+        else:
+            p0u, p1u = -c * a + lo_t * -b, -c * a + hi_t * -b
+        ulo = max(int(math.ceil(min(p0u, p1u) - 0.5)), 0)
+        uhi = min(int(math.floor(max(p0u, p1u) + 0.5)), W - 1)
+        if uhi < ulo:
+            return -1
+        k = echo_points(smooth, mask, steep, a, b, c, ulo, uhi, hw, noise, min_contrast, uv, con)
+        if k < 3:
+            return -1
+        if not robust_line(uv[:k], con[:k], line, inlier_px, 6, new):
+            return -1
+        for j in range(3):
+            line[j] = new[j]
+        _orient_line(line)
+        n = 0
+        for i in range(k):
+            if abs(line[0] * uv[i, 0] + line[1] * uv[i, 1] + line[2]) < inlier_px:
+                pts_out[n, 0], pts_out[n, 1] = uv[i, 0], uv[i, 1]
+                con_out[n] = con[i]
+                n += 1
+        if n < 3:
+            return -1
+        t = np.empty(n)
+        for i in range(n):
+            t[i] = pts_out[i, 0] * -line[1] + pts_out[i, 1] * line[0]
+        ta, tb = _heaviest_run_of(t, con_out[:n], max(3.0, 0.25 * max_gap))
+        m = 0
+        for i in range(n):
+            if t[i] >= ta and t[i] <= tb:
+                pts_out[m, 0], pts_out[m, 1] = pts_out[i, 0], pts_out[i, 1]
+                con_out[m] = con_out[i]
+                m += 1
+        n = m
+    if n < 3:
+        return -1
+    if not robust_line(pts_out[:n], con_out[:n], line, inlier_px, 6, new):
+        return -1
+    for j in range(3):
+        line[j] = new[j]
+    _orient_line(line)
+    t = np.empty(n)
+    for i in range(n):
+        t[i] = pts_out[i, 0] * -line[1] + pts_out[i, 1] * line[0]
+    order = np.argsort(t, kind="mergesort")
+    P = pts_out[:n].copy()
+    C = con_out[:n].copy()
+    for i in range(n):
+        pts_out[i, 0], pts_out[i, 1] = P[order[i], 0], P[order[i], 1]
+        con_out[i] = C[order[i]]
+    fx, fy = -line[2] * line[0], -line[2] * line[1]
+    dx, dy = -line[1], line[0]
+    t_first, t_last = t[order[0]], t[order[n - 1]]
+    seg_out[0, 0], seg_out[0, 1] = fx + t_first * dx, fy + t_first * dy
+    seg_out[1, 0], seg_out[1, 1] = fx + t_last * dx, fy + t_last * dy
+    axis = 1 if abs(line[0]) > abs(line[1]) else 0
+    if seg_out[0, axis] > seg_out[1, axis]:
+        for j in range(2):
+            seg_out[0, j], seg_out[1, j] = seg_out[1, j], seg_out[0, j]
+        for i in range(n // 2):
+            q = n - 1 - i
+            pts_out[i, 0], pts_out[q, 0] = pts_out[q, 0], pts_out[i, 0]
+            pts_out[i, 1], pts_out[q, 1] = pts_out[q, 1], pts_out[i, 1]
+            con_out[i], con_out[q] = con_out[q], con_out[i]
+    for j in range(3):
+        line_out[j] = line[j]
+    return n
+
+
 def _running_nanmean(x, width):
     """Centred moving average over ``width`` samples, ignoring NaN (as the array code's)."""
     n = x.size
@@ -503,6 +629,100 @@ def ridge_nms(r, cv_, cu_, du, dv):
     return keep
 
 
+# ----------------------------------------------------------------------------- medians
+def _select(a, k):
+    """The k-th smallest of ``a`` (reordered in place; Hoare's quickselect, middle pivot)."""
+    lo, hi = 0, a.size - 1
+    while lo < hi:
+        pivot = a[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]
+
+
+def _median(a):
+    """numpy's median of a finite float64 array (reordered in place): the middle value, or the
+    mean of the two middle values (their sum halved, as ``numpy.mean`` of two)."""
+    n = a.size
+    m = _select(a, n // 2)
+    if n % 2:
+        return m
+    lo = a[0]
+    for i in range(1, n // 2):  # the largest of the lower half (quickselect left it below n // 2)
+        if a[i] > lo:
+            lo = a[i]
+    return (lo + m) / 2.0
+
+
+def mad_std(x):
+    """``1.4826 * median(|x - median(x)|)`` of a finite array (x converted to float64), as
+    :func:`planecal.segmentation.enhance.robust_std` computes it; NaN for an empty array."""
+    n = x.size
+    if n == 0:
+        return np.nan
+    a = np.empty(n)
+    for i in range(n):
+        a[i] = x[i]
+    med = _median(a.copy())
+    for i in range(n):
+        a[i] = abs(a[i] - med)
+    return 1.4826 * _median(a)
+
+
+def masked_mad_std(a, b, idx):
+    """:func:`mad_std` of ``(a - b)`` (float32 differences) at the flat indices ``idx``."""
+    fa, fb = a.ravel(), b.ravel()
+    n = idx.size
+    d = np.empty(n, np.float32)
+    for i in range(n):
+        d[i] = fa[idx[i]] - fb[idx[i]]
+    return mad_std(d)
+
+
+def fill_outside(image, mask, fill, out):
+    """``out = where(mask, image, fill)`` as float32 (the frame with the fan's median outside it)."""
+    fi, fm, fo = image.ravel(), mask.ravel(), out.ravel()
+    for i in range(fi.size):
+        fo[i] = np.float32(fi[i]) if fm[i] else fill
+
+
+def ridge_flank(g, vv, uu, nu, nv, d, noise, min_contrast, contrast_out):
+    """The flank test of :func:`planecal.segmentation.enhance.ridge_points` (float32 as the array
+    code: both sides ``d`` px away along the normal ``(nu, nv)`` darker by ``min_contrast``
+    noise units); the contrasts into ``contrast_out``, returns the mask of the points passing."""
+    H, W = g.shape
+    n = vv.shape[0]
+    ok = np.zeros(n, np.bool_)
+    d32 = np.float32(d)
+    for k in range(n):
+        u, v = uu[k], vv[k]
+        su = np.float64(d32 * nu[k])
+        sv = np.float64(d32 * nv[k])
+        up = int(min(max(np.rint(u + su), 0.0), W - 1.0))
+        vp = int(min(max(np.rint(v + sv), 0.0), H - 1.0))
+        um = int(min(max(np.rint(u - su), 0.0), W - 1.0))
+        vm = int(min(max(np.rint(v - sv), 0.0), H - 1.0))
+        gp, gm = g[vp, up], g[vm, um]
+        c = (g[v, u] - (gp if gp >= gm else gm)) / noise
+        contrast_out[k] = c
+        ok[k] = c >= min_contrast
+    return ok
+
+
 # ----------------------------------------------------------------------------- Hough
 def hough_withdraw(acc, cells, w, gone, tmp):
     """``acc -= bincount(cells[gone].ravel(), w[gone].ravel())`` in place, the withdrawn votes
@@ -527,6 +747,9 @@ if AVAILABLE:
     robust_line = _jit(robust_line)
     _running_nanmean = _jit(_running_nanmean)
     echo_points = _jit(echo_points)
+    _orient_line = _jit(_orient_line)
+    _heaviest_run_of = _jit(_heaviest_run_of)
+    refine_line = _jit(refine_line)
     neighbour_graph = _jit(neighbour_graph)
     _data_column = _jit(_data_column)
     _energy = _jit(_energy)
@@ -535,6 +758,12 @@ if AVAILABLE:
     ridge_measure = _jit(ridge_measure)
     ridge_nms = _jit(ridge_nms)
     hough_withdraw = _jit(hough_withdraw)
+    _select = _jit(_select)
+    _median = _jit(_median)
+    mad_std = _jit(mad_std)
+    masked_mad_std = _jit(masked_mad_std)
+    fill_outside = _jit(fill_outside)
+    ridge_flank = _jit(ridge_flank)
 
 
 def load() -> None:
@@ -547,6 +776,8 @@ def load() -> None:
     img = np.zeros((8, 8), np.float32)
     msk = np.ones((8, 8), np.bool_)
     echo_points(img, msk, False, 0.0, 1.0, -4.0, 0, 7, 2, 1.0, 2.5, np.empty((8, 2)), np.empty(8))
+    refine_line(img, msk, 1.0, np.array([0.0, 1.0, -4.0]), -8.0, 8.0, 2.0, 2.5, 2.5, 40.0, np.empty((9, 2)), np.empty(9),
+                np.empty(3), np.empty((2, 2)))
     pairs = neighbour_graph(np.rint(P).astype(np.int64), 2)
     K = 1
     pearl_fit(P, w, np.array([[0.0, 1.0, 0.0]]), 1.5, 9.0, 30.0, np.full(4, 0.5 * np.pi), True, 0.2, 0.5, pairs,
@@ -556,6 +787,11 @@ def load() -> None:
     z = np.zeros(1, np.int64)
     ridge_nms(np.empty((8, 8), np.float32), z, z, z, z)
     hough_withdraw(np.zeros(4), np.zeros((1, 2), np.int64), np.ones(1), np.ones(1, np.bool_), np.zeros(4))
+    mad_std(np.arange(5, dtype=np.float32))
+    masked_mad_std(img, img, np.arange(4))
+    fill_outside(np.zeros((8, 8), np.uint8), msk, np.float32(1.0), np.empty((8, 8), np.float32))
+    z1 = np.zeros(1, np.float32)
+    ridge_flank(img, z, z, z1, z1, 1.0, np.float32(1.0), np.float32(2.5), np.empty(1, np.float32))
 
 
 if COMPILED:  # loaded at import, as the other kernels: no frame pays the load

@@ -92,3 +92,50 @@ def frames_from_plus(seq, transform: str | None = None, *, segmentation: dict | 
     if not frames:
         raise DatasetError(f"{seq.path}: no frame has a valid {desc} and image (first: {dropped[0][1]})")
     return frames, dropped, desc
+
+
+def calibrate_recording(seq, frames, dropped, *, transform: str | None = None, lag=None, lag_in_poses: bool = False,
+                        options=None, nominal_spacing_mm=None, name: str | None = None):
+    """The unknown-plane calibration of a PLUS recording's frames (``planecal calibrate
+    RECORDING.mha``): :func:`planecal.unknown_plane.moving.calibrate_moving_pose_frames` with the
+    marker's velocities from the recording's own poses, the scan lines' firing times when the lag
+    document ``lag`` has them (else the unmodelled-motion check), the jackknife in the last pass.
+
+    Parameters
+    ----------
+    seq : planecal.io.plus.PlusSequence
+    frames, dropped
+        :func:`frames_from_plus` of ``seq`` (with ``tracker_lag_s`` = the lag document's lag
+        unless ``lag_in_poses``).
+    transform : str, optional
+        The pose's transform name (default ``ProbeToReference``).
+    lag : planecal.measurements.moving_frames.LagDocument, optional
+    lag_in_poses : bool
+        The recording's poses already include the lag (the document's lag is not applied again).
+    options : PlaneUnknownOptions, optional
+    nominal_spacing_mm, name
+        For :func:`planecal.unknown_plane.calibrate_unknown_plane`.
+
+    Returns
+    -------
+    UnknownPlaneOutcome
+    """
+    from planecal.io.plus_transforms import DEFAULT_TRANSFORM
+    from planecal.measurements.moving_frames import frame_twists
+    from planecal.unknown_plane.moving import calibrate_moving_pose_frames
+    from planecal.unknown_plane.options import PlaneUnknownOptions
+    from planecal.unknown_plane.procedure import calibrate_unknown_plane
+
+    options = options if options is not None else PlaneUnknownOptions()
+    poses, valid, _, _ = resolve_transform(seq, transform or DEFAULT_TRANSFORM)
+    shift = lag.tracker_lag_s if lag is not None and not lag_in_poses else 0.0
+    kw = dict(options=options, nominal_spacing_mm=nominal_spacing_mm, dropped=dropped,
+              image_size=(seq.images.shape[2], seq.images.shape[1]), name=name or str(seq.path.name))
+    times = {f.id: float(seq.timestamps[f.id]) + shift for f in frames}
+    return calibrate_moving_pose_frames(
+        frames, lambda fr: calibrate_unknown_plane(fr, jackknife=False, **kw),
+        final=lambda fr: calibrate_unknown_plane(fr, **kw), twists=frame_twists(seq.timestamps[valid], poses[valid], times),
+        frame_times=list(times.values()), images=seq.images, lag=lag,
+        lag_applied_s=shift if lag is not None else None,
+        lag_source=("lag document" if shift else "already in the recording's poses (--lag-in-poses)")
+        if lag is not None else "none", refine_points=options.refine.points)
