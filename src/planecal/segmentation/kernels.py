@@ -209,10 +209,43 @@ def _orient_line(line):
             line[j] = -line[j]
 
 
+def _argsort_stable(x):
+    """The indices that sort ``x`` (1-D) stably, ``numpy.argsort(x, kind="stable")``: a bottom-up
+    merge sort (numba's own argsort costs seconds to compile)."""
+    n = x.size
+    idx = np.arange(n)
+    tmp = np.empty(n, np.int64)
+    width = 1
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            i, j, k = lo, mid, lo
+            while i < mid and j < hi:
+                if x[idx[j]] < x[idx[i]]:
+                    tmp[k] = idx[j]
+                    j += 1
+                else:
+                    tmp[k] = idx[i]
+                    i += 1
+                k += 1
+            while i < mid:
+                tmp[k] = idx[i]
+                i += 1
+                k += 1
+            while j < hi:
+                tmp[k] = idx[j]
+                j += 1
+                k += 1
+        idx, tmp = tmp, idx
+        width *= 2
+    return idx
+
+
 def _heaviest_run_of(t, w, max_gap):
     """(t_lo, t_hi) of the run of sorted ``t`` (gaps <= max_gap) with the largest total weight,
     the first of equal ones (:func:`planecal.segmentation.detect._heaviest_run`)."""
-    order = np.argsort(t, kind="mergesort")
+    order = _argsort_stable(t)
     best = -np.inf
     lo = hi = 0.0
     start = 0
@@ -299,7 +332,7 @@ def refine_line(smooth, mask, noise, line0, t0, t1, halfwidth, min_contrast, inl
     t = np.empty(n)
     for i in range(n):
         t[i] = pts_out[i, 0] * -line[1] + pts_out[i, 1] * line[0]
-    order = np.argsort(t, kind="mergesort")
+    order = _argsort_stable(t)
     P = pts_out[:n].copy()
     C = con_out[:n].copy()
     for i in range(n):
@@ -434,7 +467,16 @@ def pearl_fit(P, w, proposals, sigma, outlier_cost, label_cost, normals, use_nor
     nh += 1
     Ecur = E0
     it = 0
-    order = np.argsort(colour, kind="mergesort")
+    # the points by colour class, in order within a class (a stable counting sort)
+    order = np.empty(N, np.int64)
+    first = np.zeros(10, np.int64)
+    for i in range(N):
+        first[colour[i] + 1] += 1
+    for c in range(9):
+        first[c + 1] += first[c]
+    for i in range(N):
+        order[first[colour[i]]] = i
+        first[colour[i]] += 1
     cnt = np.zeros(K1, np.int64)
     cost = np.empty(K1)
     for it in range(1, max_iter + 1):
@@ -748,6 +790,7 @@ if AVAILABLE:
     _running_nanmean = _jit(_running_nanmean)
     echo_points = _jit(echo_points)
     _orient_line = _jit(_orient_line)
+    _argsort_stable = _jit(_argsort_stable)
     _heaviest_run_of = _jit(_heaviest_run_of)
     refine_line = _jit(refine_line)
     neighbour_graph = _jit(neighbour_graph)
