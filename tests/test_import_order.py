@@ -33,7 +33,8 @@ def test_every_package_imports_first():
 # what reads calibration documents, tabulates and reports (the pipeline's evaluate, report and
 # Rerun jobs) does not import the estimation code: its compiled kernels cost each job ~1 s to load
 READERS = ["planecal.estimation.outcome", "planecal.io.calibration_document", "planecal.study.evaluate",
-           "planecal.study.methods", "planecal.study.rows", "planecal.pipeline.rerun_log", "planecal.trust.report"]
+           "planecal.study.methods", "planecal.study.rows", "planecal.pipeline.rerun_log", "planecal.trust.report",
+           "planecal.unknown_plane.report"]
 
 
 def test_readers_of_calibration_documents_do_not_load_the_kernels():

@@ -92,6 +92,7 @@ def error_mm(calibration, truth: dict, size) -> float:
 def time_calibration(sweep: Sweep, *, with_lag: bool, runs: int = 1) -> dict:
     """CPU seconds of the calibration from the segmented frames (``runs`` times), the outcome of
     the last and what it is compared by."""
+    import planecal.tracking.interpolate  # noqa: F401  (scipy's rotations: imported before the timed calls)
     from planecal.io.plus import read_sequence
     from planecal.measurements.moving_frames import read_lag_document
     from planecal.unknown_plane.plus_recording import calibrate_recording, frames_from_plus
