@@ -45,52 +45,36 @@ def format_parameter_std(std: dict) -> str:
     return ", ".join(parts)
 
 
-#: The calibration medium of a PLUS recording when the user does not say: water at 20 C (m/s).
-WATER_20C_M_S = 1482.0
-#: The speed of sound a scanner assumes when the user does not say (soft tissue, m/s).
-SCANNER_M_S = 1540.0
-
-
 def recording_imaging_model(seq, args, nominal_spacing, kind: str):
-    """The :class:`~planecal.imaging.model.ImagingModel` of a PLUS recording: the fan found in its
-    images (the pixels nonzero in any frame), the speeds from the command line (the calibration
-    medium water at 20 C and the scanner 1540 m/s unless given: a note says so)."""
-    from planecal.imaging.model import ImagingModel
-    from planecal.scan_geometry import fan_from_images
+    """The recording's imaging model with the command line's speeds
+    (:func:`planecal.unknown_plane.plus_recording.recording_imaging_model`); a note when the
+    medium is taken as water at 20 C."""
+    from planecal.unknown_plane.plus_recording import WATER_20C_M_S
+    from planecal.unknown_plane.plus_recording import recording_imaging_model as model_of
 
-    scanner = float(args.scanner_speed or SCANNER_M_S)
-    cal = float(args.calibration_speed or WATER_20C_M_S)
     if not args.calibration_speed:
         log.warning("note: the recording's medium is taken as water at 20 C (%g m/s); give --calibration-speed "
-                    "(the medium's speed of sound, from its temperature) if it was not", cal)
-    spacing = nominal_spacing if nominal_spacing is not None else seq_spacing(seq)
-    geometry = fan_from_images(seq.images, spacing)
-    imaging = float(args.imaging_speed or scanner)
-    return ImagingModel(kind=kind, geometry=geometry, scanner_speed=scanner, calibration_speed=cal,
-                        imaging_speed=imaging, image_size=(int(seq.images.shape[2]), int(seq.images.shape[1])),
-                        nominal_spacing_mm=None if nominal_spacing is None else tuple(float(x) for x in nominal_spacing))
+                    "(the medium's speed of sound, from its temperature) if it was not", WATER_20C_M_S)
+    return model_of(seq, kind=kind, scanner_m_s=args.scanner_speed, calibration_m_s=args.calibration_speed,
+                    imaging_m_s=args.imaging_speed, nominal_spacing_mm=nominal_spacing)
 
 
 def seq_spacing(seq) -> tuple:
-    """A recording's ``ElementSpacing`` (x, y), mm/px, or (1, 1) when it has none (PLUS writes 1 1 1)."""
-    try:
-        sp = [float(x) for x in str((seq.header or {}).get("ElementSpacing", "")).split()]
-    except ValueError:
-        sp = []
-    return (sp[0], sp[1]) if len(sp) >= 2 and sp[0] > 0 and sp[1] > 0 else (1.0, 1.0)
+    """A recording's ``ElementSpacing`` (:func:`planecal.unknown_plane.plus_recording.element_spacing`)."""
+    from planecal.unknown_plane.plus_recording import element_spacing
+
+    return element_spacing(seq)
 
 
 def main_calibrate_plus(args) -> int:
     from planecal.cli.calibrate import format_calibration, ransac_overrides, timing_line, written
     from planecal.io.plus import read_sequence
     from planecal.io.plus_transforms import DEFAULT_TRANSFORM, resolve_transform
-    from planecal.measurements.moving_frames import frame_twists, read_lag_document
+    from planecal.measurements.moving_frames import read_lag_document
     from planecal.pipeline.jobs import Progress, setup_logging
-    from planecal.unknown_plane import calibrate_unknown_plane
     from planecal.unknown_plane.dataset_run import displayed_frames
-    from planecal.unknown_plane.moving import calibrate_moving_pose_frames
     from planecal.unknown_plane.options import PlaneUnknownOptions
-    from planecal.unknown_plane.plus_recording import frames_from_plus
+    from planecal.unknown_plane.plus_recording import calibrate_recording, frames_from_plus
     from planecal.unknown_plane.procedure import check_motion
 
     setup_logging(None)
@@ -113,16 +97,8 @@ def main_calibrate_plus(args) -> int:
     imaging = recording_imaging_model(seq, args, nominal, options.imaging.kind)
     frames = displayed_frames(frames, imaging)
     log.info("calibrating (plane unknown, %d frames) ...", len(frames))
-    kw = dict(options=options, nominal_spacing_mm=nominal, dropped=dropped,
-              image_size=(seq.images.shape[2], seq.images.shape[1]), name=path.name, imaging=imaging)
-    times = {f.id: float(seq.timestamps[f.id]) + shift for f in frames}
-    up = calibrate_moving_pose_frames(
-        frames, lambda fr: calibrate_unknown_plane(fr, jackknife=False, **kw),
-        final=lambda fr: calibrate_unknown_plane(fr, **kw), twists=frame_twists(seq.timestamps[valid], poses[valid], times),
-        frame_times=list(times.values()), images=seq.images, lag=lag,
-        lag_applied_s=shift if lag is not None else None,
-        lag_source=("lag document" if shift else "already in the recording's poses (--lag-in-poses)")
-        if lag is not None else "none")
+    up = calibrate_recording(seq, frames, dropped, transform=args.transform, lag=lag, lag_in_poses=args.lag_in_poses,
+                             options=options, nominal_spacing_mm=nominal, name=path.name, imaging=imaging)
     out = up.outcome
     wanted = args.transform or DEFAULT_TRANSFORM
     print(f"poses: {used} (in the file)" if used == wanted else f"poses: {wanted} = {used} (composed)")
