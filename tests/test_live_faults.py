@@ -339,13 +339,12 @@ def test_ctrl_c_exits_130_with_the_summary_and_a_second_one_at_once(tmp_path):
 
     peer = PyigtlPeer()
     proc = _live_process(peer.port, tmp_path / "b")
-    th = peer.in_thread(frames_of(im, P, t), rate_hz=10.0, close=False)
+    peer.in_thread(frames_of(im, P, t), rate_hz=10.0, close=False)
     peer.wait_client(60)
     time.sleep(2.0)
     proc.send_signal(signal.SIGINT)
     err = proc.communicate(timeout=120)[1]
-    th.join(10)
-    peer.stop()
+    peer.stop()  # the peer's thread is a daemon blocked on the closed connection: not joined
     log = _log(tmp_path / "b")
     assert proc.returncode == 130 and "stopped: interrupted (Ctrl-C)" in err and "images received" in err, err
     assert log["stop_reason"] == "interrupted" and log["exit_status"] == 130

@@ -13,7 +13,6 @@ from planecal import DatasetError
 from planecal.io.plus import read_sequence, write_sequence
 
 REAL = Path(__file__).resolve().parents[1] / "data" / "plus-single-wall" / "SingleWallCalibrationTest.mha"
-needs_real = pytest.mark.usefixtures()  # the recording is vendored in data/; a missing copy fails
 
 
 def _header_and_data(path: Path):
@@ -42,7 +41,6 @@ def _random_rigid(rng, n):
 # ---------------------------------------------------------------------------- real file
 
 
-@needs_real
 def test_real_file_shape_pixels_and_header():
     seq = read_sequence(REAL)
     fields, data = _header_and_data(REAL)
@@ -59,7 +57,6 @@ def test_real_file_shape_pixels_and_header():
     assert set(seq.transforms) == {"ProbeToReference"}
 
 
-@needs_real
 @pytest.mark.parametrize("k", [0, 1, 37, 99])
 def test_real_file_transforms_match_header_text(k):
     seq = read_sequence(REAL)
@@ -70,7 +67,6 @@ def test_real_file_transforms_match_header_text(k):
     assert seq.timestamps[k] == float(fields[f"Seq_Frame{k:04d}_Timestamp"])
 
 
-@needs_real
 def test_real_file_transforms_are_rigid_and_valid():
     seq = read_sequence(REAL)
     T = seq.transforms["ProbeToReference"]
@@ -84,7 +80,6 @@ def test_real_file_transforms_are_rigid_and_valid():
     assert np.all(np.diff(seq.timestamps) > 0)
 
 
-@needs_real
 def test_invalid_status_in_real_file_is_dropped_with_reason(tmp_path):
     raw = REAL.read_bytes()
     raw = raw.replace(b"Seq_Frame0005_ProbeToReferenceTransformStatus = OK",
