@@ -127,3 +127,25 @@ def test_paper_tracking_renders_the_same_ultrasound_frame():
     fa = a.ultrasound_frame(UltrasoundSimulator(a.model, a.cfg), "single_plane", 2)
     fb = b.ultrasound_frame(UltrasoundSimulator(b.model, b.cfg), "single_plane", 2)
     np.testing.assert_array_equal(fa.bmode, fb.bmode)
+
+
+def test_the_papers_correction_is_from_water_whatever_medium_planecal_calibrates_for(tmp_path):
+    """The paper calibrated in water with the 8-DOF model and scaled by c_validation / c_water
+    (1527 / 1482 = 1.030). With the scan-geometry model planecal's calibrations are for the
+    scanner's speed: its own correction is c_validation / c_scanner, the paper's stays 1.030 (it
+    was 1527 / 1540 = 0.992 when the paper's rows took planecal's medium: a 0.9 mm 'paper's
+    error' instead of its 2.9 mm on the default session)."""
+    from builders import valid_doc, write_dataset
+
+    from planecal.dataset import load
+    from planecal.evaluation.options import EvaluationOptions
+    from planecal.imaging.model import dataset_estimate_speed
+    from planecal.study.error_budget import budget_corrections
+
+    ds = load(write_dataset(tmp_path / "ds", valid_doc()))
+    ev = EvaluationOptions().replace(speed_of_sound_correction="scale")
+    for kind, ours in (("scan_geometry", 1527 / 1540), ("affine", 1527 / 1482)):
+        c = budget_corrections(ds, ev, dataset_estimate_speed(ds, kind))
+        assert c["ours"].ratio == pytest.approx(ours, rel=1e-12), kind
+        assert c["scale"].ratio == pytest.approx(1527 / 1482, rel=1e-12) and c["scale"].method == "scale", kind
+        assert c["scale_axial"].ratio == pytest.approx(1527 / 1482, rel=1e-12) and c["scale_axial"].axes == "axial", kind

@@ -9,9 +9,14 @@ Each source moves one condition of a simulated session from planecal's towards t
   per axis ``click_px`` at the top of the image, growing linearly to ``click_px *
   (1 + click_growth)`` at the bottom (the blob widens with depth, paper Fig. 10(b)). Applied
   to the wire detections in the evaluation (seeded); nothing else changes.
-* ``sos_scale``: the paper's speed-of-sound correction (ax, ay scaled by 1.03) instead of
-  planecal's scan-line remap: the evaluation's correction only (``sos_scale_axial``: ay
-  only, as for a linear probe).
+* ``sos_scale``: the paper's calibration for the speed of sound: its 8-DOF model of the echoes
+  as recorded in water (``imaging_model.kind: affine``) and its correction to the validation
+  medium (ax, ay scaled by c_validation / c_water = 1.03 about the image origin), instead of
+  planecal's (the configured imaging model, and the evaluation's scan-line remap).
+  ``sos_scale_axial``: ay only scaled, as for a linear probe. With the scan-geometry model
+  planecal's calibrations are for the scanner's speed, so the paper's correction needs the
+  paper's calibrations: these rows run their own trials with the 8-DOF model (the same frames
+  and seeds); with ``imaging_model.kind: affine`` they reuse the session's trials.
 * ``outliers_<p>``: one line per frame, as the paper's detector gave (30 detections, 9 off),
   wrong in ``p`` % of the frames: a chosen frame's candidates are replaced by one wrong line
   (brighter than the plane: 25-150 px off, or random), the other frames keep their
@@ -245,16 +250,17 @@ def budget_session(ds, ground_truth: dict, tracking, wires: dict, segments: dict
 
 
 def budget_corrections(ds, evaluation, estimate_speed: float | None = None) -> dict:
-    """The speed-of-sound corrections the budget compares: ``ours`` (the configured one),
-    ``scale`` (the paper's, on the configured axes) and ``scale_axial`` (ay only), from the
-    medium the calibrations are for (``estimate_speed``, m/s; default the calibration medium)."""
+    """The speed-of-sound corrections the budget compares: ``ours`` (the configured one, from the
+    medium planecal's calibrations are for: ``estimate_speed``, m/s, default the calibration
+    medium), and the paper's, from its 8-DOF calibrations in the calibration medium: ``scale``
+    (ax and ay scaled by c_validation / c_calibration, or the configured axes) and
+    ``scale_axial`` (ay only)."""
     from planecal.study.evaluate import sound_speed_correction
 
-    c = estimate_speed
-    return {"ours": sound_speed_correction(ds, evaluation, c),
-            "scale": sound_speed_correction(ds, evaluation.replace(speed_of_sound_correction="scale"), c),
-            "scale_axial": sound_speed_correction(ds, evaluation.replace(speed_of_sound_correction="scale",
-                                                                         speed_of_sound_axes="axial"), c)}
+    paper = evaluation.replace(speed_of_sound_correction="scale")
+    return {"ours": sound_speed_correction(ds, evaluation, estimate_speed),
+            "scale": sound_speed_correction(ds, paper, None),
+            "scale_axial": sound_speed_correction(ds, paper.replace(speed_of_sound_axes="axial"), None)}
 
 
 def error_budget_rows(session: BudgetSession, base_trials: list[dict], dataset: str, corrections: dict, *,
@@ -290,17 +296,22 @@ def error_budget_rows(session: BudgetSession, base_trials: list[dict], dataset: 
     log.info("%d validation points; %d of %d frames with a candidate on the echo", len(pts), len(session.frames),
              len(session.meas.frames))
 
-    def run(meas):
-        return run_source(meas, dataset, ns, count, seed, options)
+    paper_options = options if options.imaging.kind == "affine" else \
+        options.replace(imaging=replace(options.imaging, kind="affine"))
+
+    def run(meas, opts=options):
+        return run_source(meas, dataset, ns, count, seed, opts)
 
     rows = []
     base = calibrations_by_n(base_trials, session.meas.name, ns, count)
+    paper_base = base if paper_options is options else run(session.meas, paper_options)
     rows += summarize("ours", "the session as simulated; planecal's evaluation", trial_pra(base, pts, ours))
     rows += summarize("click", f"wire points clicked by hand ({budget.click_px} px std, x{1 + budget.click_growth} at the bottom)",
                       trial_pra(base, clicked, ours))
-    rows += summarize("sos_scale", "speed of sound: ax, ay scaled by 1.03 (the paper's correction)", trial_pra(base, pts, scale))
-    rows += summarize("sos_scale_axial", "speed of sound: ay only scaled by 1.03 (a linear probe's correction)",
-                      trial_pra(base, pts, scale_axial))
+    rows += summarize("sos_scale", f"speed of sound: the 8-DOF model in water, ax, ay scaled by {scale.ratio:.3f} (the paper's correction)",
+                      trial_pra(paper_base, pts, scale))
+    rows += summarize("sos_scale_axial", f"speed of sound: the 8-DOF model in water, ay only scaled by {scale_axial.ratio:.3f} "
+                      "(a linear probe's correction)", trial_pra(paper_base, pts, scale_axial))
     for f in budget.outlier_fractions:
         cals = run(session.with_outliers(f, seed))
         rows += summarize(f"outliers_{round(100 * f)}", f"one line per frame, {round(100 * f)} % of frames a brighter wrong line",
@@ -314,9 +325,12 @@ def error_budget_rows(session: BudgetSession, base_trials: list[dict], dataset: 
     cals = run(session.with_outliers(f30, seed))
     rows += summarize(f"click+outliers_{round(100 * f30)}", "click and one line per frame with outliers, nothing else",
                       trial_pra(cals, clicked, ours))
-    rows += summarize(f"click+outliers_{round(100 * f30)}+sos_axial", "the same with the axial speed-of-sound scaling",
+    if paper_options is not options:
+        cals = run(session.with_outliers(f30, seed), paper_options)
+    rows += summarize(f"click+outliers_{round(100 * f30)}+sos_axial",
+                      "the same with the 8-DOF model in water and the axial speed-of-sound scaling",
                       trial_pra(cals, clicked, scale_axial))
-    every, desc = session, "click + sos_scale + outliers + line noise"
+    every, desc = session, "click + sos_scale (the 8-DOF model in water) + outliers + line noise"
     if budget.full:
         if paper_tracking is None:
             raise ValueError("error_budget.full needs the paper-tracking session")
@@ -324,7 +338,7 @@ def error_budget_rows(session: BudgetSession, base_trials: list[dict], dataset: 
         rows += summarize("paper_tracking", "the paper-like camera set-up, rendered", trial_pra(cals, paper_tracking.points, ours))
         every, desc = paper_tracking, "paper_tracking + " + desc
     m = with_line_noise(every.with_outliers(f30, seed), float(budget.all_line_noise_px), seed)
-    rows += summarize("all", desc, trial_pra(run(m), every.clicked(budget, seed), scale))
+    rows += summarize("all", desc, trial_pra(run(m, paper_options), every.clicked(budget, seed), scale))
     return rows
 
 
