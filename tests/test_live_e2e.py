@@ -5,15 +5,14 @@ the offline calibration, the saved recording, guidance, and the error paths."""
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from igtl_peer import raw_server
 
 from planecal.live.client import run_live
 from planecal.live.igtl import image_message, send_message, transform_message
@@ -336,21 +335,6 @@ def _fast_replay(n=16, seed=0):
     return Replay(imgs, poses, np.ones(n, bool), np.arange(n) * 0.1)
 
 
-def _raw_server(payload_fn):
-    """A one-client server thread that sends what ``payload_fn(conn)`` sends, then closes."""
-    lst = socket.create_server(("127.0.0.1", 0))
-    port = lst.getsockname()[1]
-
-    def run():
-        conn, _ = lst.accept()
-        with conn:
-            payload_fn(conn)
-        lst.close()
-
-    threading.Thread(target=run, daemon=True).start()
-    return port
-
-
 def test_lost_connection_is_an_error_and_keeps_the_frames(tmp_path):
     rp = _fast_replay(14)
 
@@ -360,7 +344,7 @@ def test_lost_connection_is_an_error_and_keeps_the_frames(tmp_path):
             send_message(conn, transform_message(rp.poses[i], rp.timestamps[i]))
         conn.sendall(image_message(rp.images[0], 99.0).pack()[:5000])  # then the line goes dead
 
-    port = _raw_server(send)
+    port = raw_server(send)
     res = run_live(LiveSession(UnknownPlaneMode(), background=False), port=port, out_dir=tmp_path / "o",
                    every_frame=True, timeout_s=20)
     assert res.error and "connection lost in the middle of IMAGE message 'Image'" in res.error
@@ -382,7 +366,7 @@ def test_malformed_messages_are_dropped_with_a_warning_and_the_stream_goes_on(tm
             conn.sendall(bytes(msg))
             send_message(conn, transform_message(rp.poses[i], rp.timestamps[i]))
 
-    res = run_live(LiveSession(UnknownPlaneMode(), background=False), port=_raw_server(send), out_dir=tmp_path / "o",
+    res = run_live(LiveSession(UnknownPlaneMode(), background=False), port=raw_server(send), out_dir=tmp_path / "o",
                    every_frame=True, timeout_s=20)
     assert res.error is None and len(res.malformed) == 1 and "CRC" in res.malformed[0]
     assert res.session.received == 5  # frame 2's image was dropped, the others arrived

@@ -21,7 +21,7 @@ Examples
 >>> linear = ScanGeometry("linear", np.array([0.2, 0.2]), face_row=10.0)
 >>> water = calibration_for_medium(cal, linear, estimate_speed=1540.0, speed=1482.0, image_size=(320, 240))
 >>> np.round(water.calibration.scale, 5).tolist(), round(water.fit_rms_mm, 9)
-[0.2, 0.19247], 0.0
+([0.2, 0.19247], 0.0)
 """
 
 from __future__ import annotations
@@ -133,23 +133,42 @@ def calibration_for_medium(cal: Calibration, geometry, *, estimate_speed: float,
         raise ValueError(f"calibration_for_medium: the fan covers fewer than 3 pixels of the {image_size} image")
     out, rms, worst = _convert(cal, geometry, ratio, uv)
     if cov is not None:
-        from planecal.geometry import rotvec_to_matrix
-
-        p0 = cal.params()
-        base = out.params()
-        J = np.zeros((8, 8))
-        for k in range(8):
-            h = 1e-6 * max(1.0, abs(p0[k])) if k < 6 else 1e-6 * p0[k]
-            pp, pm = p0.copy(), p0.copy()
-            pp[k] += h
-            pm[k] -= h
-            a = _convert(Calibration(rotvec_to_matrix(pp[:3]), pp[3:6], pp[6:]), geometry, ratio, uv)[0].params()
-            b = _convert(Calibration(rotvec_to_matrix(pm[:3]), pm[3:6], pm[6:]), geometry, ratio, uv)[0].params()
-            a[:3] = base[:3] + _rotvec_difference(base[:3], a[:3])
-            b[:3] = base[:3] + _rotvec_difference(base[:3], b[:3])
-            J[:, k] = (a - b) / (2 * h)
+        J = conversion_jacobian(lambda c: _convert(c, geometry, ratio, uv)[0], cal, out)
         cov = J @ cov @ J.T
     return MediumCalibration(out, float(speed), rms, worst, cov)
+
+
+def conversion_jacobian(convert, cal: Calibration, converted: Calibration | None = None) -> np.ndarray:
+    """The Jacobian of a map of calibrations at ``cal``, by central differences.
+
+    Parameters
+    ----------
+    convert : callable
+        ``Calibration -> Calibration`` (a medium's conversion, a transfer to another depth).
+    cal : Calibration
+        Where to take it.
+    converted : Calibration, optional
+        ``convert(cal)``, when the caller has it.
+
+    Returns
+    -------
+    ndarray, shape (8, 8)
+        ``d convert(cal).params() / d cal.params()`` over ``(rotvec, t, ax, ay)``; the converted
+        rotation vectors are differenced near ``converted``'s (no 2 pi wrap between them).
+    """
+    p0 = cal.params()
+    base = (convert(cal) if converted is None else converted).params()
+    J = np.zeros((8, 8))
+    for k in range(8):
+        h = 1e-6 * max(1.0, abs(p0[k])) if k < 6 else 1e-6 * p0[k]
+        pp, pm = p0.copy(), p0.copy()
+        pp[k] += h
+        pm[k] -= h
+        a, b = convert(Calibration.from_params(pp)).params(), convert(Calibration.from_params(pm)).params()
+        a[:3] = base[:3] + _rotvec_difference(base[:3], a[:3])
+        b[:3] = base[:3] + _rotvec_difference(base[:3], b[:3])
+        J[:, k] = (a - b) / (2 * h)
+    return J
 
 
 def _rotvec_difference(ref, other) -> np.ndarray:

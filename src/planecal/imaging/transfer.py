@@ -30,6 +30,7 @@ import numpy as np
 
 from planecal.calibration import Calibration
 from planecal.errors import DatasetError
+from planecal.imaging.media import conversion_jacobian
 from planecal.scan_geometry import ScanGeometry
 
 __all__ = ["TargetImages", "TransferResult", "apply_transfer", "origin_px", "transfer_calibration", "FAN_ANGLE_TOL_DEG", "RADIUS_TOL", "ZOOM_TOL"]
@@ -209,14 +210,6 @@ def transfer_calibration(cal: Calibration, source: ScanGeometry, target: TargetI
     if source.kind == "linear" and (source.columns is None or target.geometry.columns is None):
         assumptions.append("the linear probe's face is centred on the image's imaged columns (or its centre column)")
     out = apply_transfer(cal, o_s, o_t, zoom)
-    p0 = cal.params()
-    J = np.zeros((8, 8))
-    for k in range(8):
-        h = 1e-6 * max(1.0, abs(p0[k])) if k < 6 else 1e-6 * p0[k]
-        a, b = p0.copy(), p0.copy()
-        a[k] += h
-        b[k] -= h
-        J[:, k] = (apply_transfer(Calibration.from_params(a), o_s, o_t, zoom).params()
-                   - apply_transfer(Calibration.from_params(b), o_s, o_t, zoom).params()) / (2 * h)
+    J = conversion_jacobian(lambda c: apply_transfer(c, o_s, o_t, zoom), cal, out)
     checks["origin_px"] = {"calibration": [float(x) for x in o_s], "target": [float(x) for x in o_t]}
     return TransferResult(out, zoom, zoom_source, assumptions, checks, J)
