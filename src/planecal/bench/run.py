@@ -1,7 +1,7 @@
 """Solver and estimator benchmark, PoseLib style: ``python -m planecal.bench``.
 
 Sections (``--sections``, default all): ``solvers``, ``batch_svd``, ``robust``, ``calibration``,
-``growth``, ``checks``, ``segmentation``, ``unknown_plane``.
+``growth``, ``checks``, ``segmentation``, ``unknown_plane``, ``tracking``, ``live``.
 
 For each solver, on random noise-free instances (:func:`planecal.simulate.instances.random_instance`):
 solutions per instance, % of instances with at least one solution ("valid"), % in which
@@ -23,7 +23,8 @@ frames (5-200, one candidate each) and of candidates per frame (1-20, 20 frames)
 CPU ms per frame of the plane-echo detector and its agreement with PLUS's own baseline
 (:mod:`planecal.bench.segmentation`); ``unknown_plane``: the water-tank path on a held-out
 simulated 230-frame freehand sweep, with and without the firing-time document
-(:mod:`planecal.bench.unknown_plane`). ``live``: ``planecal
+(:mod:`planecal.bench.unknown_plane`); ``tracking``: the checkerboard detection's CPU time and its
+corners against the truth, with and without the half-size search (:mod:`planecal.bench.tracking`). ``live``: ``planecal
 live`` on PlusServer-like streams at 30 and 80 Hz (``--live-rates``): the share of the frames
 processed and the latency from an image's receipt to its status (:func:`planecal.live.bench.stream_bench`;
 run on every core, as live runs, not pinned to one).
@@ -50,7 +51,8 @@ from planecal.simulate.instances import random_instance, realistic_instance
 #: :func:`main` re-executes the process when they are not set).
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
-SECTIONS = ("solvers", "batch_svd", "robust", "calibration", "growth", "checks", "segmentation", "unknown_plane", "live")
+SECTIONS = ("solvers", "batch_svd", "robust", "calibration", "growth", "checks", "segmentation", "unknown_plane", "tracking",
+            "live")
 
 
 def _rel_error(sol_matrix: np.ndarray, truth_matrix: np.ndarray) -> float:
@@ -415,6 +417,8 @@ def main(argv=None) -> int:
     p.add_argument("--sweep-cache", default="benchmarks", help="where the held-out sweep is simulated (once)")
     p.add_argument("--sweep-seed", type=int, default=11, help="seed of the held-out sweep (streams seeds 0-3 are the tests')")
     p.add_argument("--sweep-runs", type=int, default=3, help="calibrations of the sweep timed per case")
+    p.add_argument("--tracking-seeds", type=lambda s: [int(x) for x in s.split(",")], default=[5, 11],
+                   help="tracking: seeds of the held-out sessions (simulated once into --sweep-cache)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--live-rates", type=lambda s: [float(x) for x in s.split(",")], default=[30.0, 80.0],
                    help="live: stream rates, Hz")
@@ -470,6 +474,11 @@ def main(argv=None) -> int:
         from planecal.bench.unknown_plane import print_unknown_plane
 
         print_unknown_plane(a)
+        print()
+    if "tracking" in sections:
+        from planecal.bench.tracking import print_tracking
+
+        print_tracking(a)
         print()
     if "live" in sections:
         print_live(a, all_cpus)

@@ -137,6 +137,14 @@ def find_board(image, board, *, exhaustive: bool = True, refine: bool = True) ->
         Sub-pixel corners (u, v) in canonical order (see :func:`canonical_order`).
     reason : str
         Empty on success; otherwise what failed, for the drop record.
+
+    Notes
+    -----
+    With ``refine``, an image of at least :data:`COARSE_MIN_SIDE_PX` on its shorter side is first
+    searched at half size; the grid found there is refined on the full image, and kept only if
+    every corner's refinement stays within a quarter of the corner spacing (otherwise the full
+    image is searched as without it). The refined corners are those of the full-size search
+    (docs/performance.md, "Checkerboard detection"), at a quarter of its time.
     """
     import cv2
 
@@ -147,22 +155,45 @@ def find_board(image, board, *, exhaustive: bool = True, refine: bool = True) ->
     # the boards the fast search misses.
     base = cv2.CALIB_CB_NORMALIZE_IMAGE
     slow = base | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
-    attempts = [base] + ([slow] if exhaustive else [])
-    found, raw = False, None
-    for flags in attempts:
-        found, raw = cv2.findChessboardCornersSB(img, (cols, rows), flags=flags)
-        if found and raw is not None and len(raw) == rows * cols:
-            break
-        found = False
-    if not found:
-        return None, (f"board {rows}x{cols} (rows x columns of inner corners: {cols} along the marker's x axis, "
-                      f"{rows} along y) not found")
-    corners = raw.reshape(-1, 2).astype(float)
-    if not np.all(np.isfinite(corners)):
-        return None, f"board {rows}x{cols}: non-finite corners"
-    if refine:
-        corners = refine_corners(img, corners, rows, cols)
+    corners = _coarse_grid(img, rows, cols) if refine and min(img.shape) >= COARSE_MIN_SIDE_PX else None
+    if corners is None:
+        attempts = [base] + ([slow] if exhaustive else [])
+        found, raw = False, None
+        for flags in attempts:
+            found, raw = cv2.findChessboardCornersSB(img, (cols, rows), flags=flags)
+            if found and raw is not None and len(raw) == rows * cols:
+                break
+            found = False
+        if not found:
+            return None, (f"board {rows}x{cols} (rows x columns of inner corners: {cols} along the marker's x axis, "
+                          f"{rows} along y) not found")
+        corners = raw.reshape(-1, 2).astype(float)
+        if not np.all(np.isfinite(corners)):
+            return None, f"board {rows}x{cols}: non-finite corners"
+        if refine:
+            corners = refine_corners(img, corners, rows, cols)
     return canonical_order(img, corners, board)
+
+
+#: Shorter image side (px) from which :func:`find_board` searches a half-size image first.
+COARSE_MIN_SIDE_PX = 720
+
+
+def _coarse_grid(img: np.ndarray, rows: int, cols: int) -> np.ndarray | None:
+    """The grid found by the fast search on the half-size image, its corners refined on ``img``
+    (shape (rows*columns, 2), OpenCV's order), or None if it is not found or a corner does not
+    converge there (then the full image is searched)."""
+    import cv2
+
+    small = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    found, raw = cv2.findChessboardCornersSB(small, (cols, rows), flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if not found or raw is None or len(raw) != rows * cols:
+        return None
+    coarse = (raw.reshape(-1, 2).astype(float) + 0.5) * 2.0 - 0.5  # pixel centres: (u + 0.5) scales
+    if not np.all(np.isfinite(coarse)):
+        return None
+    fine, converged = _refined(img, coarse, rows, cols)
+    return fine if converged.all() else None
 
 
 def refine_corners(image: np.ndarray, corners: np.ndarray, rows: int, cols: int) -> np.ndarray:
@@ -173,6 +204,11 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, rows: int, cols: int)
     (so it never reaches a neighbouring corner); a corner that moves more than a quarter
     of that spacing keeps its unrefined position.
     """
+    return _refined(image, corners, rows, cols)[0]
+
+
+def _refined(image: np.ndarray, corners: np.ndarray, rows: int, cols: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`refine_corners` and, shape (N,), whether each corner's refinement was kept."""
     import cv2
 
     grid = corners.reshape(rows, cols, 2)
@@ -187,14 +223,15 @@ def refine_corners(image: np.ndarray, corners: np.ndarray, rows: int, cols: int)
     moved = np.linalg.norm(out - corners, axis=1)
     keep = ~np.isfinite(moved) | (moved > 0.25 * spacing)
     out[keep] = corners[keep]
-    return out
+    return out, ~keep
 
 
 def detect_board(image, board, *, exhaustive: bool = True, refine: bool = True) -> np.ndarray | None:
     """Inner corners of a checkerboard in canonical order, or None if it is not found.
 
-    Uses ``cv2.findChessboardCornersSB`` (``CALIB_CB_NORMALIZE_IMAGE``, then with
-    ``CALIB_CB_EXHAUSTIVE | CALIB_CB_ACCURACY`` if needed), refines the corners with ``cv2.cornerSubPix``
+    Uses ``cv2.findChessboardCornersSB`` (``CALIB_CB_NORMALIZE_IMAGE``: on the half-size image
+    first when the image is large, see :func:`find_board`; then with ``CALIB_CB_EXHAUSTIVE |
+    CALIB_CB_ACCURACY`` if needed), refines the corners with ``cv2.cornerSubPix``
     (:func:`refine_corners`) and makes their order canonical (:func:`canonical_order`).
 
     Parameters
