@@ -64,7 +64,7 @@ def mask_sample(mask: np.ndarray) -> np.ndarray:
     """The flat indices of the mask's pixels that :func:`robust_std` reads of ``x[mask]`` (every
     k-th beyond 20,000, ``k = count // 10000``)."""
     inside = np.flatnonzero(mask)
-    return inside[:: inside.size // 10000] if inside.size > 20000 else inside
+    return np.ascontiguousarray(inside[:: inside.size // 10000]) if inside.size > 20000 else inside  # C order: the kernels' one specialisation
 
 
 def masked_difference(a: np.ndarray, b: np.ndarray, inside: np.ndarray) -> np.ndarray:
@@ -91,7 +91,7 @@ def normalise(image: np.ndarray, mask: np.ndarray) -> Normalised:
         idx = mask_sample(mask)
         fill = float(np.median(image.ravel()[idx].astype(np.float32))) if idx.size else 0.0
         f = np.empty((H, W), np.float32)
-        kernels.fill_outside(image, mask, np.float32(fill), f)
+        kernels.fill_outside(np.require(image, requirements="CW"), np.require(mask, requirements="CW"), np.float32(fill), f)
     else:
         f = np.asarray(image, dtype=np.float32)
         idx = mask_sample(mask)  # (the fill's median takes every max(1, count // 10000)-th: the same ones)

@@ -80,7 +80,7 @@ def hough_lines(
     acc = np.bincount(cells.ravel(), weights=w.ravel(), minlength=n_theta * n_rho)
     use_kernel = kernels.COMPILED if compiled is None else compiled
     if use_kernel:
-        w1, tmp = np.ascontiguousarray(w[:, 0]), np.zeros_like(acc)
+        w1, tmp = w[:, 0].copy(), np.zeros_like(acc)  # a writable copy: the kernel's one specialisation
         cells = np.ascontiguousarray(cells, dtype=np.int64)
     alive = np.ones(N, dtype=bool)
     tol_rad = np.radians(orientation_tol_deg)

@@ -14,6 +14,10 @@ try:  # numba: a dependency, but the array code is kept for machines without it
 except ImportError:  # pragma: no cover - exercised where numba is absent
     njit = None
 
+# the robust fit's iterations inside the kernels: a typed int, not a literal 6, so that these calls
+# use robust_line's one compiled specialisation (the Python caller passes an int64)
+_ROBUST_ITERATIONS = np.int64(6)
+
 
 # ----------------------------------------------------------------------------- line fits
 def tls_line(P, w, out):
@@ -281,7 +285,7 @@ def refine_line(smooth, mask, noise, line0, t0, t1, halfwidth, min_contrast, inl
         k = echo_points(smooth, mask, steep, a, b, c, ulo, uhi, hw, noise, min_contrast, uv, con)
         if k < 3:
             return -1
-        if not robust_line(uv[:k], con[:k], line, inlier_px, 6, new):
+        if not robust_line(uv[:k], con[:k], line, inlier_px, _ROBUST_ITERATIONS, new):
             return -1
         for j in range(3):
             line[j] = new[j]
@@ -307,7 +311,7 @@ def refine_line(smooth, mask, noise, line0, t0, t1, halfwidth, min_contrast, inl
         n = m
     if n < 3:
         return -1
-    if not robust_line(pts_out[:n], con_out[:n], line, inlier_px, 6, new):
+    if not robust_line(pts_out[:n], con_out[:n], line, inlier_px, _ROBUST_ITERATIONS, new):
         return -1
     for j in range(3):
         line[j] = new[j]

@@ -13,7 +13,7 @@ elements. The results equal the array code's to rounding (sums in another order)
 checks them against it.
 
 Compiled with ``cache=True`` under the machine-wide lock of the other kernels
-(:func:`planecal.solvers.batch_kernel.load_or_defer`), as one kernel set ``segmentation``.
+(:func:`planecal.solvers.batch_kernel.load_or_defer`), as three kernel sets (:data:`PARTS`).
 """
 
 from __future__ import annotations
@@ -52,6 +52,11 @@ COMPILED = AVAILABLE and os.environ.get("PLANECAL_COMPILED", "1") != "0"
 
 def load() -> None:
     """Load the compiled loops now (from numba's cache; compiling them the first time on a machine)."""
+    for _, part in PARTS:
+        part()
+
+
+def _load_lines() -> None:
     P = np.array([[0.0, 0.0], [1.0, 0.1], [2.0, -0.1], [3.0, 0.0]])
     w = np.ones(4)
     out = np.empty(3)
@@ -62,10 +67,20 @@ def load() -> None:
     echo_points(img, msk, False, 0.0, 1.0, -4.0, 0, 7, 2, 1.0, 2.5, np.empty((8, 2)), np.empty(8))
     refine_line(img, msk, 1.0, np.array([0.0, 1.0, -4.0]), -8.0, 8.0, 2.0, 2.5, 2.5, 40.0, np.empty((9, 2)), np.empty(9),
                 np.empty(3), np.empty((2, 2)))
+
+
+def _load_pearl() -> None:
+    P = np.array([[0.0, 0.0], [1.0, 0.1], [2.0, -0.1], [3.0, 0.0]])
+    w = np.ones(4)
     pairs = neighbour_graph(np.rint(P).astype(np.int64), 2)
     K = 1
     pearl_fit(P, w, np.array([[0.0, 1.0, 0.0]]), 1.5, 9.0, 30.0, np.full(4, 0.5 * np.pi), True, 0.2, 0.5, pairs,
               np.zeros(4, np.int64), 3, np.empty((K, 3)), np.empty(4, np.int64), np.empty(3 * 3 + 1))
+
+
+def _load_pixels() -> None:
+    img = np.zeros((8, 8), np.float32)
+    msk = np.ones((8, 8), np.bool_)
     cand = np.empty(64, np.int64)
     ridge_measure(img, img, img, msk, np.float32(1.0), np.float32(0.5), np.empty((8, 8), np.float32), cand)
     z = np.zeros(1, np.int64)
@@ -78,8 +93,14 @@ def load() -> None:
     ridge_flank(img, z, z, z1, z1, 1.0, np.float32(1.0), np.float32(2.5), np.empty(1, np.float32))
 
 
+#: The loops' kernel sets, each compiled under its own machine-wide lock, the longest to compile
+#: first: on a fresh install two processes that import them at once compile different sets.
+PARTS = (("segmentation_lines", _load_lines), ("segmentation_pearl", _load_pearl), ("segmentation_pixels", _load_pixels))
+
+
 if COMPILED:  # loaded at import, as the other kernels: no frame pays the load
     from planecal.solvers.batch_kernel import load_deferred, load_or_defer
 
-    load_or_defer("segmentation", load)
+    for _name, _part in PARTS:
+        load_or_defer(_name, _part)
     load_deferred()
