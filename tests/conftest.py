@@ -14,6 +14,13 @@ from contextlib import contextmanager
 import numpy as np
 import pytest
 
+# On a fresh clone the workers compile numba's kernels while they collect, each kernel set once
+# under a machine-wide lock (planecal.solvers.batch_kernel.load_or_defer). Both would start with
+# the minimal solver's and the one that waits for it would wait again for the segmentation's: the
+# second worker starts with the water-tank path's instead, so that the two compile different sets.
+if os.environ.get("PYTEST_XDIST_WORKER") == "gw1":
+    import planecal.unknown_plane.normal_search  # noqa: F401
+
 TINY_CONFIG = {
     "session": {"n_intrinsics_images": 6, "n_single_plane": 6, "n_multi_plane": 4, "n_validation": 3, "workers": 2},
 }
