@@ -146,37 +146,41 @@ def find_board(image, board, *, exhaustive: bool = True, refine: bool = True) ->
     image is searched as without it). The refined corners are those of the full-size search
     (docs/performance.md, "Checkerboard detection"), at a quarter of its time.
     """
-    import cv2
-
     rows, cols = _check_board(board)
     img = _gray_u8(image)
-    # CALIB_CB_ACCURACY (internal upsampling) costs ~4x and is no better after
-    # refine_corners (0.036 px either way on renders), so only the fallback uses it, for
-    # the boards the fast search misses.
-    base = cv2.CALIB_CB_NORMALIZE_IMAGE
-    slow = base | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
     corners = _coarse_grid(img, rows, cols) if refine and min(img.shape) >= COARSE_MIN_SIDE_PX else None
     if corners is None:
-        attempts = [base] + ([slow] if exhaustive else [])
-        found, raw = False, None
-        for flags in attempts:
-            found, raw = cv2.findChessboardCornersSB(img, (cols, rows), flags=flags)
-            if found and raw is not None and len(raw) == rows * cols:
-                break
-            found = False
-        if not found:
-            return None, (f"board {rows}x{cols} (rows x columns of inner corners: {cols} along the marker's x axis, "
-                          f"{rows} along y) not found")
-        corners = raw.reshape(-1, 2).astype(float)
-        if not np.all(np.isfinite(corners)):
-            return None, f"board {rows}x{cols}: non-finite corners"
-        if refine:
-            corners = refine_corners(img, corners, rows, cols)
+        corners, reason = _full_size_grid(img, rows, cols, exhaustive, refine)
+        if corners is None:
+            return None, reason
     return canonical_order(img, corners, board)
 
 
 #: Shorter image side (px) from which :func:`find_board` searches a half-size image first.
 COARSE_MIN_SIDE_PX = 720
+
+
+def _full_size_grid(img: np.ndarray, rows: int, cols: int, exhaustive: bool, refine: bool):
+    """The grid found on the whole image ((rows*columns, 2), OpenCV's order; refined if ``refine``)
+    and "", or None and the reason."""
+    import cv2
+
+    # CALIB_CB_ACCURACY (internal upsampling) costs ~4x and is no better after
+    # refine_corners (0.036 px either way on renders), so only the fallback uses it, for
+    # the boards the fast search misses.
+    base = cv2.CALIB_CB_NORMALIZE_IMAGE
+    slow = base | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+    for flags in [base] + ([slow] if exhaustive else []):
+        found, raw = cv2.findChessboardCornersSB(img, (cols, rows), flags=flags)
+        if found and raw is not None and len(raw) == rows * cols:
+            break
+    else:
+        return None, (f"board {rows}x{cols} (rows x columns of inner corners: {cols} along the marker's x axis, "
+                      f"{rows} along y) not found")
+    corners = raw.reshape(-1, 2).astype(float)
+    if not np.all(np.isfinite(corners)):
+        return None, f"board {rows}x{cols}: non-finite corners"
+    return (refine_corners(img, corners, rows, cols) if refine else corners), ""
 
 
 def _coarse_grid(img: np.ndarray, rows: int, cols: int) -> np.ndarray | None:
