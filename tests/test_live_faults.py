@@ -333,23 +333,28 @@ def test_ctrl_c_exits_130_with_the_summary_and_a_second_one_at_once(tmp_path):
     im, P, t = _scene_frames(40, (160, 120), seed=8)
     peers = [PyigtlPeer() for _ in range(3)]  # (a) sends nothing: Ctrl-C is not "name the image stream"
     procs = [_live_process(peer.port, tmp_path / name) for peer, name in zip(peers, "abc")]
-    peers[1].in_thread(frames_of(im, P, t), rate_hz=10.0, close=False)
-    peers[2].in_thread(frames_of(im, P, t), close=False)
-    for peer in peers:
-        peer.wait_client(60)
-    connected = time.monotonic()
-    for k, after_s in ((0, 0.5), (1, 2.0), (2, 4.0)):
-        time.sleep(max(0.0, connected + after_s - time.monotonic()))
-        procs[k].send_signal(signal.SIGINT)
-    time.sleep(0.3)
-    t0 = time.monotonic()
-    procs[2].send_signal(signal.SIGINT)
-    err_c = procs[2].communicate(timeout=60)[1]
-    assert procs[2].returncode == 130 and time.monotonic() - t0 < 15.0, err_c
-    assert "Ctrl-C again" in err_c or "stopped: interrupted" in err_c, err_c
-    err_a, err_b = (proc.communicate(timeout=120)[1] for proc in procs[:2])
-    for peer in peers:
-        peer.stop()  # a streaming peer's thread is a daemon blocked on the closed connection: not joined
+    try:
+        peers[1].in_thread(frames_of(im, P, t), rate_hz=10.0, close=False)
+        peers[2].in_thread(frames_of(im, P, t), close=False)
+        for peer in peers:
+            peer.wait_client(60)
+        connected = time.monotonic()
+        for k, after_s in ((0, 0.5), (1, 2.0), (2, 4.0)):
+            time.sleep(max(0.0, connected + after_s - time.monotonic()))
+            procs[k].send_signal(signal.SIGINT)
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        procs[2].send_signal(signal.SIGINT)
+        err_c = procs[2].communicate(timeout=60)[1]
+        assert procs[2].returncode == 130 and time.monotonic() - t0 < 15.0, err_c
+        assert "Ctrl-C again" in err_c or "stopped: interrupted" in err_c, err_c
+        err_a, err_b = (proc.communicate(timeout=120)[1] for proc in procs[:2])
+    finally:
+        for proc in procs:  # none is left running when an assertion fails
+            if proc.poll() is None:
+                proc.kill()
+        for peer in peers:
+            peer.stop()  # a streaming peer's thread is a daemon blocked on the closed connection: not joined
     assert procs[0].returncode == 130 and "before any image arrived" in err_a and "--image" not in err_a, err_a
     log = _log(tmp_path / "b")
     assert procs[1].returncode == 130 and "stopped: interrupted (Ctrl-C)" in err_b and "images received" in err_b, err_b
