@@ -61,8 +61,9 @@ def test_memoised_board_detection_equals_the_detector_and_is_a_copy(memoised_boa
     assert np.array_equal(first, truth) and np.array_equal(again, truth)
     first[:] = 0  # a caller changing its corners does not change the next caller's
     assert np.array_equal(driver.find_board(img, board)[0], truth)
-    # a board that is not in the image: the detector's refusal, as another entry
+    # a board that is not in the image: the detector's refusal, as another entry (the fast search
+    # alone: the exhaustive one would only take longer to refuse)
     other = type(board)(rows=board.rows + 2, columns=board.columns + 2, square_mm=board.square_mm)
-    got, reason = driver.find_board(img, other)
-    assert got is None and reason == detector(img, other)[1] != ""
+    got, reason = driver.find_board(img, other, exhaustive=False)
+    assert got is None and reason == detector(img, other, exhaustive=False)[1] != ""
     assert len(memoised_board_detection) == n + 1
