@@ -481,22 +481,12 @@ def test_measurement_report_on_the_simulated_session(tiny_tracked, tiny_session,
     assert fig["wires"]["wrong"] == 0 and fig["wires"]["matched"] >= 0.9 * fig["wires"]["present"]
 
 
-def _true_probe_corners(gt, frame, board):
-    """The simulator's probe board corners of one frame, (rows*columns, 2), in canonical order:
-    its true pose projected with its true intrinsics and distortion."""
-    s = board.square_mm
-    obj = np.array([[j * s, i * s, 0.0] for i in range(board.rows) for j in range(board.columns)])
-    T = np.asarray(frame["camera_from_marker"], float)
-    K_true, dist_true = np.array(gt["camera"]["matrix"]), np.array(gt["camera"]["distortion"])
-    uv, _ = cv2.projectPoints(obj, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], K_true, dist_true)
-    return uv.reshape(-1, 2)
-
-
 def test_large_images_are_searched_at_half_size_with_the_full_size_corners(tiny_session, monkeypatch):
     """On the simulated 1384 x 1032 camera frames the board is found on the half-size image
     (no full-size search), and its corners refined on the full image are the full-size search's
     (within 0.02 px; measured: 0.009 px at most) and the truth's (0.25 px). Switch: with the
     half-size search finding nothing, every board is still found, by the full-size search."""
+    from planecal.bench.tracking import truth_corners
     from planecal.tracking import board as board_module
     from planecal.tracking.board import find_board
 
@@ -524,7 +514,7 @@ def test_large_images_are_searched_at_half_size_with_the_full_size_corners(tiny_
         full, _ = find_board(image, probe)
         monkeypatch.setattr(board_module, "COARSE_MIN_SIDE_PX", 720)
         assert np.abs(coarse - full).max() < 0.02, np.abs(coarse - full).max()
-        assert np.linalg.norm(coarse - _true_probe_corners(gt, truth, probe), axis=1).max() < 0.25
+        assert np.linalg.norm(coarse - truth_corners(gt, truth["camera_from_marker"], probe), axis=1).max() < 0.25
         blind_half_size, searched[:] = True, []
         fallback, why = find_board(image, probe)
         assert fallback is not None and np.abs(fallback - full).max() < 1e-9, why

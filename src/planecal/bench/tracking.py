@@ -17,7 +17,10 @@ from pathlib import Path
 import numpy as np
 
 
-def _truth_corners(gt: dict, camera_from_board, board) -> np.ndarray:
+def truth_corners(gt: dict, camera_from_board, board) -> np.ndarray:
+    """A board's true inner corners, shape (rows*columns, 2), in canonical order: its pose
+    ``camera_from_board`` (4, 4) projected with the true intrinsics and distortion of a simulated
+    session's ``ground_truth.yaml`` (``gt``)."""
     import cv2
 
     s = board.square_mm
@@ -41,10 +44,10 @@ def board_views(folder) -> list:
         seqs.append((ds.validation.frames, gt["validation"]["frames"]))
     for frames, truth in seqs:
         pose = {f["id"]: f["camera_from_marker"] for f in truth}
-        views += [(f.camera, ds.markers["probe"], _truth_corners(gt, pose[f.id], ds.markers["probe"]), "probe")
+        views += [(f.camera, ds.markers["probe"], truth_corners(gt, pose[f.id], ds.markers["probe"]), "probe")
                   for f in frames]
     cam = ds.camera
-    views += [(p, cam.calibration_board, _truth_corners(gt, T, cam.calibration_board), "intrinsics")
+    views += [(p, cam.calibration_board, truth_corners(gt, T, cam.calibration_board), "intrinsics")
               for p, T in zip(cam.calibration_images, gt["intrinsics"]["camera_from_board"])]
     return views
 
