@@ -22,9 +22,9 @@ pytestmark = [pytest.mark.xdist_group("pipeline"), pytest.mark.slow]
 
 def bad_datasets(data: Path, good: Path) -> dict:
     """Datasets that cannot be used, beside the good ones: the faults the pre-run checks find (a
-    key typo, a wrong transform, a missing file, a speed given in km/s, an empty .mha, a .mha
-    that is no image, a dataset.yaml that is no YAML, a .mha cut in half) and one only a job
-    finds (an image whose pixel data do not decode). Returns ``{name: what its skip line says}``."""
+    key typo, an unknown field, a wrong transform, a missing file, a speed given in km/s, an empty
+    .mha, a .mha that is no image, a dataset.yaml that is no YAML, a .mha cut in half) and one only
+    a job finds (an image whose pixel data do not decode). Returns ``{name: what its skip line says}``."""
     from workflow_data import plus_dataset
 
     def copy(name):
@@ -32,6 +32,10 @@ def bad_datasets(data: Path, good: Path) -> dict:
         return data / name, yaml.safe_load((data / name / "dataset.yaml").read_text())
 
     out = {}
+    folder, doc = copy("unknown_field")
+    doc["ultrasound"]["colour_depth"] = 8
+    (folder / "dataset.yaml").write_text(yaml.safe_dump(doc))
+    out["unknown_field"] = "ultrasound: unknown field 'colour_depth'"
     folder, doc = copy("key_typo")
     doc["ultrasund"] = doc.pop("ultrasound")
     (folder / "dataset.yaml").write_text(yaml.safe_dump(doc))
@@ -392,23 +396,6 @@ def test_dropped_in_dataset_is_processed(run, tiny_session):
     # degrees and millimetres off
     assert e.rotation_deg < 1.0 and e.translation_mm < 2.0 and np.abs(e.scale_pct).max() < 2.0, e
     assert json.loads((wd / "results" / "dropped_in" / "tracking.json").read_text())["tracking"] == "tracker"
-
-
-def test_invalid_dataset_is_skipped_before_any_job(run, tmp_path):
-    """An invalid dataset is reported in one line (its file and field) and skipped; the
-    simulated session still runs."""
-    wd, _ = run
-    wd3 = tmp_path / "bad"
-    shutil.copytree(wd / "config", wd3 / "config")
-    bad = wd3 / "data" / "broken"
-    shutil.copytree(wd / "data" / "sim_tiny", bad)
-    text = (bad / "dataset.yaml").read_text()
-    (bad / "dataset.yaml").write_text(text.replace("ultrasound:\n", "ultrasound:\n  colour_depth: 8\n", 1))
-    r = snakemake(wd3, "-n")
-    line = next(x for x in r.stderr.splitlines() if "broken" in x)
-    assert "skipped" in line and "dataset.yaml" in line and "colour_depth" in line
-    assert "dataset=broken" not in r.stdout and "dataset=sim_tiny" in r.stdout
-    assert not (wd3 / "results").exists()
 
 
 def test_invalid_config_is_refused(run, tmp_path):

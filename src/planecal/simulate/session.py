@@ -145,17 +145,17 @@ def _render_job(idx: int):
     s = session.setup
     if kind == "intrinsics":
         T = session.intrinsics_poses[key]
-        write_png(tmp / f"camera/intrinsics/{key:03d}.png", cam.render([(s.boards["intrinsics"], T)], rng))
+        write_png(tmp / f"camera/intrinsics/{key:03d}.png", cam.render([(s.boards["intrinsics"], T)], rng), noisy=True)
         return idx, {}
     if kind == "pose_image":
         T = session.camera_from_phantom(key)
-        write_png(tmp / f"camera/{key}_marker.png", cam.render([(s.boards[key], T)], rng))
+        write_png(tmp / f"camera/{key}_marker.png", cam.render([(s.boards[key], T)], rng), noisy=True)
         return idx, {}
     pose = session.poses[kind][key]
     cm = session.camera_from_marker(kind, key)
     cp = s.camera_from_tank @ pose.tank_from_probe
     img = cam.render([(s.boards["probe"], cm)], rng, occluders=[(_probe_handle(session, cp), 0.12)])
-    write_png(tmp / f"camera/{kind}/{key:04d}.png", img)
+    write_png(tmp / f"camera/{kind}/{key:04d}.png", img, noisy=True)
     fr = session.ultrasound_frame(us, kind, key)
     write_png(tmp / f"us/{kind}/{key:04d}.png", fr.bmode)
     return idx, {"structures": fr.structures}

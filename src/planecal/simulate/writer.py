@@ -57,11 +57,20 @@ def dump_yaml(obj, path: Path, header: str = "") -> None:
     Path(path).write_text(header + text, encoding="utf-8")
 
 
-def write_png(path: Path, img: np.ndarray) -> None:
+#: PNG options of an image without sensor noise (the B-mode frames, masks): zlib level 1.
+_PNG_SMOOTH = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+#: PNG options of a camera image: its sensor noise leaves zlib's match search nothing to find, so
+#: Huffman coding of the SUB-filtered rows only (17 ms a 1384 x 1032 image, 15 % smaller, against
+#: level 1's 38 ms; docs/simulation.md).
+_PNG_NOISY = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
+              cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+
+
+def write_png(path: Path, img: np.ndarray, *, noisy: bool = False) -> None:
+    """Write ``img`` (H, W) uint8 losslessly as a PNG; ``noisy`` for camera images."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # level 1: 40 % less time than 3 for 5 % larger camera images (their sensor noise does not compress)
-    if not cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+    if not cv2.imwrite(str(path), img, _PNG_NOISY if noisy else _PNG_SMOOTH):
         raise OSError(f"could not write {path}")
 
 
