@@ -174,12 +174,12 @@ def write_config(workdir: Path, cfg: dict) -> None:
     (workdir / "config" / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
 
 
-def snakemake(workdir: Path, *args, check=True):
-    """Run the repository's Snakefile in ``workdir`` (``--cores 2``); raise with its output on
-    failure when ``check``."""
+def snakemake(workdir: Path, *args, check=True, hash_seed: str = "0"):
+    """Run the repository's Snakefile in ``workdir`` (``--cores 2``, Python's hash seed
+    ``hash_seed``); raise with its output on failure when ``check``."""
     cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(REPO / "Snakefile"), "--directory", str(workdir),
            "--cores", "2", *args]
-    env = dict(os.environ, PYTHONHASHSEED="0")
+    env = dict(os.environ, PYTHONHASHSEED=hash_seed)
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=3600)
     if check and r.returncode != 0:
         raise AssertionError(f"snakemake {' '.join(args)} failed ({r.returncode}):\n{r.stdout[-4000:]}\n{r.stderr[-6000:]}")

@@ -350,7 +350,8 @@ def test_rerun_is_deterministic(run, tmp_path):
     """The rules that draw random numbers or split work over processes (segmentation,
     RANSAC of the all-frame calibration and of every trial) and those that evaluate their
     results into the trial table, forced to run again in another working folder on the built
-    results, write the same bytes. (Table 1 and the figures are drawn from that table.)"""
+    results and with another hash seed (a user's runs each get their own), write the same bytes.
+    (Table 1 and the figures are drawn from that table.)"""
     wd, _ = run
     wd2 = copy_of(wd, tmp_path / "again")
     for folder in (wd2 / "data").iterdir():  # the session alone: no dataset skipped (the run would exit 3)
@@ -358,7 +359,7 @@ def test_rerun_is_deterministic(run, tmp_path):
             shutil.rmtree(folder)
     before = {f: (wd / f).read_bytes() for f in DETERMINISTIC}
     forced = ("segment", "measurements", "calibrate_all", "trials", "evaluate")
-    r = snakemake(wd2, "reports/sim_tiny/trials.csv", "--forcerun", *forced)
+    r = snakemake(wd2, "reports/sim_tiny/trials.csv", "--forcerun", *forced, hash_seed="123")
     log = r.stdout + r.stderr
     for rule in forced:
         assert f"rule {rule}:" in log, f"{rule} did not run again:\n{log[-3000:]}"
