@@ -35,7 +35,7 @@ def bad_datasets(data: Path, good: Path) -> dict:
     folder, doc = copy("unknown_field")
     doc["ultrasound"]["colour_depth"] = 8
     (folder / "dataset.yaml").write_text(yaml.safe_dump(doc))
-    out["unknown_field"] = "ultrasound: unknown field 'colour_depth'"
+    out["unknown_field"] = "unknown_field/dataset.yaml: invalid dataset: ultrasound: unknown field 'colour_depth'"
     folder, doc = copy("key_typo")
     doc["ultrasund"] = doc.pop("ultrasound")
     (folder / "dataset.yaml").write_text(yaml.safe_dump(doc))
