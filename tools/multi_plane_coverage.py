@@ -94,7 +94,8 @@ def _seeds(text: str) -> list[int]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description="The stated uncertainty of multi-plane calibrations over simulated sessions "
+                                            "(docs/trust.md, 'Multi-plane at large N, over sessions').")
     p.add_argument("--seeds", type=_seeds, default=_seeds("0-10"), help="e.g. 0-10 or 0,2,3")
     p.add_argument("--switch-off", choices=("none", "phantom_pose", "tracking"), default="none")
     p.add_argument("--sessions", type=Path, default=Path("multi_plane_sessions"),
