@@ -28,12 +28,11 @@ import yaml
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _config() -> dict:
-    from snakemake.utils import validate
+def _options():
+    """The repository configuration's calibration options (the schema's defaults where it is silent)."""
+    from planecal.estimation.options import CalibrationOptions
 
-    cfg = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
-    validate(cfg, str(REPO / "workflow" / "schemas" / "config.schema.yaml"))  # fills the defaults
-    return cfg
+    return CalibrationOptions.from_config(yaml.safe_load((REPO / "config" / "config.yaml").read_text()))
 
 
 def _with_truth(ds, gt: dict, tracking, what: str):
@@ -55,11 +54,10 @@ def _with_truth(ds, gt: dict, tracking, what: str):
     return dataclasses.replace(tracking, sequences=sequences)
 
 
-def session_coverage(root: Path, seed: int, cfg: dict, switch_off: str = "none") -> list[dict]:
+def session_coverage(root: Path, seed: int, options, switch_off: str = "none") -> list[dict]:
     """The coverage rows (one per N) of the multi-plane trials of seed ``seed``'s session, simulated
-    into ``root`` unless it is there."""
+    into ``root`` unless it is there; ``options``: :class:`planecal.estimation.options.CalibrationOptions`."""
     from planecal.dataset import load, load_ground_truth
-    from planecal.estimation.options import CalibrationOptions
     from planecal.imaging.model import dataset_estimate_speed
     from planecal.measurements import dataset_measurements
     from planecal.segmentation.driver import segment_dataset
@@ -76,12 +74,10 @@ def session_coverage(root: Path, seed: int, cfg: dict, switch_off: str = "none")
     if switch_off != "none":
         tracking = _with_truth(ds, gt, tracking, switch_off)
     meas = {"multi_plane": dataset_measurements(ds, tracking, segment_dataset(ds)["sequences"])["multi_plane"]}
-    options = CalibrationOptions.from_config({k: cfg[k] for k in ("ransac", "refine", "competing_models", "diagnostics",
-                                                                  "imaging_model")})
     rows = []
     for n, count in ((10, 10), (20, 10), (30, 1)):
         rows += dataset_trials(meas, root.name, n, TrialsOptions.from_config({"count": count, "seed": 1}), options=options)
-    table, _ = dataset_coverage(rows, ds, gt, dataset_estimate_speed(ds, cfg["imaging_model"]["kind"]))
+    table, _ = dataset_coverage(rows, ds, gt, dataset_estimate_speed(ds, options.imaging.kind))
     return table
 
 
@@ -101,12 +97,12 @@ def main(argv=None) -> int:
     p.add_argument("--sessions", type=Path, default=Path("multi_plane_sessions"),
                    help="folder of the simulated sessions (kept: a second run reuses them)")
     a = p.parse_args(argv)
-    cfg = _config()
+    options = _options()
     print(f"multi-plane trials, switch-off: {a.switch_off}; per seed and N: median true/stated, "
           "true mapping RMS (mm), points within 2 sigma")
     ratio30 = []
     for seed in a.seeds:
-        table = session_coverage(a.sessions / f"s{seed}", seed, cfg, a.switch_off)
+        table = session_coverage(a.sessions / f"s{seed}", seed, options, a.switch_off)
         cells = {r["n_frames"]: r for r in table}
         print(f"seed {seed:3d}: " + " | ".join(
             f"N={n} {cells[n]['ratio_true_to_stated_median']:.2f} {cells[n]['true_mapping_rms_mm_median']:.2f} "

@@ -116,6 +116,10 @@ def canonical_order(image, corners, board) -> tuple[np.ndarray | None, str]:
     return grid.reshape(-1, 2).copy(), ""
 
 
+#: Shorter image side (px) from which :func:`find_board` searches a half-size image first.
+COARSE_MIN_SIDE_PX = 720
+
+
 def find_board(image, board, *, exhaustive: bool = True, refine: bool = True) -> tuple[np.ndarray | None, str]:
     """Find a checkerboard's inner corners, with the reason when it is not found.
 
@@ -156,10 +160,6 @@ def find_board(image, board, *, exhaustive: bool = True, refine: bool = True) ->
     return canonical_order(img, corners, board)
 
 
-#: Shorter image side (px) from which :func:`find_board` searches a half-size image first.
-COARSE_MIN_SIDE_PX = 720
-
-
 def _full_size_grid(img: np.ndarray, rows: int, cols: int, exhaustive: bool, refine: bool):
     """The grid found on the whole image ((rows*columns, 2), OpenCV's order; refined if ``refine``)
     and "", or None and the reason."""
@@ -171,13 +171,12 @@ def _full_size_grid(img: np.ndarray, rows: int, cols: int, exhaustive: bool, ref
     base = cv2.CALIB_CB_NORMALIZE_IMAGE
     slow = base | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
     for flags in [base] + ([slow] if exhaustive else []):
-        found, raw = cv2.findChessboardCornersSB(img, (cols, rows), flags=flags)
-        if found and raw is not None and len(raw) == rows * cols:
+        corners = _sb_grid(img, rows, cols, flags)
+        if corners is not None:
             break
     else:
         return None, (f"board {rows}x{cols} (rows x columns of inner corners: {cols} along the marker's x axis, "
                       f"{rows} along y) not found")
-    corners = raw.reshape(-1, 2).astype(float)
     if not np.all(np.isfinite(corners)):
         return None, f"board {rows}x{cols}: non-finite corners"
     return (refine_corners(img, corners, rows, cols) if refine else corners), ""
@@ -190,14 +189,25 @@ def _coarse_grid(img: np.ndarray, rows: int, cols: int) -> np.ndarray | None:
     import cv2
 
     small = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
-    found, raw = cv2.findChessboardCornersSB(small, (cols, rows), flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
-    if not found or raw is None or len(raw) != rows * cols:
+    raw = _sb_grid(small, rows, cols, cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if raw is None:
         return None
-    coarse = (raw.reshape(-1, 2).astype(float) + 0.5) * 2.0 - 0.5  # pixel centres: (u + 0.5) scales
+    coarse = (raw + 0.5) * 2.0 - 0.5  # pixel centres: (u + 0.5) scales
     if not np.all(np.isfinite(coarse)):
         return None
     fine, converged = _refined(img, coarse, rows, cols)
     return fine if converged.all() else None
+
+
+def _sb_grid(img: np.ndarray, rows: int, cols: int, flags: int) -> np.ndarray | None:
+    """``cv2.findChessboardCornersSB`` with ``flags``: the whole grid, shape (rows*columns, 2) in
+    OpenCV's order, or None when it is not found or incomplete."""
+    import cv2
+
+    found, raw = cv2.findChessboardCornersSB(img, (cols, rows), flags=flags)
+    if not found or raw is None or len(raw) != rows * cols:
+        return None
+    return raw.reshape(-1, 2).astype(float)
 
 
 def refine_corners(image: np.ndarray, corners: np.ndarray, rows: int, cols: int) -> np.ndarray:
