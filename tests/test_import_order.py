@@ -49,3 +49,28 @@ def test_readers_of_calibration_documents_do_not_load_the_kernels():
     readers, procedure = r.stdout.strip().splitlines()
     assert readers == "[]", readers
     assert "planecal.solvers.batch" in procedure, procedure
+
+
+def test_the_command_line_starts_without_the_optimiser_and_the_kernels():
+    """Building ``planecal``'s parser (``--help``, ``--version``, an option refused before any
+    work) imports neither scipy.optimize (0.7 s of every start when ``planecal.temporal.lag``
+    imported it at the top) nor the compiled kernels; estimating a lag does import the optimiser (and finds the shift of two sine signals)."""
+    code = ("import sys\n"
+            "from planecal.cli import build_parser\n"
+            "build_parser()\n"
+            "seen = lambda: sorted(m for m in sys.modules if m in ('scipy.optimize', 'numba'))\n"
+            "print(seen())\n"
+            "import numpy as np\n"
+            "from planecal.temporal import PositionSignal, estimate_lag\n"
+            "t = np.arange(200) * 0.05\n"
+            "y = 30 * np.sin(2 * np.pi * 0.5 * t)\n"
+            "i = np.arange(t.size)\n"
+            "est = estimate_lag(PositionSignal(t, y, 'px', i), PositionSignal(t, 20 * np.sin(2 * np.pi * 0.5 * (t - 0.04)), 'mm', i))\n"
+            "print(seen())\n"
+            "print(est.tracker_lag_s)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    parser, lag, lag_s = r.stdout.strip().splitlines()
+    assert parser == "[]", parser
+    assert "scipy.optimize" in lag, lag
+    assert abs(abs(float(lag_s)) - 0.04) < 1e-3, lag_s  # the 40 ms shift

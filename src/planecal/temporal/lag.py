@@ -36,7 +36,6 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from planecal.errors import CalibrationFailedError, DatasetError, InsufficientMeasurementsError
 from planecal.options import schema_default
@@ -238,6 +237,8 @@ def estimate_lag(video: PositionSignal, tracker: PositionSignal, *, max_lag_s: f
 
     def score(lag, k):
         return _pearson(yv[k], np.interp(tv[k] + lag, tt, yt))
+
+    from scipy.optimize import minimize_scalar  # here, not at the top: importing scipy.optimize costs every CLI start 0.7 s
 
     outliers: list = []
     for it in range(6):
