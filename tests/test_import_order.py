@@ -53,8 +53,9 @@ def test_readers_of_calibration_documents_do_not_load_the_kernels():
 
 def test_the_command_line_starts_without_the_optimiser_and_the_kernels():
     """Building ``planecal``'s parser (``--help``, ``--version``, an option refused before any
-    work) imports neither scipy.optimize (0.7 s of every start when ``planecal.temporal.lag``
-    imported it at the top) nor the compiled kernels; estimating a lag does import the optimiser (and finds the shift of two sine signals)."""
+    work) imports neither scipy.optimize (0.5 of the 1.05 CPU-s of a start when
+    ``planecal.temporal.lag`` imported it at the top) nor the compiled kernels; estimating a lag
+    does import the optimiser (and finds the shift of two sine signals)."""
     code = ("import sys\n"
             "from planecal.cli import build_parser\n"
             "build_parser()\n"

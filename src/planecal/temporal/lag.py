@@ -238,7 +238,7 @@ def estimate_lag(video: PositionSignal, tracker: PositionSignal, *, max_lag_s: f
     def score(lag, k):
         return _pearson(yv[k], np.interp(tv[k] + lag, tt, yt))
 
-    from scipy.optimize import minimize_scalar  # here, not at the top: importing scipy.optimize costs every CLI start 0.7 s
+    from scipy.optimize import minimize_scalar  # here, not at the top: it cost every planecal command's start 0.5 CPU-s
 
     outliers: list = []
     for it in range(6):
