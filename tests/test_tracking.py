@@ -502,6 +502,7 @@ def test_large_images_are_searched_at_half_size_with_the_full_size_corners(tiny_
         return real_search(image, size, flags=flags)
 
     monkeypatch.setattr(cv2, "findChessboardCornersSB", spy)
+    coarse_min_side = board_module.COARSE_MIN_SIDE_PX
     truth_of = {(k, f["id"]): f for k in ("single_plane", "multi_plane") for f in gt["sequences"][k]["frames"]}
     frames = [(f, truth_of[k, f.id]) for k in ("single_plane", "multi_plane") for f in ds.sequences[k].frames[:2]]
     for frame, truth in frames:
@@ -512,7 +513,7 @@ def test_large_images_are_searched_at_half_size_with_the_full_size_corners(tiny_
         assert searched == [(image.shape[0] // 2, image.shape[1] // 2)], searched
         monkeypatch.setattr(board_module, "COARSE_MIN_SIDE_PX", 10**6)
         full, _ = find_board(image, probe)
-        monkeypatch.setattr(board_module, "COARSE_MIN_SIDE_PX", 720)
+        monkeypatch.setattr(board_module, "COARSE_MIN_SIDE_PX", coarse_min_side)
         assert np.abs(coarse - full).max() < 0.02, np.abs(coarse - full).max()
         assert np.linalg.norm(coarse - truth_corners(gt, truth["camera_from_marker"], probe), axis=1).max() < 0.25
         blind_half_size, searched[:] = True, []
