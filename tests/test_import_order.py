@@ -75,3 +75,30 @@ def test_the_command_line_starts_without_the_optimiser_and_the_kernels():
     assert parser == "[]", parser
     assert "scipy.optimize" in lag, lag
     assert abs(abs(float(lag_s)) - 0.04) < 1e-3, lag_s  # the 40 ms shift
+
+
+def test_live_says_a_missing_server_before_loading_the_kernels(tmp_path):
+    """``planecal live`` connects before its session loads the segmentation's compiled kernels:
+    with nothing listening, the error comes without them (measured: 0.8 s from a cold numba
+    cache, where loading them first took 27.5 s). The switch: building the session does load them."""
+    import socket
+
+    with socket.socket() as s:  # a port nothing listens on: bound, never listening
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        code = ("import sys\n"
+                "from planecal.cli import main\n"
+                f"rc = main(['live', '--plane', 'unknown', '--port', '{port}', '--out', {str(tmp_path / 'out')!r}])\n"
+                "seen = lambda: sorted(m for m in sys.modules if m in ('numba', 'planecal.segmentation.kernels'))\n"
+                "print(rc, seen())\n"
+                "from planecal.live.modes import UnknownPlaneMode\n"
+                "from planecal.live.session import LiveSession\n"
+                "LiveSession(UnknownPlaneMode(nominal_spacing_mm=None, speeds={}))\n"
+                "print(seen())")
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    refused, session = r.stdout.strip().splitlines()
+    assert refused == "2 []", refused
+    assert "cannot connect to an OpenIGTLink server" in r.stderr, r.stderr
+    assert "planecal.segmentation.kernels" in session, session
+    assert not (tmp_path / "out").exists()  # nothing written

@@ -96,6 +96,7 @@ def main_live(args) -> int:
     from planecal.live.client import run_live
     from planecal.live.defaults import SCANNER_M_S, WATER_20C_M_S
     from planecal.live.display import RerunDisplay, TerminalDisplay
+    from planecal.live.igtl import IgtlReceiver
     from planecal.live.modes import KnownPlaneMode, UnknownPlaneMode
     from planecal.live.selection import FrameSelector
     from planecal.live.session import LiveSession
@@ -118,17 +119,26 @@ def main_live(args) -> int:
         if args.calibration_speed is None:
             print(f"planecal live: note: the medium is taken as water at 20 C ({WATER_20C_M_S:g} m/s), written into "
                   "the saved dataset; give --calibration-speed M_S for another medium", file=sys.stderr)
-    displays = [TerminalDisplay()]
-    if args.viewer or args.serve_web or args.rrd:
-        target = "spawn" if args.viewer else ("serve-web" if args.serve_web else args.rrd)
-        displays.append(RerunDisplay(target, web_port=args.web_port))
-        if args.serve_web:
-            print(f"planecal live: Rerun web viewer served (data at {displays[-1].url})", file=sys.stderr)
-    session = LiveSession(mode, target_mm=args.target_mm, selector=FrameSelector(args.min_motion_mm),
-                          max_kept=args.max_kept)
+    # connected before the session loads the segmentation's compiled kernels (seconds; tens of
+    # seconds while a fresh install compiles them): a server that is not there is said at once.
+    # Meanwhile the receiver's thread reads into its bounded queue.
+    receiver = IgtlReceiver(args.host, args.port)
+    try:
+        displays = [TerminalDisplay()]
+        if args.viewer or args.serve_web or args.rrd:
+            target = "spawn" if args.viewer else ("serve-web" if args.serve_web else args.rrd)
+            displays.append(RerunDisplay(target, web_port=args.web_port))
+            if args.serve_web:
+                print(f"planecal live: Rerun web viewer served (data at {displays[-1].url})", file=sys.stderr)
+        session = LiveSession(mode, target_mm=args.target_mm, selector=FrameSelector(args.min_motion_mm),
+                              max_kept=args.max_kept)
+    except BaseException:
+        receiver.close()
+        raise
     res = run_live(session, host=args.host, port=args.port, image_name=args.image, transform_name=args.transform,
                    tracker_lag_s=args.tracker_lag_s, timeout_s=args.timeout, out_dir=out, displays=displays,
-                   every_frame=args.every_frame, max_frames=args.max_frames, calibration_speed_m_s=speed)
+                   every_frame=args.every_frame, max_frames=args.max_frames, calibration_speed_m_s=speed,
+                   receiver=receiver)
     for d in displays:
         d.close()
     from contextlib import nullcontext

@@ -305,13 +305,17 @@ class _Run:
 def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name: str | None = None,
              transform_name: str = "ProbeToReference", tracker_lag_s: float = 0.0, timeout_s: float = 10.0,
              out_dir=None, displays=(), every_frame: bool = False, max_frames: int | None = None,
-             source: str | None = None, calibration_speed_m_s: float | None = None) -> LiveResult:
+             source: str | None = None, calibration_speed_m_s: float | None = None,
+             receiver: IgtlReceiver | None = None) -> LiveResult:
     """Run a live session on a stream (see the module docstring).
 
     Parameters
     ----------
     session : LiveSession
         The first segment's (later segments get one like it, :meth:`LiveSession.spawn`).
+    receiver : IgtlReceiver, optional
+        A connection already made to ``host:port`` (taken over: closed when the session ends);
+        default: made here.
     image_name : str, optional
         The image device's name; default: the stream's first IMAGE device (and a new name that
         takes over is followed, as a new segment). Given, only that name is taken.
@@ -328,7 +332,8 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
         Only when the connection cannot be made (nothing was collected); every later ending
         returns, with the outputs written.
     """
-    receiver = IgtlReceiver(host, port)
+    if receiver is None:
+        receiver = IgtlReceiver(host, port)
     run = _Run(session, receiver, image_name=image_name, transform_name=transform_name, tracker_lag_s=tracker_lag_s,
                timeout_s=timeout_s, every_frame=every_frame, max_frames=max_frames, displays=displays,
                where=f"{host}:{port}")
