@@ -78,27 +78,45 @@ def test_the_command_line_starts_without_the_optimiser_and_the_kernels():
 
 
 def test_live_says_a_missing_server_before_loading_the_kernels(tmp_path):
-    """``planecal live`` connects before its session loads the segmentation's compiled kernels:
-    with nothing listening, the error comes without them (measured: 0.8 s from a cold numba
-    cache, where loading them first took 27.5 s). The switch: building the session does load them."""
+    """``planecal live`` connects before it loads the line detection's compiled kernels, and
+    prints an ending without a calibration without loading the estimation's: a refused port is
+    said without any kernel, a server that sends nothing without the estimation's (measured from
+    a cold numba cache: a refused port 27.5 s -> 0.8 s; Ctrl-C while the line detection compiles
+    36 s -> 0.7 s to the exit). The switches: a session loads the line detection when prepared,
+    and the estimation's kernels load with the calibration's printer the ending uses when there
+    is a calibration."""
     import socket
 
-    with socket.socket() as s:  # a port nothing listens on: bound, never listening
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    with socket.socket() as closed, socket.socket() as silent:
+        closed.bind(("127.0.0.1", 0))  # bound, never listening: refused
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(1)  # the kernel accepts the connection; nothing is ever sent
         code = ("import sys\n"
                 "from planecal.cli import main\n"
-                f"rc = main(['live', '--plane', 'unknown', '--port', '{port}', '--out', {str(tmp_path / 'out')!r}])\n"
-                "seen = lambda: sorted(m for m in sys.modules if m in ('numba', 'planecal.segmentation.kernels'))\n"
+                "seen = lambda: sorted(m for m in sys.modules if m in ('numba', 'planecal.segmentation.kernels', "
+                "'planecal.estimation.scoring'))\n"
+                f"rc = main(['live', '--plane', 'unknown', '--port', '{closed.getsockname()[1]}', '--out', {str(tmp_path / 'a')!r}])\n"
                 "print(rc, seen())\n"
-                "from planecal.live.modes import UnknownPlaneMode\n"
-                "from planecal.live.session import LiveSession\n"
-                "LiveSession(UnknownPlaneMode(nominal_spacing_mm=None, speeds={}))\n"
+                f"rc = main(['live', '--plane', 'unknown', '--port', '{silent.getsockname()[1]}', '--timeout', '0.5', "
+                f"'--out', {str(tmp_path / 'b')!r}])\n"
+                "print(rc, seen())\n"
+                "import planecal.cli.calibrate\n"
                 "print(seen())")
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+        probe = ("import sys\n"
+                 "from planecal.live.modes import UnknownPlaneMode\n"
+                 "from planecal.live.session import LiveSession\n"
+                 "session = LiveSession(UnknownPlaneMode(nominal_spacing_mm=None, speeds={}), background=False)\n"
+                 "print('planecal.segmentation.kernels' in sys.modules)\n"
+                 "session.prepare()\n"
+                 "print('planecal.segmentation.kernels' in sys.modules)")
+        p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
-    refused, session = r.stdout.strip().splitlines()
+    refused, nothing_sent, printer = r.stdout.strip().splitlines()
     assert refused == "2 []", refused
     assert "cannot connect to an OpenIGTLink server" in r.stderr, r.stderr
-    assert "planecal.segmentation.kernels" in session, session
-    assert not (tmp_path / "out").exists()  # nothing written
+    assert not (tmp_path / "a").exists()  # nothing written
+    assert nothing_sent == "7 ['numba', 'planecal.segmentation.kernels']", nothing_sent  # no_frames, no estimation
+    assert "sent nothing" in r.stderr and (tmp_path / "b" / "live.json").is_file(), r.stderr
+    assert "planecal.estimation.scoring" in printer, printer
+    assert p.returncode == 0 and p.stdout.split() == ["False", "True"], p.stdout + p.stderr[-2000:]

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 from igtl_peer import KILLABLE, PyigtlPeer, frames_of, image_msg, raw_server, transform_msg
 
@@ -231,6 +232,59 @@ def test_the_receive_queue_is_bounded_and_loses_nothing():
     assert kind == "end" and np.allclose(got, np.arange(300) * 0.01, atol=1e-6)
 
 
+def test_a_receiver_not_started_reads_nothing_until_started():
+    """``start=False``: the connection is made (the server is there) but nothing is read, TCP
+    holding the server back, until ``start()``; then every message arrives, in order."""
+    from planecal.live.igtl import IgtlReceiver
+
+    peer = PyigtlPeer()
+    peer.in_thread([[transform_msg(np.eye(4), k * 0.01)] for k in range(50)])
+    rx = IgtlReceiver("127.0.0.1", peer.port, start=False)
+    peer.wait_client(30)
+    time.sleep(0.5)
+    assert rx.queue.qsize() == 0 and not rx.thread.is_alive()
+    rx.start()
+    rx.start()  # once
+    got = []
+    while True:
+        kind, item, _ = rx.queue.get(timeout=10)
+        if kind != "message":
+            break
+        got.append(item.timestamp)
+    rx.close()
+    assert kind == "end" and np.allclose(got, np.arange(50) * 0.01, atol=1e-6)
+
+
+@pytest.mark.parametrize("ctrl_c", [True, False])
+def test_a_ctrl_c_that_a_library_turns_into_another_error_is_still_the_interruption(tmp_path, ctrl_c):
+    """numba's compiler, interrupted by Ctrl-C (a fresh install's first session compiling the
+    line detection), raises a RuntimeError instead of the KeyboardInterrupt: the session still
+    ends as interrupted (exit 130, what was collected written). The switch: the same error with
+    no Ctrl-C is an error inside planecal (exit 1)."""
+    prev = signal.signal(signal.SIGINT, signal.default_int_handler)  # a test worker may run with SIGINT ignored
+    try:
+        session = _session()
+
+        def prepare():  # as numba's compiler does with a KeyboardInterrupt in its passes
+            try:
+                if ctrl_c:
+                    os.kill(os.getpid(), signal.SIGINT)
+                    time.sleep(5)
+            except KeyboardInterrupt:
+                pass
+            raise RuntimeError("no compiled object yet for <Library '_inv3'>")
+
+        session.prepare = prepare
+        peer = PyigtlPeer()
+        res = run_live(session, port=peer.port, out_dir=tmp_path / "o", timeout_s=5)
+        peer.stop()
+    finally:
+        signal.signal(signal.SIGINT, prev)
+    assert res.ending.key == ("interrupted" if ctrl_c else "internal_error"), res.ending
+    assert res.ending.exit_status == (130 if ctrl_c else 1)
+    assert _log(tmp_path / "o")["stop_reason"] == res.ending.key
+
+
 # --------------------------------------------------------------------------- endings
 def _cli(args, tmp_path, name="o"):
     from planecal.cli import main
@@ -332,7 +386,11 @@ def test_ctrl_c_exits_130_with_the_summary_and_a_second_one_at_once(tmp_path):
     as fast as read runs, then Ctrl-C again: it ends at once."""
     im, P, t = _scene_frames(40, (160, 120), seed=8)
     peers = [PyigtlPeer() for _ in range(3)]  # (a) sends nothing: Ctrl-C is not "name the image stream"
-    procs = [_live_process(peer.port, tmp_path / name) for peer, name in zip(peers, "abc")]
+    # (c) is a replay served as fast as read: --every-frame, or the scheduler skips the images that
+    # wait while the first ones are processed (they arrive at once: the session connects before
+    # it loads the line detection, and reads once it has)
+    procs = [_live_process(peer.port, tmp_path / name, *(("--every-frame",) if name == "c" else ()))
+             for peer, name in zip(peers, "abc")]
     try:
         peers[1].in_thread(frames_of(im, P, t), rate_hz=10.0, close=False)
         peers[2].in_thread(frames_of(im, P, t), close=False)

@@ -119,10 +119,12 @@ def main_live(args) -> int:
         if args.calibration_speed is None:
             print(f"planecal live: note: the medium is taken as water at 20 C ({WATER_20C_M_S:g} m/s), written into "
                   "the saved dataset; give --calibration-speed M_S for another medium", file=sys.stderr)
-    # connected before the session loads the segmentation's compiled kernels (seconds; tens of
+    # connected before the session loads the line detection's compiled kernels (seconds; tens of
     # seconds while a fresh install compiles them): a server that is not there is said at once.
-    # Meanwhile the receiver's thread reads into its bounded queue.
-    receiver = IgtlReceiver(args.host, args.port)
+    # Nothing is read until they are loaded (run_live), so no backlog builds up meanwhile.
+    receiver = IgtlReceiver(args.host, args.port, start=False)
+    print(f"planecal live: connected to {receiver.where}; loading the compiled line detection (up to a minute "
+          "the first time after an install, while it compiles)", file=sys.stderr)
     try:
         displays = [TerminalDisplay()]
         if args.viewer or args.serve_web or args.rrd:
@@ -153,8 +155,6 @@ def main_live(args) -> int:
 def report(res, out: Path, medium=None) -> int:
     """Print how the session ended, each segment's calibration and what was written; returns
     the exit status of the ending (:mod:`planecal.live.endings`)."""
-    from planecal.cli.calibrate import format_calibration
-
     e = res.ending
     kept = sum(len(s.session.records) for s in res.segments)
     skipped = sum(s.session.dropped_by_reason.get("skipped", 0) for s in res.segments)
@@ -173,6 +173,10 @@ def report(res, out: Path, medium=None) -> int:
         f, s = seg.final, seg.session
         tag = f"segment {seg.index} ({seg.why}): " if several else ""
         if f is not None and f.outcome is not None:
+            # imported only to print a calibration: it loads the estimation's compiled kernels (from
+            # the cache the recalibration worker wrote; compiled here, tens of seconds, if none ran)
+            from planecal.cli.calibrate import format_calibration
+
             print(format_calibration(f.outcome, f"{out.name} (live{', segment ' + str(seg.index) if several else ''}, "
                                                 f"{f.n_frames} frames)"))
             for w in f.outcome.warnings:

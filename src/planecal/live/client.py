@@ -314,8 +314,8 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
     session : LiveSession
         The first segment's (later segments get one like it, :meth:`LiveSession.spawn`).
     receiver : IgtlReceiver, optional
-        A connection already made to ``host:port`` (taken over: closed when the session ends);
-        default: made here.
+        A connection already made to ``host:port``, reading or not yet (taken over: started once
+        the session is prepared, closed when it ends); default: made here.
     image_name : str, optional
         The image device's name; default: the stream's first IMAGE device (and a new name that
         takes over is followed, as a new segment). Given, only that name is taken.
@@ -337,27 +337,33 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
     run = _Run(session, receiver, image_name=image_name, transform_name=transform_name, tracker_lag_s=tracker_lag_s,
                timeout_s=timeout_s, every_frame=every_frame, max_frames=max_frames, displays=displays,
                where=f"{host}:{port}")
-    end, guard = None, None
+    end, guard, ctrl_c = None, None, _CtrlC()
     try:
-        while end is None:
-            end = run.drain(0.0 if run.scheduler.ready else 0.05)
-            run.step()
-            run.poll()
-            if end is None and run.session.done:
-                end = ending(run.session.stop_key, run.session.stop_reason)
-            if end is None and max_frames is not None and run.received() >= max_frames:
-                end = ending("max_frames", f"{max_frames} images received (--max-frames)")
-        run.settle(end)
+        with ctrl_c:
+            # the line detection loaded before reading: images that came meanwhile would be a
+            # backlog to skip (a Ctrl-C here ends the session as any other)
+            session.prepare()
+            receiver.start()
+            run.last_msg = time.monotonic()
+            while end is None:
+                end = run.drain(0.0 if run.scheduler.ready else 0.05)
+                run.step()
+                run.poll()
+                if end is None and run.session.done:
+                    end = ending(run.session.stop_key, run.session.stop_reason)
+                if end is None and max_frames is not None and run.received() >= max_frames:
+                    end = ending("max_frames", f"{max_frames} images received (--max-frames)")
+            run.settle(end)
+    except Exception as exc:
+        if ctrl_c.pressed:  # a Ctrl-C that a library turned into another error (numba's compiler does)
+            guard, end = _interrupted(run)
+        else:  # a bug: keep what was collected, say where
+            end = ending("internal_error", f"an error inside planecal: {type(exc).__name__}: {exc}",
+                         f"{type(exc).__name__}: {exc}")
+            log.error("planecal live: %s", traceback.format_exc())
+            run.internal_traceback = traceback.format_exc()
     except KeyboardInterrupt:
-        guard = second_interrupt_exits().__enter__()  # from the first Ctrl-C on, a second one exits at once
-        end = ending("interrupted", "interrupted (Ctrl-C)" if run.images_seen else
-                     "interrupted (Ctrl-C) before any image arrived")
-        run.settle(end)
-    except Exception as exc:  # a bug: keep what was collected, say where
-        end = ending("internal_error", f"an error inside planecal: {type(exc).__name__}: {exc}",
-                     f"{type(exc).__name__}: {exc}")
-        log.error("planecal live: %s", traceback.format_exc())
-        run.internal_traceback = traceback.format_exc()
+        guard, end = _interrupted(run)
     finally:
         receiver.close()
     with second_interrupt_exits():
@@ -382,6 +388,39 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
     if guard is not None:
         guard.__exit__(None, None, None)
     return res
+
+
+def _interrupted(run):
+    """End ``run`` as interrupted; returns (the guard that makes a second Ctrl-C exit at once, the ending)."""
+    guard = second_interrupt_exits().__enter__()  # from the first Ctrl-C on, a second one exits at once
+    end = ending("interrupted", "interrupted (Ctrl-C)" if run.images_seen else
+                 "interrupted (Ctrl-C) before any image arrived")
+    run.settle(end)
+    return guard, end
+
+
+class _CtrlC:
+    """While entered (main thread, Python's own SIGINT handler in place), records that Ctrl-C was
+    pressed and raises KeyboardInterrupt as that handler does: numba's compiler turns the
+    KeyboardInterrupt into a RuntimeError, which is then still taken as the interruption."""
+
+    pressed = False
+
+    def __enter__(self):
+        self.prev = None
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self.prev = signal.signal(signal.SIGINT, self._on_sigint)
+        return self
+
+    def _on_sigint(self, signum, frame):
+        self.pressed = True
+        raise KeyboardInterrupt
+
+    def __exit__(self, *exc):
+        if self.prev is not None:
+            signal.signal(signal.SIGINT, self.prev)
+        return False
 
 
 class second_interrupt_exits:

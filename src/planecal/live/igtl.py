@@ -204,13 +204,18 @@ class IgtlReceiver:
     queue holds at most ``max_queued`` items; when it is full the thread waits (TCP then holds
     the server back), so the memory is bounded whatever the stream's rate.
 
+    With ``start=False`` the connection is made but nothing is read until :meth:`start` (TCP
+    holds the server back meanwhile): a caller can check that the server is there before it
+    spends time getting ready, and not come back to a backlog.
+
     Raises
     ------
     StreamError
         If the connection cannot be made.
     """
 
-    def __init__(self, host: str, port: int, *, connect_timeout_s: float = 5.0, max_queued: int = RECEIVE_QUEUE):
+    def __init__(self, host: str, port: int, *, connect_timeout_s: float = 5.0, max_queued: int = RECEIVE_QUEUE,
+                 start: bool = True):
         self.where = f"{host}:{port}"
         try:
             self.sock = socket.create_connection((host, int(port)), timeout=connect_timeout_s)
@@ -221,7 +226,13 @@ class IgtlReceiver:
         self.queue: queue.Queue = queue.Queue(maxsize=max(1, int(max_queued)))
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._run, name="igtl-receiver", daemon=True)
-        self.thread.start()
+        if start:
+            self.thread.start()
+
+    def start(self) -> None:
+        """Start reading (once; a no-op when reading already)."""
+        if self.thread.ident is None:
+            self.thread.start()
 
     def _put(self, kind, item) -> None:
         entry = (kind, item, time.monotonic())
@@ -254,4 +265,5 @@ class IgtlReceiver:
         except OSError:
             pass
         self.sock.close()
-        self.thread.join(timeout=2.0)
+        if self.thread.ident is not None:
+            self.thread.join(timeout=2.0)

@@ -114,7 +114,8 @@ class LiveSession:
         (and confident).
     selector : FrameSelector, optional
     segmentation : dict, optional
-        ``segmentation`` options (the schema's defaults otherwise).
+        ``segmentation`` options (the schema's defaults otherwise), checked by :meth:`prepare`
+        (the segmentation's compiled kernels load then, not when the session is made).
     background : bool
         Recalibrate in a worker process (True) or in-line after every ``recalibrate_every`` kept
         frames (False: deterministic, for simulations and tests).
@@ -127,13 +128,11 @@ class LiveSession:
     def __init__(self, mode, *, target_mm: float = DEFAULT_TARGET_MM, selector: FrameSelector | None = None,
                  segmentation: dict | None = None, background: bool = True, recalibrate_every: int = 1,
                  max_kept: int = MAX_KEPT):
-        from planecal.segmentation import SegmentationOptions
-
         self.mode = mode
         self.target_mm = float(target_mm)
         self.selector = selector if selector is not None else FrameSelector()
         self.segmentation = segmentation
-        self.seg_options = SegmentationOptions.from_config(segmentation)
+        self.seg_options = None  # made at the first image: importing the segmentation loads its compiled kernels
         self.background = bool(background)
         self.recalibrate_every = max(1, int(recalibrate_every))
         self.max_kept = max(int(max_kept), int(mode.min_frames))
@@ -156,6 +155,15 @@ class LiveSession:
         self._executor = None
         self._rebuild = False
 
+    def prepare(self) -> None:
+        """Load the line detection (its compiled kernels: seconds, tens of seconds the first time
+        after an install) and check the ``segmentation`` options; the first image does it if
+        this was not called."""
+        if self.seg_options is None:
+            from planecal.segmentation import SegmentationOptions
+
+            self.seg_options = SegmentationOptions.from_config(self.segmentation)
+
     def spawn(self, mode) -> LiveSession:
         """A new session with this one's settings on ``mode`` (a new segment of the stream)."""
         return LiveSession(mode, target_mm=self.target_mm, selector=FrameSelector(self.selector.min_motion_mm,
@@ -171,6 +179,7 @@ class LiveSession:
         """
         from planecal.segmentation import detect_segments
 
+        self.prepare()
         c0, w0 = time.process_time(), time.perf_counter()
         image = np.asarray(image)
         if self.mode.image_size is None:
