@@ -132,7 +132,7 @@ class LiveSession:
         self.target_mm = float(target_mm)
         self.selector = selector if selector is not None else FrameSelector()
         self.segmentation = segmentation
-        self.seg_options = None  # made at the first image: importing the segmentation loads its compiled kernels
+        self.seg_options = None  # made by prepare(): importing the segmentation loads its compiled kernels
         self.background = bool(background)
         self.recalibrate_every = max(1, int(recalibrate_every))
         self.max_kept = max(int(max_kept), int(mode.min_frames))
