@@ -222,6 +222,12 @@ def test_the_receive_queue_is_bounded_and_loses_nothing():
     rx = IgtlReceiver("127.0.0.1", peer.port, max_queued=8)
     time.sleep(1.0)
     assert rx.queue.qsize() <= 8
+    kind, got = _read_to_the_end(rx)
+    assert kind == "end" and np.allclose(got, np.arange(300) * 0.01, atol=1e-6)
+
+
+def _read_to_the_end(rx):
+    """(the kind of the last item, the time stamps of the messages before it); closes ``rx``."""
     got = []
     while True:
         kind, item, _ = rx.queue.get(timeout=10)
@@ -229,7 +235,7 @@ def test_the_receive_queue_is_bounded_and_loses_nothing():
             break
         got.append(item.timestamp)
     rx.close()
-    assert kind == "end" and np.allclose(got, np.arange(300) * 0.01, atol=1e-6)
+    return kind, got
 
 
 def test_a_receiver_not_started_reads_nothing_until_started():
@@ -245,13 +251,7 @@ def test_a_receiver_not_started_reads_nothing_until_started():
     assert rx.queue.qsize() == 0 and not rx.thread.is_alive()
     rx.start()
     rx.start()  # once
-    got = []
-    while True:
-        kind, item, _ = rx.queue.get(timeout=10)
-        if kind != "message":
-            break
-        got.append(item.timestamp)
-    rx.close()
+    kind, got = _read_to_the_end(rx)
     assert kind == "end" and np.allclose(got, np.arange(50) * 0.01, atol=1e-6)
 
 
