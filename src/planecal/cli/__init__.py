@@ -173,6 +173,10 @@ def _run(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     args = build_parser().parse_args(argv)
+    if args.command in ("calibrate", "temporal", "simulate"):
+        from planecal.pipeline.jobs import setup_logging
+
+        setup_logging(None)  # before the command's imports: a first run's compile of the kernels is told
     try:
         return _run(args)
     except PlanecalError as exc:

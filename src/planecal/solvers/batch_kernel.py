@@ -15,9 +15,11 @@ but a machine may lack it); the array code is used then.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import tempfile
+import threading
 from contextlib import contextmanager
 
 import numpy as np
@@ -345,6 +347,36 @@ def compile_lock(name: str = "kernels", *, blocking: bool = True):
 
 _DEFERRED: list = []  # (name, load) of the kernels another process was loading when asked
 
+#: A kernel set that takes longer than this (s) to load is being compiled (from numba's cache a set
+#: loads in 0.1-0.3 s): the user is told once per process why nothing else happens meanwhile.
+SLOW_LOAD_NOTICE_S = 2.0
+_slow_load_told = threading.Event()
+
+
+@contextmanager
+def _slow_load_notice():
+    """Log, once per process, that loading takes a while when the ``with`` block outlasts
+    :data:`SLOW_LOAD_NOTICE_S` (a fresh install compiles the kernels: the first command's ~30 s
+    of silence before its first line, otherwise)."""
+    if _slow_load_told.is_set():
+        yield
+        return
+
+    def tell():
+        if not _slow_load_told.is_set():
+            _slow_load_told.set()
+            logging.getLogger("planecal").info(
+                "loading planecal's compiled kernels is taking a while: the first run after an install or an upgrade "
+                "compiles them into numba's cache (about half a minute, once)")
+
+    timer = threading.Timer(SLOW_LOAD_NOTICE_S, tell)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+
 
 def load_or_defer(name: str, load) -> None:
     """Load the compiled kernel ``name`` now (``load()``), unless another process holds its lock
@@ -353,7 +385,8 @@ def load_or_defer(name: str, load) -> None:
     jobs) so compile different kernels side by side, instead of one waiting for all of them."""
     with compile_lock(name, blocking=False) as held:
         if held:
-            load()
+            with _slow_load_notice():
+                load()
             return
     _DEFERRED.append((name, load))
 
@@ -363,5 +396,5 @@ def load_deferred() -> None:
     other process has written by then). A kernel never loaded this way loads at its first call."""
     while _DEFERRED:
         name, load = _DEFERRED.pop(0)
-        with compile_lock(name):
+        with _slow_load_notice(), compile_lock(name):
             load()
