@@ -41,21 +41,36 @@ def test_the_deferred_load_waits_for_the_other_process():
         other.wait(timeout=30)
 
 
-def test_a_slow_load_is_told_once_and_a_quick_one_not_at_all(monkeypatch, caplog):
+def test_a_slow_load_is_told_once_and_a_quick_one_not_at_all(monkeypatch):
     """A kernel set that loads longer than ``SLOW_LOAD_NOTICE_S`` (it compiles: a fresh install)
     gets one log line saying why nothing else happens; a quick load (from the cache) none."""
     import logging
+    import threading
 
     import planecal.solvers.batch_kernel as bk
 
-    monkeypatch.setattr(bk, "_slow_load_told", __import__("threading").Event())
-    caplog.set_level(logging.INFO, logger="planecal")
-    monkeypatch.setattr(bk, "SLOW_LOAD_NOTICE_S", 0.5)
-    load_or_defer(f"test-quick-{uuid.uuid4().hex}", lambda: None)
-    time.sleep(0.7)
-    assert not [r for r in caplog.records if "compiled kernels" in r.getMessage()]
-    monkeypatch.setattr(bk, "SLOW_LOAD_NOTICE_S", 0.05)
-    for _ in range(2):
-        load_or_defer(f"test-slow-{uuid.uuid4().hex}", lambda: time.sleep(0.3))
-    told = [r.getMessage() for r in caplog.records if "compiled kernels" in r.getMessage()]
+    class Collect(logging.Handler):  # on planecal's logger itself: the command line's set-up stops propagation
+        def __init__(self):
+            super().__init__(logging.INFO)
+            self.lines = []
+
+        def emit(self, record):
+            self.lines.append(record.getMessage())
+
+    seen = Collect()
+    logger = logging.getLogger("planecal")
+    monkeypatch.setattr(logger, "level", logging.INFO)
+    logger.addHandler(seen)
+    try:
+        monkeypatch.setattr(bk, "_slow_load_told", threading.Event())
+        monkeypatch.setattr(bk, "SLOW_LOAD_NOTICE_S", 0.5)
+        load_or_defer(f"test-quick-{uuid.uuid4().hex}", lambda: None)
+        time.sleep(0.7)
+        assert not [m for m in seen.lines if "compiled kernels" in m]
+        monkeypatch.setattr(bk, "SLOW_LOAD_NOTICE_S", 0.05)
+        for _ in range(2):
+            load_or_defer(f"test-slow-{uuid.uuid4().hex}", lambda: time.sleep(0.3))
+    finally:
+        logger.removeHandler(seen)
+    told = [m for m in seen.lines if "compiled kernels" in m]
     assert len(told) == 1 and "the first run after an install" in told[0], told
