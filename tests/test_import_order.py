@@ -120,3 +120,25 @@ def test_live_says_a_missing_server_before_loading_the_kernels(tmp_path):
     assert "sent nothing" in r.stderr and (tmp_path / "b" / "live.json").is_file(), r.stderr
     assert "planecal.estimation.scoring" in printer, printer
     assert p.returncode == 0 and p.stdout.split() == ["False", "True"], p.stdout + p.stderr[-2000:]
+
+
+def test_the_command_line_logs_before_it_imports_the_kernels(tmp_path):
+    """``planecal calibrate`` sets up its logging before it imports the command's modules (which
+    load the compiled kernels), so that the line saying a first run is compiling them reaches the
+    terminal: when ``planecal.solvers.batch`` is imported, planecal's logger already has its
+    handler."""
+    code = ("import importlib.abc, logging, sys\n"
+            "seen = []\n"
+            "class Hook(importlib.abc.MetaPathFinder):\n"
+            "    def find_spec(self, name, path, target=None):\n"
+            "        if name == 'planecal.solvers.batch':\n"
+            "            seen.append(len(logging.getLogger('planecal').handlers))\n"
+            "        return None\n"
+            "sys.meta_path.insert(0, Hook())\n"
+            "from planecal.cli import main\n"
+            f"rc = main(['calibrate', {str(tmp_path / 'missing')!r}])\n"
+            "print(rc, seen)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rc, seen = r.stdout.strip().split(" ", 1)
+    assert rc == "2" and seen == "[1]", r.stdout  # a missing dataset is refused, after the kernels' import
