@@ -25,17 +25,16 @@ def lm_effect(dataset: str = "sim_default", sequence: str = "single_plane", root
     from planecal.dataset import load, load_ground_truth
     from planecal.dataset.truth import truth_for_speed
     from planecal.estimation.options import CalibrationOptions
+    from planecal.evaluation.accuracy import calibration_error
     from planecal.imaging.model import dataset_estimate_speed
-    from planecal.trust.metric import image_grid
 
     ds = load(root / "data" / dataset)
     kind = CalibrationOptions.from_config(yaml.safe_load((root / "config" / "config.yaml").read_text())).imaging.kind
     truth = truth_for_speed(load_ground_truth(root / "data" / dataset), float(dataset_estimate_speed(ds, kind)))
-    grid = image_grid(tuple(ds.ultrasound.image_size))
+    size = tuple(ds.ultrasound.image_size)
 
-    def rms_mm(params):
-        c = Calibration.from_params([float(p) for p in params])
-        return float(np.sqrt(np.mean(np.sum((c.image_to_marker(grid) - truth.image_to_marker(grid)) ** 2, axis=1))))
+    def rms_mm(params):  # the trial rows' gt_mapping_mm, for any parameters
+        return calibration_error(Calibration.from_params([float(p) for p in params]), truth, size).mapping_rms_mm
 
     rows = [r for r in csv.DictReader(open(root / "reports" / dataset / "trials.csv"))
             if r["sequence"] == sequence and r["status"] == "ok"]

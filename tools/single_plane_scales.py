@@ -48,6 +48,7 @@ def scale_errors(root: Path, switches=("none", "phantom_pose", "tracking", "trac
     from planecal.calibration import PARAM_NAMES, Calibration
     from planecal.dataset import load, load_ground_truth
     from planecal.dataset.truth import truth_for_speed
+    from planecal.evaluation.accuracy import calibration_error
     from planecal.imaging.model import dataset_estimate_speed
     from planecal.measurements import dataset_measurements
     from planecal.segmentation.driver import segment_dataset
@@ -71,7 +72,7 @@ def scale_errors(root: Path, switches=("none", "phantom_pose", "tracking", "trac
         cal = Calibration.from_params([float(row[k]) for k in PARAM_NAMES])
         e, sd = local_difference(cal, truth), np.sqrt(np.diag(cov_from_row(row)))
         out.append({"switch_off": what, "frames": n, "scale": cal.scale, "truth": truth.scale,
-                    "error_pct": 100 * (cal.scale / truth.scale - 1), "sigmas": e[6:8] / sd[6:8]})
+                    "error_pct": calibration_error(cal, truth).scale_pct, "sigmas": e[6:8] / sd[6:8]})
     return out
 
 
