@@ -1,10 +1,14 @@
 """The compile locks of the numba kernels: a kernel another process is compiling is left for
 later, so that two processes starting on a fresh install compile different kernels at once."""
 
+import os
+import signal
 import subprocess
 import sys
 import time
 import uuid
+
+import pytest
 
 from planecal.solvers.batch_kernel import compile_lock, load_deferred, load_or_defer
 
@@ -68,9 +72,35 @@ def test_a_slow_load_is_told_once_and_a_quick_one_not_at_all(monkeypatch):
         time.sleep(0.7)
         assert not [m for m in seen.lines if "compiled kernels" in m]
         monkeypatch.setattr(bk, "SLOW_LOAD_NOTICE_S", 0.05)
-        for _ in range(2):
-            load_or_defer(f"test-slow-{uuid.uuid4().hex}", lambda: time.sleep(0.3))
+        for _ in range(2):  # a load that lasts until the notice is told (10 s at most: a loaded machine's timer thread)
+            load_or_defer(f"test-slow-{uuid.uuid4().hex}", lambda: bk._slow_load_told.wait(10))
     finally:
         logger.removeHandler(seen)
     told = [m for m in seen.lines if "compiled kernels" in m]
     assert len(told) == 1 and "the first run after an install" in told[0], told
+
+
+@pytest.mark.parametrize("library", ["swallows", "converts", "no_ctrl_c"])
+def test_a_ctrl_c_while_a_kernel_loads_is_an_interruption_whatever_the_library_makes_of_it(library):
+    """A Ctrl-C while numba loads a cached kernel raises inside llvmlite's ctypes callback, which
+    prints and drops it ("swallows"); numba's compiler turns it into a RuntimeError ("converts").
+    Either way the load ends with KeyboardInterrupt (the command's exit 130). The switch: the
+    same RuntimeError with no Ctrl-C stays an error."""
+    prev = signal.signal(signal.SIGINT, signal.default_int_handler)  # a test worker may run with SIGINT ignored
+
+    def load():
+        try:
+            if library != "no_ctrl_c":
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(5)
+        except KeyboardInterrupt:
+            if library == "swallows":
+                return
+        raise RuntimeError("no compiled object yet for <Library '_inv3'>")
+
+    try:
+        with pytest.raises(RuntimeError if library == "no_ctrl_c" else KeyboardInterrupt):
+            load_or_defer(f"test-{uuid.uuid4().hex}", load)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
+    finally:
+        signal.signal(signal.SIGINT, prev)

@@ -285,6 +285,31 @@ def test_a_ctrl_c_that_a_library_turns_into_another_error_is_still_the_interrupt
     assert _log(tmp_path / "o")["stop_reason"] == res.ending.key
 
 
+def test_a_ctrl_c_that_a_library_swallows_still_ends_the_session(tmp_path):
+    """A Ctrl-C while numba loads a cached kernel raises its KeyboardInterrupt inside llvmlite's
+    ctypes callback, which prints it and drops it: the session still ends as interrupted (exit 130)
+    instead of waiting for images that the user no longer wants."""
+    prev = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        session = _session()
+
+        def prepare():  # as ctypes does with an exception raised in a callback
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(5)
+            except KeyboardInterrupt:
+                pass
+
+        session.prepare = prepare
+        peer = PyigtlPeer()
+        res = run_live(session, port=peer.port, out_dir=tmp_path / "o", timeout_s=5)
+        peer.stop()
+    finally:
+        signal.signal(signal.SIGINT, prev)
+    assert res.ending.key == "interrupted" and res.ending.exit_status == 130, res.ending
+    assert _log(tmp_path / "o")["stop_reason"] == "interrupted"
+
+
 # --------------------------------------------------------------------------- endings
 def _cli(args, tmp_path, name="o"):
     from planecal.cli import main

@@ -343,9 +343,11 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
             # the line detection loaded before reading: images that came meanwhile would be a
             # backlog to skip (a Ctrl-C here ends the session as any other)
             session.prepare()
+            ctrl_c.check()
             receiver.start()
             run.last_msg = time.monotonic()
             while end is None:
+                ctrl_c.check()
                 end = run.drain(0.0 if run.scheduler.ready else 0.05)
                 run.step()
                 run.poll()
@@ -401,8 +403,10 @@ def _interrupted(run):
 
 class _CtrlC:
     """While entered (main thread, Python's own SIGINT handler in place), records that Ctrl-C was
-    pressed and raises KeyboardInterrupt as that handler does: numba's compiler turns the
-    KeyboardInterrupt into a RuntimeError, which is then still taken as the interruption."""
+    pressed and raises KeyboardInterrupt as that handler does. Libraries do not always let it
+    through: numba's compiler turns it into a RuntimeError, which is then still taken as the
+    interruption, and a KeyboardInterrupt raised inside a ctypes callback (llvmlite's, while numba
+    loads a cached kernel) is printed and dropped, which :meth:`check` then raises again."""
 
     pressed = False
 
@@ -416,6 +420,11 @@ class _CtrlC:
     def _on_sigint(self, signum, frame):
         self.pressed = True
         raise KeyboardInterrupt
+
+    def check(self):
+        """Raise KeyboardInterrupt if Ctrl-C was pressed (for one a library swallowed)."""
+        if self.pressed:
+            raise KeyboardInterrupt
 
     def __exit__(self, *exc):
         if self.prev is not None:

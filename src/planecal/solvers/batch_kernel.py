@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import signal
 import tempfile
 import threading
 from contextlib import contextmanager
@@ -378,6 +379,36 @@ def _slow_load_notice():
         timer.cancel()
 
 
+@contextmanager
+def _interruptible():
+    """Ctrl-C while a kernel set loads ends the load with KeyboardInterrupt, as anywhere else. The
+    libraries below do not always let it through: numba's compiler turns it into a RuntimeError,
+    and one raised inside llvmlite's ctypes callback (while a cached kernel loads) is printed and
+    dropped, the command going on as if no key had been pressed. Acts only on the main thread with
+    Python's own SIGINT handler in place."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield
+        return
+    pressed = []
+
+    def on_sigint(signum, frame):
+        pressed.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield
+    except Exception as exc:
+        if pressed:
+            raise KeyboardInterrupt from exc
+        raise
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if pressed:
+        raise KeyboardInterrupt
+
+
 def load_or_defer(name: str, load) -> None:
     """Load the compiled kernel ``name`` now (``load()``), unless another process holds its lock
     (it is compiling it into numba's cache): then leave it to :func:`load_deferred`. On a fresh
@@ -385,7 +416,7 @@ def load_or_defer(name: str, load) -> None:
     jobs) so compile different kernels side by side, instead of one waiting for all of them."""
     with compile_lock(name, blocking=False) as held:
         if held:
-            with _slow_load_notice():
+            with _slow_load_notice(), _interruptible():
                 load()
             return
     _DEFERRED.append((name, load))
@@ -396,5 +427,5 @@ def load_deferred() -> None:
     other process has written by then). A kernel never loaded this way loads at its first call."""
     while _DEFERRED:
         name, load = _DEFERRED.pop(0)
-        with _slow_load_notice(), compile_lock(name):
+        with _slow_load_notice(), compile_lock(name), _interruptible():
             load()
