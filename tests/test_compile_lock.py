@@ -72,8 +72,14 @@ def test_a_slow_load_is_told_once_and_a_quick_one_not_at_all(monkeypatch):
         time.sleep(0.7)
         assert not [m for m in seen.lines if "compiled kernels" in m]
         monkeypatch.setattr(bk, "SLOW_LOAD_NOTICE_S", 0.05)
-        for _ in range(2):  # a load that lasts until the notice is told (10 s at most: a loaded machine's timer thread)
-            load_or_defer(f"test-slow-{uuid.uuid4().hex}", lambda: bk._slow_load_told.wait(10))
+
+        def until_told():  # a load that lasts until the notice is logged (10 s at most: a loaded machine's timer thread)
+            deadline = time.monotonic() + 10
+            while not [m for m in seen.lines if "compiled kernels" in m] and time.monotonic() < deadline:
+                time.sleep(0.01)
+
+        load_or_defer(f"test-slow-{uuid.uuid4().hex}", until_told)
+        load_or_defer(f"test-slow-{uuid.uuid4().hex}", lambda: time.sleep(0.3))  # slow too: not told again
     finally:
         logger.removeHandler(seen)
     told = [m for m in seen.lines if "compiled kernels" in m]
