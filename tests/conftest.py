@@ -8,6 +8,7 @@ from __future__ import annotations
 import copy
 import fcntl
 import hashlib
+import logging
 import os
 from contextlib import contextmanager
 
@@ -20,6 +21,19 @@ import pytest
 # second worker starts with the water-tank path's instead, so that the two compile different sets.
 if os.environ.get("PYTEST_XDIST_WORKER") == "gw1":
     import planecal.unknown_plane.normal_search  # noqa: F401
+
+@pytest.fixture(autouse=True)
+def _planecal_logger_restored():
+    """The planecal logger as it was before each test: a test that runs the command line in-process
+    (``planecal.cli.main``) sets up its handlers on the stderr of the moment, which pytest closes
+    after the test, and stops propagation (pytest's caplog then sees nothing in later tests)."""
+    logger = logging.getLogger("planecal")
+    saved = list(logger.handlers), logger.level, logger.propagate
+    yield
+    logger.handlers[:] = saved[0]
+    logger.setLevel(saved[1])
+    logger.propagate = saved[2]
+
 
 TINY_CONFIG = {
     "session": {"n_intrinsics_images": 6, "n_single_plane": 6, "n_multi_plane": 4, "n_validation": 3, "workers": 2},
