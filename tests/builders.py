@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -204,3 +207,33 @@ def rrd_columns(path) -> dict:
             cols.setdefault(name, []).extend(v[0] if isinstance(v, list) and len(v) == 1 and not isinstance(v[0], list)
                                              else v for v in values)
     return out
+
+
+# --------------------------------------------------------------------------- Ctrl-C
+@contextmanager
+def python_sigint_handler():
+    """Python's own SIGINT handler for the ``with`` block (a test worker may run with SIGINT ignored)."""
+    prev = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, prev)
+
+
+def library_under_ctrl_c(behaviour: str):
+    """A stand-in for a library call that gets a Ctrl-C (SIGINT to this process) and passes it on
+    as numba's compiler does (``"converts"``: a RuntimeError) or as llvmlite's ctypes callback does
+    while a cached kernel loads (``"swallows"``: printed and dropped, the call returns);
+    ``"no_ctrl_c"``: the same RuntimeError with no Ctrl-C."""
+
+    def call():
+        try:
+            if behaviour != "no_ctrl_c":
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(5)
+        except KeyboardInterrupt:
+            if behaviour == "swallows":
+                return
+        raise RuntimeError("no compiled object yet for <Library '_inv3'>")
+
+    return call

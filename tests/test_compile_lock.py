@@ -1,7 +1,6 @@
 """The compile locks of the numba kernels: a kernel another process is compiling is left for
 later, so that two processes starting on a fresh install compile different kernels at once."""
 
-import os
 import signal
 import subprocess
 import sys
@@ -9,6 +8,7 @@ import time
 import uuid
 
 import pytest
+from builders import library_under_ctrl_c, python_sigint_handler
 
 from planecal.solvers.batch_kernel import compile_lock, load_deferred, load_or_defer
 
@@ -92,21 +92,7 @@ def test_a_ctrl_c_while_a_kernel_loads_is_an_interruption_whatever_the_library_m
     prints and drops it ("swallows"); numba's compiler turns it into a RuntimeError ("converts").
     Either way the load ends with KeyboardInterrupt (the command's exit 130). The switch: the
     same RuntimeError with no Ctrl-C stays an error."""
-    prev = signal.signal(signal.SIGINT, signal.default_int_handler)  # a test worker may run with SIGINT ignored
-
-    def load():
-        try:
-            if library != "no_ctrl_c":
-                os.kill(os.getpid(), signal.SIGINT)
-                time.sleep(5)
-        except KeyboardInterrupt:
-            if library == "swallows":
-                return
-        raise RuntimeError("no compiled object yet for <Library '_inv3'>")
-
-    try:
+    with python_sigint_handler():
         with pytest.raises(RuntimeError if library == "no_ctrl_c" else KeyboardInterrupt):
-            load_or_defer(f"test-{uuid.uuid4().hex}", load)
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
-    finally:
-        signal.signal(signal.SIGINT, prev)
+            load_or_defer(f"test-{uuid.uuid4().hex}", library_under_ctrl_c(library))
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the loader put Python's back

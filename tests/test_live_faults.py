@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from builders import library_under_ctrl_c, python_sigint_handler
 from igtl_peer import KILLABLE, PyigtlPeer, frames_of, image_msg, raw_server, transform_msg
 
 from planecal.live.client import run_live
@@ -255,59 +256,23 @@ def test_a_receiver_not_started_reads_nothing_until_started():
     assert kind == "end" and np.allclose(got, np.arange(50) * 0.01, atol=1e-6)
 
 
-@pytest.mark.parametrize("ctrl_c", [True, False])
-def test_a_ctrl_c_that_a_library_turns_into_another_error_is_still_the_interruption(tmp_path, ctrl_c):
-    """numba's compiler, interrupted by Ctrl-C (a fresh install's first session compiling the
-    line detection), raises a RuntimeError instead of the KeyboardInterrupt: the session still
-    ends as interrupted (exit 130, what was collected written). The switch: the same error with
-    no Ctrl-C is an error inside planecal (exit 1)."""
-    prev = signal.signal(signal.SIGINT, signal.default_int_handler)  # a test worker may run with SIGINT ignored
-    try:
-        session = _session()
-
-        def prepare():  # as numba's compiler does with a KeyboardInterrupt in its passes
-            try:
-                if ctrl_c:
-                    os.kill(os.getpid(), signal.SIGINT)
-                    time.sleep(5)
-            except KeyboardInterrupt:
-                pass
-            raise RuntimeError("no compiled object yet for <Library '_inv3'>")
-
-        session.prepare = prepare
-        peer = PyigtlPeer()
+@pytest.mark.parametrize("library", ["converts", "swallows", "no_ctrl_c"])
+def test_a_ctrl_c_that_a_library_converts_or_swallows_is_still_the_interruption(tmp_path, library):
+    """A Ctrl-C while the line detection loads (a fresh install's first session compiles it) does
+    not always reach planecal as a KeyboardInterrupt: numba's compiler raises a RuntimeError instead
+    ("converts"), and one raised inside llvmlite's ctypes callback, while a cached kernel loads, is
+    printed and dropped ("swallows"; the session then waited for images and ended as no_frames,
+    7). Either way the session ends as interrupted (exit 130, what was collected written). The
+    switch: the same error with no Ctrl-C is an error inside planecal (exit 1)."""
+    session = _session()
+    session.prepare = library_under_ctrl_c(library)
+    peer = PyigtlPeer()
+    with python_sigint_handler():
         res = run_live(session, port=peer.port, out_dir=tmp_path / "o", timeout_s=5)
-        peer.stop()
-    finally:
-        signal.signal(signal.SIGINT, prev)
-    assert res.ending.key == ("interrupted" if ctrl_c else "internal_error"), res.ending
-    assert res.ending.exit_status == (130 if ctrl_c else 1)
+    peer.stop()
+    assert res.ending.key == ("internal_error" if library == "no_ctrl_c" else "interrupted"), res.ending
+    assert res.ending.exit_status == (1 if library == "no_ctrl_c" else 130)
     assert _log(tmp_path / "o")["stop_reason"] == res.ending.key
-
-
-def test_a_ctrl_c_that_a_library_swallows_still_ends_the_session(tmp_path):
-    """A Ctrl-C while numba loads a cached kernel raises its KeyboardInterrupt inside llvmlite's
-    ctypes callback, which prints it and drops it: the session still ends as interrupted (exit 130)
-    instead of waiting for images that the user no longer wants."""
-    prev = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        session = _session()
-
-        def prepare():  # as ctypes does with an exception raised in a callback
-            try:
-                os.kill(os.getpid(), signal.SIGINT)
-                time.sleep(5)
-            except KeyboardInterrupt:
-                pass
-
-        session.prepare = prepare
-        peer = PyigtlPeer()
-        res = run_live(session, port=peer.port, out_dir=tmp_path / "o", timeout_s=5)
-        peer.stop()
-    finally:
-        signal.signal(signal.SIGINT, prev)
-    assert res.ending.key == "interrupted" and res.ending.exit_status == 130, res.ending
-    assert _log(tmp_path / "o")["stop_reason"] == "interrupted"
 
 
 # --------------------------------------------------------------------------- endings
