@@ -282,6 +282,46 @@ def _cli(args, tmp_path, name="o"):
     return main(["live", "--port", str(args.pop(0)), "--out", str(tmp_path / name), *args])
 
 
+class _Queued:
+    """A receiver whose messages are all queued before the session reads (a replay served faster
+    than the session starts: the end arrives in the same read as the images)."""
+
+    def __init__(self, messages, end=True):
+        import queue
+
+        self.queue = queue.Queue(maxsize=len(messages) + 1)
+        for m in messages:
+            self.queue.put(("message", m, time.monotonic()))
+        if end:
+            self.queue.put(("end", None, time.monotonic()))
+
+    def start(self):
+        pass
+
+    def close(self):
+        pass
+
+
+@pytest.mark.parametrize("n", [3, 14])
+def test_a_stream_that_ends_without_the_named_transform_is_refused_for_it(tmp_path, n):
+    """A replay whose poses come under another name (ProbeToTracker for ProbeToReference) that
+    ends before the refusal's ten images, or in the same read as them, is refused for the missing
+    transform (exit 2, naming what came and --transform), not ended as a replay whose frames had no
+    pose. The switch: the same stream with the named transform ends as a replay."""
+    from planecal.live.igtl import END_PREFIX, string_message
+
+    im, P, t = _scene_frames(n, (160, 120), seed=3)
+    for name, key in (("ProbeToTracker", "refused"), ("ProbeToReference", "end_of_replay")):
+        msgs = [m for pair in frames_of(im, P, t, transform_name=name) for m in pair]
+        msgs.append(string_message(f"{END_PREFIX} {n} frames"))
+        res = run_live(_session(), receiver=_Queued(msgs), out_dir=tmp_path / name, timeout_s=5, every_frame=True)
+        assert res.ending.key == key, res.ending
+        if key == "refused":
+            assert res.ending.exit_status == 2 and f"sent {n} IMAGE 'Image' messages but no TRANSFORM 'ProbeToReference'" \
+                in res.error and "TRANSFORM 'ProbeToTracker'" in res.error and "--transform" in res.error, res.error
+            assert _log(tmp_path / name)["stop_reason"] == "refused"
+
+
 def test_the_end_of_a_replay_the_server_closing_and_a_lost_connection_are_told_apart(tmp_path, capsys):
     im, P, t = _scene_frames(6, (160, 120), seed=7)
     peer = PyigtlPeer()

@@ -142,8 +142,8 @@ class _Run:
                 break
         for kind, item, t in items:
             self.last_msg = time.monotonic()
-            if kind == "end":
-                return self._closed()
+            if kind == "end":  # a stream that ended without the named transform is refused as one that goes on
+                return self._missing_transform(1) or self._closed()
             if kind == "error":
                 text = str(item) if item is not None else "the connection was closed"
                 return ending("connection_lost", f"{text} (after {self.images_seen} images)", text)
@@ -159,11 +159,15 @@ class _Run:
                 return ending("no_frames", f"no IMAGE message in {self.timeout_s:g} s ({self._seen()})",
                               self._no_image_text(f"in {self.timeout_s:g} s"))
             return ending("timeout", f"no message for {self.timeout_s:g} s (after {self.images_seen} images)")
-        if self.images_seen >= MISSING_TRANSFORM_IMAGES and self.named_poses == 0:
-            text = (f"the stream has sent {self.images_seen} IMAGE {self.image_name!r} messages but no TRANSFORM "
-                    f"{self.transform_name!r} ({self._seen()}); name the probe's transform with --transform")
-            return ending("refused", "the stream lacks the named transform", text)
-        return None
+        return self._missing_transform(MISSING_TRANSFORM_IMAGES)
+
+    def _missing_transform(self, images: int) -> Ending | None:
+        """The refusal of a stream that has sent ``images`` or more images and no named transform."""
+        if self.images_seen < images or self.named_poses:
+            return None
+        text = (f"the stream has sent {self.images_seen} IMAGE {self.image_name!r} messages but no TRANSFORM "
+                f"{self.transform_name!r} ({self._seen()}); name the probe's transform with --transform")
+        return ending("refused", "the stream lacks the named transform", text)
 
     def _seen(self) -> str:
         if not self.ignored:
