@@ -410,7 +410,9 @@ class _CtrlC:
     pressed and raises KeyboardInterrupt as that handler does. Libraries do not always let it
     through: numba's compiler turns it into a RuntimeError, which is then still taken as the
     interruption, and a KeyboardInterrupt raised inside a ctypes callback (llvmlite's, while numba
-    loads a cached kernel) is printed and dropped, which :meth:`check` then raises again."""
+    loads a cached kernel) is printed and dropped, which :meth:`check` then raises again. (The
+    kernel loads have the same guard, ``solvers.batch_kernel._interruptible``; importing that
+    module loads the solver's kernel, which this module must not do before the connection.)"""
 
     pressed = False
 
