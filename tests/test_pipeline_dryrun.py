@@ -80,3 +80,19 @@ def test_a_config_typo_gets_one_line_not_the_schema(tmp_path):
     assert r.returncode != 0
     assert "config/config.yaml: unknown key 'ransca'; did you mean 'ransac'?" in out
     assert len(out.splitlines()) == 1 and "additionalProperties" not in out
+
+
+def test_settings_in_a_configfile_of_their_own_are_used_and_a_refusal_names_its_source(tmp_path):
+    wd = workdir(tmp_path / "w")
+    known_plane_dataset(wd / "data" / "mine")
+    known_plane_dataset(wd / "data" / "other")
+    mine = tmp_path / "mine.yaml"  # a user's settings kept beside the shipped config
+    mine.write_text("exclude: [other]\n")
+    r = snakemake(wd, "-n", "--configfile", str(mine))
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    assert "dataset=mine" in r.stdout and "dataset=other" not in r.stdout
+    # a value given on the command line is refused as coming from there too
+    r = snakemake(wd, "-n", "--configfile", str(mine), "--config", "datasets=[nosuch]")
+    assert r.returncode != 0
+    assert f"config refused: {mine}, config/config.yaml, --config: datasets: 'nosuch' has no data/nosuch/dataset.yaml" \
+        in r.stdout + r.stderr, (r.stdout + r.stderr)[-3000:]

@@ -9,12 +9,13 @@ import time
 from snakemake.exceptions import WorkflowError
 
 from planecal.errors import ConfigError
+from planecal.pipeline.config import config_sources
 from planecal.pipeline.datasets import discover, discover_temporal, processed
 from planecal.pipeline.rerun_log import STAGES
 from planecal.study.options import ErrorBudgetOptions, TrialsOptions
 
 RUN_START = time.time()  # a job's record of a skipped dataset counts when written after this (pipeline.skips)
-CONFIG_NAME = ", ".join(workflow.configfiles) or "config"
+CONFIG_NAME = config_sources(workflow.configfiles, workflow.config_settings.config)
 try:
     DISCOVERY = discover(config, ".", where=CONFIG_NAME)
     TEMPORAL, TEMPORAL_SKIPPED = discover_temporal(config, ".", where=CONFIG_NAME)

@@ -15,7 +15,7 @@ from planecal.dataset.yaml_schema import load_yaml, non_finite_numbers
 from planecal.errors import ConfigError
 from planecal.options import config_schema, unknown_key_message
 
-__all__ = ["check_config_file", "check_config_files"]
+__all__ = ["check_config_file", "check_config_files", "config_sources"]
 
 
 def check_config_file(path) -> dict:
@@ -89,3 +89,22 @@ def check_config_files(paths) -> None:
             check_config_file(path)
         except ConfigError as exc:
             raise SystemExit(f"planecal: config refused: {exc}") from None
+
+
+def config_sources(paths, command_line=None) -> str:
+    """Where the workflow's config came from, for messages: the config files (``str`` or
+    ``Path``: Snakemake lists a ``--configfile`` as a Path, before the Snakefile's own
+    ``config/config.yaml``), then ``--config`` when values were given on the command line.
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> config_sources([Path("mine.yaml"), "config/config.yaml"], {"datasets": ["x"]})
+    'mine.yaml, config/config.yaml, --config'
+    >>> config_sources([])
+    'config'
+    """
+    names = [str(p) for p in paths]
+    if command_line:
+        names.append("--config")
+    return ", ".join(names) or "config"
