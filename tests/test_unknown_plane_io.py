@@ -105,3 +105,38 @@ def test_pipeline_gives_an_unknown_plane_dataset_its_own_outputs(tmp_path):
     assert counts["rerun_stage"] == 3, counts
     for rule in ("calibrate_all", "trials", "report", "wires", "measurements", "measurement_quality"):
         assert rule not in counts, counts
+
+
+# --------------------------------------------------------------------------- the spacing's reading
+def _spacing(recovered, nominal, *, c_scanner=1540.0, c_medium=1540.0, spread=(0.000196, 0.000086)):
+    """spacing_comparison of a calibration with scales ``recovered`` (split-half spread ``spread``)
+    against ``nominal`` (the vendored single-wall recording's spreads by default)."""
+    from planecal.unknown_plane.report import spacing_comparison
+
+    doc = {"scale": list(recovered), "std": {"ax": 4e-5, "ay": 6e-6}}
+    rep = {"parameters": {"ax_mm_per_px": {"std": spread[0]}, "ay_mm_per_px": {"std": spread[1]}}}
+    return spacing_comparison(doc, rep, nominal, c_scanner=c_scanner, c_medium=c_medium, image_size=(488, 356))
+
+
+def test_the_spacing_reading_follows_the_numbers_not_one_recording():
+    from planecal.unknown_plane.report import spacing_reading
+
+    recovered = (0.119522, 0.118035)  # the single-wall recording's recovered spacing
+    # declared correctly (a user's own dataset): agreement, no verdict about someone else's data
+    ok = spacing_reading(_spacing(recovered, (0.11950, 0.11805)))
+    assert "both within 3 times it: the recovery agrees with the nominal spacing" in ok, ok
+    assert "not explain" not in ok and "PLUS" not in ok and "rotations" not in ok and "m/s" not in ok
+    # PLUS's round field of view: both far beyond their spread, and what that can mean
+    off = spacing_reading(_spacing(recovered, (0.1024590, 0.1123596)))
+    assert "+16.7 % (ax) and +5.1 % (ay), 87.1 and 66.0 times their split-half spread: both beyond 3 times it" in off, off
+    assert "scale error of the tracker" in off and "agrees with the nominal" not in off
+    # one axis off only
+    one = spacing_reading(_spacing(recovered, (0.1024590, 0.11805)))
+    assert ": ax beyond 3 times it" in one, one
+    # the axial difference the speeds of sound predict is read as explained by them
+    c = 1482.0 / 1540.0
+    sos = spacing_reading(_spacing((0.11950, 0.11805 * c), (0.11950, 0.11805), c_medium=1482.0))
+    assert "would be -3.8 % from it; the recovered -3.8 % agrees with that." in sos, sos
+    assert "scale error of the tracker" not in sos
+    wrong = spacing_reading(_spacing((0.11950, 0.11805), (0.11950, 0.11805), c_medium=1482.0))
+    assert "the recovered +0.0 % does not agree with that." in wrong, wrong

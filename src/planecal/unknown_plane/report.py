@@ -136,31 +136,64 @@ def _rotvec(R):
     return matrix_to_rotvec(np.asarray(R, float))
 
 
-def spacing_reading(spacing: dict) -> str:
-    """One paragraph reading the recovered spacing against the nominal one (numbers filled in)."""
-    ax, ay = spacing["axes"]["ax"], spacing["axes"]["ay"]
+#: A recovered spacing further than this many of its spreads from the nominal is read as a real difference.
+SPACING_NOISE_FACTOR = 3.0
+
+
+def spacing_reading(spacing: dict, noise_factor: float = SPACING_NOISE_FACTOR) -> str:
+    """One paragraph reading the recovered spacing against the nominal one, from the numbers of
+    ``spacing`` (:func:`spacing_comparison`): each axis's difference in units of its spread
+    (split-half, else jackknife), whether that is beyond ``noise_factor`` spreads, the image's
+    extent, and, when the scanner's and the medium's speeds of sound differ, whether the axial
+    difference is the one they predict.
+
+    Examples
+    --------
+    >>> axis = lambda nominal, recovered: {"nominal": nominal, "recovered": recovered, "split_half_std": 0.0002,
+    ...     "difference_percent": 100 * (recovered / nominal - 1)}
+    >>> print(spacing_reading({"axes": {"ax": axis(0.12, 0.1201), "ay": axis(0.118, 0.1179)}}))
+    The recovered spacings differ from the nominal by +0.1 % (ax) and -0.1 % (ay), 0.5 and 0.5 times their split-half spread, both within 3 times it: the recovery agrees with the nominal spacing to this recording's precision. The spread does not contain errors shared by all frames (a tracker scale error, a bias of the floor echo's detected position with incidence angle).
+    """
+    axes = spacing["axes"]
     sos = spacing.get("speed_of_sound")
-    sig = [e.get("split_half_std", e.get("jackknife_std")) for e in (ax, ay)]
-    parts = [
-        f"The recovered spacings differ from the nominal by {ax['difference_percent']:+.1f} % (ax) and "
-        f"{ay['difference_percent']:+.1f} % (ay), which is {abs(ax['recovered'] - ax['nominal']) / sig[0]:.0f} and "
-        f"{abs(ay['recovered'] - ay['nominal']) / sig[1]:.0f} times their split-half spread: the differences are not "
-        "noise of the estimate."]
-    if "extent_mm" in ax:
-        parts.append(f"The image spans {ax['extent_mm']:.1f} x {ay['extent_mm']:.1f} mm, against "
-                     f"{ax['nominal_extent_mm']:.1f} x {ay['nominal_extent_mm']:.1f} mm nominal.")
-    if sos:
+    rows = []
+    for name in ("ax", "ay"):
+        e = axes[name]
+        sig = e.get("split_half_std", e.get("jackknife_std"))
+        kind = "split-half" if "split_half_std" in e else "jackknife"
+        off = abs(e["recovered"] - e["nominal"])
+        rows.append((name, e, kind, off / sig if sig else float("inf")))
+    (_, ex, kind, nx), (_, ey, _, ny) = rows
+    parts = [f"The recovered spacings differ from the nominal by {ex['difference_percent']:+.1f} % (ax) and "
+             f"{ey['difference_percent']:+.1f} % (ay), {nx:.1f} and {ny:.1f} times their {kind} spread"]
+    beyond = [name for name, _, _, n in rows if n > noise_factor]
+    if not beyond:
+        parts[-1] += (f", both within {noise_factor:g} times it: the recovery agrees with the nominal spacing to this "
+                      "recording's precision.")
+    else:
+        which = "both" if len(beyond) == 2 else beyond[0]
+        parts[-1] += f": {which} beyond {noise_factor:g} times it, a difference the estimate's noise does not explain."
+    if "extent_mm" in ex:
+        parts.append(f"The image spans {ex['extent_mm']:.1f} x {ey['extent_mm']:.1f} mm, against "
+                     f"{ex['nominal_extent_mm']:.1f} x {ey['nominal_extent_mm']:.1f} mm nominal.")
+    if sos and abs(sos["expected_axial_ratio"] - 1.0) > 1e-9:
+        expected = 100 * (sos["expected_axial_ratio"] - 1)
+        sig_pct = 100 * ey.get("split_half_std", ey.get("jackknife_std")) / ey["nominal"]
+        agrees = abs(ey["difference_percent"] - expected) <= noise_factor * sig_pct
         parts.append(
-            f"If the nominal spacing were the scanner's, for its assumed {sos['scanner_m_s']:.0f} m/s, the axial "
-            f"spacing of a calibration for {sos['medium_m_s']:.0f} m/s would be "
-            f"{100 * (sos['expected_axial_ratio'] - 1):+.1f} % from it; the recovered {ay['difference_percent']:+.1f} % "
-            "does not match that either.")
-    parts.append(
-        "The nominal values are those PLUS's test assumed (a round 50 x 40 mm field of view), not measurements, so "
-        "the recovered spacing is the better estimate, with two caveats: the split-half spread does not contain "
-        "errors shared by all frames (a tracker scale error, a bias of the floor echo's detected position with "
-        "incidence angle), and this recording's rotations are small about two axes, which leaves the depth of the "
-        "image origin below the marker weakly determined (see the diagnostics), not the scales.")
+            f"If the nominal spacing is the scanner's, for its assumed {sos['scanner_m_s']:.0f} m/s, the axial "
+            f"spacing of a calibration for {sos['medium_m_s']:.0f} m/s would be {expected:+.1f} % from it; the recovered "
+            f"{ey['difference_percent']:+.1f} % " + ("agrees with that." if agrees else "does not agree with that."))
+        if agrees and "ay" in beyond:
+            beyond.remove("ay")  # the speeds of sound explain it
+    if beyond:
+        parts.append(
+            "A nominal spacing that is no measurement (a round field of view, a value typed in) is bettered by the "
+            "recovered one; one that is the scanner's own for the recording's depth setting points, when it differs, "
+            "at the tracking (a scale error of the tracker) or at a depth setting other than the one the dataset "
+            "declares.")
+    parts.append("The spread does not contain errors shared by all frames (a tracker scale error, a bias of the floor "
+                 "echo's detected position with incidence angle).")
     return " ".join(parts)
 
 
