@@ -322,6 +322,25 @@ def test_a_stream_that_ends_without_the_named_transform_is_refused_for_it(tmp_pa
             assert _log(tmp_path / name)["stop_reason"] == "refused"
 
 
+@pytest.mark.parametrize("every_frame", [True, False])
+def test_max_frames_stops_at_that_many_images_however_fast_they_come(tmp_path, every_frame):
+    """A replay served at once (30 images and the end queued before the session reads, as
+    ``serve --speed 0`` gives them): ``max_frames=10`` takes 10 images, no more, and ends as
+    max_frames (exit 9), not at the end of the replay. The switch: without it, the replay's end."""
+    from planecal.live.igtl import END_PREFIX, string_message
+
+    im, P, t = _scene_frames(30, (160, 120), seed=5)
+    msgs = [m for pair in frames_of(im, P, t) for m in pair] + [string_message(f"{END_PREFIX} 30 frames")]
+    for cap, key, n in ((10, "max_frames", 10), (None, "end_of_replay", 30)):
+        out = tmp_path / f"cap{cap}"
+        res = run_live(_session(), receiver=_Queued(msgs), out_dir=out, timeout_s=5, every_frame=every_frame,
+                       max_frames=cap)
+        assert res.ending.key == key, res.ending
+        assert res.frames == n and _log(out)["segments"][0]["frames_received"] == n, (res.frames, _log(out)["segments"])
+        if cap:
+            assert res.ending.exit_status == 9 and "10 images received (--max-frames)" in res.ending.text
+
+
 def test_the_end_of_a_replay_the_server_closing_and_a_lost_connection_are_told_apart(tmp_path, capsys):
     im, P, t = _scene_frames(6, (160, 120), seed=7)
     peer = PyigtlPeer()

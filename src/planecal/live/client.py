@@ -154,6 +154,9 @@ class _Run:
                 self.ignored[f"{item[0]} {item[1]!r}"] += 1
             else:
                 self._message(item, t)
+                if self.max_frames is not None and self.images_seen >= self.max_frames:
+                    # the rest of this read is left unread: what came after the Nth image, the end too
+                    return ending("max_frames", f"{self.max_frames} images received (--max-frames)")
         if not items and time.monotonic() - self.last_msg > self.timeout_s:
             if self.images_seen == 0:
                 return ending("no_frames", f"no IMAGE message in {self.timeout_s:g} s ({self._seen()})",
@@ -232,6 +235,8 @@ class _Run:
                 self._accept(m, tm)
 
     def _accept(self, msg, t: float) -> None:
+        if self.max_frames is not None and self.images_seen >= self.max_frames:
+            return  # images buffered before a name switch beyond --max-frames
         try:
             img = image_array(msg)
         except MalformedMessage as exc:
@@ -357,8 +362,6 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
                 run.poll()
                 if end is None and run.session.done:
                     end = ending(run.session.stop_key, run.session.stop_reason)
-                if end is None and max_frames is not None and run.received() >= max_frames:
-                    end = ending("max_frames", f"{max_frames} images received (--max-frames)")
             run.settle(end)
     except Exception as exc:
         if ctrl_c.pressed:  # a Ctrl-C that a library turned into another error (numba's compiler does)
