@@ -522,3 +522,22 @@ def test_the_medium_is_water_by_default_and_as_given(tmp_path, capsys):
         assert ds["speed_of_sound_m_s"]["calibration_medium"] == want
         err = capsys.readouterr().err
         assert ("water at 20 C (1482 m/s)" in err) == (not extra)
+
+
+def test_the_status_line_says_why_the_calibration_is_not_determined_not_whose_it_is():
+    """A real refusal (frames of a probe that only translated) begins with the sequence it names,
+    ``live (unknown plane): ``; the status line shows the reason after it, whole words, within
+    the terminal's width."""
+    from planecal.live.display import WIDTH, status_lines
+
+    im, P, t = _scene_frames(14, (160, 120), seed=3)
+    P = np.array(P, float)
+    P[:, :3, :3] = P[0, :3, :3]  # one orientation throughout
+    session = LiveSession(UnknownPlaneMode(), background=False, recalibrate_every=1)
+    for k in range(len(im)):
+        session.add_image(im[k], P[k], t[k], None)
+    session.poll()
+    assert session.recal.error.startswith("live (unknown plane): the probe's motion cannot determine the calibration")
+    line = status_lines(session)[0]
+    assert line.startswith("14 kept of 14 | no calibration yet | not determined: the probe's motion"), line
+    assert len(line) <= WIDTH and not line.endswith("cann..."), line  # cut at a word, inside the width

@@ -30,6 +30,7 @@ viewer or ``.rrd`` file (timeline ``frame``: the stream's image count)::
 from __future__ import annotations
 
 import os
+import re
 import sys
 
 import numpy as np
@@ -56,11 +57,19 @@ _REASON_WORDS = (("scales ", "implausible scales"), ("only ", "few inliers"), ("
                  ("goodness of fit", "residuals too large"), ("declared geometry", "plane contradicted"))
 
 
-def short_reason(text: str, n: int = 34) -> str:
+def short_reason(text: str, n: int = 34, subject: str = "live") -> str:
     """A verdict's reason or a refusal in a few words: its head (before the first colon), or the
     words of :data:`_REASON_WORDS` for one that starts with numbers, cut to ``n`` characters at a
-    word."""
+    word. A leading ``subject`` (the sequence the refusal names: ``"live: "``,
+    ``"live (unknown plane): "``) is not the reason and is left out.
+
+    Examples
+    --------
+    >>> short_reason("live (unknown plane): the probe's motion cannot determine the plane: ...")
+    "the probe's motion cannot..."
+    """
     t = " ".join(str(text).split())
+    t = re.sub(rf"^{re.escape(subject)}(?: \([^)]*\))?: ", "", t)
     for start, words in _REASON_WORDS:
         if t.startswith(start) and (start != "only " or " inliers" in t):
             return words[:n]
@@ -85,7 +94,8 @@ def status_lines(session, width: int = WIDTH) -> list[str]:
     if r is None:
         first = f"{n} | collecting: the first calibration at {session.mode.min_frames} kept"
     elif r.outcome is None:
-        first = f"{n} | no calibration yet | not determined: {short_reason(r.error or 'too few frames', 40)}"
+        head = f"{n} | no calibration yet | not determined: "
+        first = head + short_reason(r.error or "too few frames", max(width - len(head), 12))
     else:
         st = r.stated() or {}
         err = st.get("error_mm")
