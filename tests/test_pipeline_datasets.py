@@ -277,3 +277,29 @@ def test_the_readmes_outputs_table_is_what_each_kind_of_dataset_gets():
     planned = set(CALIBRATION_FILES) | set(UNKNOWN_PLANE_FILES) | set(STUDY_FILES) | set(GROUND_TRUTH_STUDY_FILES)
     for pat in listed:
         assert pat in ("lag.json", "lag.png") or any(fnmatch.fnmatch(f, pat) for f in planned), pat
+
+
+# --------------------------------------------------------------------------- the run's summary
+def test_a_dataset_refused_by_several_jobs_is_one_skipped_dataset_in_the_summary(tmp_path):
+    import os
+    import time
+
+    from planecal.pipeline.skips import EXIT_SKIPPED, record, run_summary
+
+    start = time.time() - 1
+    why = "sweep.mha: compressed pixel data is corrupt"
+    for k, rule in enumerate(("track", "segment")):  # both read the same broken file
+        p = record(tmp_path / "logs" / "corrupt" / f"{rule}.log", "skipped",
+                   f"dataset 'corrupt' skipped: step '{rule}' refused it: DatasetError: {why}")
+        os.utime(p, (start + 1 + k, start + 1 + k))  # track first, as the run wrote them
+    record(tmp_path / "logs" / "flat" / "calibrate_all.log", "skipped", "dataset 'flat' skipped: step 'calibrate_all' refused it: ...")
+    old = record(tmp_path / "logs" / "earlier" / "track.log", "skipped", "dataset 'earlier' skipped: an earlier run's")
+    os.utime(old, (start - 100, start - 100))
+    lines, status = run_summary({"typo": "dataset 'typo' skipped: did you mean 'ultrasound'?"}, since=start,
+                                failed_jobs=True, root=tmp_path)
+    assert status == EXIT_SKIPPED
+    assert lines[0].startswith("planecal: 3 skipped, the others processed"), lines
+    body = lines[1:]
+    assert len(body) == 3 and sum("'corrupt'" in x for x in body) == 1 and not any("earlier" in x for x in body), body
+    corrupt = next(x for x in body if "'corrupt'" in x)
+    assert "step 'track' refused it" in corrupt and why in corrupt and corrupt.endswith("(step(s) 'segment' refused it too)")

@@ -21,7 +21,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["EXIT_SKIPPED", "FAILED", "SKIPPED", "clear", "record", "record_path", "recorded", "run_summary"]
+__all__ = ["EXIT_SKIPPED", "FAILED", "SKIPPED", "clear", "record", "record_path", "recorded", "run_summary",
+           "skipped_by_jobs"]
 
 EXIT_SKIPPED = 3
 """The exit status of a run (``snakemake``) in which datasets were skipped and everything else
@@ -57,14 +58,34 @@ def clear(logfile) -> None:
 def recorded(kind: str, since: float, root=".", logs: str = "logs") -> list[str]:
     """The lines of the records of ``kind`` written at or after ``since`` (seconds since the
     epoch), sorted by file."""
+    return [line for _, _, line in _records(kind, since, root, logs)]
+
+
+def _records(kind, since, root=".", logs="logs") -> list[tuple[str, str, str]]:
+    """``(dataset, rule, line)`` of this run's records of ``kind``, the first written first."""
     out = []
     for p in sorted((Path(root) / logs).glob(f"*/*.{kind}")):
         try:
-            if p.stat().st_mtime >= since:
-                out.append(p.read_text().strip())
+            t = p.stat().st_mtime
+            if t >= since:
+                out.append((t, p.parent.name, p.stem, p.read_text().strip()))
         except FileNotFoundError:
             continue
-    return out
+    return [(ds, rule, line) for _, ds, rule, line in sorted(out, key=lambda r: r[0])]
+
+
+def skipped_by_jobs(since: float, root=".", logs: str = "logs") -> dict[str, str]:
+    """The datasets jobs of this run refused, one line each: the first refusal's, and the other
+    steps that refused the same dataset (``{dataset: line}``)."""
+    first: dict[str, str] = {}
+    others: dict[str, list[str]] = {}
+    for ds, rule, line in _records(SKIPPED, since, root, logs):
+        if ds in first:
+            others[ds].append(rule)
+        else:
+            first[ds], others[ds] = line, []
+    return {ds: line + (f" (step(s) {', '.join(repr(r) for r in others[ds])} refused it too)" if others[ds] else "")
+            for ds, line in first.items()}
 
 
 def run_summary(before: dict, *, since: float, failed_jobs: bool, root=".") -> tuple[list[str], int | None]:
@@ -83,13 +104,14 @@ def run_summary(before: dict, *, since: float, failed_jobs: bool, root=".") -> t
     Returns
     -------
     lines : list of str
-        ``planecal: ...`` lines for stderr: every skipped dataset with its reason, then the
-        jobs that failed otherwise.
+        ``planecal: ...`` lines for stderr: every skipped dataset with its reason, one line a
+        dataset however many of its jobs refused it (:func:`skipped_by_jobs`), then the jobs
+        that failed otherwise.
     status : int or None
         :data:`EXIT_SKIPPED` when datasets were skipped and nothing else failed; None to leave
         Snakemake's status (0, or 1 when a job failed, not by refusing its data).
     """
-    during = recorded(SKIPPED, since, root) if failed_jobs else []
+    during = list(skipped_by_jobs(since, root).values()) if failed_jobs else []
     failed = recorded(FAILED, since, root) if failed_jobs else []
     n = len(before) + len(during)
     lines = []
