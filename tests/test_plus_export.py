@@ -69,6 +69,23 @@ def test_adding_the_calibration_keeps_every_other_element(path):
     assert "\n".join(ln for ln in out.decode().splitlines() if ln not in added) == "\n".join(raw.decode().splitlines())
 
 
+CLARIUS = HERE / "data" / "plus" / "PlusDeviceSet_Server_ClariusOEMVideoCapture.xml"  # LF line ends
+
+
+@pytest.mark.parametrize("path, crlf", [(VOLREC, True), (TEMPORAL, True), (CLARIUS, False)],
+                         ids=["replaced, CRLF", "added, CRLF", "added, LF"])
+def test_written_lines_end_as_the_files_own_do(path, crlf):
+    """A device set saved on Windows (CRLF, as PLUS's own) gets CRLF in what planecal writes into
+    it (the verdict's comment, the inserted element), a LF file LF: no file with mixed line ends."""
+    raw = path.read_bytes()
+    assert (raw.count(b"\r\n") == raw.count(b"\n")) == crlf  # the premise: the file's own line ends
+    out, _ = export_to_device_set(path, M, error_mm=2.2, date="121726_100428",
+                                  comment="planecal: not confident (accepted with --accept-not-confident): ...\nsecond line")
+    assert out.count(b"\n") > raw.count(b"\n")  # lines were written
+    assert out.count(b"\r\n") == (out.count(b"\n") if crlf else 0), (out.count(b"\r\n"), out.count(b"\n"))
+    assert b"\r\r" not in out
+
+
 def test_lag_sets_the_video_devices_offset_and_nothing_else():
     raw = TEMPORAL.read_bytes()
     out, rep = export_to_device_set(TEMPORAL, M, error_mm=1.5, date="121726_100428", tracker_lag_s=0.0123)

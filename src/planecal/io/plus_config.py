@@ -292,7 +292,10 @@ def export_to_device_set(config_path, matrix=None, *, error_mm: float | None = N
     if tracker_lag_s is not None:
         edits.append(_offset_edit(doc, tracker_lag_s, video_device, report))
     out = doc.raw
+    crlf = doc.raw.count(b"\r\n") * 2 > doc.raw.count(b"\n")  # a file written on Windows keeps its line ends
     for a, b, text in sorted(edits, key=lambda e: e[0], reverse=True):
+        if crlf:
+            text = re.sub(r"(?<!\r)\n", "\r\n", text)
         out = out[:a] + text.encode("utf-8") + out[b:]
     pairs = [(t.from_frame, t.to_frame) for t in transforms]
     _check_only_intended_changes(doc, out, pairs, list(remove))
