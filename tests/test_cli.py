@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -358,3 +359,17 @@ def test_an_empty_dataset_file_says_it_is_empty_and_what_it_must_hold(tmp_path, 
     for field in ("format_version", "tracking", "ultrasound", "speed_of_sound_m_s", "phantoms", "sequences"):
         assert field in err[0]
     assert "got None" not in err[0]
+
+
+def test_a_file_that_is_no_recording_nor_dataset_is_named_for_what_it_is(tmp_path, capsys):
+    """A PLUS device set given to calibrate was read as a dataset.yaml ("not valid YAML")."""
+    device_set = tmp_path / "PlusDeviceSet_fCal_Sim_VolumeReconstruction.xml"
+    shutil.copy(Path(__file__).parent / "data" / "plus" / device_set.name, device_set)
+    notes = tmp_path / "notes.txt"
+    notes.write_text("calibration session, 25 December\n")
+    for path, hint in ((device_set, "planecal export-plus writes a calibration into it"), (notes, None)):
+        assert main(["calibrate", str(path), "--out", str(tmp_path / "cal.json")]) == 2
+        err = capsys.readouterr().err
+        assert f"{path}: not a PLUS sequence file (.mha, .igs.mha, .nrrd), a dataset folder or its dataset.yaml" in err, err
+        assert "YAML" not in err and (hint is None or hint in err), err
+    assert not list(tmp_path.glob("cal*"))

@@ -127,6 +127,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _require_dataset_path(path) -> None:
+    """Refuse, by what it is, a file that is neither a PLUS recording nor a dataset.yaml (the
+    loader would report it as invalid YAML)."""
+    from pathlib import Path
+
+    from planecal.errors import DatasetError
+
+    p = Path(path)
+    if p.is_file() and p.suffix.lower() not in (".yaml", ".yml"):
+        hint = (" (a PLUS configuration file: planecal export-plus writes a calibration into it)"
+                if p.suffix.lower() == ".xml" else "")
+        raise DatasetError(f"{p}: not a PLUS sequence file (.mha, .igs.mha, .nrrd), a dataset folder or its "
+                           f"dataset.yaml{hint}")
+
+
 def _run(args) -> int:
     if args.command == "simulate":
         from planecal.cli.simulate import main_simulate
@@ -142,6 +157,7 @@ def _run(args) -> int:
             raise DatasetError(f"{args.dataset}: --lag-in-poses needs --lag")
         if is_plus_file(args.dataset):
             return int(main_calibrate_plus(args) or 0)
+        _require_dataset_path(args.dataset)
         if args.transform or args.nominal_spacing or args.lag or args.lag_in_poses or args.calibration_speed \
                 or args.scanner_speed:
             from planecal.errors import DatasetError
