@@ -262,6 +262,24 @@ def test_corrupt_compressed_block(tmp_path):
     _expect(p, "compressed")
 
 
+@pytest.mark.parametrize("offset", [1000, 19000, 64000])
+def test_corrupt_bytes_in_a_real_recording_are_called_corrupt_not_a_size_mismatch(tmp_path, offset):
+    """400 bytes flipped inside the real single-wall recording's compressed block (the file's
+    length kept): the garbled stream decodes as more data than DimSize before zlib's checksum
+    fails; it is corrupt data, not a header whose sizes are wrong."""
+    raw = bytearray(REAL.read_bytes())
+    start = raw.index(b"ElementDataFile = LOCAL") + len(b"ElementDataFile = LOCAL") + 1
+    raw[start + offset: start + offset + 400] = bytes(x ^ 0x5A for x in raw[start + offset: start + offset + 400])
+    p = tmp_path / "corrupt.mha"
+    p.write_bytes(bytes(raw))
+    with pytest.raises(DatasetError) as exc:
+        read_sequence(p)
+    msg = str(exc.value)
+    assert "compressed pixel data is corrupt" in msg and "incorrect data check" in msg and "mismatch" not in msg, msg
+    with pytest.raises(zlib.error, match="incorrect data check"):  # zlib's own reading of the block
+        zlib.decompress(bytes(raw[start:]))
+
+
 def test_unknown_element_type(tmp_path):
     p = _good(tmp_path, compress=False)
     p.write_bytes(p.read_bytes().replace(b"ElementType = MET_UCHAR", b"ElementType = MET_FLOAT"))

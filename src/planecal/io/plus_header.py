@@ -254,6 +254,9 @@ def inflate(where: str, block: bytes, expected: int, wbits: int, dims: str) -> b
     except zlib.error as exc:
         raise DatasetError(f"{where}: compressed pixel data is corrupt ({exc})") from exc
     if len(out) > expected:
+        broken = _stream_error(d)
+        if broken:  # corrupt bytes decode as more data than the stream held: say what it is
+            raise DatasetError(f"{where}: compressed pixel data is corrupt ({broken})")
         raise DatasetError(
             f"{where}: decompressed pixel data is larger than {dims} ({expected} bytes): "
             f"size mismatch"
@@ -269,6 +272,18 @@ def inflate(where: str, block: bytes, expected: int, wbits: int, dims: str) -> b
             f"{expected}: size mismatch"
         )
     return out
+
+
+def _stream_error(d, chunk: int = 1 << 20, limit: int = 1 << 31) -> str | None:
+    """The error zlib finds in the rest of the stream of decompressor ``d`` (read on in
+    ``chunk``-byte pieces and discarded, at most ``limit`` bytes), or None for a sound stream."""
+    total = 0
+    try:
+        while not d.eof and d.unconsumed_tail and total < limit:
+            total += len(d.decompress(d.unconsumed_tail, chunk))
+    except zlib.error as exc:
+        return str(exc)
+    return None
 
 
 def _store_field(p, header, frames, key, value):
