@@ -249,6 +249,19 @@ def test_the_dataset_schema_documents_the_study_key():
     assert "study:" in (REPO / "docs" / "dataset_format.md").read_text()
 
 
+def test_the_docs_name_the_written_slicer_and_plus_files_as_written():
+    """Every per-dataset PLUS and Slicer file name the docs give (a name, not the naming scheme's
+    ``X_...`` or a ``*_...`` pattern) is one the pipeline writes: the docs had ``ImageToProbe.tfm`` for
+    ``calibration_ImageToProbe.tfm``."""
+    import re
+
+    planned = set(CALIBRATION_FILES) | set(UNKNOWN_PLANE_FILES)
+    for doc in sorted((REPO / "docs").glob("*.md")) + [REPO / "README.md"]:
+        for name in re.findall(r"`([A-Za-z0-9_.]+\.tfm|calibration[A-Za-z0-9_.]*_plus\.xml)`", doc.read_text()):
+            if not name.lower().startswith("x_"):  # the scheme's X_plus.xml, the CLI's x_ImageToProbe.tfm
+                assert name in planned, f"{doc.name}: `{name}` is no file the pipeline writes ({sorted(planned)})"
+
+
 def test_the_readmes_outputs_table_is_what_each_kind_of_dataset_gets():
     """The README's table of reports/<dataset>/ files against what the pipeline plans for each
     kind: the first five rows are every calibrated dataset's (known plane and plane unknown), and
