@@ -203,6 +203,18 @@ def test_dataset_typo_names_file_field_and_nearest(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"{folder / 'dataset.yaml'}: invalid dataset" in err
     assert "unknown field 'ultrasond' (did you mean 'ultrasound'?)" in err and len(err.splitlines()) <= 4
+    # the misspelling is the problem: the field it leaves missing is not a second one
+    assert "missing required field 'ultrasound'" not in err, err
+    # a field missing without a misspelling still is, and the pipeline's one-line form keeps problems apart
+    import yaml
+
+    doc = yaml.safe_load(src.read_text())
+    doc["ultrasond"] = doc.pop("ultrasound")
+    del doc["speed_of_sound_m_s"]
+    (folder / "dataset.yaml").write_text(yaml.safe_dump(doc))
+    assert main(["calibrate", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "missing required field 'speed_of_sound_m_s'" in err and "missing required field 'ultrasound'" not in err, err
 
 
 def test_progress_is_one_updating_line_on_a_terminal_and_few_lines_in_a_log(caplog, monkeypatch):

@@ -105,6 +105,19 @@ def test_config_problems_are_refused(tmp_path):
     assert not d.plans
 
 
+def test_a_dataset_with_several_problems_is_one_skip_line_that_keeps_them_apart(tmp_path):
+    root = known_plane_dataset(tmp_path / "data" / "two")
+    doc = yaml.safe_load((root / "dataset.yaml").read_text())
+    doc["ultrasund"] = doc.pop("ultrasound")  # misspelt: said once, not also as missing
+    del doc["speed_of_sound_m_s"]  # missing, no misspelling of it
+    (root / "dataset.yaml").write_text(yaml.safe_dump(doc))
+    line = discover(config(), tmp_path).skipped["two"]
+    assert "\n" not in line and line.count(" | ") == 1, line
+    problems = line.split("invalid dataset: ", 1)[1].split(" | ")
+    assert "did you mean 'ultrasound'" in problems[0] and "missing required field 'speed_of_sound_m_s'" in problems[1], problems
+    assert "missing required field 'ultrasound'" not in line, line
+
+
 def test_a_listed_simulated_session_without_its_overrides_file_is_skipped(tmp_path):
     d = discover(config(simulate=[{"name": "sim_x", "seed": 0, "config": "config/missing.yaml"}]), tmp_path, where="cfg.yaml")
     assert not d.plans and "cfg.yaml: simulate[0].config: file not found: 'config/missing.yaml'" in d.skipped["sim_x"]

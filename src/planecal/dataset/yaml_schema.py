@@ -196,6 +196,21 @@ def validate_schema(raw: Any, file: Path) -> None:
     errors = sorted(validator.iter_errors(raw), key=lambda e: (list(map(str, e.absolute_path)), e.validator))
     if not errors:
         return
+    # A misspelt field is also a missing one ('ultrasund' for 'ultrasound'): say the misspelling only.
+    from planecal.options import nearest_key
+
+    meant: dict[tuple, set] = {}
+    for e in errors:
+        if e.validator == "additionalProperties" and isinstance(e.instance, dict):
+            allowed = list(e.schema.get("properties", {}))
+            meant.setdefault(tuple(e.absolute_path), set()).update(
+                nearest_key(k, allowed) for k in e.instance if k not in allowed)
+
+    def explained(e) -> bool:
+        missing = re.findall(r"'([^']+)' is a required property", e.message)
+        return e.validator == "required" and bool(missing) and set(missing) <= meant.get(tuple(e.absolute_path), set())
+
+    errors = [e for e in errors if not explained(e)]
     # For a failed oneOf, report the branch that came closest instead of "is not valid under".
     msgs = []
     for e in errors:

@@ -214,7 +214,11 @@ class Discovery:
 
 
 def _one_line(text: str) -> str:
-    return " ".join(str(text).split())
+    """``text`` on one line; the problems of a multi-line message (each on a line of its own after
+    the first) kept apart by " | "."""
+    head, *rest = str(text).splitlines() or [""]
+    parts = [" ".join(p.split()) for p in rest if p.strip()]
+    return " ".join(head.split()) + (" " + " | ".join(parts) if parts else "")
 
 
 def dataset_study_default() -> str:
