@@ -362,6 +362,19 @@ def test_the_transform_hint_proposes_a_transform_the_file_has(tmp_path, capsys):
     assert suggested_transform("ProbeToReference", []) is None
 
 
+def test_a_video_only_buffer_is_pointed_to_its_tracker_file(tmp_path, capsys):
+    """A PLUS video buffer has no transform at all (the poses are in the tracker's file): the
+    message says so and where to name that file, not "pass the name of the probe's pose"."""
+    from planecal.io.plus import write_sequence
+
+    video = tmp_path / "VideoBuffer.igs.mha"
+    write_sequence(video, np.zeros((3, 24, 32), np.uint8), {})
+    assert main(["calibrate", str(video), "--out", str(tmp_path / "c.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "(available: none)" in err and "video-only buffer" in err and "plus.tracker beside plus.file" in err, err
+    assert "pass the name of the probe's pose" not in err and not list(tmp_path.glob("c*")), err
+
+
 @pytest.mark.parametrize("text", ["", "# only a comment\n", "\n\n"])
 def test_an_empty_dataset_file_says_it_is_empty_and_what_it_must_hold(tmp_path, capsys, text):
     (tmp_path / "dataset.yaml").write_text(text)

@@ -57,9 +57,19 @@ def transform_factors(available, name: str | None = None) -> tuple[str, ...] | N
 
 
 def missing_transform_message(name: str | None, available) -> str:
-    """Why ``name`` cannot be had from the transforms ``available`` (the end of an error message)."""
-    return (f"no transform {(name or DEFAULT_TRANSFORM)!r} in the file and none to compose it from "
+    """Why ``name`` cannot be had from the transforms ``available`` (the end of an error message).
+
+    Examples
+    --------
+    >>> missing_transform_message("ProbeToReference", [])[-100:]
+    'records the tracker in a file of its own: name it in a dataset.yaml as plus.tracker beside plus.file'
+    """
+    text = (f"no transform {(name or DEFAULT_TRANSFORM)!r} in the file and none to compose it from "
             f"(available: {', '.join(sorted(available)) or 'none'})")
+    if not available:
+        text += ("; a file without any transform is a video-only buffer: PLUS records the tracker in a file of its "
+                 "own: name it in a dataset.yaml as plus.tracker beside plus.file")
+    return text
 
 
 def suggested_transform(name: str | None, available) -> str | None:
@@ -103,8 +113,9 @@ def resolve_transform(seq, name: str | None = None):
     factors = transform_factors(seq.transforms, name)
     if factors is None:
         other = suggested_transform(name, seq.transforms)
-        raise DatasetError(f"{seq.path}: {missing_transform_message(name, seq.transforms)}; pass the name of the "
-                           "probe's pose" + (f", e.g. --transform {other}" if other else ""))
+        advice = ("; pass the name of the probe's pose" + (f", e.g. --transform {other}" if other else "")
+                  if seq.transforms else "")
+        raise DatasetError(f"{seq.path}: {missing_transform_message(name, seq.transforms)}{advice}")
     if len(factors) == 1:
         return (np.asarray(seq.transforms[name], float), np.asarray(seq.valid[name], bool), name,
                 {i: f"{name} {r}" for i, r in seq.dropped(name)})
