@@ -541,3 +541,25 @@ def test_the_status_line_says_why_the_calibration_is_not_determined_not_whose_it
     line = status_lines(session)[0]
     assert line.startswith("14 kept of 14 | no calibration yet | not determined: the probe's motion"), line
     assert len(line) <= WIDTH and not line.endswith("cann..."), line  # cut at a word, inside the width
+
+
+def test_a_stream_of_another_image_size_than_the_datasets_is_refused_not_a_bug(tmp_path):
+    """`--dataset` names a session of W x H images; a stream of smaller ones (another depth
+    setting) is refused (exit 2) naming the dataset's file and both sizes, not ended as an error
+    inside planecal (exit 1, a traceback); what was collected is written."""
+    from planecal.io.plus import read_sequence
+    from planecal.live.modes import KnownPlaneMode
+    from planecal.simulate.tracked import write_tracked_session
+
+    root = write_tracked_session(tmp_path / "sim", seed=0, n_frames=4)
+    rec = read_sequence(root / "recording.igs.mha")
+    h, w = rec.images.shape[1:]
+    small = np.ascontiguousarray(rec.images[:, : h - 16, : w - 24])
+    msgs = [m for pair in frames_of(small, rec.transforms["ProbeToReference"], rec.timestamps) for m in pair]
+    res = run_live(LiveSession(KnownPlaneMode(root), background=False), receiver=_Queued(msgs), out_dir=tmp_path / "o",
+                   timeout_s=5, every_frame=True)
+    assert res.ending.key == "refused" and res.ending.exit_status == 2, res.ending
+    assert f"the stream's images are {w - 24}x{h - 16} px, the dataset's ultrasound.image_size is {w}x{h} px" \
+        in res.error and "dataset.yaml" in res.error, res.error
+    log = _log(tmp_path / "o")
+    assert log["stop_reason"] == "refused" and "internal" not in json.dumps(log).lower(), log["stop"]

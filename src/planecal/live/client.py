@@ -26,6 +26,7 @@ import traceback
 from collections import Counter
 from dataclasses import dataclass, field
 
+from planecal.errors import PlanecalError
 from planecal.live.endings import Ending, ending
 from planecal.live.igtl import END_DEVICE, END_PREFIX, IgtlReceiver, MalformedMessage, image_array, image_spacing
 from planecal.live.pairing import PosePairer
@@ -304,11 +305,15 @@ class _Run:
         """Process (or drop, when interrupted or stopped) what the pairing still holds."""
         if end.key in ("interrupted", "stop_rule", "max_kept", "internal_error"):
             why = {"interrupted": "not processed: interrupted (Ctrl-C)", "internal_error": "not processed: an error"}
-            for p in self.pairer.ready(final=True) + [x for x, _ in self.scheduler.ready]:
-                self._segment_for(p).session.skip(why.get(end.key, "not processed: the session had stopped"))
-            self.scheduler.ready.clear()
+            self.drop_pending(why.get(end.key, "not processed: the session had stopped"))
             return
         self.step(final=True)
+
+    def drop_pending(self, why: str) -> None:
+        """Skip, with ``why``, every image the pairing and the scheduler still hold."""
+        for p in self.pairer.ready(final=True) + [x for x, _ in self.scheduler.ready]:
+            self._segment_for(p).session.skip(why)
+        self.scheduler.ready.clear()
 
 
 def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name: str | None = None,
@@ -363,6 +368,12 @@ def run_live(session, *, host: str = "127.0.0.1", port: int = 18944, image_name:
                 if end is None and run.session.done:
                     end = ending(run.session.stop_key, run.session.stop_reason)
             run.settle(end)
+    except PlanecalError as exc:  # the stream refused for what it is (images of another size than the dataset's)
+        if ctrl_c.pressed:
+            guard, end = _interrupted(run)
+        else:
+            end = ending("refused", "the stream was refused", str(exc))
+            run.drop_pending("not processed: the stream was refused")
     except Exception as exc:
         if ctrl_c.pressed:  # a Ctrl-C that a library turned into another error (numba's compiler does)
             guard, end = _interrupted(run)

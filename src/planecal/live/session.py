@@ -129,6 +129,7 @@ class LiveSession:
                  segmentation: dict | None = None, background: bool = True, recalibrate_every: int = 1,
                  max_kept: int = MAX_KEPT):
         self.mode = mode
+        self._sized = False  # the first image's size given to the mode (a dataset's refuses another)
         self.target_mm = float(target_mm)
         self.selector = selector if selector is not None else FrameSelector()
         self.segmentation = segmentation
@@ -182,8 +183,9 @@ class LiveSession:
         self.prepare()
         c0, w0 = time.process_time(), time.perf_counter()
         image = np.asarray(image)
-        if self.mode.image_size is None:
+        if not self._sized:  # a dataset's mode refuses (DatasetError) images of another size than its own
             self.mode.set_image_size((image.shape[1], image.shape[0]))
+            self._sized = True
         elif tuple(self.mode.image_size) != (image.shape[1], image.shape[0]):
             # planecal.live.client starts a new segment (a new session) for a new geometry
             raise ValueError(f"an image of {image.shape[1]}x{image.shape[0]} px in a session of "
