@@ -563,3 +563,30 @@ def test_a_stream_of_another_image_size_than_the_datasets_is_refused_not_a_bug(t
         in res.error and "dataset.yaml" in res.error, res.error
     log = _log(tmp_path / "o")
     assert log["stop_reason"] == "refused" and "internal" not in json.dumps(log).lower(), log["stop"]
+
+
+def test_the_saved_dataset_records_the_scanners_spacing_for_the_estimate_or_says_it_has_none(tmp_path, caplog):
+    """With no --nominal-spacing, the saved dataset.yaml records the spacing a scanner set for
+    1540 m/s shows for the estimated scales in the medium: the lateral scale as estimated, the
+    axial one x 1540 / medium (the lateral one was scaled too, 3.9 % off). With no calibration
+    reached, the file says its spacing is a placeholder and the session warns."""
+    from planecal.live.defaults import SCANNER_M_S, WATER_20C_M_S
+    from planecal.live.igtl import END_PREFIX, string_message
+
+    for n in (30, 6):
+        im, P, t = _scene_frames(n, (160, 120), seed=5)
+        msgs = [m for pair in frames_of(im, P, t) for m in pair] + [string_message(f"{END_PREFIX} {n} frames")]
+        out = tmp_path / f"n{n}"
+        caplog.clear()
+        res = run_live(_session(), receiver=_Queued(msgs), out_dir=out, timeout_s=5, every_frame=True)
+        text = (out / "dataset.yaml").read_text()
+        nominal = yaml.safe_load(text)["ultrasound"]["nominal_spacing_mm"]
+        final = res.segments[0].final
+        if n == 30:
+            ax, ay = final.calibration.scale
+            np.testing.assert_allclose(nominal, [ax, ay * SCANNER_M_S / WATER_20C_M_S], rtol=1e-12)
+            assert "placeholder" not in text
+        else:
+            assert final is None or final.calibration is None
+            assert "placeholders (1 mm/px), not the scanner's" in text and nominal == [1.0, 1.0]
+            assert any("nominal_spacing_mm is a placeholder" in r.getMessage() for r in caplog.records)

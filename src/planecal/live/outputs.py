@@ -19,6 +19,7 @@ where its files are. Each file is written on its own: one that fails is named in
 
 from __future__ import annotations
 
+import logging
 import re
 import shutil
 from pathlib import Path
@@ -27,6 +28,8 @@ import numpy as np
 
 from planecal.io.atomic import atomic_path, write_json, write_text
 from planecal.live.defaults import SCANNER_M_S, WATER_20C_M_S
+
+log = logging.getLogger(__name__)
 
 __all__ = ["write_recording", "write_dataset", "write_live_calibration", "write_all", "segment_dir", "RECORDING",
            "CALIBRATION", "WATER_20C_M_S"]
@@ -59,15 +62,23 @@ def write_recording(path, records, transform: str) -> Path:
     return Path(path)
 
 
-def _estimated_nominal(mode, final, medium_m_s: float) -> list[float]:
-    """The nominal spacing recorded when none was given (the loader needs one).
+#: The spacing recorded when neither a nominal spacing nor a calibration is there (mm/px), marked as such.
+PLACEHOLDER_SPACING_MM = (1.0, 1.0)
+
+
+def _estimated_nominal(mode, final, medium_m_s: float) -> list[float] | None:
+    """The nominal spacing recorded when none was given (the loader needs one), or None when no
+    calibration was reached either.
 
     It feeds the checks the live calibration had nothing to check against (the scale
     plausibility, the declared speed of sound): the spacing a scanner set for
-    :data:`SCANNER_M_S` shows for the estimated scales in the medium, ``scale * scanner /
-    medium``, so that neither fires and the offline calibration reaches the same verdict."""
-    scale = final.calibration.scale if final is not None and final.calibration is not None else (1.0, 1.0)
-    return [float(x) * SCANNER_M_S / float(medium_m_s) for x in scale]
+    :data:`SCANNER_M_S` shows for the estimated scales in the medium: the lateral scale as
+    estimated, the axial one ``x scanner / medium`` (the speed of sound scales depth only), so
+    that neither fires and the offline calibration reaches the same verdict."""
+    if final is None or final.calibration is None:
+        return None
+    ax, ay = (float(x) for x in final.calibration.scale)
+    return [ax, ay * SCANNER_M_S / float(medium_m_s)]
 
 
 def _medium(mode, calibration_speed_m_s) -> float:
@@ -89,11 +100,14 @@ def write_dataset(out_dir, mode, *, transform: str, description: str, final=None
 
     out = Path(out_dir)
     name = dataset_name(out)
+    placeholder = False
     medium = _medium(mode, calibration_speed_m_s)
     if mode.plane_unknown or getattr(mode, "new_geometry", False):
         nominal = mode.nominal_spacing_mm
         if nominal is None:
             nominal = _estimated_nominal(mode, final, medium)
+        if nominal is None:
+            nominal, placeholder = PLACEHOLDER_SPACING_MM, True
         w, h = (int(x) for x in mode.image_size)
         us = {"image_size": [w, h], "nominal_spacing_mm": [float(x) for x in nominal],
               "depth_mm": round(float(nominal[1]) * (h - 1), 3)}
@@ -128,7 +142,14 @@ def write_dataset(out_dir, mode, *, transform: str, description: str, final=None
     if imaging is not None and float(imaging) != float(doc["speed_of_sound_m_s"]["scanner"]):
         doc["speed_of_sound_m_s"]["imaging_medium"] = float(imaging)  # the offline calibration exports for it too
     path = out / "dataset.yaml"
-    write_text(path, "# Recorded by planecal live; format: docs/dataset_format.md\n"
+    note = ""
+    if placeholder:
+        note = ("# No live calibration was reached and no --nominal-spacing given: ultrasound.nominal_spacing_mm and\n"
+                "# depth_mm below are placeholders (1 mm/px), not the scanner's. Put the scanner's spacing there\n"
+                "# before calibrating this folder offline: the scale plausibility check reads it.\n")
+        log.warning("%s: nominal_spacing_mm is a placeholder (no calibration was reached, no --nominal-spacing): "
+                    "put the scanner's spacing there before calibrating the folder offline", path)
+    write_text(path, "# Recorded by planecal live; format: docs/dataset_format.md\n" + note
                + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
     return path
 
