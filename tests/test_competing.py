@@ -268,3 +268,25 @@ def test_reusing_ransacs_search_changes_no_decision(prior):
     R, t, s, _ = res.search.kept_hypotheses()
     gap = min(calibration_error(Calibration(*h), comp).mapping_rms_mm for h in zip(R, t, s))
     assert (gap < BACK_MM / 2) is (not prior), gap
+
+
+def test_a_baseline_method_that_gives_no_calibration_is_a_result_not_a_warning(monkeypatch, caplog):
+    """The study's baselines (linear and LM on every candidate) fail on some trials by design:
+    the methods rule logs how many and why at INFO (the figure's legend counts them), not as a
+    warning whose remedy ("vary the probe's rotation") is no action on a good session."""
+    import logging
+    from types import SimpleNamespace
+
+    import planecal.study.methods as methods
+
+    refusal = "the measurements do not determine the calibration: vary the probe's rotation about all three axes"
+    monkeypatch.setattr(methods, "estimate_methods", lambda *a, **k: [
+        {"method": "lm_all", "status": "failed", "reason": refusal}, {"method": "minimal_ransac", "status": "ok"}])
+    meas = {"single_plane": SimpleNamespace(kind="single_plane")}
+    rows = [{"sequence": "single_plane", "n_frames": 10, "trial": 0, "time_ms": 1.0}]
+    with caplog.at_level(logging.INFO, logger="planecal.study"):
+        methods.dataset_methods(meas, rows, rows, None)
+    ours = [r for r in caplog.records if "lm_all N=10" in r.getMessage()]
+    assert len(ours) == 1 and ours[0].levelno == logging.INFO and refusal in ours[0].getMessage(), \
+        [(r.levelname, r.getMessage()) for r in caplog.records]
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]

@@ -244,9 +244,10 @@ def dataset_methods(meas: dict, trial_rows: list[dict], time_rows: list[dict], g
         log.info("%s: %d of %d candidate-plane pairs on the true echo", primary, sum(oracle.values()), len(oracle))
     est = estimate_methods(meas[primary], rows, oracle=oracle, options=options, times=times)
     failed = Counter(e["method"] for e in est if e["status"] != "ok")
-    for m, k in sorted(failed.items()):
-        log.warning("%s N=%s: %d trials failed, e.g. %s", m, rows[0]["n_frames"] if rows else "?", k,
-                    next(e["reason"] for e in est if e["method"] == m and e["status"] != "ok"))
+    for m, k in sorted(failed.items()):  # a result of the comparison, not a fault of the data: INFO
+        log.info("%s N=%s: %d trials gave no calibration (counted in the figure's legend), e.g. %s", m,
+                 rows[0]["n_frames"] if rows else "?", k,
+                 next(e["reason"] for e in est if e["method"] == m and e["status"] != "ok"))
     return est
 
 
