@@ -4,6 +4,7 @@ silent wrong value. One group of tests per kind of bad input."""
 from __future__ import annotations
 
 import os
+import shutil
 import stat
 from pathlib import Path
 
@@ -264,6 +265,26 @@ def test_same_pose_in_every_frame_is_refused(tmp_path):
     root = write_dataset(tmp_path / "frozen", _tracker_doc({k: T.tolist() for k in range(4)}))
     with pytest.raises(DatasetError, match=r"sequences\.single_plane\.frames: all 4 frames have the same pose"):
         pds.load(root)
+
+
+def test_poses_in_metres_are_named_as_such_not_as_a_motion_problem(tiny_session, tmp_path):
+    """A tracker-form dataset whose poses are in metres (every translation / 1000) was refused by
+    the motion check ("all planes pass through one point ... scan other regions"); it is now
+    refused for its unit, naming the field. The same dataset in mm loads."""
+    from builders import tracked_single_plane
+
+    tracked_single_plane(tiny_session, tmp_path / "mm")
+    assert pds.load(tmp_path / "mm").sequences["single_plane"].frames  # the premise: in mm it loads
+    doc = yaml.safe_load((tmp_path / "mm" / "dataset.yaml").read_text())
+    for f in doc["sequences"]["single_plane"]["frames"]:
+        f["pose"] = [row[:3] + [row[3] / 1000.0] if k < 3 else row for k, row in enumerate(f["pose"])]
+    root = tmp_path / "m"
+    shutil.copytree(tmp_path / "mm", root)
+    (root / "dataset.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(DatasetError) as exc:
+        pds.load(root)
+    msg = str(exc.value)
+    assert "dataset.yaml" in msg and "sequences.single_plane.frames[*].pose" in msg and "given in metres?" in msg, msg
 
 
 # --------------------------------------------------------------------------- 7. the pipeline

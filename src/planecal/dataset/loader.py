@@ -44,7 +44,7 @@ from planecal.dataset.model import (
     Wire,
 )
 from planecal.dataset.names import plain_name_problem
-from planecal.dataset.ranges import range_problem
+from planecal.dataset.ranges import pose_unit_problem, range_problem
 from planecal.dataset.yaml_schema import describe_value, load_yaml, non_finite_numbers, schema, validate_schema
 from planecal.errors import DatasetError
 from planecal.geometry import normalize_planes, pose_problem
@@ -177,8 +177,9 @@ def _frames(ctx: _Ctx, frames: list, fp: str, tracking: str) -> list[Frame]:
 
 
 def _usable_frames(ctx: _Ctx, frames: list[Frame], fp: str) -> None:
-    """Refuse a list of frames that leaves nothing to calibrate with: every frame bad, or
-    every given pose the same (a tracker that did not update)."""
+    """Refuse a list of frames that leaves nothing to calibrate with: every frame bad, every
+    given pose the same (a tracker that did not update), or poses in metres
+    (:func:`planecal.dataset.ranges.pose_unit_problem`)."""
     bad = [f for f in frames if f.problem]
     if frames and len(bad) == len(frames):
         ctx.fail(fp, f"every one of the {len(frames)} frames is unusable (first: {bad[0].problem})")
@@ -186,6 +187,9 @@ def _usable_frames(ctx: _Ctx, frames: list[Frame], fp: str) -> None:
     if len(poses) > 1 and all(np.array_equal(p, poses[0]) for p in poses[1:]):
         ctx.fail(fp, f"all {len(poses)} frames have the same pose: the tracker did not update (a frozen or "
                      "disconnected tool?); a calibration needs the probe moved between frames")
+    metres = pose_unit_problem([f.pose for f in frames if f.pose is not None and not f.problem])
+    if metres:
+        ctx.fail(f"{fp}[*].pose", metres)
 
 
 def _resolve_file(path) -> Path:

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["QUANTITIES", "Quantity", "range_problem"]
+import numpy as np
+
+__all__ = ["QUANTITIES", "Quantity", "pose_unit_problem", "range_problem"]
 
 
 @dataclass(frozen=True)
@@ -60,3 +62,29 @@ def range_problem(value: float, quantity: str) -> str:
         msg += ("; given in " + " or ".join(name for _, name in hits) + "? "
                 + ", ".join(f"{v:g} {name} = {v * f:g} {q.unit}" for f, name in hits))
     return msg
+
+
+#: Probe poses whose positions span less than this (mm), every one within MAX_REACH_M_AS_MM of
+#: the tracker's origin, are taken as given in metres: a hand-held probe moves centimetres, and a
+#: tracker's origin is not on it.
+MIN_SPAN_MM, MAX_REACH_M_AS_MM = 2.0, 10.0
+
+
+def pose_unit_problem(poses) -> str:
+    """Why the probe's poses (each (4, 4), translations in mm) look given in metres, or ``""``.
+
+    >>> T = np.tile(np.eye(4), (3, 1, 1)); T[:, :3, 3] = [[0.21, 0.05, 1.30], [0.26, 0.04, 1.31], [0.23, 0.09, 1.29]]
+    >>> pose_unit_problem(T)[:60]
+    "the probe's positions span only 0.05 mm over 3 frames, every"
+    >>> T[:, :3, 3] *= 1000  # the same poses in mm
+    >>> pose_unit_problem(T)
+    ''
+    """
+    if len(poses) < 3:
+        return ""
+    t = np.array([np.asarray(p, float)[:3, 3] for p in poses])
+    span, reach = float(np.max(np.ptp(t, axis=0))), float(np.max(np.linalg.norm(t, axis=1)))
+    if span >= MIN_SPAN_MM or reach >= MAX_REACH_M_AS_MM:
+        return ""
+    return (f"the probe's positions span only {span:.3g} mm over {len(t)} frames, every one within {reach:.3g} mm "
+            "of the tracker's origin: given in metres? (expected mm: multiply the translations by 1000)")
