@@ -63,9 +63,15 @@ def test_the_report_leaves_out_a_dataset_not_processed_yet(tmp_path):
         p = wd / "reports" / "done" / f
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_text("# done\n")
+    known_plane_dataset(wd / "data" / "refused")  # its last run's calibrate_all job refused it
+    from planecal.pipeline.skips import SKIPPED, record
+
+    why = "dataset 'refused' skipped: step 'calibrate_all' refused it: the probe's motion cannot determine the calibration"
+    record(wd / "logs" / "refused" / "calibrate_all.log", SKIPPED, why)
     r = snakemake(wd, "--report", "report.html")
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     assert "planecal: mine is not processed yet: not in the report" in r.stderr
+    assert f"planecal: refused is not in the report: {why}" in r.stderr and "refused is not processed yet" not in r.stderr
     assert (wd / "report.html").is_file()
 
 

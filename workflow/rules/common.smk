@@ -61,9 +61,16 @@ def temporal_files(name):
 def reported(names, files):
     if not REPORTING:
         return list(names)
+    from planecal.pipeline.skips import last_refusal
+
     ready = [n for n in names if processed(files(n))]
     for n in names:
-        if n not in ready:
+        if n in ready:
+            continue
+        refused = last_refusal(n)
+        if refused:  # run again it is refused again: say why instead of "run the pipeline"
+            print(f"planecal: {n} is not in the report: {refused}", file=sys.stderr)
+        else:
             print(f"planecal: {n} is not processed yet: not in the report (run `snakemake --cores 2` first)", file=sys.stderr)
     return ready
 

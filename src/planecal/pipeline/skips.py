@@ -21,8 +21,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["EXIT_SKIPPED", "FAILED", "SKIPPED", "clear", "record", "record_path", "recorded", "run_summary",
-           "skipped_by_jobs"]
+__all__ = ["EXIT_SKIPPED", "FAILED", "SKIPPED", "clear", "last_refusal", "record", "record_path", "recorded",
+           "run_summary", "skipped_by_jobs"]
 
 EXIT_SKIPPED = 3
 """The exit status of a run (``snakemake``) in which datasets were skipped and everything else
@@ -86,6 +86,14 @@ def skipped_by_jobs(since: float, root=".", logs: str = "logs") -> dict[str, str
             first[ds], others[ds] = line, []
     return {ds: line + (f" (step(s) {', '.join(repr(r) for r in others[ds])} refused it too)" if others[ds] else "")
             for ds, line in first.items()}
+
+
+def last_refusal(dataset: str, root=".", logs: str = "logs") -> str | None:
+    """The line of a job that refused ``dataset`` at its last run (any run: the record stays until
+    the job runs again), or None (``snakemake --report``: a refused dataset is not "not processed
+    yet")."""
+    lines = skipped_by_jobs(0.0, Path(root), logs)
+    return lines.get(dataset)
 
 
 def run_summary(before: dict, *, since: float, failed_jobs: bool, root=".") -> tuple[list[str], int | None]:
