@@ -61,13 +61,14 @@ def temporal_files(name):
 def reported(names, files):
     if not REPORTING:
         return list(names)
-    from planecal.pipeline.skips import last_refusal
+    from planecal.pipeline.skips import skipped_by_jobs
 
     ready = [n for n in names if processed(files(n))]
+    refusals = skipped_by_jobs(0.0) if len(ready) < len(names) else {}  # the last run's, whenever it was
     for n in names:
         if n in ready:
             continue
-        refused = last_refusal(n)
+        refused = refusals.get(n)
         if refused:  # run again it is refused again: say why instead of "run the pipeline"
             print(f"planecal: {n} is not in the report: {refused}", file=sys.stderr)
         else:

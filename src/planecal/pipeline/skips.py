@@ -21,8 +21,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["EXIT_SKIPPED", "FAILED", "SKIPPED", "clear", "last_refusal", "record", "record_path", "recorded",
-           "run_summary", "skipped_by_jobs"]
+__all__ = ["EXIT_SKIPPED", "FAILED", "SKIPPED", "clear", "record", "record_path", "recorded", "run_summary",
+           "skipped_by_jobs"]
 
 EXIT_SKIPPED = 3
 """The exit status of a run (``snakemake``) in which datasets were skipped and everything else
@@ -75,8 +75,9 @@ def _records(kind, since, root=".", logs="logs") -> list[tuple[str, str, str]]:
 
 
 def skipped_by_jobs(since: float, root=".", logs: str = "logs") -> dict[str, str]:
-    """The datasets jobs of this run refused, one line each: the first refusal's, and the other
-    steps that refused the same dataset (``{dataset: line}``)."""
+    """The datasets jobs refused in records written at or after ``since`` (0: any run's; a record
+    stays until its job runs again), one line each: the first refusal's, and the other steps that
+    refused the same dataset (``{dataset: line}``)."""
     first: dict[str, str] = {}
     others: dict[str, list[str]] = {}
     for ds, rule, line in _records(SKIPPED, since, root, logs):
@@ -86,14 +87,6 @@ def skipped_by_jobs(since: float, root=".", logs: str = "logs") -> dict[str, str
             first[ds], others[ds] = line, []
     return {ds: line + (f" (step(s) {', '.join(repr(r) for r in others[ds])} refused it too)" if others[ds] else "")
             for ds, line in first.items()}
-
-
-def last_refusal(dataset: str, root=".", logs: str = "logs") -> str | None:
-    """The line of a job that refused ``dataset`` at its last run (any run: the record stays until
-    the job runs again), or None (``snakemake --report``: a refused dataset is not "not processed
-    yet")."""
-    lines = skipped_by_jobs(0.0, Path(root), logs)
-    return lines.get(dataset)
 
 
 def run_summary(before: dict, *, since: float, failed_jobs: bool, root=".") -> tuple[list[str], int | None]:

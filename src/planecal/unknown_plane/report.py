@@ -162,11 +162,11 @@ def spacing_reading(spacing: dict, noise_factor: float = SPACING_NOISE_FACTOR) -
         sig = e.get("split_half_std", e.get("jackknife_std"))
         kind = "split-half" if "split_half_std" in e else "jackknife"
         off = abs(e["recovered"] - e["nominal"])
-        rows.append((name, e, kind, off / sig if sig else float("inf")))
-    (_, ex, kind, nx), (_, ey, _, ny) = rows
+        rows.append((name, e, kind, off / sig if sig else float("inf"), sig))
+    (_, ex, kind, nx, _), (_, ey, _, ny, sig_y) = rows
     parts = [f"The recovered spacings differ from the nominal by {ex['difference_percent']:+.1f} % (ax) and "
              f"{ey['difference_percent']:+.1f} % (ay), {nx:.1f} and {ny:.1f} times their {kind} spread"]
-    beyond = [name for name, _, _, n in rows if n > noise_factor]
+    beyond = [name for name, _, _, n, _ in rows if n > noise_factor]
     if not beyond:
         parts[-1] += (f", both within {noise_factor:g} times it: the recovery agrees with the nominal spacing to this "
                       "recording's precision.")
@@ -178,8 +178,7 @@ def spacing_reading(spacing: dict, noise_factor: float = SPACING_NOISE_FACTOR) -
                      f"{ex['nominal_extent_mm']:.1f} x {ey['nominal_extent_mm']:.1f} mm nominal.")
     if sos and abs(sos["expected_axial_ratio"] - 1.0) > 1e-9:
         expected = 100 * (sos["expected_axial_ratio"] - 1)
-        sig_pct = 100 * ey.get("split_half_std", ey.get("jackknife_std")) / ey["nominal"]
-        agrees = abs(ey["difference_percent"] - expected) <= noise_factor * sig_pct
+        agrees = abs(ey["difference_percent"] - expected) <= noise_factor * 100 * sig_y / ey["nominal"]
         parts.append(
             f"If the nominal spacing is the scanner's, for its assumed {sos['scanner_m_s']:.0f} m/s, the axial "
             f"spacing of a calibration for {sos['medium_m_s']:.0f} m/s would be {expected:+.1f} % from it; the recovered "
