@@ -68,9 +68,8 @@ def reported(names, files):
     for n in names:
         if n in ready:
             continue
-        refused = refusals.get(n)
-        if refused:  # run again it is refused again: say why instead of "run the pipeline"
-            print(f"planecal: {n} is not in the report: {refused}", file=sys.stderr)
+        if n in refusals:  # run again it is refused again: say why instead of "run the pipeline"
+            print(f"planecal: {n} is not in the report: {refusals[n]}", file=sys.stderr)
         else:
             print(f"planecal: {n} is not processed yet: not in the report (run `snakemake --cores 2` first)", file=sys.stderr)
     return ready
